@@ -1,0 +1,245 @@
+//! The delay wrapper (DESIGN.md §1).
+//!
+//! With a total delay `d`, at decision time `t` the agent holds the augmented state
+//! `I_t = (s_{t-d}, a_{t-d}, …, a_{t-1})`: the latest state it has seen and the `d` actions
+//! it has sent whose effect it has not seen yet. The reward `r_{t-d}` and the termination
+//! flag arrive together with `s_{t-d+1}`. When the underlying episode ends, the agent learns
+//! of it `d` steps late and the actions still queued are dropped.
+//!
+//! The delay is split into an *action* delay (actions wait in a queue before they reach the
+//! environment) and an *observation* delay (results wait in a queue before they reach the
+//! agent). Katsikopoulos & Engelbrecht (2003) show the two are equivalent for the agent, and
+//! so they are here: for the same seed, fill and actions, every split of the same `d` gives
+//! the agent the identical stream (a property test checks it). [`DelayConfig::constant`]
+//! puts the whole delay on the action side.
+//!
+//! Each arrival carries the undelayed transition `(s, a, r, s', terminated)` it reveals,
+//! which is exactly what Algorithm 2 learns from. Random delays would attach an arrival
+//! time to each queued item instead of a fixed queue length; the two queues are where that
+//! change goes.
+
+use std::collections::VecDeque;
+
+use rand::RngExt;
+
+use super::{Env, EnvError, Obs};
+use crate::rng::{Rng, Stream, seeded};
+
+/// How the action queue is filled at reset, before the agent has chosen anything.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QueueFill {
+    /// Uniformly random actions (the default, as in Derman et al.'s Atari code).
+    Random,
+    /// One fixed action.
+    Fixed(usize),
+}
+
+/// Delay settings. The agent-visible delay is `action_delay + observation_delay`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct DelayConfig {
+    /// Steps an action waits before it reaches the environment.
+    pub action_delay: usize,
+    /// Steps a result waits before it reaches the agent.
+    pub observation_delay: usize,
+    /// How the `d` pending actions are chosen at reset.
+    pub fill: QueueFill,
+}
+
+impl DelayConfig {
+    /// A constant delay of `d` steps with a random queue fill.
+    pub fn constant(d: usize) -> Self {
+        Self { action_delay: d, observation_delay: 0, fill: QueueFill::Random }
+    }
+    /// The same delay with another queue fill.
+    pub fn with_fill(self, fill: QueueFill) -> Self {
+        Self { fill, ..self }
+    }
+    /// The total delay `d` the agent experiences.
+    pub fn total(&self) -> usize {
+        self.action_delay + self.observation_delay
+    }
+}
+
+/// An undelayed transition of the underlying environment, as it becomes observable.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transition {
+    /// `s`.
+    pub state: Obs,
+    /// `a`, the action the environment applied.
+    pub action: usize,
+    /// `r(s, a)`.
+    pub reward: f64,
+    /// `s'`. At a time-out this is the true next state, so a learner can bootstrap from it.
+    pub next_state: Obs,
+    /// `s'` is terminal.
+    pub terminated: bool,
+    /// The episode was truncated at `s'`.
+    pub truncated: bool,
+}
+
+/// The agent's information `I_t = (s_{t-d}, a_{t-d}, …, a_{t-1})`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AugmentedState {
+    /// `s_{t-d}`, the latest observed state.
+    pub state: Obs,
+    /// `a_{t-d}, …, a_{t-1}`, oldest first; always `d` long.
+    pub pending_actions: Vec<usize>,
+}
+
+/// One agent step of a [`Delayed`] environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DelayedStep {
+    /// `I_{t+1}`.
+    pub state: AugmentedState,
+    /// `r_{t-d}`, arriving with `s_{t-d+1}`.
+    pub reward: f64,
+    /// The underlying episode terminated (seen `d` steps late).
+    pub terminated: bool,
+    /// The underlying episode was truncated (seen `d` steps late).
+    pub truncated: bool,
+    /// The undelayed transition `(s_{t-d}, a_{t-d}, r_{t-d}, s_{t-d+1})` this step revealed.
+    pub transition: Transition,
+}
+
+/// An environment whose feedback arrives `d` steps late. See the module docs.
+pub struct Delayed<E> {
+    env: E,
+    cfg: DelayConfig,
+    fill_rng: Rng,
+    /// Sent, not yet applied by the environment.
+    action_queue: VecDeque<usize>,
+    /// Applied, not yet seen by the agent.
+    arrivals: VecDeque<Transition>,
+    /// Sent, effect not yet seen: the action part of `I_t`.
+    pending: VecDeque<usize>,
+    /// The latest state the agent has seen.
+    observed: Obs,
+    env_done: bool,
+    live: bool,
+}
+
+impl<E: Env> Delayed<E> {
+    /// Wraps `env`. A fixed fill action must be a valid action.
+    pub fn new(env: E, cfg: DelayConfig) -> Result<Self, EnvError> {
+        if let QueueFill::Fixed(k) = cfg.fill {
+            if k >= env.num_actions() {
+                return Err(EnvError::BadConfig(format!(
+                    "queue fill action {k} is out of range: the task has {} actions (0..={})",
+                    env.num_actions(),
+                    env.num_actions() - 1
+                )));
+            }
+        }
+        let observed = env.obs().clone();
+        Ok(Self {
+            env,
+            cfg,
+            fill_rng: seeded(0, Stream::QueueFill),
+            action_queue: VecDeque::new(),
+            arrivals: VecDeque::new(),
+            pending: VecDeque::new(),
+            observed,
+            env_done: true,
+            live: false,
+        })
+    }
+
+    /// The total delay `d`.
+    pub fn delay(&self) -> usize {
+        self.cfg.total()
+    }
+    /// The delay settings.
+    pub fn config(&self) -> &DelayConfig {
+        &self.cfg
+    }
+    /// Number of actions.
+    pub fn num_actions(&self) -> usize {
+        self.env.num_actions()
+    }
+    /// The wrapped (undelayed) environment. Its current state is the *true* `s_t`, which
+    /// the agent must not use; it is here for references and tests.
+    pub fn inner(&self) -> &E {
+        &self.env
+    }
+
+    /// Starts an episode: resets the environment, fills the `d` pending actions, and returns
+    /// `I_d = (s_0, a_0, …, a_{d-1})` (Algorithm 2, line 5).
+    pub fn reset(&mut self, seed: Option<u64>) -> AugmentedState {
+        if let Some(seed) = seed {
+            self.fill_rng = seeded(seed, Stream::QueueFill);
+        }
+        self.observed = self.env.reset(seed);
+        let n = self.env.num_actions();
+        let d = self.cfg.total();
+        let fill: Vec<usize> = (0..d)
+            .map(|_| match self.cfg.fill {
+                QueueFill::Random => self.fill_rng.random_range(0..n),
+                QueueFill::Fixed(k) => k,
+            })
+            .collect();
+        self.pending = fill.iter().copied().collect();
+        self.arrivals.clear();
+        self.env_done = false;
+        self.live = true;
+        // The observation delay means the first `observation_delay` fill actions have
+        // already reached the environment; their results are still on their way.
+        let (applied, queued) = fill.split_at(self.cfg.observation_delay);
+        for &a in applied {
+            if !self.env_done {
+                // Cannot fail: the environment was just reset and fill actions are in range.
+                let _ = self.apply(a);
+            }
+        }
+        self.action_queue = queued.iter().copied().collect();
+        self.augmented_state()
+    }
+
+    /// Sends `a_t` and returns what arrives: `I_{t+1}`, `r_{t-d}` and the flags.
+    pub fn step(&mut self, action: usize) -> Result<DelayedStep, EnvError> {
+        if !self.live {
+            return Err(EnvError::NeedsReset);
+        }
+        self.env.task().check_action(action)?;
+        self.action_queue.push_back(action);
+        let reaching_env = self.action_queue.pop_front().expect("queue holds the sent action");
+        if !self.env_done {
+            self.apply(reaching_env)?;
+        }
+        // An action sent after the episode ended is dropped with the rest of the queue.
+        let transition = self.arrivals.pop_front().expect("one arrival per step while the episode is live");
+        self.pending.pop_front();
+        self.pending.push_back(action);
+        self.observed = transition.next_state.clone();
+        if transition.terminated || transition.truncated {
+            self.live = false;
+        }
+        Ok(DelayedStep {
+            state: self.augmented_state(),
+            reward: transition.reward,
+            terminated: transition.terminated,
+            truncated: transition.truncated,
+            transition,
+        })
+    }
+
+    /// The agent's current information `I_t`.
+    pub fn augmented_state(&self) -> AugmentedState {
+        AugmentedState { state: self.observed.clone(), pending_actions: self.pending.iter().copied().collect() }
+    }
+
+    fn apply(&mut self, action: usize) -> Result<(), EnvError> {
+        let state = self.env.obs().clone();
+        let step = self.env.step(action)?;
+        self.env_done = step.terminated || step.truncated;
+        self.arrivals.push_back(Transition {
+            state,
+            action,
+            reward: step.reward,
+            next_state: step.obs,
+            terminated: step.terminated,
+            truncated: step.truncated,
+        });
+        Ok(())
+    }
+}

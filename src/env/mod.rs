@@ -1,0 +1,247 @@
+//! The environment core, after Gymnasium's `Env`: a small stateful interface with exact
+//! semantics, and wrappers around it that add behaviour.
+//!
+//! - A [`Task`] is a task's *pure dynamics*: its spaces, its initial-state distribution and
+//!   a transition `(state, action, rng) -> (next, reward, terminated)` that mutates nothing.
+//!   That function is what a "true model" of the task runs.
+//! - An [`Env`] is something you `reset(seed)` and `step(action)`. [`TaskEnv`] turns a
+//!   task into one; [`TimeLimit`] adds truncation; [`Delayed`] adds the feedback delay.
+//!   A task never knows it is delayed or time-limited.
+
+mod delay;
+pub mod space;
+mod table;
+mod time_limit;
+
+use std::sync::Arc;
+
+pub use delay::{AugmentedState, DelayConfig, Delayed, DelayedStep, QueueFill, Transition};
+pub use space::{Dtype, Obs, Space};
+pub use table::{TableEntry, TransitionTable};
+pub use time_limit::TimeLimit;
+
+use crate::rng::{Rng, Stream, seeded};
+
+/// Errors from environments and their wrappers. All of them stem from input a caller can
+/// get wrong, so they are values, never panics.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum EnvError {
+    /// The action is not in `0..n`.
+    #[error("action {action} is out of range: {task} has {n} actions (0..={max})", max = n.saturating_sub(1))]
+    ActionOutOfRange {
+        /// The task's name.
+        task: &'static str,
+        /// The offending action.
+        action: usize,
+        /// Number of actions.
+        n: usize,
+    },
+    /// The state does not belong to the task's observation space.
+    #[error("state {state} is not in {task}'s observation space {space}")]
+    StateOutOfSpace {
+        /// The task's name.
+        task: &'static str,
+        /// The offending state, printed.
+        state: String,
+        /// The space, printed.
+        space: String,
+    },
+    /// `step` was called before the first `reset`, or after the episode ended.
+    #[error("the episode is over (or never started): call reset before step")]
+    NeedsReset,
+    /// A parameter is outside its allowed range.
+    #[error("{task}: parameter {name} = {value} is out of range; allowed: {allowed}")]
+    BadParameter {
+        /// The task's name.
+        task: &'static str,
+        /// The parameter's name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range, in words.
+        allowed: &'static str,
+    },
+    /// A wrapper was configured inconsistently with its environment.
+    #[error("{0}")]
+    BadConfig(String),
+}
+
+/// The result of one transition of a task's dynamics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    /// The state after the step.
+    pub next: Obs,
+    /// The reward for the step.
+    pub reward: f64,
+    /// Whether `next` ends the episode (a terminal state, not a time limit).
+    pub terminated: bool,
+}
+
+/// A task's pure dynamics: everything a true model of it needs, and nothing stateful.
+///
+/// Implementations document their state, action and reward in the module head.
+pub trait Task: Send + Sync {
+    /// Short registry name, e.g. `"frozen-lake"`.
+    fn name(&self) -> &'static str;
+    /// The observation (= state) space.
+    fn observation_space(&self) -> Space;
+    /// Number of discrete actions.
+    fn num_actions(&self) -> usize;
+    /// Human names of the actions, in index order.
+    fn action_names(&self) -> &'static [&'static str];
+    /// Draws an initial state.
+    fn initial_state(&self, rng: &mut Rng) -> Obs;
+    /// One step of the dynamics from `state` under `action`, drawing any noise from `rng`.
+    /// Pure: it reads `self` and mutates only `rng`.
+    fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> Result<Outcome, EnvError>;
+    /// The episode step limit this task is run with.
+    fn max_episode_steps(&self) -> usize;
+    /// The discount factor this task is evaluated with.
+    fn gamma(&self) -> f64;
+    /// A text picture of `state`, for grid-like tasks.
+    fn render(&self, _state: &Obs) -> Option<String> {
+        None
+    }
+    /// The full transition table, for tabular tasks.
+    fn table(&self) -> Option<TransitionTable> {
+        None
+    }
+    /// Checks `action` against [`Task::num_actions`].
+    fn check_action(&self, action: usize) -> Result<(), EnvError> {
+        if action < self.num_actions() {
+            Ok(())
+        } else {
+            Err(EnvError::ActionOutOfRange { task: self.name(), action, n: self.num_actions() })
+        }
+    }
+    /// The state index of a discrete-state task, checked against its space.
+    fn state_index(&self, state: &Obs) -> Result<usize, EnvError> {
+        match (state, self.observation_space()) {
+            (Obs::Discrete(i), Space::Discrete { n }) if *i < n => Ok(*i),
+            (_, space) => Err(self.out_of_space(state, &space)),
+        }
+    }
+    /// The coordinates of a continuous-state task, checked for length.
+    fn state_vector<'a>(&self, state: &'a Obs) -> Result<&'a [f64], EnvError> {
+        let space = self.observation_space();
+        match state {
+            Obs::Vector(v) if v.len() == space.feature_dim() && !matches!(space, Space::Discrete { .. }) => Ok(v),
+            _ => Err(self.out_of_space(state, &space)),
+        }
+    }
+    #[doc(hidden)]
+    fn out_of_space(&self, state: &Obs, space: &Space) -> EnvError {
+        EnvError::StateOutOfSpace { task: self.name(), state: state.to_string(), space: space.to_string() }
+    }
+}
+
+/// One step of an [`Env`], as Gymnasium returns it (without `info`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// The observation after the step.
+    pub obs: Obs,
+    /// The reward for the step.
+    pub reward: f64,
+    /// The episode reached a terminal state.
+    pub terminated: bool,
+    /// The episode was cut short (a time limit), not by the task.
+    pub truncated: bool,
+}
+
+/// A stateful environment with Gymnasium semantics.
+///
+/// `reset(Some(seed))` reseeds the environment's own generator; `reset(None)` continues
+/// its stream. A new environment is seeded with 0, so even an unseeded run is reproducible.
+/// After `terminated` or `truncated`, `step` is an error until the next `reset`.
+pub trait Env: Send {
+    /// The observation space.
+    fn observation_space(&self) -> Space;
+    /// Number of discrete actions.
+    fn num_actions(&self) -> usize;
+    /// Starts an episode and returns its first observation.
+    fn reset(&mut self, seed: Option<u64>) -> Obs;
+    /// Applies `action`.
+    fn step(&mut self, action: usize) -> Result<Step, EnvError>;
+    /// The current observation (the last one returned).
+    fn obs(&self) -> &Obs;
+    /// A text picture of the current state, for grid-like tasks.
+    fn render(&self) -> Option<String>;
+    /// The underlying task's dynamics.
+    fn task(&self) -> &Arc<dyn Task>;
+}
+
+impl<E: Env + ?Sized> Env for Box<E> {
+    fn observation_space(&self) -> Space {
+        (**self).observation_space()
+    }
+    fn num_actions(&self) -> usize {
+        (**self).num_actions()
+    }
+    fn reset(&mut self, seed: Option<u64>) -> Obs {
+        (**self).reset(seed)
+    }
+    fn step(&mut self, action: usize) -> Result<Step, EnvError> {
+        (**self).step(action)
+    }
+    fn obs(&self) -> &Obs {
+        (**self).obs()
+    }
+    fn render(&self) -> Option<String> {
+        (**self).render()
+    }
+    fn task(&self) -> &Arc<dyn Task> {
+        (**self).task()
+    }
+}
+
+/// A [`Task`] run as an [`Env`]: holds the current state and the seeded generator.
+pub struct TaskEnv {
+    task: Arc<dyn Task>,
+    state: Obs,
+    rng: Rng,
+    live: bool,
+}
+
+impl TaskEnv {
+    /// Wraps `task`; call [`Env::reset`] before the first step.
+    pub fn new(task: Arc<dyn Task>) -> Self {
+        let mut rng = seeded(0, Stream::Env);
+        let state = task.initial_state(&mut rng);
+        Self { task, state, rng: seeded(0, Stream::Env), live: false }
+    }
+}
+
+impl Env for TaskEnv {
+    fn observation_space(&self) -> Space {
+        self.task.observation_space()
+    }
+    fn num_actions(&self) -> usize {
+        self.task.num_actions()
+    }
+    fn reset(&mut self, seed: Option<u64>) -> Obs {
+        if let Some(seed) = seed {
+            self.rng = seeded(seed, Stream::Env);
+        }
+        self.state = self.task.initial_state(&mut self.rng);
+        self.live = true;
+        self.state.clone()
+    }
+    fn step(&mut self, action: usize) -> Result<Step, EnvError> {
+        if !self.live {
+            return Err(EnvError::NeedsReset);
+        }
+        let out = self.task.transition(&self.state, action, &mut self.rng)?;
+        self.state = out.next;
+        self.live = !out.terminated;
+        Ok(Step { obs: self.state.clone(), reward: out.reward, terminated: out.terminated, truncated: false })
+    }
+    fn obs(&self) -> &Obs {
+        &self.state
+    }
+    fn render(&self) -> Option<String> {
+        self.task.render(&self.state)
+    }
+    fn task(&self) -> &Arc<dyn Task> {
+        &self.task
+    }
+}

@@ -1,0 +1,126 @@
+//! The tasks, one file each, and a registry to build them by name.
+//!
+//! ```
+//! use delayrl::envs;
+//! use delayrl::env::Env;
+//! let mut env = envs::make("frozen-lake", Some(0.1)).unwrap();
+//! assert_eq!(env.reset(Some(0)).index(), Some(0));
+//! assert!(env.step(4).is_err()); // 4 actions: 0..=3
+//! ```
+
+pub mod cartpole;
+pub mod cliff;
+pub mod frozen_lake;
+pub mod puddle_world;
+pub mod stormy_road;
+
+use std::sync::Arc;
+
+pub use cartpole::CartPole;
+pub use cliff::Cliff;
+pub use frozen_lake::FrozenLake;
+pub use puddle_world::PuddleWorld;
+pub use stormy_road::StormyRoad;
+
+use crate::env::{Env, EnvError, Task, TaskEnv, TimeLimit};
+
+/// What the registry knows about a task, for listings and validation.
+#[derive(Clone, Copy, Debug)]
+pub struct TaskInfo {
+    /// Registry name.
+    pub name: &'static str,
+    /// One line on what it is.
+    pub summary: &'static str,
+    /// Name of its randomness parameter.
+    pub param: &'static str,
+    /// The parameter's default.
+    pub default: f64,
+    /// The paper's grid of parameter values.
+    pub grid: &'static [f64],
+    /// Allowed range, in words.
+    pub range: &'static str,
+    /// Where the definition comes from.
+    pub source: &'static str,
+}
+
+/// Every task, in the paper's order.
+pub const TASKS: &[TaskInfo] = &[
+    TaskInfo {
+        name: "stormy-road",
+        summary: "1-D car on a road through a swamp, pushed by a storm",
+        param: "r",
+        default: 0.1,
+        grid: &[0.05, 0.10, 0.15],
+        range: "[0, 1/3]",
+        source: "paper's description; every number ours",
+    },
+    TaskInfo {
+        name: "frozen-lake",
+        summary: "Gymnasium's 8x8 lake; holes send back to start",
+        param: "r",
+        default: 0.1,
+        grid: &[0.05, 0.10, 0.15],
+        range: "[0, 0.5]",
+        source: "Gymnasium FrozenLake-v1 + paper's hole rule",
+    },
+    TaskInfo {
+        name: "cartpole",
+        summary: "Gymnasium CartPole-v1 with Gaussian force noise",
+        param: "r",
+        default: 0.1,
+        grid: &[0.1, 0.2, 0.3],
+        range: "[0, inf)",
+        source: "Gymnasium CartPole-v1; noise scale ours",
+    },
+    TaskInfo {
+        name: "puddle-world",
+        summary: "Degris et al.'s 2-D puddle world with Gaussian move noise",
+        param: "r",
+        default: 0.01,
+        grid: &[0.005, 0.01, 0.02],
+        range: "[0, inf)",
+        source: "Degris et al. 2012 / RLPark; noise ours",
+    },
+    TaskInfo {
+        name: "cliff",
+        summary: "Sutton & Barto's 4x12 cliff; slips move toward the cliff",
+        param: "slip",
+        default: 0.05,
+        grid: &[0.05, 0.2],
+        range: "[0, 1]",
+        source: "Sutton & Barto 6.6; slip rule ours",
+    },
+];
+
+/// The registry entry of `name`.
+pub fn info(name: &str) -> Result<&'static TaskInfo, EnvError> {
+    TASKS.iter().find(|t| t.name == name).ok_or_else(|| {
+        let names: Vec<_> = TASKS.iter().map(|t| t.name).collect();
+        EnvError::BadConfig(format!("unknown env '{name}'; known: {}", names.join(", ")))
+    })
+}
+
+/// The pure dynamics of task `name` with parameter `r` (its default when `None`).
+pub fn make_task(name: &str, r: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
+    let info = info(name)?;
+    let r = r.unwrap_or(info.default);
+    Ok(match name {
+        "stormy-road" => Arc::new(StormyRoad::new(r)?),
+        "frozen-lake" => Arc::new(FrozenLake::new(r)?),
+        "cartpole" => Arc::new(CartPole::new(r)?),
+        "puddle-world" => Arc::new(PuddleWorld::new(r)?),
+        "cliff" => Arc::new(Cliff::new(r)?),
+        _ => unreachable!("every registry name is matched above"),
+    })
+}
+
+/// A ready environment: the task with its time limit, as `gym.make` gives it.
+pub fn make(name: &str, r: Option<f64>) -> Result<Box<dyn Env>, EnvError> {
+    Ok(wrap(make_task(name, r)?))
+}
+
+/// Runs `task` as an environment with its own time limit.
+pub fn wrap(task: Arc<dyn Task>) -> Box<dyn Env> {
+    let limit = task.max_episode_steps();
+    Box::new(TimeLimit::new(TaskEnv::new(task), limit))
+}

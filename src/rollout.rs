@@ -1,0 +1,144 @@
+//! Running fixed, non-learning policies through a delayed environment: the `rollout`
+//! command, the demo table, and the environment benchmark.
+
+use std::str::FromStr;
+use std::time::Instant;
+
+use rand::RngExt;
+
+use crate::env::{DelayConfig, Delayed, Env, EnvError};
+use crate::envs;
+use crate::rng::{Rng, Stream, seeded};
+
+/// A policy that ignores what it sees.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlindPolicy {
+    /// Uniformly random actions.
+    Random,
+    /// Always the same action.
+    Fixed(usize),
+}
+
+impl FromStr for BlindPolicy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.split_once(':') {
+            None if s == "random" => Ok(Self::Random),
+            Some(("fixed", k)) => {
+                k.parse().map(Self::Fixed).map_err(|_| format!("'{k}' in '{s}' is not an action index"))
+            }
+            _ => Err(format!("'{s}' is not a policy; use 'random' or 'fixed:K'")),
+        }
+    }
+}
+
+impl std::fmt::Display for BlindPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Random => write!(f, "random"),
+            Self::Fixed(k) => write!(f, "fixed:{k}"),
+        }
+    }
+}
+
+impl BlindPolicy {
+    /// The next action.
+    pub fn act(&self, n_actions: usize, rng: &mut Rng) -> usize {
+        match self {
+            Self::Random => rng.random_range(0..n_actions),
+            Self::Fixed(k) => *k,
+        }
+    }
+}
+
+/// What one episode gave the agent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeStats {
+    /// Sum of rewards.
+    pub ret: f64,
+    /// `Σ γ^k r_k`, with the task's γ.
+    pub discounted: f64,
+    /// Agent steps until the end of the episode was seen.
+    pub length: usize,
+    /// Whether it ended by termination (not truncation).
+    pub terminated: bool,
+}
+
+/// Runs `episodes` episodes of `policy` on task `name` with delay `delay`. Episode `i` is
+/// reset with seed `seed + i`; the policy draws from its own stream of `seed`.
+pub fn rollout(
+    name: &str,
+    r: Option<f64>,
+    delay: DelayConfig,
+    policy: BlindPolicy,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<EpisodeStats>, EnvError> {
+    let env = envs::make(name, r)?;
+    let gamma = env.task().gamma();
+    let n = env.num_actions();
+    if let BlindPolicy::Fixed(k) = policy {
+        env.task().check_action(k)?;
+    }
+    let mut env = Delayed::new(env, delay)?;
+    let mut rng = seeded(seed, Stream::Policy);
+    (0..episodes as u64)
+        .map(|i| {
+            env.reset(Some(seed.wrapping_add(i)));
+            let mut stats = EpisodeStats { ret: 0.0, discounted: 0.0, length: 0, terminated: false };
+            let mut discount = 1.0;
+            loop {
+                let step = env.step(policy.act(n, &mut rng))?;
+                stats.ret += step.reward;
+                stats.discounted += discount * step.reward;
+                discount *= gamma;
+                stats.length += 1;
+                if step.terminated || step.truncated {
+                    stats.terminated = step.terminated;
+                    return Ok(stats);
+                }
+            }
+        })
+        .collect()
+}
+
+/// Mean and sample standard deviation.
+pub fn mean_std(xs: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    let xs: Vec<f64> = xs.into_iter().collect();
+    let n = xs.len() as f64;
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = if xs.len() > 1 { xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (mean, var.sqrt())
+}
+
+/// Raw throughput of task `name`: `(bare steps/s, delayed steps/s)` over `steps` random
+/// actions, resetting at episode ends, on the calling thread.
+pub fn bench_env(name: &str, steps: usize, delay: usize) -> Result<(f64, f64), EnvError> {
+    let mut rng = seeded(0, Stream::Policy);
+    let mut env = envs::make(name, None)?;
+    let n = env.num_actions();
+    let actions: Vec<usize> = (0..steps).map(|_| rng.random_range(0..n)).collect();
+    env.reset(Some(0));
+    let t = Instant::now();
+    for &a in &actions {
+        let s = env.step(a)?;
+        if s.terminated || s.truncated {
+            env.reset(None);
+        }
+    }
+    let bare = steps as f64 / t.elapsed().as_secs_f64();
+    let mut env = Delayed::new(envs::make(name, None)?, DelayConfig::constant(delay))?;
+    env.reset(Some(0));
+    let t = Instant::now();
+    for &a in &actions {
+        let s = env.step(a)?;
+        if s.terminated || s.truncated {
+            env.reset(None);
+        }
+    }
+    let delayed = steps as f64 / t.elapsed().as_secs_f64();
+    Ok((bare, delayed))
+}
