@@ -178,6 +178,10 @@ fn main() -> ExitCode {
             print!("{e}");
             return ExitCode::SUCCESS;
         }
+        Err(e) if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            eprint!("{}", e.render());
+            return ExitCode::from(2);
+        }
         Err(e) => {
             let text = e.render().to_string();
             let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("error: bad arguments");

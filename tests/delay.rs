@@ -1,0 +1,185 @@
+//! Delay-wrapper invariants (DESIGN.md §1), as property tests against the bare environment.
+
+use delayrl::env::{DelayConfig, Delayed, Env, Obs, QueueFill, Transition};
+use delayrl::envs::{self, TASKS};
+use proptest::prelude::*;
+
+/// What the agent sees at one step.
+#[derive(Debug, PartialEq)]
+struct Seen {
+    obs: Obs,
+    pending: Vec<usize>,
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+    transition: Transition,
+}
+
+/// Runs the agent's `actions` through a delayed env until the episode ends (or the actions
+/// run out). Returns the reset's pending actions and what each step showed.
+fn delayed_run(name: &str, r: f64, cfg: DelayConfig, seed: u64, actions: &[usize]) -> (Obs, Vec<usize>, Vec<Seen>) {
+    let mut env = Delayed::new(envs::make(name, Some(r)).unwrap(), cfg).unwrap();
+    let first = env.reset(Some(seed));
+    let mut seen = vec![];
+    for &a in actions {
+        let s = env.step(a).unwrap();
+        let end = s.terminated || s.truncated;
+        seen.push(Seen {
+            obs: s.state.state,
+            pending: s.state.pending_actions,
+            reward: s.reward,
+            terminated: s.terminated,
+            truncated: s.truncated,
+            transition: s.transition,
+        });
+        if end {
+            assert!(env.step(0).is_err(), "no step after the end is seen");
+            break;
+        }
+    }
+    (first.state, first.pending_actions, seen)
+}
+
+/// The bare environment's own trajectory under `actions`: states `s_0..`, and the
+/// transitions until the episode ends.
+fn bare_run(name: &str, r: f64, seed: u64, actions: &[usize]) -> (Vec<Obs>, Vec<Transition>) {
+    let mut env = envs::make(name, Some(r)).unwrap();
+    let mut states = vec![env.reset(Some(seed))];
+    let mut transitions = vec![];
+    for &a in actions {
+        let s = env.step(a).unwrap();
+        transitions.push(Transition {
+            state: states.last().unwrap().clone(),
+            action: a,
+            reward: s.reward,
+            next_state: s.obs.clone(),
+            terminated: s.terminated,
+            truncated: s.truncated,
+        });
+        states.push(s.obs);
+        if s.terminated || s.truncated {
+            break;
+        }
+    }
+    (states, transitions)
+}
+
+fn task_and_actions() -> impl Strategy<Value = (usize, f64, Vec<usize>)> {
+    (0..TASKS.len(), 0..3usize, prop::collection::vec(0..5usize, 1..700)).prop_map(|(t, g, actions)| {
+        let info = &TASKS[t];
+        let n = envs::make_task(info.name, None).unwrap().num_actions();
+        (t, info.grid[g % info.grid.len()], actions.into_iter().map(|a| a % n).collect())
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+
+    #[test]
+    fn zero_delay_is_the_bare_environment((t, r, actions) in task_and_actions(), seed in 0..1000u64) {
+        let name = TASKS[t].name;
+        let (first, pending, seen) = delayed_run(name, r, DelayConfig::constant(0), seed, &actions);
+        let (states, transitions) = bare_run(name, r, seed, &actions);
+        prop_assert!(pending.is_empty());
+        prop_assert_eq!(&first, &states[0]);
+        prop_assert_eq!(seen.len(), transitions.len());
+        for (k, (s, tr)) in seen.iter().zip(&transitions).enumerate() {
+            prop_assert_eq!(&s.obs, &states[k + 1]);
+            prop_assert_eq!(s.reward, tr.reward);
+            prop_assert_eq!((s.terminated, s.truncated), (tr.terminated, tr.truncated));
+            prop_assert_eq!(&s.transition, tr);
+        }
+    }
+
+    #[test]
+    fn delayed_stream_is_the_bare_stream_shifted_by_d(
+        (t, r, actions) in task_and_actions(), d in 1..12usize, seed in 0..1000u64, fixed in prop::option::of(0..2usize)
+    ) {
+        let name = TASKS[t].name;
+        let fill = fixed.map_or(QueueFill::Random, QueueFill::Fixed);
+        let (first, fill_actions, seen) = delayed_run(name, r, DelayConfig::constant(d).with_fill(fill), seed, &actions);
+        prop_assert_eq!(fill_actions.len(), d);
+        if let QueueFill::Fixed(k) = fill {
+            prop_assert!(fill_actions.iter().all(|&a| a == k));
+        }
+        // The environment runs the fill first, then the agent's actions in order.
+        let sent: Vec<usize> = fill_actions.iter().chain(&actions).copied().collect();
+        let (states, transitions) = bare_run(name, r, seed, &sent);
+        prop_assert_eq!(&first, &states[0]);
+        // The agent's k-th step happens at time t = k + d and shows s_{t-d+1} = s_{k+1}.
+        let live = transitions.len().min(actions.len());
+        prop_assert_eq!(seen.len(), live);
+        for (k, s) in seen.iter().enumerate() {
+            prop_assert_eq!(&s.obs, &states[k + 1], "step {}: obs is s_(t-d)", k);
+            prop_assert_eq!(s.reward, transitions[k].reward, "step {}: reward shifted by d", k);
+            prop_assert_eq!(&s.transition, &transitions[k], "step {}: undelayed transition", k);
+            prop_assert_eq!(&s.pending[..], &sent[k + 1..k + 1 + d], "step {}: pending actions", k);
+        }
+        // The end is seen exactly d agent steps after the action that caused it was sent.
+        if let Some(end) = transitions.iter().position(|tr| tr.terminated || tr.truncated) {
+            if end < actions.len() {
+                prop_assert!(seen[end].terminated == transitions[end].terminated);
+                prop_assert!(seen[end].truncated == transitions[end].truncated);
+                prop_assert_eq!(seen.len(), end + 1);
+                // The agent's action that caused it was sent at its step end - d (if it was
+                // the agent's and not the fill's): it learns d steps after sending it.
+            }
+        }
+        prop_assert!(seen[..seen.len().saturating_sub(1)].iter().all(|s| !s.terminated && !s.truncated));
+    }
+
+    #[test]
+    fn splitting_the_delay_between_action_and_observation_changes_nothing(
+        (t, r, actions) in task_and_actions(), d in 1..10usize, split in 0..10usize, seed in 0..1000u64
+    ) {
+        let name = TASKS[t].name;
+        let obs_delay = split % (d + 1);
+        let all_action = DelayConfig::constant(d);
+        let split_cfg = DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
+        prop_assert_eq!(delayed_run(name, r, all_action, seed, &actions), delayed_run(name, r, split_cfg, seed, &actions));
+    }
+}
+
+#[test]
+fn termination_is_seen_exactly_d_steps_after_it_happens() {
+    // CartPole under a constant push falls over quickly; count wall-clock steps.
+    for d in [0usize, 1, 5, 20] {
+        let mut bare = envs::make("cartpole", Some(0.0)).unwrap();
+        bare.reset(Some(3));
+        let mut fall = 0;
+        loop {
+            fall += 1;
+            if bare.step(1).unwrap().terminated {
+                break;
+            }
+        }
+        let mut env = Delayed::new(
+            envs::make("cartpole", Some(0.0)).unwrap(),
+            DelayConfig::constant(d).with_fill(QueueFill::Fixed(1)),
+        )
+        .unwrap();
+        env.reset(Some(3));
+        // Wall-clock time t counts every action sent; the fall happens at t = fall (after
+        // the fall-th action reached the cart) and the agent must see it at t = fall + d.
+        let mut t = d; // the fill already occupies times 0..d
+        loop {
+            t += 1;
+            if env.step(1).unwrap().terminated {
+                break;
+            }
+        }
+        assert_eq!(t, fall + d, "d = {d}");
+    }
+}
+
+#[test]
+fn a_bad_fill_or_action_is_an_error() {
+    let env = envs::make("cliff", None).unwrap();
+    assert!(Delayed::new(env, DelayConfig::constant(3).with_fill(QueueFill::Fixed(4))).is_err());
+    let mut env = Delayed::new(envs::make("cliff", None).unwrap(), DelayConfig::constant(3)).unwrap();
+    assert!(env.step(0).is_err(), "step before reset");
+    env.reset(Some(0));
+    assert!(env.step(4).is_err());
+    assert_eq!(env.augmented_state().pending_actions.len(), 3, "a rejected action changes nothing");
+    assert!(env.step(3).is_ok());
+}
