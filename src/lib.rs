@@ -20,7 +20,13 @@
 
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod env;
 pub mod envs;
+pub mod error;
+pub mod io;
+pub mod model;
+pub mod nn;
+pub mod q;
 pub mod rng;
 pub mod rollout;

@@ -2,8 +2,17 @@
 
 use std::process::ExitCode;
 
-use anyhow::Result;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+
 use clap::{Parser, Subcommand};
+use delayrl::io;
+use delayrl::nn::Mlp;
+use delayrl::q::DdqnConfig;
+use delayrl::q::train::{TrainQConfig, TrainQSummary, evaluate_greedy, train_q};
+use delayrl::rng::{Stream, seeded};
 
 use delayrl::env::{DelayConfig, QueueFill};
 use delayrl::envs::{self, TASKS};
@@ -57,6 +66,54 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Train an undelayed Double DQN q* on a task, with a progress bar.
+    ///
+    /// Writes DIR/config.json, DIR/q.safetensors (the best evaluated weights), DIR/curve.csv
+    /// (step, mean eval return, ...) and DIR/summary.json.
+    TrainQ {
+        /// Task name (see `delayrl envs`).
+        #[arg(long)]
+        env: String,
+        /// The task's randomness parameter (its default when omitted).
+        #[arg(long)]
+        r: Option<f64>,
+        /// Environment steps.
+        #[arg(long, default_value_t = 100_000)]
+        steps: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory; must not exist yet or be empty.
+        #[arg(long)]
+        out: PathBuf,
+        /// Environment steps between evaluations.
+        #[arg(long, default_value_t = 5_000)]
+        eval_every: usize,
+        /// Greedy episodes per evaluation.
+        #[arg(long, default_value_t = 20)]
+        eval_episodes: usize,
+        /// A TOML file of Double DQN hyperparameters (keys of `DdqnConfig`).
+        #[arg(long)]
+        ddqn: Option<PathBuf>,
+    },
+    /// Evaluate a `train-q` checkpoint greedily on its task.
+    EvalQ {
+        /// A directory written by `train-q`.
+        dir: PathBuf,
+        /// Episodes.
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+        episodes: u64,
+        /// Seed of the evaluation episodes.
+        #[arg(long, default_value_t = 12345)]
+        seed: u64,
+    },
+    /// Costs of the learning core: DDQN and Gaussian-model updates, and the batched forward
+    /// of 50 rows against candle's in the same process.
+    BenchLearn {
+        /// Iterations per measurement.
+        #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+        iters: u64,
+    },
     /// Raw environment throughput (steps/s, one thread), bare and through the delay wrapper.
     BenchEnvs {
         /// Steps per task.
@@ -73,6 +130,16 @@ fn delay_config(delay: usize, fill: BlindPolicy) -> DelayConfig {
         BlindPolicy::Random => QueueFill::Random,
         BlindPolicy::Fixed(k) => QueueFill::Fixed(k),
     })
+}
+
+fn progress_bar(len: u64) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -158,11 +225,76 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
+        Command::TrainQ { env, r, steps, seed, out, eval_every, eval_episodes, ddqn } => {
+            let ddqn = match ddqn {
+                Some(path) => {
+                    let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
+                    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message()))?
+                }
+                None => DdqnConfig::default(),
+            };
+            let r = r.unwrap_or(envs::info(&env)?.default);
+            let cfg = TrainQConfig { env, r, steps, seed, eval_every, eval_episodes, ddqn };
+            cfg.validate()?;
+            if out.exists() && out.read_dir().map(|mut d| d.next().is_some()).unwrap_or(true) {
+                bail!("--out {} already exists and is not empty; choose a new directory", out.display());
+            }
+            io::create_dir(&out)?;
+            io::write_json(&out.join("config.json"), &cfg)?;
+            let bar = progress_bar(steps as u64);
+            let result = train_q(&cfg, Some(&out), &bar)?;
+            bar.finish_and_clear();
+            let last = result.curve.last().expect("one evaluation at least").clone();
+            let summary = TrainQSummary {
+                best: result.best.clone(),
+                last,
+                steps_per_sec: result.steps_per_sec,
+                wall_s: result.curve.last().map_or(0.0, |c| c.wall_s),
+            };
+            io::write_json(&out.join("summary.json"), &summary)?;
+            println!(
+                "best mean return {:.2} at step {} (discounted {:.3}); {:.0} steps/s; wrote {}",
+                summary.best.mean_return,
+                summary.best.step,
+                summary.best.mean_discounted,
+                summary.steps_per_sec,
+                out.display()
+            );
+        }
+        Command::EvalQ { dir, episodes, seed } => {
+            let cfg: TrainQConfig = io::read_json(&dir.join("config.json"))?;
+            cfg.validate()?;
+            let task = envs::make_task(&cfg.env, Some(cfg.r))?;
+            let mut q = Mlp::new(
+                task.observation_space().feature_dim(),
+                &cfg.ddqn.hidden,
+                task.num_actions(),
+                &mut seeded(0, Stream::Init),
+            )?;
+            q.load(&dir.join("q.safetensors"))?;
+            let stats = evaluate_greedy(&q, &task, episodes as usize, seed)?;
+            println!(
+                "env={} r={} episodes={}: mean return {:.2} ± {:.2} (std), mean discounted {:.4}",
+                cfg.env, cfg.r, stats.episodes, stats.mean_return, stats.std_return, stats.mean_discounted
+            );
+        }
+        Command::BenchLearn { iters } => {
+            let c = delayrl::bench::bench_learning(iters as usize)?;
+            println!("one thread, CartPole-sized 2x64 networks, batch 64");
+            println!("DDQN update             {:>9.1} us", c.ddqn_update_us);
+            println!("Gaussian-model update   {:>9.1} us", c.gaussian_update_us);
+            println!("forward, 50 rows (ours) {:>9.2} us", c.forward50_us);
+            println!(
+                "forward, 50 rows candle {:>9.2} us  -> ours is {:.1}x faster",
+                c.forward50_candle_us,
+                c.forward50_candle_us / c.forward50_us
+            );
+        }
         Command::BenchEnvs { steps, delay } => {
             println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
             println!("{:<13} {:>14} {:>16} {:>8}", "env", "bare steps/s", "delayed steps/s", "ratio");
             for t in TASKS {
-                let (bare, delayed) = rollout::bench_env(t.name, steps as usize, delay)?;
+                let (bare, delayed) = delayrl::bench::bench_env(t.name, steps as usize, delay)?;
                 println!("{:<13} {:>14.0} {:>16.0} {:>8.2}", t.name, bare, delayed, delayed / bare);
             }
         }
@@ -171,6 +303,10 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // Small networks are fastest on one thread. SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {

@@ -2,7 +2,6 @@
 //! command, the demo table, and the environment benchmark.
 
 use std::str::FromStr;
-use std::time::Instant;
 
 use rand::RngExt;
 
@@ -112,33 +111,4 @@ pub fn mean_std(xs: impl IntoIterator<Item = f64>) -> (f64, f64) {
     let mean = xs.iter().sum::<f64>() / n;
     let var = if xs.len() > 1 { xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
     (mean, var.sqrt())
-}
-
-/// Raw throughput of task `name`: `(bare steps/s, delayed steps/s)` over `steps` random
-/// actions, resetting at episode ends, on the calling thread.
-pub fn bench_env(name: &str, steps: usize, delay: usize) -> Result<(f64, f64), EnvError> {
-    let mut rng = seeded(0, Stream::Policy);
-    let mut env = envs::make(name, None)?;
-    let n = env.num_actions();
-    let actions: Vec<usize> = (0..steps).map(|_| rng.random_range(0..n)).collect();
-    env.reset(Some(0));
-    let t = Instant::now();
-    for &a in &actions {
-        let s = env.step(a)?;
-        if s.terminated || s.truncated {
-            env.reset(None);
-        }
-    }
-    let bare = steps as f64 / t.elapsed().as_secs_f64();
-    let mut env = Delayed::new(envs::make(name, None)?, DelayConfig::constant(delay))?;
-    env.reset(Some(0));
-    let t = Instant::now();
-    for &a in &actions {
-        let s = env.step(a)?;
-        if s.terminated || s.truncated {
-            env.reset(None);
-        }
-    }
-    let delayed = steps as f64 / t.elapsed().as_secs_f64();
-    Ok((bare, delayed))
 }

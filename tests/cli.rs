@@ -72,3 +72,72 @@ fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
     assert_eq!(code, 2);
     assert!(err.contains("Usage: delayrl"), "{err}");
 }
+
+#[test]
+fn train_q_writes_its_files_and_eval_q_reads_them() {
+    let dir = std::env::temp_dir().join(format!("delayrl-cli-trainq-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = dir.join("run");
+    let out_s = out.to_str().unwrap();
+    let (code, stdout, err) = delayrl(&[
+        "train-q",
+        "--env",
+        "cartpole",
+        "--r",
+        "0",
+        "--steps",
+        "1500",
+        "--eval-every",
+        "500",
+        "--eval-episodes",
+        "2",
+        "--out",
+        out_s,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("best mean return"), "{stdout}");
+    for f in ["config.json", "q.safetensors", "curve.csv", "summary.json"] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    assert!(curve.starts_with("step,mean_return"), "{curve}");
+    assert_eq!(curve.lines().count(), 4, "header + 3 evaluations");
+    let (code, stdout, err) = delayrl(&["eval-q", out_s, "--episodes", "3"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("mean return"), "{stdout}");
+
+    // The output directory is never overwritten.
+    let (code, _, err) = delayrl(&["train-q", "--env", "cartpole", "--steps", "10", "--out", out_s]);
+    assert_eq!(code, 2);
+    assert!(err.contains("already exists"), "{err}");
+    // A corrupt checkpoint is a one-line error naming the file.
+    std::fs::write(out.join("q.safetensors"), b"garbage").unwrap();
+    let (code, _, err) = delayrl(&["eval-q", out_s]);
+    assert_eq!((code, err.trim_end().lines().count()), (2, 1), "{err}");
+    assert!(err.contains("q.safetensors"), "{err}");
+    // A checkpoint of another shape is an error naming the tensor.
+    let cfg = std::fs::read_to_string(out.join("config.json")).unwrap();
+    std::fs::write(
+        out.join("config.json"),
+        cfg.replace("\"cartpole\"", "\"frozen-lake\"").replace("\"r\": 0.0", "\"r\": 0.1"),
+    )
+    .unwrap();
+    let (code, _, err) = delayrl(&["eval-q", out_s]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unreadable") || err.contains("l0.weight"), "{err}");
+    // Bad hyperparameters name the key, and nothing is written.
+    let toml = dir.join("bad.toml");
+    std::fs::write(&toml, "learning_rate = -1\n").unwrap();
+    let fresh = dir.join("fresh");
+    let (code, _, err) =
+        delayrl(&["train-q", "--env", "cartpole", "--out", fresh.to_str().unwrap(), "--ddqn", toml.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(err.contains("ddqn.learning_rate"), "{err}");
+    assert!(!fresh.exists());
+    std::fs::write(&toml, "learning_rat = 0.1\n").unwrap();
+    let (code, _, err) =
+        delayrl(&["train-q", "--env", "cartpole", "--out", fresh.to_str().unwrap(), "--ddqn", toml.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(err.contains("learning_rat"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -106,6 +106,26 @@ pub trait Task: Send + Sync {
     fn table(&self) -> Option<TransitionTable> {
         None
     }
+    /// The most likely outcome of `(state, action)`. Tabular tasks take the argmax of the
+    /// table row (summing duplicate entries, lowest state index on ties); continuous tasks
+    /// override it with their noise-free step.
+    fn most_likely(&self, state: &Obs, action: usize) -> Result<Outcome, EnvError> {
+        let table =
+            self.table().ok_or_else(|| EnvError::BadConfig(format!("{} has no most-likely step", self.name())))?;
+        let s = self.state_index(state)?;
+        self.check_action(action)?;
+        let row = table.row(s, action);
+        let best = row
+            .iter()
+            .map(|e| (table.prob(s, action, e.next), e))
+            .fold(None::<(f64, &TableEntry)>, |best, (p, e)| match best {
+                Some((bp, be)) if bp > p || (bp == p && be.next <= e.next) => Some((bp, be)),
+                _ => Some((p, e)),
+            })
+            .expect("rows are non-empty")
+            .1;
+        Ok(Outcome { next: Obs::Discrete(best.next), reward: best.reward, terminated: best.terminated })
+    }
     /// Checks `action` against [`Task::num_actions`].
     fn check_action(&self, action: usize) -> Result<(), EnvError> {
         if action < self.num_actions() {

@@ -94,6 +94,10 @@ impl Task for CartPole {
         let terminated = Self::is_terminal(&next);
         Ok(Outcome { next: Obs::Vector(next.to_vec()), reward: 1.0, terminated })
     }
+    fn most_likely(&self, state: &Obs, action: usize) -> Result<Outcome, EnvError> {
+        // The noise is zero-mean: the nominal push is the most likely one.
+        CartPole::new(0.0)?.transition(state, action, &mut crate::rng::seeded(0, crate::rng::Stream::Env))
+    }
     fn max_episode_steps(&self) -> usize {
         500
     }

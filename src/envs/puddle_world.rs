@@ -89,6 +89,10 @@ impl Task for PuddleWorld {
         let (x, y) = (x.clamp(0.0, 1.0), y.clamp(0.0, 1.0));
         Ok(Outcome { next: Obs::Vector(vec![x, y]), reward: Self::reward_at(x, y), terminated: Self::at_goal(x, y) })
     }
+    fn most_likely(&self, state: &Obs, action: usize) -> Result<Outcome, EnvError> {
+        // The noise is zero-mean: the nominal move is the most likely one.
+        PuddleWorld::new(0.0)?.transition(state, action, &mut crate::rng::seeded(0, crate::rng::Stream::Env))
+    }
     fn max_episode_steps(&self) -> usize {
         1000
     }

@@ -1,0 +1,109 @@
+//! Benchmarks: each prints its figure next to a baseline measured in the same process.
+
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use rand::RngExt;
+
+use crate::env::{DelayConfig, Delayed, Env, EnvError};
+use crate::envs;
+use crate::error::Result;
+use crate::model::{GaussianConfig, GaussianModel};
+use crate::nn::{Mlp, Network, Workspace};
+use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
+use crate::rng::{Stream, seeded};
+
+/// Raw throughput of task `name`: `(bare steps/s, delayed steps/s)` over `steps` random
+/// actions, resetting at episode ends, on the calling thread.
+pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<(f64, f64), EnvError> {
+    let mut rng = seeded(0, Stream::Policy);
+    let mut env = envs::make(name, None)?;
+    let n = env.num_actions();
+    let actions: Vec<usize> = (0..steps).map(|_| rng.random_range(0..n)).collect();
+    env.reset(Some(0));
+    let t = Instant::now();
+    for &a in &actions {
+        let s = env.step(a)?;
+        if s.terminated || s.truncated {
+            env.reset(None);
+        }
+    }
+    let bare = steps as f64 / t.elapsed().as_secs_f64();
+    let mut env = Delayed::new(envs::make(name, None)?, DelayConfig::constant(delay))?;
+    env.reset(Some(0));
+    let t = Instant::now();
+    for &a in &actions {
+        let s = env.step(a)?;
+        if s.terminated || s.truncated {
+            env.reset(None);
+        }
+    }
+    let delayed = steps as f64 / t.elapsed().as_secs_f64();
+    Ok((bare, delayed))
+}
+
+/// Costs of the learning core, in microseconds.
+#[derive(Clone, Copy, Debug)]
+pub struct LearnCosts {
+    /// One Double DQN update, batch 64, CartPole-sized 2×64 network.
+    pub ddqn_update_us: f64,
+    /// One Gaussian-model update, batch 64.
+    pub gaussian_update_us: f64,
+    /// Our batched forward of 50 rows through a 2×64 MLP.
+    pub forward50_us: f64,
+    /// The same forward through candle's tensors (the baseline).
+    pub forward50_candle_us: f64,
+}
+
+fn time_us(iters: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?;
+    let t = Instant::now();
+    for _ in 0..iters {
+        f()?;
+    }
+    Ok(t.elapsed().as_secs_f64() * 1e6 / iters as f64)
+}
+
+/// Measures the learning core on CartPole-shaped data.
+pub fn bench_learning(iters: usize) -> Result<LearnCosts> {
+    let task = envs::make_task("cartpole", Some(0.1))?;
+    let (dim, na) = (4, 2);
+    let mut rng = seeded(0, Stream::Replay);
+    let mut replay = Replay::new(dim, 10_000);
+    let mut env = envs::wrap(task.clone());
+    let mut obs = env.reset(Some(0));
+    let (mut x, mut y) = (vec![0.0; dim], vec![0.0; dim]);
+    for _ in 0..10_000 {
+        let a = rng.random_range(0..na);
+        let s = env.step(a)?;
+        obs.write_features(&mut x);
+        s.obs.write_features(&mut y);
+        replay.push(&x, a, s.reward, &y, s.terminated);
+        obs = if s.terminated || s.truncated { env.reset(None) } else { s.obs };
+    }
+    let mut batch = Batch::default();
+    let mut ddqn = Ddqn::new(dim, na, 0.99, DdqnConfig::default(), &mut seeded(0, Stream::Init))?;
+    let ddqn_update_us = time_us(iters, || {
+        replay.sample_into(64, &mut rng, &mut batch);
+        ddqn.update(&batch).map(|_| ())
+    })?;
+    let mut model =
+        GaussianModel::new(&task.observation_space(), na, GaussianConfig::default(), &mut seeded(0, Stream::Init))?;
+    let gaussian_update_us = time_us(iters, || {
+        replay.sample_into(64, &mut rng, &mut batch);
+        model.update(&batch).map(|_| ())
+    })?;
+    let net = Mlp::new(dim, &[64, 64], na, &mut seeded(0, Stream::Init))?;
+    let input: Vec<f32> = (0..50 * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let (mut out, mut ws) = (vec![], Workspace::default());
+    let forward50_us = time_us(iters * 10, || {
+        net.predict(&input, 50, &mut out, &mut ws);
+        Ok(())
+    })?;
+    let forward50_candle_us = time_us(iters * 10, || {
+        let t = Tensor::from_slice(&input, (50, dim), &Device::Cpu)?;
+        out = net.forward_t(&t)?.flatten_all()?.to_vec1()?;
+        Ok(())
+    })?;
+    Ok(LearnCosts { ddqn_update_us, gaussian_update_us, forward50_us, forward50_candle_us })
+}

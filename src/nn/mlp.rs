@@ -1,0 +1,268 @@
+//! A multilayer perceptron: `x -> Linear -> ReLU -> … -> Linear`, weights `[out, in]` as
+//! in `candle_nn::Linear`, so `y = x @ w.t() + b` per layer.
+
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor, Var};
+
+use super::{Network, NnError};
+use crate::rng::{Rng, RngExt};
+
+/// Scratch buffers for [`Network::predict`]; keep one per thread and reuse it.
+#[derive(Default, Debug, Clone)]
+pub struct Workspace {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// One layer's inference copy: the weight transposed to `[in][out]` so the inner loop runs
+/// over contiguous outputs and vectorises.
+#[derive(Clone, Debug)]
+struct Dense {
+    wt: Vec<f32>,
+    b: Vec<f32>,
+    inp: usize,
+    out: usize,
+}
+
+/// An MLP with ReLU between layers and a linear output.
+#[derive(Debug)]
+pub struct Mlp {
+    dims: Vec<usize>,
+    vars: Vec<(Var, Var)>,
+    fast: Vec<Dense>,
+}
+
+impl Mlp {
+    /// An MLP `input -> hidden… -> output`, initialised as PyTorch's `nn.Linear` does
+    /// (weights and biases uniform in `±1/√fan_in`), drawing from `rng`.
+    pub fn new(input: usize, hidden: &[usize], output: usize, rng: &mut Rng) -> Result<Self, NnError> {
+        let dims: Vec<usize> = std::iter::once(input).chain(hidden.iter().copied()).chain([output]).collect();
+        let mut vars = Vec::with_capacity(dims.len() - 1);
+        for w in dims.windows(2) {
+            let (fan_in, fan_out) = (w[0], w[1]);
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let weight: Vec<f32> = (0..fan_in * fan_out).map(|_| rng.random_range(-bound..bound)).collect();
+            let bias: Vec<f32> = (0..fan_out).map(|_| rng.random_range(-bound..bound)).collect();
+            vars.push((
+                Var::from_tensor(&Tensor::from_vec(weight, (fan_out, fan_in), &Device::Cpu)?)?,
+                Var::from_tensor(&Tensor::from_vec(bias, fan_out, &Device::Cpu)?)?,
+            ));
+        }
+        let mut mlp = Self { dims, vars, fast: vec![] };
+        mlp.sync()?;
+        Ok(mlp)
+    }
+
+    /// Layer widths, input first.
+    pub fn dims(&self) -> &[usize] {
+        &self.dims
+    }
+
+    /// The trainable variables, in layer order (weight, bias, weight, bias, …).
+    pub fn vars(&self) -> Vec<Var> {
+        self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
+    }
+
+    /// The differentiable forward pass, `[rows, in] -> [rows, out]`, for training.
+    pub fn forward_t(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let mut h = x.clone();
+        for (k, (w, b)) in self.vars.iter().enumerate() {
+            h = h.matmul(&w.as_tensor().t()?)?.broadcast_add(b.as_tensor())?;
+            if k + 1 < self.vars.len() {
+                h = h.relu()?;
+            }
+        }
+        Ok(h)
+    }
+
+    /// Refreshes the inference copy from the candle variables. Call after every
+    /// optimiser step.
+    pub fn sync(&mut self) -> Result<(), NnError> {
+        self.fast.clear();
+        for (w, b) in &self.vars {
+            let (out, inp) = w.dims2()?;
+            let wt = w.as_tensor().t()?.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+            self.fast.push(Dense { wt, b: b.as_tensor().to_vec1::<f32>()?, inp, out });
+        }
+        Ok(())
+    }
+
+    /// Makes `self` an exact copy of `other`'s weights (a hard target-network update).
+    pub fn copy_from(&mut self, other: &Mlp) -> Result<(), NnError> {
+        self.polyak_from(other, 1.0)
+    }
+
+    /// `θ ← τ·θ_other + (1 − τ)·θ` (a soft target-network update).
+    pub fn polyak_from(&mut self, other: &Mlp, tau: f64) -> Result<(), NnError> {
+        for ((w, b), (ow, ob)) in self.vars.iter().zip(&other.vars) {
+            for (mine, theirs) in [(w, ow), (b, ob)] {
+                if tau == 1.0 {
+                    mine.set(&theirs.as_tensor().copy()?)?;
+                } else {
+                    mine.set(&((theirs.as_tensor() * tau)? + (mine.as_tensor() * (1.0 - tau))?)?)?;
+                }
+            }
+        }
+        self.sync()
+    }
+
+    fn names(&self) -> Vec<String> {
+        (0..self.vars.len()).flat_map(|k| [format!("l{k}.weight"), format!("l{k}.bias")]).collect()
+    }
+
+    /// The weights as named tensors (`l0.weight`, `l0.bias`, …), for a checkpoint.
+    pub fn tensors(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        self.names()
+            .into_iter()
+            .zip(self.vars())
+            .map(|(n, v)| (format!("{prefix}{n}"), v.as_tensor().clone()))
+            .collect()
+    }
+
+    /// Writes the weights to a safetensors file.
+    pub fn save(&self, path: &Path) -> Result<(), NnError> {
+        let tensors: std::collections::HashMap<String, Tensor> = self.tensors("").into_iter().collect();
+        candle_core::safetensors::save(&tensors, path)?;
+        Ok(())
+    }
+
+    /// Reads weights written by [`Mlp::save`]. The file must hold exactly this network's
+    /// tensors, with the same shapes; anything else is an error naming the difference.
+    pub fn load(&mut self, path: &Path) -> Result<(), NnError> {
+        let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
+        let tensors =
+            candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
+        self.set_tensors(&tensors, "").map_err(|e| match e {
+            NnError::Checkpoint { why, .. } => bad(why),
+            e => e,
+        })
+    }
+
+    /// Loads weights named `prefix + l{k}.weight` etc. from a map of tensors.
+    pub fn set_tensors(
+        &mut self,
+        tensors: &std::collections::HashMap<String, Tensor>,
+        prefix: &str,
+    ) -> Result<(), NnError> {
+        let bad = |why: String| NnError::Checkpoint { path: String::new(), why };
+        for (name, var) in self.names().into_iter().zip(self.vars()) {
+            let key = format!("{prefix}{name}");
+            let t = tensors.get(&key).ok_or_else(|| bad(format!("missing tensor {key}")))?;
+            if t.dims() != var.dims() || t.dtype() != DType::F32 {
+                return Err(bad(format!(
+                    "tensor {key} is {:?} {:?}, this network needs {:?} F32",
+                    t.dtype(),
+                    t.dims(),
+                    var.dims()
+                )));
+            }
+            var.set(t)?;
+        }
+        self.sync()
+    }
+}
+
+impl Network for Mlp {
+    fn input_dim(&self) -> usize {
+        self.dims[0]
+    }
+    fn output_dim(&self) -> usize {
+        self.dims[self.dims.len() - 1]
+    }
+    fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace) {
+        assert_eq!(x.len(), rows * self.input_dim(), "predict: x must be rows × input_dim");
+        let Workspace { a, b } = ws;
+        a.clear();
+        a.extend_from_slice(x);
+        let last = self.fast.len() - 1;
+        for (k, layer) in self.fast.iter().enumerate() {
+            let dst: &mut Vec<f32> = if k == last { out } else { b };
+            dst.clear();
+            dst.resize(rows * layer.out, 0.0);
+            dense(layer, a, dst, rows, k != last);
+            if k != last {
+                std::mem::swap(a, b);
+            }
+        }
+    }
+}
+
+/// `y = x @ W^T + b` (then ReLU if `relu`), dispatched to an AVX2+FMA build of the same
+/// loop where the CPU has it: the default x86-64 target only assumes SSE2.
+fn dense(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the features this build of the loop uses.
+            return unsafe { dense_avx2(layer, x, y, rows, relu) };
+        }
+    }
+    dense_generic(layer, x, y, rows, relu)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dense_avx2(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
+    dense_generic(layer, x, y, rows, relu)
+}
+
+/// Output columns per register block: 32 floats are four AVX registers.
+const COLS: usize = 32;
+
+#[inline(always)]
+fn dense_generic(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
+    let (inp, out) = (layer.inp, layer.out);
+    let mut r = 0;
+    while r + 2 <= rows {
+        let (y0, y1) = y[r * out..(r + 2) * out].split_at_mut(out);
+        rows2(layer, &x[r * inp..(r + 1) * inp], &x[(r + 1) * inp..(r + 2) * inp], y0, Some(y1));
+        r += 2;
+    }
+    if r < rows {
+        // The odd row rides as both inputs; only one output is kept.
+        let xr = &x[r * inp..(r + 1) * inp];
+        rows2(layer, xr, xr, &mut y[r * out..(r + 1) * out], None);
+    }
+    if relu {
+        y[..rows * out].iter_mut().for_each(|v| *v = v.max(0.0));
+    }
+}
+
+/// Two rows at once. Register blocking: `2 × COLS` outputs accumulate in locals across the
+/// whole input loop, and each weight slice loaded serves both rows.
+#[inline(always)]
+fn rows2(layer: &Dense, x0: &[f32], x1: &[f32], y0: &mut [f32], mut y1: Option<&mut [f32]>) {
+    let (inp, out) = (layer.inp, layer.out);
+    let (x0, x1) = (&x0[..inp], &x1[..inp]);
+    let mut o0 = 0;
+    while o0 + COLS <= out {
+        let bias: [f32; COLS] = layer.b[o0..o0 + COLS].try_into().expect("COLS wide");
+        let (mut a0, mut a1) = (bias, bias);
+        for i in 0..inp {
+            let w: &[f32; COLS] = layer.wt[i * out + o0..i * out + o0 + COLS].try_into().expect("COLS wide");
+            let (u, v) = (x0[i], x1[i]);
+            for j in 0..COLS {
+                a0[j] += u * w[j];
+                a1[j] += v * w[j];
+            }
+        }
+        y0[o0..o0 + COLS].copy_from_slice(&a0);
+        if let Some(y1) = y1.as_deref_mut() {
+            y1[o0..o0 + COLS].copy_from_slice(&a1);
+        }
+        o0 += COLS;
+    }
+    for o in o0..out {
+        let (mut s0, mut s1) = (layer.b[o], layer.b[o]);
+        for i in 0..inp {
+            let w = layer.wt[i * out + o];
+            s0 += x0[i] * w;
+            s1 += x1[i] * w;
+        }
+        y0[o] = s0;
+        if let Some(y1) = y1.as_deref_mut() {
+            y1[o] = s1;
+        }
+    }
+}

@@ -1,0 +1,261 @@
+//! Double DQN (van Hasselt, Guez & Silver 2016) on an MLP, CleanRL style: every
+//! hyperparameter in [`DdqnConfig`] with its default, one update that reads top to bottom.
+//!
+//! The target of a transition `(s, a, r, s', terminated)` is
+//! `y = r + γ (1 − terminated) · Q_target(s', argmax_a' Q_online(s', a'))`:
+//! the online network picks the next action, the target network values it. A truncated
+//! transition keeps its true `s'` and bootstraps; only termination cuts the return.
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use serde::{Deserialize, Serialize};
+
+use super::replay::Batch;
+use crate::error::{Result, config_err};
+use crate::nn::{Mlp, Network, Workspace};
+use crate::rng::Rng;
+
+/// How the target network follows the online one.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", deny_unknown_fields)]
+pub enum TargetUpdate {
+    /// Copy the online weights every `every` gradient updates.
+    Hard {
+        /// Updates between copies.
+        every: usize,
+    },
+    /// Polyak averaging `θ' ← τ θ + (1 − τ) θ'` after every update.
+    Polyak {
+        /// The mixing weight τ ∈ (0, 1].
+        tau: f64,
+    },
+}
+
+/// Double DQN hyperparameters. The defaults reached a greedy return of 500 on undelayed
+/// CartPole within 1e5 steps for 5 of 5 seeds (see the README).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DdqnConfig {
+    /// Hidden layer widths of the Q-network.
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Replay buffer capacity, in transitions.
+    pub buffer_size: usize,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Discount factor γ; `None` takes the task's.
+    pub gamma: Option<f64>,
+    /// Environment steps before learning starts (actions are ε-greedy from the start).
+    pub learning_starts: usize,
+    /// Environment steps between gradient updates.
+    pub train_freq: usize,
+    /// Gradient updates each time training runs.
+    pub gradient_steps: usize,
+    /// Target network schedule.
+    pub target_update: TargetUpdate,
+    /// Huber loss threshold δ (1.0 is PyTorch's `smooth_l1_loss`).
+    pub huber_delta: f64,
+    /// Clip the global gradient norm to this value (`None`: no clipping).
+    pub max_grad_norm: Option<f64>,
+    /// ε at the first step.
+    pub start_epsilon: f64,
+    /// ε after the decay.
+    pub end_epsilon: f64,
+    /// Fraction of the training steps over which ε decays linearly.
+    pub exploration_fraction: f64,
+}
+
+impl Default for DdqnConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![64, 64],
+            learning_rate: 5e-4,
+            buffer_size: 50_000,
+            batch_size: 64,
+            gamma: None,
+            learning_starts: 1_000,
+            train_freq: 1,
+            gradient_steps: 1,
+            target_update: TargetUpdate::Polyak { tau: 0.005 },
+            huber_delta: 1.0,
+            max_grad_norm: Some(10.0),
+            start_epsilon: 1.0,
+            end_epsilon: 0.02,
+            exploration_fraction: 0.1,
+        }
+    }
+}
+
+impl DdqnConfig {
+    /// Checks every value's range, naming the offending key.
+    pub fn validate(&self) -> Result<()> {
+        let check = |ok: bool, key: &str, allowed: &str| if ok { Ok(()) } else { Err(config_err(key, allowed)) };
+        check(
+            !self.hidden.is_empty() && self.hidden.iter().all(|&h| h > 0),
+            "ddqn.hidden",
+            "must be non-empty widths > 0",
+        )?;
+        check(self.learning_rate > 0.0 && self.learning_rate.is_finite(), "ddqn.learning_rate", "must be > 0")?;
+        check(self.buffer_size >= 1, "ddqn.buffer_size", "must be >= 1")?;
+        check(self.batch_size >= 1, "ddqn.batch_size", "must be >= 1")?;
+        check(self.gamma.is_none_or(|g| (0.0..=1.0).contains(&g)), "ddqn.gamma", "must be in [0, 1]")?;
+        check(self.train_freq >= 1, "ddqn.train_freq", "must be >= 1")?;
+        check(self.gradient_steps >= 1, "ddqn.gradient_steps", "must be >= 1")?;
+        match self.target_update {
+            TargetUpdate::Hard { every } => check(every >= 1, "ddqn.target_update.hard.every", "must be >= 1")?,
+            TargetUpdate::Polyak { tau } => {
+                check(tau > 0.0 && tau <= 1.0, "ddqn.target_update.polyak.tau", "must be in (0, 1]")?
+            }
+        }
+        check(self.huber_delta > 0.0, "ddqn.huber_delta", "must be > 0")?;
+        check(self.max_grad_norm.is_none_or(|g| g > 0.0), "ddqn.max_grad_norm", "must be > 0")?;
+        for (key, v) in [("ddqn.start_epsilon", self.start_epsilon), ("ddqn.end_epsilon", self.end_epsilon)] {
+            check((0.0..=1.0).contains(&v), key, "must be in [0, 1]")?;
+        }
+        check(
+            self.exploration_fraction > 0.0 && self.exploration_fraction <= 1.0,
+            "ddqn.exploration_fraction",
+            "must be in (0, 1]",
+        )
+    }
+
+    /// The linear ε schedule at environment step `step` of `total`.
+    pub fn epsilon(&self, step: usize, total: usize) -> f64 {
+        let horizon = (self.exploration_fraction * total as f64).max(1.0);
+        let frac = (step as f64 / horizon).min(1.0);
+        self.start_epsilon + frac * (self.end_epsilon - self.start_epsilon)
+    }
+}
+
+/// A Double DQN learner: online and target Q-networks and their optimiser.
+pub struct Ddqn {
+    cfg: DdqnConfig,
+    gamma: f64,
+    online: Mlp,
+    target: Mlp,
+    opt: AdamW,
+    updates: usize,
+    ws: Workspace,
+    next_online: Vec<f32>,
+    next_target: Vec<f32>,
+}
+
+impl Ddqn {
+    /// A learner for `input_dim` features and `n_actions` actions, discounting by `gamma`
+    /// unless the config overrides it. Weights are drawn from `rng`.
+    pub fn new(input_dim: usize, n_actions: usize, gamma: f64, cfg: DdqnConfig, rng: &mut Rng) -> Result<Self> {
+        cfg.validate()?;
+        let online = Mlp::new(input_dim, &cfg.hidden, n_actions, rng)?;
+        let mut target = Mlp::new(input_dim, &cfg.hidden, n_actions, rng)?;
+        target.copy_from(&online)?;
+        let opt = AdamW::new(
+            online.vars(),
+            ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() },
+        )?;
+        let gamma = cfg.gamma.unwrap_or(gamma);
+        Ok(Self {
+            cfg,
+            gamma,
+            online,
+            target,
+            opt,
+            updates: 0,
+            ws: Workspace::default(),
+            next_online: vec![],
+            next_target: vec![],
+        })
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &DdqnConfig {
+        &self.cfg
+    }
+    /// The discount in use.
+    pub fn gamma(&self) -> f64 {
+        self.gamma
+    }
+    /// The online Q-network, `q(s, ·)`.
+    pub fn q(&self) -> &Mlp {
+        &self.online
+    }
+    /// Mutable access to the online network (to load a checkpoint).
+    pub fn q_mut(&mut self) -> &mut Mlp {
+        &mut self.online
+    }
+    /// Gradient updates done so far.
+    pub fn updates(&self) -> usize {
+        self.updates
+    }
+
+    /// One gradient step on a minibatch; returns the Huber loss before the step.
+    pub fn update(&mut self, batch: &Batch) -> Result<f32> {
+        let (b, n_actions, dim) = (batch.size, self.online.output_dim(), self.online.input_dim());
+        // Double-Q target, computed outside the graph: online picks, target evaluates.
+        self.online.predict(&batch.next, b, &mut self.next_online, &mut self.ws);
+        self.target.predict(&batch.next, b, &mut self.next_target, &mut self.ws);
+        let y: Vec<f32> = (0..b)
+            .map(|i| {
+                let row = &self.next_online[i * n_actions..(i + 1) * n_actions];
+                let a_star = argmax(row);
+                let bootstrap = self.next_target[i * n_actions + a_star];
+                batch.rewards[i] + self.gamma as f32 * (1.0 - batch.terminated[i]) * bootstrap
+            })
+            .collect();
+
+        let x = Tensor::from_slice(&batch.obs, (b, dim), &Device::Cpu)?;
+        let actions = Tensor::from_slice(&batch.actions, (b, 1), &Device::Cpu)?;
+        let y = Tensor::from_vec(y, b, &Device::Cpu)?;
+        let q_sa = self.online.forward_t(&x)?.gather(&actions, 1)?.squeeze(1)?;
+        let loss = candle_nn::loss::huber(&q_sa, &y, self.cfg.huber_delta)?;
+        let mut grads = loss.backward()?;
+        if let Some(max_norm) = self.cfg.max_grad_norm {
+            clip_grad_norm(&mut grads, &self.online.vars(), max_norm)?;
+        }
+        self.opt.step(&grads)?;
+        self.online.sync()?;
+
+        self.updates += 1;
+        match self.cfg.target_update {
+            TargetUpdate::Hard { every } if self.updates % every == 0 => self.target.copy_from(&self.online)?,
+            TargetUpdate::Hard { .. } => {}
+            TargetUpdate::Polyak { tau } => self.target.polyak_from(&self.online, tau)?,
+        }
+        Ok(loss.to_scalar::<f32>()?)
+    }
+}
+
+/// Scales the gradients of `vars` so their global L2 norm is at most `max_norm`.
+pub fn clip_grad_norm(
+    grads: &mut candle_core::backprop::GradStore,
+    vars: &[candle_core::Var],
+    max_norm: f64,
+) -> Result<()> {
+    let mut total = 0.0f64;
+    for v in vars {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            total += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        }
+    }
+    let norm = total.sqrt();
+    if norm > max_norm {
+        let scale = max_norm / (norm + 1e-6);
+        for v in vars {
+            if let Some(g) = grads.remove(v.as_tensor()) {
+                grads.insert(v.as_tensor(), (g * scale)?);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Index of the largest value; ties go to the lowest index, so choices are deterministic.
+pub fn argmax(xs: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &x) in xs.iter().enumerate().skip(1) {
+        if x > xs[best] {
+            best = i;
+        }
+    }
+    best
+}

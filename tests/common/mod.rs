@@ -1,0 +1,82 @@
+//! Small MDPs shared by the tests.
+#![allow(dead_code)]
+
+use delayrl::env::{EnvError, Obs, Outcome, Space, TableEntry, Task, TransitionTable};
+use delayrl::rng::{Rng, RngExt};
+
+/// A corridor of 8 cells. Action 0 steps left, 1 right. Cell 0 pays 0.8 and cell 7 pays 1,
+/// both terminal; γ = 0.9. Optimal: left from cells 1–2, right from 3–6. Episodes start
+/// in a uniformly random inner cell, so every state is visited.
+pub struct Chain;
+
+pub const CHAIN_OPTIMAL: [usize; 6] = [0, 0, 1, 1, 1, 1];
+
+impl Chain {
+    fn outcome(s: usize, a: usize) -> TableEntry {
+        let next = if a == 0 { s - 1 } else { s + 1 };
+        let reward = match next {
+            0 => 0.8,
+            7 => 1.0,
+            _ => 0.0,
+        };
+        TableEntry { prob: 1.0, next, reward, terminated: next == 0 || next == 7 }
+    }
+}
+
+impl Task for Chain {
+    fn name(&self) -> &'static str {
+        "chain"
+    }
+    fn observation_space(&self) -> Space {
+        Space::Discrete { n: 8 }
+    }
+    fn num_actions(&self) -> usize {
+        2
+    }
+    fn action_names(&self) -> &'static [&'static str] {
+        &["left", "right"]
+    }
+    fn initial_state(&self, rng: &mut Rng) -> Obs {
+        Obs::Discrete(rng.random_range(1..7))
+    }
+    fn transition(&self, state: &Obs, action: usize, _rng: &mut Rng) -> Result<Outcome, EnvError> {
+        let s = self.state_index(state)?;
+        self.check_action(action)?;
+        if s == 0 || s == 7 {
+            return Ok(Outcome { next: state.clone(), reward: 0.0, terminated: true });
+        }
+        let e = Self::outcome(s, action);
+        Ok(Outcome { next: Obs::Discrete(e.next), reward: e.reward, terminated: e.terminated })
+    }
+    fn max_episode_steps(&self) -> usize {
+        50
+    }
+    fn gamma(&self) -> f64 {
+        0.9
+    }
+    fn table(&self) -> Option<TransitionTable> {
+        Some(TransitionTable::from_fn(8, 2, |s, a| {
+            if s == 0 || s == 7 {
+                vec![TableEntry { prob: 1.0, next: s, reward: 0.0, terminated: true }]
+            } else {
+                vec![Self::outcome(s, a)]
+            }
+        }))
+    }
+}
+
+/// `V*` of the chain by value iteration.
+pub fn chain_values() -> [f64; 8] {
+    let mut v = [0.0; 8];
+    for _ in 0..200 {
+        for s in 1..7 {
+            v[s] = (0..2)
+                .map(|a| {
+                    let e = Chain::outcome(s, a);
+                    e.reward + if e.terminated { 0.0 } else { 0.9 * v[e.next] }
+                })
+                .fold(f64::MIN, f64::max);
+        }
+    }
+    v
+}
