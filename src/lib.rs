@@ -30,3 +30,4 @@ pub mod nn;
 pub mod q;
 pub mod rng;
 pub mod rollout;
+pub mod policy;

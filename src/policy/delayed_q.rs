@@ -1,0 +1,34 @@
+//! Deterministic planning: Delayed-Q (Derman et al. 2021) and the oblivious reference.
+
+use super::{QFunction, Scratch, argmax_f64};
+use crate::env::AugmentedState;
+use crate::error::Result;
+use crate::model::{Model, Paths};
+
+/// Delayed-Q, the paper's Eq. 4: propagate the most likely state through the pending
+/// actions, `ŝ_{k+1} = argmax_s' μ(s' | ŝ_k, a_k)`, then take `argmax_a q*(ŝ_t, a)`. If the
+/// propagation reaches a terminal state every action is worth 0 and action 0 is taken.
+pub fn delayed_q_action(info: &AugmentedState, model: &dyn Model, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usize> {
+    let mut state = info.state.clone();
+    for &a in &info.pending_actions {
+        let step = model.most_likely(&state, a)?;
+        if step.terminated {
+            return Ok(0);
+        }
+        state = step.next;
+    }
+    greedy(&Paths::replicate(&state, 1), q, scratch)
+}
+
+/// The oblivious reference: act on `s_{t-d}` as if it were current, `argmax_a q*(s_{t-d}, a)`.
+pub fn oblivious_action(info: &AugmentedState, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usize> {
+    greedy(&Paths::replicate(&info.state, 1), q, scratch)
+}
+
+fn greedy(paths: &Paths, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usize> {
+    let mut values = std::mem::take(&mut scratch.q);
+    q.q_batch(&paths.states, &mut values, scratch)?;
+    let best = argmax_f64(&values.iter().map(|&v| v as f64).collect::<Vec<_>>());
+    scratch.q = values;
+    Ok(best)
+}
