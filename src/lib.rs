@@ -20,14 +20,18 @@
 
 #![warn(missing_docs)]
 
+pub mod agent;
 pub mod bench;
 pub mod env;
 pub mod envs;
 pub mod error;
+pub mod eval;
 pub mod io;
 pub mod model;
 pub mod nn;
+pub mod policy;
 pub mod q;
 pub mod rng;
 pub mod rollout;
-pub mod policy;
+pub mod sweep;
+pub mod train;

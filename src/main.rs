@@ -13,6 +13,8 @@ use delayrl::nn::Mlp;
 use delayrl::q::DdqnConfig;
 use delayrl::q::train::{TrainQConfig, TrainQSummary, evaluate_greedy, train_q};
 use delayrl::rng::{Stream, seeded};
+use delayrl::sweep;
+use delayrl::train::{load_run, train};
 
 use delayrl::env::{DelayConfig, QueueFill};
 use delayrl::envs::{self, TASKS};
@@ -107,6 +109,64 @@ enum Command {
         #[arg(long, default_value_t = 12345)]
         seed: u64,
     },
+    /// Train one delayed agent (Algorithm 2) into a run directory.
+    ///
+    /// Writes DIR/config.toml (resolved), the best checkpoint (q.safetensors,
+    /// model.safetensors), DIR/curve.csv and, last, DIR/summary.json.
+    Train {
+        /// A TOML file of run keys (see `TrainConfig`); flags override it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Task.
+        #[arg(long)]
+        env: Option<String>,
+        /// The task's randomness parameter.
+        #[arg(long)]
+        r: Option<f64>,
+        /// Delay d.
+        #[arg(long)]
+        delay: Option<usize>,
+        /// smbs, delayed-q, amdp, exact-belief, oblivious, optimal-amdp or random.
+        #[arg(long)]
+        method: Option<String>,
+        /// Seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Training steps.
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Any key, dotted for nested ones: `--set smbs.alpha=0.5 --set ddqn.hidden=[32,32]`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Output directory; must not exist yet or be empty.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluate a run directory's best policy by the protocol.
+    Eval {
+        /// A directory written by `train` or `sweep`.
+        dir: PathBuf,
+        /// Agent steps (default: the run's final_eval_steps).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Evaluation seed.
+        #[arg(long, default_value_t = 777)]
+        seed: u64,
+    },
+    /// Run a grid of runs, N at a time, resumably (see `delayrl::sweep`).
+    Sweep {
+        /// The grid file.
+        grid: PathBuf,
+        /// Output directory (runs/, runs.csv, settings.csv).
+        #[arg(long)]
+        out: PathBuf,
+        /// Runs at a time, each on one thread.
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
+        jobs: u64,
+        /// Override a base key for every run: `--set steps=20000`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
     /// Costs of the learning core: DDQN and Gaussian-model updates, and the batched forward
     /// of 50 rows against candle's in the same process.
     BenchLearn {
@@ -130,6 +190,23 @@ fn delay_config(delay: usize, fill: BlindPolicy) -> DelayConfig {
         BlindPolicy::Random => QueueFill::Random,
         BlindPolicy::Fixed(k) => QueueFill::Fixed(k),
     })
+}
+
+/// Refuses to write into a directory that already holds something.
+fn ensure_fresh(out: &std::path::Path) -> Result<()> {
+    if out.exists() && out.read_dir().map(|mut d| d.next().is_some()).unwrap_or(true) {
+        bail!("--out {} already exists and is not empty; choose a new directory", out.display());
+    }
+    Ok(())
+}
+
+/// Applies `--set KEY=VALUE` overrides.
+fn apply_sets(table: &mut toml::Table, sets: &[String]) -> Result<()> {
+    for kv in sets {
+        let (k, v) = kv.split_once('=').ok_or_else(|| anyhow::anyhow!("--set {kv}: expected KEY=VALUE"))?;
+        sweep::set_key(table, k.trim(), sweep::parse_value(v.trim()))?;
+    }
+    Ok(())
 }
 
 fn progress_bar(len: u64) -> ProgressBar {
@@ -236,9 +313,7 @@ fn run(cli: Cli) -> Result<()> {
             let r = r.unwrap_or(envs::info(&env)?.default);
             let cfg = TrainQConfig { env, r, steps, seed, eval_every, eval_episodes, ddqn };
             cfg.validate()?;
-            if out.exists() && out.read_dir().map(|mut d| d.next().is_some()).unwrap_or(true) {
-                bail!("--out {} already exists and is not empty; choose a new directory", out.display());
-            }
+            ensure_fresh(&out)?;
             io::create_dir(&out)?;
             io::write_json(&out.join("config.json"), &cfg)?;
             let bar = progress_bar(steps as u64);
@@ -277,6 +352,105 @@ fn run(cli: Cli) -> Result<()> {
                 "env={} r={} episodes={}: mean return {:.2} ± {:.2} (std), mean discounted {:.4}",
                 cfg.env, cfg.r, stats.episodes, stats.mean_return, stats.std_return, stats.mean_discounted
             );
+        }
+        Command::Train { config, env, r, delay, method, seed, steps, set, out } => {
+            let mut table = match &config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+                    text.parse::<toml::Table>()
+                        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " ")))?
+                }
+                None => toml::Table::new(),
+            };
+            let flags: [(&str, Option<toml::Value>); 6] = [
+                ("env", env.map(toml::Value::String)),
+                ("r", r.map(toml::Value::Float)),
+                ("delay", delay.map(|d| toml::Value::Integer(d as i64))),
+                ("method", method.map(toml::Value::String)),
+                ("seed", seed.map(|s| toml::Value::Integer(s as i64))),
+                ("steps", steps.map(|s| toml::Value::Integer(s as i64))),
+            ];
+            for (key, value) in flags {
+                if let Some(v) = value {
+                    sweep::set_key(&mut table, key, v)?;
+                }
+            }
+            apply_sets(&mut table, &set)?;
+            let cfg = sweep::config_from_table(table, "config")?;
+            ensure_fresh(&out)?;
+            io::create_dir(&out)?;
+            io::write_atomic(&out.join("config.toml"), toml::to_string(&cfg.resolved()?)?.as_bytes())?;
+            let bar = progress_bar(cfg.steps as u64);
+            let result = train(&cfg, Some(&out), &bar)?;
+            bar.finish_and_clear();
+            let s = &result.summary;
+            println!(
+                "{} {} r={} d={} seed={}: best at step {}; final eval over {} steps: return {:.3}, discounted {:.4}, per step {:.4} ({} episodes); {:.1}s, {:.0} train steps/s, {:.0} decisions/s",
+                s.method,
+                s.env,
+                s.r,
+                s.delay,
+                s.seed,
+                s.best_step,
+                s.eval.steps,
+                s.eval.mean_return,
+                s.eval.mean_discounted,
+                s.eval.reward_per_step,
+                s.eval.episodes,
+                s.wall_s,
+                s.train_steps_per_sec,
+                s.decisions_per_sec
+            );
+        }
+        Command::Eval { dir, steps, seed } => {
+            let (cfg, mut agent) = load_run(&dir)?;
+            let steps = steps.unwrap_or(cfg.final_eval_steps);
+            let e = delayrl::eval::evaluate(&mut agent, &cfg.task()?, cfg.delay_config(), steps, seed)?;
+            println!(
+                "{} {} d={}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
+                cfg.method,
+                cfg.env,
+                cfg.delay,
+                e.steps,
+                e.episodes,
+                e.mean_return,
+                e.mean_discounted,
+                e.reward_per_step
+            );
+        }
+        Command::Sweep { grid, out, jobs, set } => {
+            let mut file = sweep::GridFile::read(&grid)?;
+            apply_sets(&mut file.base, &set)?;
+            let runs = file.expand()?;
+            let bar = ProgressBar::new(runs.len() as u64);
+            bar.set_style(
+                ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs (eta {eta})")
+                    .expect("a valid template")
+                    .progress_chars("=> "),
+            );
+            let rows = sweep::run_sweep(&runs, &out, jobs as usize, &bar)?;
+            bar.finish_and_clear();
+            let stats = sweep::setting_stats(&rows);
+            io::write_csv(&out.join("settings.csv"), &stats)?;
+            println!("{} runs finished; wrote {}/runs.csv and settings.csv", rows.len(), out.display());
+            println!(
+                "{:<13} {:>6} {:>3} {:<13} {:>5} {:>10} {:>18} {:>10} {:>18}",
+                "env", "r", "d", "method", "seeds", "top4 ret", "mean ± std ret", "top4 disc", "mean ± std disc"
+            );
+            for s in &stats {
+                println!(
+                    "{:<13} {:>6} {:>3} {:<13} {:>5} {:>10.3} {:>18} {:>10.4} {:>18}",
+                    s.env,
+                    s.r,
+                    s.delay,
+                    s.method,
+                    s.seeds,
+                    s.top4_return,
+                    format!("{:.3} ± {:.3}", s.mean_return, s.std_return),
+                    s.top4_discounted,
+                    format!("{:.4} ± {:.4}", s.mean_discounted, s.std_discounted)
+                );
+            }
         }
         Command::BenchLearn { iters } => {
             let c = delayrl::bench::bench_learning(iters as usize)?;

@@ -23,7 +23,8 @@ fn all_augmented(n_states: usize, n_actions: usize, d: usize) -> impl Iterator<I
 
 #[test]
 fn theorem_1_smbs_with_the_true_model_is_amdp_optimal_in_deterministic_tasks() {
-    let tasks: Vec<Arc<dyn Task>> = vec![Arc::new(FrozenLake::new(0.0).unwrap()), Arc::new(StormyRoad::new(0.0).unwrap())];
+    let tasks: Vec<Arc<dyn Task>> =
+        vec![Arc::new(FrozenLake::new(0.0).unwrap()), Arc::new(StormyRoad::new(0.0).unwrap())];
     for task in tasks {
         let table = task.table().unwrap();
         let q_star = value_iteration(&table, task.gamma(), 1e-12);
@@ -38,7 +39,12 @@ fn theorem_1_smbs_with_the_true_model_is_amdp_optimal_in_deterministic_tasks() {
                     let a = smbs.act(&info, &model, &q_star, &mut rng).unwrap();
                     let q = amdp.q_values(&info).unwrap();
                     let best = q.iter().copied().fold(f64::MIN, f64::max);
-                    assert!(q[a] >= best - 1e-7, "{} d={d} α={alpha} {info:?}: SMBS picks {a} ({}) but the optimum is {best}", task.name(), q[a]);
+                    assert!(
+                        q[a] >= best - 1e-7,
+                        "{} d={d} α={alpha} {info:?}: SMBS picks {a} ({}) but the optimum is {best}",
+                        task.name(),
+                        q[a]
+                    );
                     checked += 1;
                 }
                 assert_eq!(checked, table.n_states() * table.n_actions().pow(d as u32));
@@ -67,7 +73,12 @@ fn smbs_mean_q_converges_to_the_exact_belief() {
         for a in 0..4 {
             let rel = (sampled.mean[a] - mean[a]).abs() / mean[a].abs().max(1e-3);
             assert!(rel < 0.01, "{info:?} a={a}: SMBS {} vs exact {} ({rel:.4})", sampled.mean[a], mean[a]);
-            assert!((sampled.std[a] - std[a]).abs() < 0.02 * std[a].max(0.05), "std a={a}: {} vs {}", sampled.std[a], std[a]);
+            assert!(
+                (sampled.std[a] - std[a]).abs() < 0.02 * std[a].max(0.05),
+                "std a={a}: {} vs {}",
+                sampled.std[a],
+                std[a]
+            );
         }
     }
 }
@@ -90,7 +101,8 @@ fn tiny() -> TransitionTable {
 /// Solves `(I − γ P_π) V = R_π` by Gaussian elimination.
 fn evaluate(p: &[Vec<f64>], r: &[f64], gamma: f64) -> Vec<f64> {
     let n = r.len();
-    let mut m: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| (i == j) as u8 as f64 - gamma * p[i][j]).chain([r[i]]).collect()).collect();
+    let mut m: Vec<Vec<f64>> =
+        (0..n).map(|i| (0..n).map(|j| (i == j) as u8 as f64 - gamma * p[i][j]).chain([r[i]]).collect()).collect();
     for c in 0..n {
         let piv = (c..n).max_by(|&a, &b| m[a][c].abs().total_cmp(&m[b][c].abs())).unwrap();
         m.swap(c, piv);

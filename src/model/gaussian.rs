@@ -278,6 +278,22 @@ impl GaussianModel {
 
     /// Writes the network, log-variance bounds and standardisation statistics.
     pub fn save(&self, path: &Path) -> Result<()> {
+        candle_core::safetensors::save(&self.snapshot()?, path)?;
+        Ok(())
+    }
+
+    /// Reads a file written by [`GaussianModel::save`] for a model of the same shape.
+    pub fn load(&mut self, path: &Path) -> Result<()> {
+        let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
+        let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
+        self.restore(&t).map_err(|e| match e {
+            crate::error::Error::Nn(NnError::Checkpoint { why, .. }) => bad(why).into(),
+            e => e,
+        })
+    }
+
+    /// A deep copy of every parameter and statistic, as named tensors.
+    pub fn snapshot(&self) -> Result<HashMap<String, Tensor>> {
         let mut t: HashMap<String, Tensor> = self.net.tensors("net.").into_iter().collect();
         t.insert("max_logvar".into(), self.max_lv.as_tensor().clone());
         t.insert("min_logvar".into(), self.min_lv.as_tensor().clone());
@@ -287,18 +303,13 @@ impl GaussianModel {
             v.extend(&s.m2);
             t.insert(format!("{name}.stats"), Tensor::from_vec(v, 1 + 2 * self.dim, &Device::Cpu)?);
         }
-        candle_core::safetensors::save(&t, path)?;
-        Ok(())
+        t.into_iter().map(|(k, v)| Ok((k, v.copy()?))).collect()
     }
 
-    /// Reads a file written by [`GaussianModel::save`] for a model of the same shape.
-    pub fn load(&mut self, path: &Path) -> Result<()> {
-        let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
-        let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
-        self.net.set_tensors(&t, "net.").map_err(|e| match e {
-            NnError::Checkpoint { why, .. } => bad(why),
-            e => e,
-        })?;
+    /// Restores a [`GaussianModel::snapshot`].
+    pub fn restore(&mut self, t: &HashMap<String, Tensor>) -> Result<()> {
+        let bad = |why: String| NnError::Checkpoint { path: String::new(), why };
+        self.net.set_tensors(t, "net.")?;
         for (name, var) in [("max_logvar", &self.max_lv), ("min_logvar", &self.min_lv)] {
             let v = t
                 .get(name)

@@ -99,6 +99,39 @@ impl TabularModel {
                 .collect()
         })
     }
+    /// Writes the counts to a safetensors file.
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        let dev = &candle_core::Device::Cpu;
+        let cells = (self.n_states, self.n_actions, self.n_states);
+        let t: std::collections::HashMap<String, candle_core::Tensor> = [
+            ("counts".to_string(), candle_core::Tensor::from_slice(&self.counts, cells, dev)?),
+            ("terminal".to_string(), candle_core::Tensor::from_slice(&self.terminal, cells, dev)?),
+        ]
+        .into_iter()
+        .collect();
+        candle_core::safetensors::save(&t, path)?;
+        Ok(())
+    }
+
+    /// Reads counts written by [`TabularModel::save`] for a model of the same size.
+    pub fn load(&mut self, path: &std::path::Path) -> Result<()> {
+        let bad = |why: String| crate::nn::NnError::Checkpoint { path: path.display().to_string(), why };
+        let t = candle_core::safetensors::load(path, &candle_core::Device::Cpu)
+            .map_err(|e| bad(format!("unreadable ({e})")))?;
+        let dims = [self.n_states, self.n_actions, self.n_states];
+        let get = |name: &str| -> Result<Vec<u32>> {
+            let v = t
+                .get(name)
+                .filter(|v| v.dims() == dims)
+                .ok_or_else(|| bad(format!("missing or misshapen {name}, need {dims:?}")))?;
+            Ok(v.flatten_all()?.to_vec1::<u32>()?)
+        };
+        self.counts = get("counts")?;
+        self.terminal = get("terminal")?;
+        self.totals = self.counts.chunks(self.n_states).map(|row| row.iter().sum()).collect();
+        Ok(())
+    }
+
     fn sample_index(&self, s: usize, a: usize, rng: &mut Rng) -> (usize, bool) {
         let total = self.visits(s, a);
         if total == 0 {

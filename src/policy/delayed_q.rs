@@ -8,7 +8,12 @@ use crate::model::{Model, Paths};
 /// Delayed-Q, the paper's Eq. 4: propagate the most likely state through the pending
 /// actions, `ŝ_{k+1} = argmax_s' μ(s' | ŝ_k, a_k)`, then take `argmax_a q*(ŝ_t, a)`. If the
 /// propagation reaches a terminal state every action is worth 0 and action 0 is taken.
-pub fn delayed_q_action(info: &AugmentedState, model: &dyn Model, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usize> {
+pub fn delayed_q_action(
+    info: &AugmentedState,
+    model: &dyn Model,
+    q: &dyn QFunction,
+    scratch: &mut Scratch,
+) -> Result<usize> {
     let mut state = info.state.clone();
     for &a in &info.pending_actions {
         let step = model.most_likely(&state, a)?;

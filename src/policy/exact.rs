@@ -68,7 +68,8 @@ pub fn value_iteration(table: &TransitionTable, gamma: f64, tol: f64) -> TableQ 
             break;
         }
     }
-    let q = (0..ns).flat_map(|s| (0..na).map(move |a| (s, a))).map(|(s, a)| backup(table, gamma, s, a, |n| v[n])).collect();
+    let q =
+        (0..ns).flat_map(|s| (0..na).map(move |a| (s, a))).map(|(s, a)| backup(table, gamma, s, a, |n| v[n])).collect();
     TableQ { n_actions: na, q }
 }
 
@@ -122,7 +123,12 @@ impl ExactBelief {
 
     /// `(mean, std, mean − α·std)` of `q(s_t, a)` under the belief, per action; ended
     /// paths count as `q = 0`.
-    pub fn scores(&self, info: &AugmentedState, q: &dyn QFunction, scratch: &mut Scratch) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+    pub fn scores(
+        &self,
+        info: &AugmentedState,
+        q: &dyn QFunction,
+        scratch: &mut Scratch,
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
         let b = self.belief(info)?;
         let support: Vec<usize> = (0..b.probs.len()).filter(|&s| b.probs[s] > 0.0).collect();
         let mut values = std::mem::take(&mut scratch.q);
@@ -136,7 +142,11 @@ impl ExactBelief {
         }
         let std: Vec<f64> = (0..na)
             .map(|a| {
-                let spread: f64 = support.iter().enumerate().map(|(k, &s)| b.probs[s] * (values[k * na + a] as f64 - mean[a]).powi(2)).sum();
+                let spread: f64 = support
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &s)| b.probs[s] * (values[k * na + a] as f64 - mean[a]).powi(2))
+                    .sum();
                 (spread + b.ended * mean[a].powi(2)).max(0.0).sqrt()
             })
             .collect();
@@ -189,9 +199,17 @@ impl AmdpSolution {
     /// `Q̃*(I_t, ·)`.
     pub fn q_values(&self, info: &AugmentedState) -> Result<Vec<f64>> {
         let (ns, na) = (self.table.n_states(), self.table.n_actions());
-        let s = info.state.index().filter(|&s| s < ns).ok_or_else(|| EnvError::BadConfig(format!("state {} is not in the table", info.state)))?;
+        let s = info
+            .state
+            .index()
+            .filter(|&s| s < ns)
+            .ok_or_else(|| EnvError::BadConfig(format!("state {} is not in the table", info.state)))?;
         if info.pending_actions.len() != self.delay || info.pending_actions.iter().any(|&a| a >= na) {
-            return Err(EnvError::BadConfig(format!("pending actions {:?} do not fit delay {}", info.pending_actions, self.delay)).into());
+            return Err(EnvError::BadConfig(format!(
+                "pending actions {:?} do not fit delay {}",
+                info.pending_actions, self.delay
+            ))
+            .into());
         }
         let queue = queue_index(&info.pending_actions, na);
         Ok((0..na).map(|a| self.q_at(s, queue, a)).collect())
@@ -208,7 +226,13 @@ impl AmdpSolution {
 
 /// Solves the AMDP of `table` with delay `delay` by Gauss–Seidel value iteration to `tol`.
 /// Refuses when `|S|·|A|^d` exceeds `max_states`, naming the size.
-pub fn solve_amdp(table: &TransitionTable, gamma: f64, delay: usize, tol: f64, max_states: usize) -> Result<AmdpSolution> {
+pub fn solve_amdp(
+    table: &TransitionTable,
+    gamma: f64,
+    delay: usize,
+    tol: f64,
+    max_states: usize,
+) -> Result<AmdpSolution> {
     let (ns, na) = (table.n_states(), table.n_actions());
     let queues = (0..delay).try_fold(1usize, |acc, _| acc.checked_mul(na));
     let total = queues.and_then(|q| q.checked_mul(ns));

@@ -73,7 +73,10 @@ impl QFunction for MlpQ<'_> {
             }
             PathStates::Vector { dim: d, data } => {
                 if *d != dim {
-                    return Err(crate::env::EnvError::BadConfig(format!("states have {d} coordinates, the network takes {dim}")).into());
+                    return Err(crate::env::EnvError::BadConfig(format!(
+                        "states have {d} coordinates, the network takes {dim}"
+                    ))
+                    .into());
                 }
                 x.extend_from_slice(data);
                 data.len() / d

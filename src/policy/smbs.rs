@@ -45,7 +45,10 @@ impl SmbsConfig {
             return Err(config_err("smbs.alpha", "must be >= 0"));
         }
         if self.alpha > 0.0 && self.m < 2 {
-            return Err(config_err("smbs.alpha", format!("alpha = {} > 0 needs smbs.m >= 2 for a sample std (m = {})", self.alpha, self.m)));
+            return Err(config_err(
+                "smbs.alpha",
+                format!("alpha = {} > 0 needs smbs.m >= 2 for a sample std (m = {})", self.alpha, self.m),
+            ));
         }
         Ok(())
     }
@@ -87,7 +90,13 @@ impl Smbs {
     }
 
     /// The per-action statistics behind the choice.
-    pub fn scores(&mut self, info: &AugmentedState, model: &dyn Model, q: &dyn QFunction, rng: &mut Rng) -> Result<SmbsScores> {
+    pub fn scores(
+        &mut self,
+        info: &AugmentedState,
+        model: &dyn Model,
+        q: &dyn QFunction,
+        rng: &mut Rng,
+    ) -> Result<SmbsScores> {
         let m = self.cfg.m;
         // Planning: roll the pending actions through μ, all M paths at once.
         let mut paths = Paths::replicate(&info.state, m);

@@ -1,0 +1,75 @@
+//! The evaluation protocol (DESIGN.md §4): run a policy in the delayed task for a number
+//! of agent steps and record three returns.
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::agent::Agent;
+use crate::env::{DelayConfig, Delayed, Task};
+use crate::envs;
+use crate::error::Result;
+use crate::rng::{RngExt, Stream, seeded};
+
+/// What an evaluation measured.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalResult {
+    /// Mean undiscounted return over the episodes finished within the steps (the paper's
+    /// "average reward"). If none finished, the partial episode counts as one.
+    pub mean_return: f64,
+    /// Mean discounted return with the task's γ, over the same episodes.
+    pub mean_discounted: f64,
+    /// Total reward divided by the steps.
+    pub reward_per_step: f64,
+    /// Episodes counted.
+    pub episodes: usize,
+    /// Agent steps run.
+    pub steps: usize,
+}
+
+/// Evaluates `agent` without exploration for `steps` agent steps on `task` delayed by
+/// `delay`. Episode `k` is reset from the evaluation stream of `seed`, so every checkpoint
+/// of a run meets the same episodes.
+pub fn evaluate(
+    agent: &mut Agent,
+    task: &Arc<dyn Task>,
+    delay: DelayConfig,
+    steps: usize,
+    seed: u64,
+) -> Result<EvalResult> {
+    let gamma = task.gamma();
+    let mut env = Delayed::new(envs::wrap(task.clone()), delay)?;
+    let mut seeds = seeded(seed, Stream::Eval);
+    let mut plan_rng = seeded(seed, Stream::Planning);
+    let mut info = env.reset(Some(seeds.random()));
+    let (mut total, mut ret, mut disc, mut discount) = (0.0, 0.0, 0.0, 1.0);
+    let (mut rets, mut discs) = (vec![], vec![]);
+    for _ in 0..steps {
+        let a = agent.act(&info, &mut plan_rng)?;
+        let out = env.step(a)?;
+        total += out.reward;
+        ret += out.reward;
+        disc += discount * out.reward;
+        discount *= gamma;
+        info = if out.terminated || out.truncated {
+            rets.push(ret);
+            discs.push(disc);
+            (ret, disc, discount) = (0.0, 0.0, 1.0);
+            env.reset(Some(seeds.random()))
+        } else {
+            out.state
+        };
+    }
+    if rets.is_empty() {
+        rets.push(ret);
+        discs.push(disc);
+    }
+    let n = rets.len() as f64;
+    Ok(EvalResult {
+        mean_return: rets.iter().sum::<f64>() / n,
+        mean_discounted: discs.iter().sum::<f64>() / n,
+        reward_per_step: total / steps.max(1) as f64,
+        episodes: rets.len(),
+        steps,
+    })
+}

@@ -1,0 +1,333 @@
+//! Sweeps: a grid of runs (task × r × d × method × seed, or any config keys), run `jobs` at
+//! a time, resumable, with one `runs.csv` row per finished run and the protocol's
+//! per-setting statistics.
+//!
+//! A grid file is TOML: `[base]` holds any [`TrainConfig`] keys, `[grid]` maps config keys
+//! (dotted for nested ones, e.g. `"smbs.alpha"`) to lists of values.
+//!
+//! ```toml
+//! [base]
+//! steps = 100000
+//! [grid]
+//! env = ["frozen-lake"]
+//! r = [0.1]
+//! delay = [5]
+//! method = ["smbs", "delayed-q", "amdp"]
+//! seed = [0, 1, 2, 3, 4]
+//! ```
+//!
+//! Each run lives in `OUT/runs/<id>/`; its `summary.json` is written last, so a run with a
+//! summary is finished and is skipped on a rerun, and one without is redone from scratch.
+//! `runs.csv` is rebuilt from the summaries in grid order, so an interrupted and resumed
+//! sweep writes the same file as an uninterrupted one.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result, config_err};
+use crate::io;
+use crate::train::{RunSummary, TrainConfig, train};
+
+/// A parsed grid file.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridFile {
+    /// Keys shared by every run.
+    #[serde(default)]
+    pub base: toml::Table,
+    /// Keys to vary, each with its list of values.
+    #[serde(default)]
+    pub grid: BTreeMap<String, Vec<toml::Value>>,
+}
+
+/// One run of a sweep.
+#[derive(Clone, Debug)]
+pub struct Run {
+    /// Directory name, from the grid values.
+    pub id: String,
+    /// Its config.
+    pub config: TrainConfig,
+}
+
+/// Sets `key` (dotted) in a TOML table, creating tables on the way.
+pub fn set_key(root: &mut toml::Table, key: &str, value: toml::Value) -> Result<()> {
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().filter(|k| !k.is_empty()).ok_or_else(|| config_err(key, "is not a key"))?;
+    let mut table = root;
+    for p in parts {
+        table = table
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+            .as_table_mut()
+            .ok_or_else(|| config_err(key, format!("'{p}' is not a table")))?;
+    }
+    table.insert(last.to_string(), value);
+    Ok(())
+}
+
+/// Parses a command-line value as TOML (`0.1`, `[64, 64]`, `true`), or else as a string.
+pub fn parse_value(text: &str) -> toml::Value {
+    toml::from_str::<toml::Table>(&format!("v = {text}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(text.to_string()))
+}
+
+/// Builds a config from a base table, validating every key.
+pub fn config_from_table(table: toml::Table, origin: &str) -> Result<TrainConfig> {
+    let text = toml::to_string(&table).map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+    let cfg = TrainConfig::from_toml(&text, origin)?;
+    cfg.validate().map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+    Ok(cfg)
+}
+
+fn value_label(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string().replace(['[', ']', ' ', '"'], "").replace(',', "-"),
+    }
+}
+
+impl GridFile {
+    /// Reads a grid file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.display().to_string(), source: e })?;
+        toml::from_str(&text)
+            .map_err(|e| Error::Config(format!("{}: {}", path.display(), e.message().replace('\n', " "))))
+    }
+
+    /// Every run of the grid, in order (the last key varies fastest), each config
+    /// validated — so a bad grid fails before anything is written.
+    pub fn expand(&self) -> Result<Vec<Run>> {
+        let keys: Vec<&String> = self.grid.keys().collect();
+        for (k, vs) in &self.grid {
+            if vs.is_empty() {
+                return Err(config_err(&format!("grid.{k}"), "needs at least one value"));
+            }
+        }
+        let total: usize = self.grid.values().map(|v| v.len()).product();
+        let mut runs = Vec::with_capacity(total);
+        let mut seen = std::collections::HashSet::new();
+        for n in 0..total {
+            let mut table = self.base.clone();
+            let mut rest = n;
+            let mut labels = vec![];
+            for k in keys.iter().rev() {
+                let vs = &self.grid[*k];
+                let v = &vs[rest % vs.len()];
+                rest /= vs.len();
+                set_key(&mut table, k, v.clone())?;
+                labels.push(format!("{}={}", k, value_label(v)));
+            }
+            labels.reverse();
+            let id = if labels.is_empty() { "run".to_string() } else { labels.join(",") };
+            let id: String =
+                id.chars().map(|c| if c.is_ascii_alphanumeric() || "=.,-_".contains(c) { c } else { '_' }).collect();
+            if !seen.insert(id.clone()) {
+                return Err(config_err("grid", format!("two runs share the id {id}")));
+            }
+            let config = config_from_table(table, &format!("run {id}"))?;
+            runs.push(Run { id, config });
+        }
+        Ok(runs)
+    }
+}
+
+/// One row of `runs.csv`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunRow {
+    /// Run id.
+    pub id: String,
+    /// Task.
+    pub env: String,
+    /// Randomness parameter.
+    pub r: f64,
+    /// Delay.
+    pub delay: usize,
+    /// Method.
+    pub method: String,
+    /// Seed.
+    pub seed: u64,
+    /// SMBS paths.
+    pub m: usize,
+    /// SMBS α.
+    pub alpha: f64,
+    /// Training steps.
+    pub steps: usize,
+    /// Best checkpoint step.
+    pub best_step: usize,
+    /// Final evaluation: mean undiscounted return.
+    pub mean_return: f64,
+    /// Final evaluation: mean discounted return.
+    pub mean_discounted: f64,
+    /// Final evaluation: reward per step.
+    pub reward_per_step: f64,
+    /// Final evaluation: episodes.
+    pub episodes: usize,
+}
+
+impl RunRow {
+    fn new(run: &Run, s: &RunSummary) -> Self {
+        Self {
+            id: run.id.clone(),
+            env: s.env.clone(),
+            r: s.r,
+            delay: s.delay,
+            method: s.method.name().into(),
+            seed: s.seed,
+            m: run.config.smbs.m,
+            alpha: run.config.smbs.alpha,
+            steps: s.steps,
+            best_step: s.best_step,
+            mean_return: s.eval.mean_return,
+            mean_discounted: s.eval.mean_discounted,
+            reward_per_step: s.eval.reward_per_step,
+            episodes: s.eval.episodes,
+        }
+    }
+}
+
+/// Runs every unfinished run of `runs` into `out/runs/`, `jobs` at a time, then writes
+/// `out/runs.csv`. Returns the rows of the finished runs, in grid order.
+pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::ProgressBar) -> Result<Vec<RunRow>> {
+    let dir = out.join("runs");
+    io::create_dir(&dir)?;
+    let summary_of = |run: &Run| dir.join(&run.id).join("summary.json");
+    let pending: Vec<&Run> = runs.iter().filter(|r| !summary_of(r).is_file()).collect();
+    progress.set_length(runs.len() as u64);
+    progress.set_position((runs.len() - pending.len()) as u64);
+    let next = AtomicUsize::new(0);
+    let failures: Mutex<Vec<String>> = Mutex::new(vec![]);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1).min(pending.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(run) = pending.get(i) else { break };
+                    let run_dir: PathBuf = dir.join(&run.id);
+                    // A directory without a summary is a run killed midway: start it afresh.
+                    let result = (|| -> Result<()> {
+                        if run_dir.exists() {
+                            std::fs::remove_dir_all(&run_dir)
+                                .map_err(|e| Error::Io { path: run_dir.display().to_string(), source: e })?;
+                        }
+                        io::create_dir(&run_dir)?;
+                        let resolved = run.config.resolved()?;
+                        io::write_atomic(
+                            &run_dir.join("config.toml"),
+                            toml::to_string(&resolved).expect("configs serialise").as_bytes(),
+                        )?;
+                        train(&run.config, Some(&run_dir), &indicatif::ProgressBar::hidden())?;
+                        Ok(())
+                    })();
+                    if let Err(e) = result {
+                        failures.lock().expect("no panics hold it").push(format!("{}: {e}", run.id));
+                    }
+                    progress.inc(1);
+                }
+            });
+        }
+    });
+    let rows = collect_rows(runs, out)?;
+    let failures = failures.into_inner().expect("no panics hold it");
+    if !failures.is_empty() {
+        return Err(Error::Config(format!("{} run(s) failed: {}", failures.len(), failures.join("; "))));
+    }
+    Ok(rows)
+}
+
+/// Reads the finished runs' summaries and writes `out/runs.csv` in grid order.
+pub fn collect_rows(runs: &[Run], out: &Path) -> Result<Vec<RunRow>> {
+    let mut rows = vec![];
+    for run in runs {
+        let path = out.join("runs").join(&run.id).join("summary.json");
+        if path.is_file() {
+            let s: RunSummary = io::read_json(&path)?;
+            rows.push(RunRow::new(run, &s));
+        }
+    }
+    io::write_csv(&out.join("runs.csv"), &rows)?;
+    Ok(rows)
+}
+
+/// The protocol's statistics for one setting (all keys but the seed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SettingStats {
+    /// Task.
+    pub env: String,
+    /// Randomness.
+    pub r: f64,
+    /// Delay.
+    pub delay: usize,
+    /// Method.
+    pub method: String,
+    /// SMBS α.
+    pub alpha: f64,
+    /// Seeds finished.
+    pub seeds: usize,
+    /// The paper's statistic: mean return of the top 4 seeds (all, if fewer).
+    pub top4_return: f64,
+    /// Mean return over all seeds.
+    pub mean_return: f64,
+    /// Sample std of the return over seeds.
+    pub std_return: f64,
+    /// Mean discounted return of the top 4 seeds (ranked by discounted return).
+    pub top4_discounted: f64,
+    /// Mean discounted return over all seeds.
+    pub mean_discounted: f64,
+    /// Sample std of the discounted return over seeds.
+    pub std_discounted: f64,
+    /// Mean reward per step over all seeds.
+    pub reward_per_step: f64,
+}
+
+fn top_k_mean(xs: &[f64], k: usize) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(|a, b| b.total_cmp(a));
+    let k = k.min(v.len()).max(1);
+    v[..k].iter().sum::<f64>() / k as f64
+}
+
+/// Groups rows by setting, in first-appearance order, with the paper's statistic (the mean
+/// of the top 4 seeds) and the mean ± std over all seeds.
+pub fn setting_stats(rows: &[RunRow]) -> Vec<SettingStats> {
+    let mut order: Vec<(String, u64, usize, String, u64)> = vec![];
+    let mut groups: BTreeMap<(String, u64, usize, String, u64), Vec<&RunRow>> = BTreeMap::new();
+    for r in rows {
+        let key = (r.env.clone(), r.r.to_bits(), r.delay, r.method.clone(), r.alpha.to_bits());
+        if !groups.contains_key(&key) {
+            order.push(key.clone());
+        }
+        groups.entry(key).or_default().push(r);
+    }
+    order
+        .into_iter()
+        .map(|key| {
+            let g = &groups[&key];
+            let rets: Vec<f64> = g.iter().map(|r| r.mean_return).collect();
+            let discs: Vec<f64> = g.iter().map(|r| r.mean_discounted).collect();
+            let (mean_return, std_return) = crate::rollout::mean_std(rets.clone());
+            let (mean_discounted, std_discounted) = crate::rollout::mean_std(discs.clone());
+            SettingStats {
+                env: g[0].env.clone(),
+                r: g[0].r,
+                delay: g[0].delay,
+                method: g[0].method.clone(),
+                alpha: g[0].alpha,
+                seeds: g.len(),
+                top4_return: top_k_mean(&rets, 4),
+                mean_return,
+                std_return,
+                top4_discounted: top_k_mean(&discs, 4),
+                mean_discounted,
+                std_discounted,
+                reward_per_step: g.iter().map(|r| r.reward_per_step).sum::<f64>() / g.len() as f64,
+            }
+        })
+        .collect()
+}
