@@ -42,6 +42,25 @@ pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<
     Ok((bare, delayed))
 }
 
+/// A replay buffer of `n` random-action CartPole (r = 0.1) transitions.
+fn cartpole_replay(n: usize) -> Result<(std::sync::Arc<dyn crate::env::Task>, Replay)> {
+    let task = envs::make_task("cartpole", Some(0.1))?;
+    let mut rng = seeded(0, Stream::Policy);
+    let mut replay = Replay::new(4, n);
+    let mut env = envs::wrap(task.clone());
+    let mut obs = env.reset(Some(0));
+    let (mut x, mut y) = (vec![0.0; 4], vec![0.0; 4]);
+    for _ in 0..n {
+        let a = rng.random_range(0..2);
+        let s = env.step(a)?;
+        obs.write_features(&mut x);
+        s.obs.write_features(&mut y);
+        replay.push(&x, a, s.reward, &y, s.terminated);
+        obs = if s.terminated || s.truncated { env.reset(None) } else { s.obs };
+    }
+    Ok((task, replay))
+}
+
 /// Costs of the learning core, in microseconds.
 #[derive(Clone, Copy, Debug)]
 pub struct LearnCosts {
@@ -66,21 +85,9 @@ fn time_us(iters: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
 
 /// Measures the learning core on CartPole-shaped data.
 pub fn bench_learning(iters: usize) -> Result<LearnCosts> {
-    let task = envs::make_task("cartpole", Some(0.1))?;
     let (dim, na) = (4, 2);
+    let (task, replay) = cartpole_replay(10_000)?;
     let mut rng = seeded(0, Stream::Replay);
-    let mut replay = Replay::new(dim, 10_000);
-    let mut env = envs::wrap(task.clone());
-    let mut obs = env.reset(Some(0));
-    let (mut x, mut y) = (vec![0.0; dim], vec![0.0; dim]);
-    for _ in 0..10_000 {
-        let a = rng.random_range(0..na);
-        let s = env.step(a)?;
-        obs.write_features(&mut x);
-        s.obs.write_features(&mut y);
-        replay.push(&x, a, s.reward, &y, s.terminated);
-        obs = if s.terminated || s.truncated { env.reset(None) } else { s.obs };
-    }
     let mut batch = Batch::default();
     let mut ddqn = Ddqn::new(dim, na, 0.99, DdqnConfig::default(), &mut seeded(0, Stream::Init))?;
     let ddqn_update_us = time_us(iters, || {
@@ -106,4 +113,46 @@ pub fn bench_learning(iters: usize) -> Result<LearnCosts> {
         Ok(())
     })?;
     Ok(LearnCosts { ddqn_update_us, gaussian_update_us, forward50_us, forward50_candle_us })
+}
+
+/// SMBS decisions per second on CartPole-shaped networks (a Gaussian model 6→64→64→9 and
+/// a Q-network 4→64→64→2, random weights), `M` paths, for each delay in `delays`. Each
+/// figure is the median of 5 timed blocks of `decisions` decisions.
+pub fn bench_smbs(m: usize, alpha: f64, delays: &[usize], decisions: usize) -> Result<Vec<(usize, f64)>> {
+    use crate::env::{AugmentedState, Obs};
+    use crate::policy::{MlpQ, Smbs, SmbsConfig};
+    // A model fitted briefly to random CartPole play, so that (as in a real run) paths
+    // rarely terminate and every decision rolls all d steps.
+    let (task, replay) = cartpole_replay(10_000)?;
+    let mut model =
+        GaussianModel::new(&task.observation_space(), 2, GaussianConfig::default(), &mut seeded(1, Stream::Init))?;
+    let (mut batch, mut fit_rng) = (Batch::default(), seeded(1, Stream::Replay));
+    for _ in 0..300 {
+        replay.sample_into(64, &mut fit_rng, &mut batch);
+        model.update(&batch)?;
+    }
+    let net = Mlp::new(4, &[64, 64], 2, &mut seeded(2, Stream::Init))?;
+    let q = MlpQ { net: &net };
+    let mut smbs = Smbs::new(SmbsConfig { m, alpha })?;
+    let mut rng = seeded(3, Stream::Planning);
+    let mut out = vec![];
+    for &d in delays {
+        let infos: Vec<AugmentedState> = (0..256)
+            .map(|_| AugmentedState {
+                state: Obs::Vector((0..4).map(|_| rng.random_range(-0.1..0.1)).collect()),
+                pending_actions: (0..d).map(|_| rng.random_range(0..2)).collect(),
+            })
+            .collect();
+        let mut rates = vec![];
+        for _ in 0..5 {
+            let t = Instant::now();
+            for i in 0..decisions {
+                smbs.act(&infos[i % 256], &model, &q, &mut rng)?;
+            }
+            rates.push(decisions as f64 / t.elapsed().as_secs_f64());
+        }
+        rates.sort_by(f64::total_cmp);
+        out.push((d, rates[2]));
+    }
+    Ok(out)
 }

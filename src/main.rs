@@ -174,6 +174,21 @@ enum Command {
         #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
         iters: u64,
     },
+    /// SMBS decisions per second with the Gaussian model on CartPole-shaped networks.
+    BenchSmbs {
+        /// Paths M.
+        #[arg(long, default_value_t = 50)]
+        m: usize,
+        /// Risk aversion α (the peers' benchmark uses 1.0).
+        #[arg(long, default_value_t = 1.0)]
+        alpha: f64,
+        /// Delays, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "5,20,25")]
+        delays: Vec<usize>,
+        /// Decisions per timed block (5 blocks; the median is printed).
+        #[arg(long, default_value_t = 2000)]
+        decisions: usize,
+    },
     /// Raw environment throughput (steps/s, one thread), bare and through the delay wrapper.
     BenchEnvs {
         /// Steps per task.
@@ -463,6 +478,12 @@ fn run(cli: Cli) -> Result<()> {
                 c.forward50_candle_us,
                 c.forward50_candle_us / c.forward50_us
             );
+        }
+        Command::BenchSmbs { m, alpha, delays, decisions } => {
+            println!("SMBS M={m} alpha={alpha}, Gaussian model 6-64-64-9 and Q 4-64-64-2, one thread");
+            for (d, rate) in delayrl::bench::bench_smbs(m, alpha, &delays, decisions.max(1))? {
+                println!("  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision", 1e6 / rate);
+            }
         }
         Command::BenchEnvs { steps, delay } => {
             println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");

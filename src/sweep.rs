@@ -113,8 +113,13 @@ impl GridFile {
         let total: usize = self.grid.values().map(|v| v.len()).product();
         let mut runs = Vec::with_capacity(total);
         let mut seen = std::collections::HashSet::new();
+        // A quoted dotted key in [base] ("ddqn.lr" = ...) means the nested key, as in [grid].
+        let mut base = toml::Table::new();
+        for (k, v) in &self.base {
+            set_key(&mut base, k, v.clone())?;
+        }
         for n in 0..total {
-            let mut table = self.base.clone();
+            let mut table = base.clone();
             let mut rest = n;
             let mut labels = vec![];
             for k in keys.iter().rev() {

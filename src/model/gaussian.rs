@@ -117,6 +117,8 @@ pub struct GaussianModel {
     deltas: Standardiser,
     fast: Fast,
     updates: usize,
+    /// Planning buffers, reused across calls (uncontended: one agent per thread).
+    scratch: std::sync::Mutex<(Vec<f32>, Vec<f32>, Workspace)>,
 }
 
 /// Plain-`f32` copies of everything prediction needs.
@@ -167,6 +169,7 @@ impl GaussianModel {
             deltas: Standardiser::new(dim),
             fast: Fast::default(),
             updates: 0,
+            scratch: Default::default(),
         };
         model.sync()?;
         Ok(model)
@@ -228,13 +231,18 @@ impl GaussianModel {
 
     /// Standardised states with one-hot actions appended, row-major.
     fn inputs_of(&self, states: &[f32], actions: &[usize]) -> Vec<f32> {
+        let mut x = vec![];
+        self.write_inputs(states, actions, &mut x);
+        x
+    }
+
+    fn write_inputs(&self, states: &[f32], actions: &[usize], x: &mut Vec<f32>) {
         let (dim, na) = (self.dim, self.n_actions);
-        let mut x = Vec::with_capacity(actions.len() * (dim + na));
+        x.clear();
         for (row, &a) in states.chunks_exact(dim).zip(actions) {
             x.extend(row.iter().enumerate().map(|(k, v)| (v - self.fast.in_mean[k]) / self.fast.in_std[k]));
             x.extend((0..na).map(|j| (j == a) as u8 as f32));
         }
-        x
     }
 
     /// Predicted mean and standard deviation of `s' − s`, and `P(terminated)`, in the
@@ -359,8 +367,10 @@ impl Model for GaussianModel {
             return Err(EnvError::ActionOutOfRange { task: "gaussian model", action: a, n: self.n_actions }.into());
         }
         // One network call for all paths; decoding reads the output rows in place.
-        let mut out = vec![];
-        self.net.predict(&self.inputs_of(data, actions), actions.len(), &mut out, &mut Workspace::default());
+        let mut guard = self.scratch.lock().unwrap_or_else(|p| p.into_inner());
+        let (x, out, ws) = &mut *guard;
+        self.write_inputs(data, actions, x);
+        self.net.predict(x, actions.len(), out, ws);
         let f = &self.fast;
         for (i, row) in out.chunks_exact(2 * self.dim + 1).enumerate() {
             if paths.terminated[i] {

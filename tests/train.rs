@@ -1,0 +1,154 @@
+//! Algorithm 2, the protocol and sweeps.
+
+use std::path::Path;
+use std::process::Command;
+
+use delayrl::agent::Method;
+use delayrl::sweep::{GridFile, RunRow, setting_stats};
+use delayrl::train::{TrainConfig, train};
+
+fn quick(method: Method, seed: u64) -> TrainConfig {
+    TrainConfig {
+        env: "stormy-road".into(),
+        r: Some(0.05),
+        delay: 3,
+        method,
+        seed,
+        steps: 6000,
+        eval_every: 2000,
+        eval_steps: 1000,
+        final_eval_steps: 2000,
+        ddqn: delayrl::q::DdqnConfig { learning_starts: 500, ..Default::default() },
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn delayed_training_really_improves_on_random() {
+    let random = train(&quick(Method::Random, 0), None, &indicatif::ProgressBar::hidden()).unwrap().summary.eval;
+    for method in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
+        let learned = train(&quick(method, 0), None, &indicatif::ProgressBar::hidden()).unwrap().summary.eval;
+        // Random steering on the road earns about -3 per step; a learned policy stays on it.
+        assert!(
+            learned.reward_per_step > random.reward_per_step + 2.0,
+            "{method}: {:.3} per step vs random {:.3}",
+            learned.reward_per_step,
+            random.reward_per_step
+        );
+    }
+}
+
+#[test]
+fn training_is_bit_identical_for_the_same_seed() {
+    let a = train(&quick(Method::Smbs, 4), None, &indicatif::ProgressBar::hidden()).unwrap();
+    let b = train(&quick(Method::Smbs, 4), None, &indicatif::ProgressBar::hidden()).unwrap();
+    assert_eq!(a.curve, b.curve);
+    assert_eq!(a.summary.eval, b.summary.eval);
+}
+
+#[test]
+fn config_errors_name_the_key() {
+    let err = |cfg: TrainConfig| cfg.validate().unwrap_err().to_string();
+    let mut c = quick(Method::Smbs, 0);
+    c.smbs.m = 1;
+    c.smbs.alpha = 0.1;
+    assert!(err(c).contains("smbs.alpha"));
+    assert!(err(TrainConfig { r: Some(0.9), ..quick(Method::Smbs, 0) }).contains("r = 0.9"));
+    assert!(err(TrainConfig { eval_steps: 0, ..quick(Method::Smbs, 0) }).contains("eval_steps"));
+    assert!(
+        err(TrainConfig { env: "cartpole".into(), r: None, method: Method::OptimalAmdp, ..quick(Method::Smbs, 0) })
+            .contains("optimal-amdp")
+    );
+    assert!(
+        err(TrainConfig { method: Method::OptimalAmdp, delay: 12, ..quick(Method::Smbs, 0) })
+            .contains("max_amdp_states")
+    );
+    let unknown = TrainConfig::from_toml("stepz = 3\n", "run.toml").unwrap_err().to_string();
+    assert!(unknown.contains("stepz") && unknown.contains("run.toml"), "{unknown}");
+}
+
+#[test]
+fn grids_expand_in_order_and_the_statistics_follow_the_protocol() {
+    let grid: GridFile = toml::from_str(
+        "[base]\nenv = \"cliff\"\nsteps = 10\n[grid]\nmethod = [\"smbs\", \"amdp\"]\nseed = [0, 1, 2]\n\"smbs.alpha\" = [0.0, 0.5]\n",
+    )
+    .unwrap();
+    let runs = grid.expand().unwrap();
+    assert_eq!(runs.len(), 12);
+    assert_eq!(runs[0].id, "method=smbs,seed=0,smbs.alpha=0.0");
+    assert_eq!(runs[1].id, "method=smbs,seed=0,smbs.alpha=0.5");
+    assert_eq!(runs[11].config.method, Method::Amdp);
+    assert!((runs[11].config.smbs.alpha - 0.5).abs() < 1e-12);
+    let bad: GridFile = toml::from_str("[grid]\n\"smbs.m\" = [1]\n\"smbs.alpha\" = [0.3]\n").unwrap();
+    assert!(bad.expand().unwrap_err().to_string().contains("smbs.alpha"));
+
+    let row = |seed: u64, ret: f64| RunRow {
+        id: format!("s{seed}"),
+        env: "cliff".into(),
+        r: 0.05,
+        delay: 5,
+        method: "smbs".into(),
+        seed,
+        m: 50,
+        alpha: 0.01,
+        steps: 1,
+        best_step: 1,
+        mean_return: ret,
+        mean_discounted: ret / 10.0,
+        reward_per_step: 0.0,
+        episodes: 1,
+    };
+    let stats = setting_stats(&[row(0, 1.0), row(1, 5.0), row(2, 3.0), row(3, 4.0), row(4, 2.0)]);
+    assert_eq!(stats.len(), 1);
+    assert_eq!(stats[0].top4_return, 3.5, "mean of the best 4 of 5 seeds");
+    assert_eq!(stats[0].mean_return, 3.0);
+    assert!((stats[0].std_return - 2.5f64.sqrt()).abs() < 1e-12);
+}
+
+fn sweep(grid: &Path, out: &Path) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_delayrl"))
+        .args(["sweep", grid.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "2"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn a_sweep_killed_midway_and_resumed_writes_the_same_runs_csv() {
+    let dir = std::env::temp_dir().join(format!("delayrl-sweep-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let grid = dir.join("grid.toml");
+    std::fs::write(
+        &grid,
+        "[base]\nenv = \"stormy-road\"\ndelay = 2\nsteps = 2500\neval_every = 500\neval_steps = 300\nfinal_eval_steps = 500\n\"ddqn.learning_starts\" = 200\n\
+         [grid]\nmethod = [\"smbs\", \"delayed-q\", \"amdp\"]\nseed = [0, 1, 2]\n",
+    )
+    .unwrap();
+    let whole = dir.join("whole");
+    assert!(sweep(&grid, &whole).wait().unwrap().success());
+
+    // Kill the second sweep once some, but not all, runs are done.
+    let cut = dir.join("cut");
+    let mut child = sweep(&grid, &cut);
+    let done = |p: &Path| -> usize {
+        std::fs::read_dir(p.join("runs"))
+            .map(|d| d.filter(|e| e.as_ref().unwrap().path().join("summary.json").is_file()).count())
+            .unwrap_or(0)
+    };
+    let t0 = std::time::Instant::now();
+    while done(&cut) < 2 && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let finished = done(&cut);
+    assert!((1..9).contains(&finished), "killed after {finished} runs");
+    assert!(sweep(&grid, &cut).wait().unwrap().success());
+    let a = std::fs::read_to_string(whole.join("runs.csv")).unwrap();
+    let b = std::fs::read_to_string(cut.join("runs.csv")).unwrap();
+    assert_eq!(a.lines().count(), 10, "header + 9 runs");
+    assert_eq!(a, b);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
