@@ -387,6 +387,30 @@ impl Agent {
         Ok(())
     }
 
+    /// Restores only the Q-network of a snapshot, keeping the current model.
+    pub fn restore_q(&mut self, snap: &Snapshot) -> Result<()> {
+        if let (Some(q), Some(w)) = (&mut self.q, &snap.q) {
+            q.q_mut().set_tensors(&w.iter().cloned().collect(), "")?;
+        }
+        Ok(())
+    }
+
+    /// `q(s, ·)` of every state of a discrete task, from the agent's Q-network.
+    pub fn q_table(&self) -> Option<Vec<Vec<f32>>> {
+        let n = self.space.discrete_n()?;
+        let q = self.q.as_ref()?.q();
+        let (mut x, mut out, mut ws) = (vec![0.0; n], vec![], crate::nn::Workspace::default());
+        Some(
+            (0..n)
+                .map(|s| {
+                    Obs::Discrete(s).write_features(&mut x);
+                    q.predict(&x, 1, &mut out, &mut ws);
+                    out.clone()
+                })
+                .collect(),
+        )
+    }
+
     /// Writes the learned parts to `dir` (`q.safetensors`, `model.safetensors`).
     pub fn save(&self, dir: &Path) -> Result<()> {
         let write = |name: &str, f: &dyn Fn(&Path) -> Result<()>| -> Result<()> {

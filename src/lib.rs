@@ -26,6 +26,7 @@ pub mod env;
 pub mod envs;
 pub mod error;
 pub mod eval;
+pub mod experiment;
 pub mod io;
 pub mod model;
 pub mod nn;

@@ -167,6 +167,22 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Reproduce the paper: every experiment as data (runs.csv), figures (PNG and SVG) and
+    /// report.md, resumably.
+    Reproduce {
+        /// quick (about 10 minutes on 2 cores), paper (the full protocol) or tiny (seconds).
+        #[arg(long, default_value = "quick")]
+        scale: delayrl::experiment::Scale,
+        /// Only these experiments: results, q-robustness, cliff-paths, cliff-risk, optimum-gap.
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
+        /// Output directory.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Runs at a time, each on one thread.
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
+        jobs: u64,
+    },
     /// Costs of the learning core: DDQN and Gaussian-model updates, and the batched forward
     /// of 50 rows against candle's in the same process.
     BenchLearn {
@@ -466,6 +482,21 @@ fn run(cli: Cli) -> Result<()> {
                     format!("{:.4} ± {:.4}", s.mean_discounted, s.std_discounted)
                 );
             }
+        }
+        Command::Reproduce { scale, only, out, jobs } => {
+            let params = delayrl::experiment::ScaleParams::of(scale);
+            eprintln!("reproducing at scale {scale:?} into {}; shrunk: {}", out.display(), params.shrunk());
+            let t = std::time::Instant::now();
+            let claims = delayrl::experiment::reproduce(&delayrl::experiment::ReproOptions {
+                scale,
+                only,
+                out: out.clone(),
+                jobs: jobs as usize,
+            })?;
+            for c in &claims {
+                println!("{:<14} {}", c.verdict.to_string(), c.text);
+            }
+            println!("wrote {}/report.md, runs.csv and figures/ in {:.0} s", out.display(), t.elapsed().as_secs_f64());
         }
         Command::BenchLearn { iters } => {
             let c = delayrl::bench::bench_learning(iters as usize)?;

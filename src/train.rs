@@ -256,6 +256,17 @@ fn better(a: &EvalResult, b: &EvalResult, by: SelectBy) -> bool {
 /// checkpoint whenever it improves, and `summary.json` last — so a run directory with a
 /// summary is complete, and one without is redone by a sweep.
 pub fn train(cfg: &TrainConfig, out: Option<&Path>, progress: &indicatif::ProgressBar) -> Result<TrainOutcome> {
+    train_with(cfg, out, progress, &mut |_, _| Ok(()))
+}
+
+/// [`train`], calling `on_eval(step, &agent)` after every periodic evaluation (before the
+/// best policy is restored), e.g. to record Q snapshots.
+pub fn train_with(
+    cfg: &TrainConfig,
+    out: Option<&Path>,
+    progress: &indicatif::ProgressBar,
+    on_eval: &mut dyn FnMut(usize, &Agent) -> Result<()>,
+) -> Result<TrainOutcome> {
     cfg.validate()?;
     let cfg = cfg.resolved()?;
     let start = Instant::now();
@@ -323,6 +334,7 @@ pub fn train(cfg: &TrainConfig, out: Option<&Path>, progress: &indicatif::Progre
             if let Some(dir) = out {
                 io::write_csv(&dir.join("curve.csv"), &curve)?;
             }
+            on_eval(step + 1, &agent)?;
             progress.set_message(format!(
                 "eval {:.2}, best {:.2}",
                 eval.mean_return,

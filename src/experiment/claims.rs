@@ -1,0 +1,429 @@
+//! The paper's claims, each with a verdict computed from `runs.csv` rows: holds, does not
+//! hold, or inconclusive at this scale, with the margins behind it.
+//!
+//! A comparison "A above B" holds when the difference of the means exceeds twice its
+//! standard error, fails when it is below minus twice the standard error, and is
+//! inconclusive in between. "Similar" holds when the difference is within twice its
+//! standard error or within 5% of the larger magnitude. A claim over several settings holds
+//! if every setting holds, fails if any setting fails, and is inconclusive otherwise.
+
+use serde::Serialize;
+
+use super::ReproRow;
+use crate::rollout::mean_std;
+
+/// A verdict on a claim.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Verdict {
+    /// Our numbers support it beyond the noise.
+    Holds,
+    /// Our numbers contradict it beyond the noise.
+    DoesNotHold,
+    /// The noise, or missing settings, leave it open.
+    Inconclusive,
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Verdict::Holds => "holds",
+            Verdict::DoesNotHold => "does not hold",
+            Verdict::Inconclusive => "inconclusive",
+        })
+    }
+}
+
+/// One claim with its verdict.
+#[derive(Clone, Debug, Serialize)]
+pub struct Claim {
+    /// Short id.
+    pub id: String,
+    /// Where it comes from: "paper" or "ours".
+    pub source: &'static str,
+    /// The claim, in words.
+    pub text: String,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// The numbers behind it.
+    pub evidence: String,
+}
+
+/// Difference of means `mean(a) − mean(b)` and its standard error.
+fn diff(a: &[f64], b: &[f64]) -> Option<(f64, f64)> {
+    if a.is_empty() || b.is_empty() {
+        return None;
+    }
+    let (ma, sa) = mean_std(a.iter().copied());
+    let (mb, sb) = mean_std(b.iter().copied());
+    Some((ma - mb, (sa * sa / a.len() as f64 + sb * sb / b.len() as f64).sqrt()))
+}
+
+fn above(a: &[f64], b: &[f64]) -> (Verdict, String) {
+    match diff(a, b) {
+        None => (Verdict::Inconclusive, "not run".into()),
+        Some((d, se)) => {
+            let v = if d > 2.0 * se && d > 0.0 {
+                Verdict::Holds
+            } else if d < -2.0 * se && d < 0.0 {
+                Verdict::DoesNotHold
+            } else {
+                Verdict::Inconclusive
+            };
+            (v, format!("{d:+.3} ± {se:.3}"))
+        }
+    }
+}
+
+fn similar(a: &[f64], b: &[f64]) -> (Verdict, String) {
+    match diff(a, b) {
+        None => (Verdict::Inconclusive, "not run".into()),
+        Some((d, se)) => {
+            let scale = mean_std(a.iter().copied()).0.abs().max(mean_std(b.iter().copied()).0.abs());
+            let v = if d.abs() <= 2.0 * se || d.abs() <= 0.05 * scale { Verdict::Holds } else { Verdict::DoesNotHold };
+            (v, format!("{d:+.3} ± {se:.3}"))
+        }
+    }
+}
+
+/// Combines per-setting verdicts: all hold → holds; any fails → fails; else inconclusive.
+fn all(parts: &[(String, Verdict, String)]) -> (Verdict, String) {
+    if parts.is_empty() {
+        return (Verdict::Inconclusive, "no settings at this scale".into());
+    }
+    let count = |v: Verdict| parts.iter().filter(|p| p.1 == v).count();
+    let verdict = if count(Verdict::DoesNotHold) > 0 {
+        Verdict::DoesNotHold
+    } else if count(Verdict::Holds) == parts.len() {
+        Verdict::Holds
+    } else {
+        Verdict::Inconclusive
+    };
+    let detail: Vec<String> = parts.iter().map(|(k, v, m)| format!("{k}: {m} ({v})")).collect();
+    (
+        verdict,
+        format!(
+            "{} of {} hold, {} fail, {} open. {}",
+            count(Verdict::Holds),
+            parts.len(),
+            count(Verdict::DoesNotHold),
+            count(Verdict::Inconclusive),
+            detail.join("; ")
+        ),
+    )
+}
+
+struct Data<'a> {
+    rows: &'a [ReproRow],
+}
+
+impl Data<'_> {
+    fn results(&self, env: &str, r: f64, d: usize, method: &str) -> Vec<f64> {
+        self.rows
+            .iter()
+            .filter(|x| x.experiment == "results" && x.env == env && x.r == r && x.delay == d && x.method == method)
+            .map(|x| x.mean_return)
+            .collect()
+    }
+    fn settings(&self, env: &str) -> Vec<(f64, usize)> {
+        let mut s: Vec<(f64, usize)> = vec![];
+        for x in self.rows.iter().filter(|x| x.experiment == "results" && x.env == env) {
+            if !s.contains(&(x.r, x.delay)) {
+                s.push((x.r, x.delay));
+            }
+        }
+        s.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+        s
+    }
+    fn setting_mean(&self, env: &str, r: f64, d: usize, m: &str) -> Option<f64> {
+        let v = self.results(env, r, d, m);
+        (!v.is_empty()).then(|| mean_std(v).0)
+    }
+}
+
+fn claim(id: &str, source: &'static str, text: &str, (verdict, evidence): (Verdict, String)) -> Claim {
+    Claim { id: id.into(), source, text: text.into(), verdict, evidence }
+}
+
+/// Every claim's verdict from the rows of a reproduction.
+pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
+    let data = Data { rows };
+    let mut out = vec![];
+    let label = |r: f64, d: usize| format!("r={r} d={d}");
+
+    // Stormy Road.
+    let sr = "stormy-road";
+    let mut parts = vec![];
+    for (r, d) in data.settings(sr) {
+        let dq = data.results(sr, r, d, "delayed-q");
+        for m in ["smbs", "amdp"] {
+            let (v, e) = above(&data.results(sr, r, d, m), &dq);
+            parts.push((format!("{m}−dq {}", label(r, d)), v, e));
+        }
+    }
+    out.push(claim(
+        "sr-both-beat-dq",
+        "paper",
+        "Stormy Road: SMBS and AMDP both score above Delayed-Q in all settings",
+        all(&parts),
+    ));
+    out.push(claim(
+        "sr-smbs-beats-amdp",
+        "paper",
+        "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
+        above(&data.results(sr, 0.15, 20, "smbs"), &data.results(sr, 0.15, 20, "amdp")),
+    ));
+
+    // CartPole: best overall, and least degradation with the delay.
+    let cp = "cartpole";
+    let settings = data.settings(cp);
+    let mut parts = vec![];
+    for other in ["delayed-q", "amdp"] {
+        let diffs: Vec<f64> = settings
+            .iter()
+            .filter_map(|&(r, d)| Some(data.setting_mean(cp, r, d, "smbs")? - data.setting_mean(cp, r, d, other)?))
+            .collect();
+        let (v, e) = above(&diffs, &[0.0]);
+        parts.push((format!("mean over settings smbs−{other}"), v, e));
+    }
+    out.push(claim(
+        "cp-smbs-best",
+        "paper",
+        "CartPole: SMBS has the best overall performance of the three methods",
+        all(&parts),
+    ));
+    let rs: Vec<f64> = settings.iter().map(|s| s.0).fold(vec![], |mut v, r| {
+        if !v.contains(&r) {
+            v.push(r);
+        }
+        v
+    });
+    let (dmin, dmax) = (settings.iter().map(|s| s.1).min(), settings.iter().map(|s| s.1).max());
+    let mut parts = vec![];
+    if let (Some(dmin), Some(dmax)) = (dmin, dmax) {
+        if dmax > dmin {
+            for other in ["delayed-q", "amdp"] {
+                let gaps: Vec<f64> = rs
+                    .iter()
+                    .filter_map(|&r| {
+                        let drop =
+                            |m: &str| Some(data.setting_mean(cp, r, dmin, m)? - data.setting_mean(cp, r, dmax, m)?);
+                        Some(drop(other)? - drop("smbs")?)
+                    })
+                    .collect();
+                let (v, e) = above(&gaps, &[0.0]);
+                parts.push((format!("drop d={dmin}→{dmax}: {other} minus smbs"), v, e));
+            }
+        }
+    }
+    out.push(claim(
+        "cp-smbs-degrades-least",
+        "paper",
+        "CartPole: SMBS's return degrades least as the delay grows",
+        all(&parts),
+    ));
+
+    // Frozen Lake and Puddle World: SMBS ≈ Delayed-Q, both above AMDP.
+    for (env, name) in [("frozen-lake", "Frozen Lake"), ("puddle-world", "Puddle World")] {
+        let settings = data.settings(env);
+        let sim: Vec<_> = settings
+            .iter()
+            .map(|&(r, d)| {
+                let (v, e) = similar(&data.results(env, r, d, "smbs"), &data.results(env, r, d, "delayed-q"));
+                (label(r, d), v, e)
+            })
+            .collect();
+        out.push(claim(
+            &format!("{env}-smbs-like-dq"),
+            "paper",
+            &format!("{name}: SMBS and Delayed-Q perform similarly"),
+            all(&sim),
+        ));
+        let mut parts = vec![];
+        for &(r, d) in &settings {
+            for m in ["smbs", "delayed-q"] {
+                let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, "amdp"));
+                parts.push((format!("{m}−amdp {}", label(r, d)), v, e));
+            }
+        }
+        out.push(claim(
+            &format!("{env}-beat-amdp"),
+            "paper",
+            &format!("{name}: SMBS and Delayed-Q are consistently better than AMDP"),
+            all(&parts),
+        ));
+    }
+
+    // Degradation with delay and with randomness, over every task and method.
+    let (mut by_d, mut by_r) = (vec![], vec![]);
+    for env in ["stormy-road", "cartpole", "frozen-lake", "puddle-world"] {
+        let settings = data.settings(env);
+        let ds: Vec<usize> = settings.iter().map(|s| s.1).collect();
+        let rs: Vec<f64> = settings.iter().map(|s| s.0).collect();
+        let (Some(&d0), Some(&d1)) = (ds.iter().min(), ds.iter().max()) else { continue };
+        let r0 = rs.iter().copied().fold(f64::MAX, f64::min);
+        let r1 = rs.iter().copied().fold(f64::MIN, f64::max);
+        for m in ["smbs", "delayed-q", "amdp"] {
+            if d1 > d0 {
+                for &r in rs.iter().filter(|&&r| r == r0) {
+                    let (v, e) = above(&data.results(env, r, d0, m), &data.results(env, r, d1, m));
+                    by_d.push((format!("{env} {m} r={r} d{d0}−d{d1}"), v, e));
+                }
+            }
+            if r1 > r0 {
+                let (v, e) = above(&data.results(env, r0, d0, m), &data.results(env, r1, d0, m));
+                by_r.push((format!("{env} {m} d={d0} r{r0}−r{r1}"), v, e));
+            }
+        }
+    }
+    out.push(claim(
+        "degrades-with-delay",
+        "paper",
+        "Returns degrade as the delay grows (lowest r, shortest vs longest delay)",
+        all(&by_d),
+    ));
+    out.push(claim(
+        "degrades-with-randomness",
+        "paper",
+        "Returns degrade as randomness grows (shortest delay, lowest vs highest r)",
+        all(&by_r),
+    ));
+
+    // Q-robustness: paired over seeds.
+    let rob: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == "q-robustness").collect();
+    let change = |m: &str, seed: u64| -> Option<f64> {
+        let get =
+            |q: &str| rob.iter().find(|x| x.method == m && x.seed == seed && x.variant == q).map(|x| x.mean_return);
+        Some((get("Q1")? - get("Q2")?).abs())
+    };
+    let seeds: Vec<u64> = rob.iter().map(|x| x.seed).fold(vec![], |mut v, s| {
+        if !v.contains(&s) {
+            v.push(s);
+        }
+        v
+    });
+    let paired: Vec<f64> = seeds.iter().filter_map(|&s| Some(change("delayed-q", s)? - change("smbs", s)?)).collect();
+    out.push(claim(
+        "q-robust",
+        "paper",
+        "Q-robustness: between two consecutive Q snapshots, SMBS's return changes less than Delayed-Q's",
+        above(&paired, &[0.0]),
+    ));
+
+    // Cliff.
+    let cliff =
+        |slip: f64, alpha: f64| rows.iter().find(|x| x.experiment == "cliff" && x.r == slip && x.alpha == alpha);
+    let sample = |x: &ReproRow| -> Vec<f64> {
+        // The two points m ± se have mean m and standard error se, as the row's episodes do.
+        let se = x.std_return / (x.episodes.max(1) as f64).sqrt();
+        vec![x.mean_return - se, x.mean_return + se]
+    };
+    out.push(claim(
+        "cliff-low-slip-alpha-irrelevant",
+        "paper",
+        "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
+        match (cliff(0.05, 0.0), cliff(0.05, 1.0)) {
+            (Some(a), Some(b)) => similar(&sample(a), &sample(b)),
+            _ => (Verdict::Inconclusive, "not run".into()),
+        },
+    ));
+    let alphas = [0.0, 0.25, 0.5, 0.75, 1.0];
+    let dist: Vec<f64> = alphas.iter().filter_map(|&a| cliff(0.2, a).map(|x| x.cliff_distance)).collect();
+    out.push(claim(
+        "cliff-high-slip-farther",
+        "paper",
+        "Cliff, slip 0.2: a higher α keeps the path farther from the cliff",
+        {
+            if dist.len() < 2 {
+                (Verdict::Inconclusive, "not run".into())
+            } else {
+                let rising = dist.windows(2).filter(|w| w[1] >= w[0] - 1e-9).count();
+                let gain = dist[dist.len() - 1] - dist[0];
+                let v = if gain > 0.05 && rising * 2 >= dist.len() - 1 {
+                    Verdict::Holds
+                } else if gain < -0.05 {
+                    Verdict::DoesNotHold
+                } else {
+                    Verdict::Inconclusive
+                };
+                (
+                    v,
+                    format!(
+                        "mean distance from the cliff row by α: {}; change {gain:+.3}",
+                        dist.iter().map(|d| format!("{d:.3}")).collect::<Vec<_>>().join(", ")
+                    ),
+                )
+            }
+        },
+    ));
+    out.push(claim(
+        "cliff-high-slip-less-variable",
+        "paper",
+        "Cliff, slip 0.2: a higher α gives less variable returns",
+        {
+            match (cliff(0.2, 0.0), cliff(0.2, 1.0)) {
+                (Some(a), Some(b)) => {
+                    let rel = (b.std_return - a.std_return) / a.std_return.abs().max(1e-9);
+                    let v = if rel < -0.1 {
+                        Verdict::Holds
+                    } else if rel > 0.1 {
+                        Verdict::DoesNotHold
+                    } else {
+                        Verdict::Inconclusive
+                    };
+                    (
+                        v,
+                        format!(
+                            "std of the return {:.2} at α = 0, {:.2} at α = 1 ({:+.0}%)",
+                            a.std_return,
+                            b.std_return,
+                            100.0 * rel
+                        ),
+                    )
+                }
+                _ => (Verdict::Inconclusive, "not run".into()),
+            }
+        },
+    ));
+
+    // Optimum gap (ours): SMBS near its M → ∞ limit.
+    let gap: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == "optimum-gap").collect();
+    let mut parts = vec![];
+    let mut keys: Vec<(String, usize)> = vec![];
+    for x in &gap {
+        if !keys.contains(&(x.env.clone(), x.delay)) {
+            keys.push((x.env.clone(), x.delay));
+        }
+    }
+    for (env, d) in keys {
+        let pick = |m: &str| -> Vec<f64> {
+            gap.iter().filter(|x| x.env == env && x.delay == d && x.method == m).map(|x| x.mean_discounted).collect()
+        };
+        let (lo, hi) = (mean_std(pick("random")).0, mean_std(pick("optimal-amdp")).0);
+        if !(hi > lo) {
+            continue;
+        }
+        let norm = |m: &str| -> Vec<f64> { pick(m).into_iter().map(|v| (v - lo) / (hi - lo)).collect() };
+        let (smbs, exact) = (norm("smbs"), norm("exact-belief"));
+        let v = match diff(&exact, &smbs) {
+            None => (Verdict::Inconclusive, "not run".into()),
+            Some((dd, se)) => (
+                if dd.abs() <= 0.1 {
+                    Verdict::Holds
+                } else if dd - 2.0 * se > 0.1 {
+                    Verdict::DoesNotHold
+                } else {
+                    Verdict::Inconclusive
+                },
+                format!("exact−smbs {dd:+.3} ± {se:.3}"),
+            ),
+        };
+        parts.push((format!("{env} d={d}"), v.0, v.1));
+    }
+    out.push(claim(
+        "gap-smbs-near-exact",
+        "ours",
+        "Optimum gap: SMBS is within 0.1 normalised score of the exact belief, its M → ∞ limit",
+        all(&parts),
+    ));
+    out
+}

@@ -1,0 +1,208 @@
+//! `cliff-paths` and `cliff-risk`: SMBS with the exact undelayed `q*` and the true model on
+//! Cliff, for α ∈ {0, 0.25, 0.5, 0.75, 1} at slip 0.05 and 0.2, delay 5 (ours). Records each
+//! episode's return and which cells it visits.
+
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use serde::{Deserialize, Serialize};
+
+use super::plot::{BoxStat, Boxes, Heat, Heats, save};
+use super::{ReproRow, ScaleParams, progress};
+use crate::env::{DelayConfig, Delayed, Env, Task};
+use crate::envs::{self, Cliff};
+use crate::error::Result;
+use crate::io;
+use crate::model::TrueModel;
+use crate::policy::{Smbs, SmbsConfig, value_iteration};
+use crate::rng::{RngExt, Stream, seeded};
+use crate::rollout::mean_std;
+
+/// The slips of the study.
+pub const SLIPS: [f64; 2] = [0.05, 0.2];
+/// The α values of the study.
+pub const ALPHAS: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
+/// The delay (ours).
+pub const DELAY: usize = 5;
+
+/// One (slip, α) setting's episodes.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Setting {
+    slip: f64,
+    alpha: f64,
+    returns: Vec<f64>,
+    discounted: Vec<f64>,
+    /// Fraction of episodes that visit each cell.
+    visit_frac: Vec<f64>,
+    /// Mean of `3 − row` over every visited state.
+    distance: f64,
+    steps: usize,
+    total_reward: f64,
+}
+
+fn run_setting(slip: f64, alpha: f64, m: usize, episodes: usize) -> Result<Setting> {
+    let task: Arc<dyn Task> = Arc::new(Cliff::new(slip)?);
+    let q = value_iteration(&task.table().expect("tabular"), task.gamma(), 1e-10);
+    let model = TrueModel::new(task.clone());
+    let mut smbs = Smbs::new(SmbsConfig { m: if alpha > 0.0 { m.max(2) } else { m }, alpha })?;
+    let mut env = Delayed::new(envs::wrap(task.clone()), DelayConfig::constant(DELAY))?;
+    let mut seeds = seeded((slip * 1000.0) as u64, Stream::Eval);
+    let mut rng = seeded((slip * 1000.0) as u64, Stream::Planning);
+    let n = task.observation_space().discrete_n().expect("tabular");
+    let (mut returns, mut discounted, mut visits) = (vec![], vec![], vec![0usize; n]);
+    let (mut dist_sum, mut dist_n, mut steps, mut total) = (0.0, 0usize, 0usize, 0.0);
+    for _ in 0..episodes {
+        let mut info = env.reset(Some(seeds.random()));
+        let mut seen = vec![false; n];
+        let (mut ret, mut disc, mut discount) = (0.0, 0.0, 1.0);
+        loop {
+            let s = env.inner().obs().index().expect("tabular");
+            seen[s] = true;
+            dist_sum += (3 - s / envs::cliff::COLS) as f64;
+            dist_n += 1;
+            let a = smbs.act(&info, &model, &q, &mut rng)?;
+            let out = env.step(a)?;
+            steps += 1;
+            total += out.reward;
+            ret += out.reward;
+            disc += discount * out.reward;
+            discount *= task.gamma();
+            if out.terminated || out.truncated {
+                break;
+            }
+            info = out.state;
+        }
+        returns.push(ret);
+        discounted.push(disc);
+        for (v, s) in visits.iter_mut().zip(seen) {
+            *v += s as usize;
+        }
+    }
+    Ok(Setting {
+        slip,
+        alpha,
+        returns,
+        discounted,
+        visit_frac: visits.iter().map(|&v| v as f64 / episodes as f64).collect(),
+        distance: dist_sum / dist_n.max(1) as f64,
+        steps,
+        total_reward: total,
+    })
+}
+
+/// Runs (or reloads) every setting and draws both figures.
+pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+    let dir = out.join("cliff");
+    io::create_dir(&dir)?;
+    let cache = dir.join(format!("settings-{}.json", params.cliff_episodes));
+    let settings: Vec<Setting> = if cache.is_file() {
+        io::read_json(&cache)?
+    } else {
+        let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
+        let bar = progress(todo.len() as u64, "cliff");
+        let done: Mutex<Vec<Result<Setting>>> = Mutex::new(vec![]);
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        std::thread::scope(|scope| {
+            for _ in 0..jobs.clamp(1, todo.len()) {
+                scope.spawn(|| {
+                    while let Some(&(slip, alpha)) = todo.get(next.fetch_add(1, std::sync::atomic::Ordering::SeqCst)) {
+                        let r = run_setting(slip, alpha, params.m, params.cliff_episodes);
+                        done.lock().unwrap_or_else(|p| p.into_inner()).push(r);
+                        bar.inc(1);
+                    }
+                });
+            }
+        });
+        bar.finish_and_clear();
+        let mut s = done.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().collect::<Result<Vec<_>>>()?;
+        s.sort_by(|a, b| (a.slip, a.alpha).partial_cmp(&(b.slip, b.alpha)).expect("finite"));
+        io::write_json(&cache, &s)?;
+        s
+    };
+
+    #[derive(Serialize)]
+    struct EpisodeRow {
+        slip: f64,
+        alpha: f64,
+        episode: usize,
+        r#return: f64,
+        discounted: f64,
+    }
+    let episodes: Vec<EpisodeRow> = settings
+        .iter()
+        .flat_map(|s| {
+            s.returns.iter().zip(&s.discounted).enumerate().map(|(i, (&r, &d))| EpisodeRow {
+                slip: s.slip,
+                alpha: s.alpha,
+                episode: i,
+                r#return: r,
+                discounted: d,
+            })
+        })
+        .collect();
+    io::write_csv(&dir.join("episodes.csv"), &episodes)?;
+
+    let rows = settings
+        .iter()
+        .map(|s| {
+            let (mean, std) = mean_std(s.returns.iter().copied());
+            ReproRow {
+                experiment: "cliff".into(),
+                id: format!("slip={},alpha={}", s.slip, s.alpha),
+                env: "cliff".into(),
+                r: s.slip,
+                delay: DELAY,
+                method: "smbs".into(),
+                alpha: s.alpha,
+                seed: 0,
+                variant: String::new(),
+                mean_return: mean,
+                std_return: std,
+                mean_discounted: mean_std(s.discounted.iter().copied()).0,
+                reward_per_step: s.total_reward / s.steps.max(1) as f64,
+                episodes: s.returns.len(),
+                cliff_distance: s.distance,
+            }
+        })
+        .collect();
+
+    let cliff_cells: Vec<usize> = (0..envs::cliff::ROWS * envs::cliff::COLS).filter(|&c| Cliff::is_cliff(c)).collect();
+    save(
+        &Heats {
+            title: format!(
+                "Cliff: fraction of episodes visiting each cell (SMBS, exact q*, d = {DELAY}); cliff in brown"
+            ),
+            per_row: ALPHAS.len(),
+            maps: settings
+                .iter()
+                .map(|s| Heat {
+                    title: format!("slip {} α = {} (dist {:.2})", s.slip, s.alpha, s.distance),
+                    rows: envs::cliff::ROWS,
+                    cols: envs::cliff::COLS,
+                    values: s.visit_frac.clone(),
+                    marked: cliff_cells.clone(),
+                })
+                .collect(),
+        },
+        &out.join("figures").join("cliff_paths"),
+    )?;
+    save(
+        &Boxes {
+            title: "Cliff: episode return against α (box: quartiles; red dot: mean)".into(),
+            x_label: "risk aversion α".into(),
+            panels: SLIPS
+                .iter()
+                .map(|&slip| {
+                    let boxes = settings
+                        .iter()
+                        .filter(|s| s.slip == slip)
+                        .map(|s| BoxStat { label: format!("{}", s.alpha), values: s.returns.clone() })
+                        .collect();
+                    (format!("slip {slip}"), "episode return".to_string(), boxes)
+                })
+                .collect(),
+        },
+        &out.join("figures").join("cliff_risk"),
+    )?;
+    Ok(rows)
+}

@@ -1,0 +1,296 @@
+//! The paper's experiments, reproduced as data, figures and a report (`delayrl reproduce`).
+//!
+//! | experiment | what it runs |
+//! |---|---|
+//! | `results` | 4 tasks × 3 `r` × d ∈ {5, 10, 20} × {SMBS, Delayed-Q, AMDP} × seeds |
+//! | `q-robustness` | two consecutive Q snapshots on Stormy Road, SMBS vs Delayed-Q |
+//! | `cliff-paths`, `cliff-risk` | SMBS with the exact `q*` on Cliff, α ∈ [0, 1], slip 0.05 / 0.2 |
+//! | `optimum-gap` (ours) | normalised scores against the optimal AMDP, d ∈ {1, 3, 5} |
+//!
+//! Every experiment is resumable: sweeps skip finished runs, and the others cache their
+//! results in their own directory.
+
+pub mod claims;
+mod cliff;
+pub mod plot;
+mod report;
+mod results;
+mod robustness;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result, config_err};
+use crate::io;
+
+pub use claims::{Claim, Verdict, claims};
+
+/// How big a reproduction to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scale {
+    /// Seconds: the smallest grid that still makes every file (for tests).
+    Tiny,
+    /// About 10 minutes on 2 cores: the same grid, shrunk (see [`ScaleParams`]).
+    Quick,
+    /// The paper's protocol: 1e5 training steps, 1e4 evaluation steps, 5 seeds.
+    Paper,
+}
+
+impl std::str::FromStr for Scale {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "tiny" => Ok(Scale::Tiny),
+            "quick" => Ok(Scale::Quick),
+            "paper" => Ok(Scale::Paper),
+            _ => Err(format!("'{s}' is not a scale; use quick, paper or tiny")),
+        }
+    }
+}
+
+/// The numbers a scale sets.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ScaleParams {
+    /// The scale.
+    pub scale: Scale,
+    /// Seeds per setting.
+    pub seeds: u64,
+    /// Training steps per run.
+    pub steps: usize,
+    /// Steps between periodic evaluations.
+    pub eval_every: usize,
+    /// Steps per periodic evaluation.
+    pub eval_steps: usize,
+    /// Steps of the final evaluation.
+    pub final_eval_steps: usize,
+    /// Steps before learning starts.
+    pub learning_starts: usize,
+    /// Environment steps between Q and model updates.
+    pub train_freq: usize,
+    /// SMBS paths M.
+    pub m: usize,
+    /// How many of each task's `r` values to run (from the paper's grid, in order).
+    pub r_values: usize,
+    /// Delays of the results experiment.
+    pub delays: Vec<usize>,
+    /// Delays of the optimum-gap experiment.
+    pub gap_delays: Vec<usize>,
+    /// Episodes per (slip, α) in the Cliff experiments.
+    pub cliff_episodes: usize,
+}
+
+impl ScaleParams {
+    /// The parameters of `scale`.
+    pub fn of(scale: Scale) -> Self {
+        match scale {
+            Scale::Paper => Self {
+                scale,
+                seeds: 5,
+                steps: 100_000,
+                eval_every: 10_000,
+                eval_steps: 2_000,
+                final_eval_steps: 10_000,
+                learning_starts: 1_000,
+                train_freq: 1,
+                m: 50,
+                r_values: 3,
+                delays: vec![5, 10, 20],
+                gap_delays: vec![1, 3, 5],
+                cliff_episodes: 1_000,
+            },
+            Scale::Quick => Self {
+                scale,
+                seeds: 3,
+                steps: 4_000,
+                eval_every: 1_000,
+                eval_steps: 500,
+                final_eval_steps: 2_000,
+                learning_starts: 500,
+                train_freq: 4,
+                m: 50,
+                r_values: 3,
+                delays: vec![5, 10, 20],
+                gap_delays: vec![1, 3, 5],
+                cliff_episodes: 300,
+            },
+            Scale::Tiny => Self {
+                scale,
+                seeds: 2,
+                steps: 300,
+                eval_every: 150,
+                eval_steps: 100,
+                final_eval_steps: 200,
+                learning_starts: 100,
+                train_freq: 4,
+                m: 8,
+                r_values: 1,
+                delays: vec![5],
+                gap_delays: vec![1],
+                cliff_episodes: 4,
+            },
+        }
+    }
+
+    /// What this scale shrinks relative to the paper's protocol, in words.
+    pub fn shrunk(&self) -> String {
+        let paper = Self::of(Scale::Paper);
+        if *self == paper {
+            return "nothing: the paper's protocol (1e5 training steps, periodic evaluations of 2,000 steps every 1e4, \
+                    the best policy evaluated for 1e4 steps, 5 seeds, M = 50, updates every step)"
+                .into();
+        }
+        format!(
+            "seeds {} (paper 5); training steps {} (1e5); evaluation every {} steps for {} steps (1e4 / 2,000); final \
+             evaluation {} steps (1e4); learning starts at {} (1,000); Q and model updates every {} steps (1); M = {} (50); \
+             r values per task {} of 3; results delays {:?} ([5, 10, 20]); optimum-gap delays {:?} ([1, 3, 5]); Cliff \
+             episodes per (slip, α) {} (1,000)",
+            self.seeds,
+            self.steps,
+            self.eval_every,
+            self.eval_steps,
+            self.final_eval_steps,
+            self.learning_starts,
+            self.train_freq,
+            self.m,
+            self.r_values,
+            self.delays,
+            self.gap_delays,
+            self.cliff_episodes
+        )
+    }
+
+    /// The run keys every training run of this scale shares.
+    pub fn base(&self) -> toml::Table {
+        let mut t = toml::Table::new();
+        let int = |v: usize| toml::Value::Integer(v as i64);
+        t.insert("steps".into(), int(self.steps));
+        t.insert("eval_every".into(), int(self.eval_every));
+        t.insert("eval_steps".into(), int(self.eval_steps));
+        t.insert("final_eval_steps".into(), int(self.final_eval_steps));
+        t.insert("model_train_freq".into(), int(self.train_freq));
+        let mut ddqn = toml::Table::new();
+        ddqn.insert("learning_starts".into(), int(self.learning_starts));
+        ddqn.insert("train_freq".into(), int(self.train_freq));
+        t.insert("ddqn".into(), toml::Value::Table(ddqn));
+        let mut smbs = toml::Table::new();
+        smbs.insert("m".into(), int(self.m));
+        smbs.insert("alpha".into(), toml::Value::Float(0.01));
+        t.insert("smbs".into(), toml::Value::Table(smbs));
+        t
+    }
+}
+
+/// The experiments, in report order.
+pub const EXPERIMENTS: [&str; 5] = ["results", "q-robustness", "cliff-paths", "cliff-risk", "optimum-gap"];
+
+/// One row of the reproduction's `runs.csv`: one training run, or one evaluated setting
+/// of an experiment that does not train.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReproRow {
+    /// Experiment name.
+    pub experiment: String,
+    /// Run id within the experiment.
+    pub id: String,
+    /// Task.
+    pub env: String,
+    /// Randomness parameter (the slip for Cliff).
+    pub r: f64,
+    /// Delay.
+    pub delay: usize,
+    /// Method.
+    pub method: String,
+    /// SMBS α.
+    pub alpha: f64,
+    /// Seed.
+    pub seed: u64,
+    /// A variant tag (e.g. the Q snapshot "Q1"/"Q2"); empty if none.
+    pub variant: String,
+    /// Mean undiscounted episode return.
+    pub mean_return: f64,
+    /// Sample std of the episode return within the evaluation (NaN if not recorded).
+    pub std_return: f64,
+    /// Mean discounted episode return.
+    pub mean_discounted: f64,
+    /// Reward per step.
+    pub reward_per_step: f64,
+    /// Episodes evaluated.
+    pub episodes: usize,
+    /// Cliff: mean distance from the cliff row over visited states (NaN elsewhere).
+    pub cliff_distance: f64,
+}
+
+/// What `reproduce` is asked to do.
+#[derive(Clone, Debug)]
+pub struct ReproOptions {
+    /// The scale.
+    pub scale: Scale,
+    /// Experiments to run (all when empty).
+    pub only: Vec<String>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Runs at a time.
+    pub jobs: usize,
+}
+
+/// Reads a reproduction's `runs.csv`.
+pub fn read_rows(path: &Path) -> Result<Vec<ReproRow>> {
+    let mut r = csv::Reader::from_path(path).map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+    r.deserialize().map(|row| row.map_err(|e| Error::Config(format!("{}: {e}", path.display())))).collect()
+}
+
+fn progress(total: u64, name: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{name:>13} {{elapsed_precise}} [{{bar:30}}] {{pos}}/{{len}} (eta {{eta}})"
+        ))
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// Runs the chosen experiments at `opts.scale` into `opts.out`, then writes `runs.csv`,
+/// the figures under `figures/`, and `report.md`. Returns the report's claims.
+pub fn reproduce(opts: &ReproOptions) -> Result<Vec<Claim>> {
+    for name in &opts.only {
+        if !EXPERIMENTS.contains(&name.as_str()) {
+            return Err(config_err(
+                "--only",
+                format!("unknown experiment '{name}'; known: {}", EXPERIMENTS.join(", ")),
+            ));
+        }
+    }
+    let wanted = |name: &str| opts.only.is_empty() || opts.only.iter().any(|o| o == name);
+    let params = ScaleParams::of(opts.scale);
+    let start = Instant::now();
+    io::create_dir(&opts.out)?;
+    io::create_dir(&opts.out.join("figures"))?;
+    let mut rows: Vec<ReproRow> = vec![];
+    let mut timings: Vec<(String, f64)> = vec![];
+    let mut timed = |name: &str, f: &mut dyn FnMut() -> Result<Vec<ReproRow>>| -> Result<()> {
+        let t = Instant::now();
+        rows.extend(f()?);
+        timings.push((name.to_string(), t.elapsed().as_secs_f64()));
+        Ok(())
+    };
+    if wanted("results") {
+        timed("results", &mut || results::run_results(&params, &opts.out, opts.jobs))?;
+    }
+    if wanted("q-robustness") {
+        timed("q-robustness", &mut || robustness::run(&params, &opts.out, opts.jobs))?;
+    }
+    if wanted("cliff-paths") || wanted("cliff-risk") {
+        timed("cliff", &mut || cliff::run(&params, &opts.out, opts.jobs))?;
+    }
+    if wanted("optimum-gap") {
+        timed("optimum-gap", &mut || results::run_gap(&params, &opts.out, opts.jobs))?;
+    }
+    io::write_csv(&opts.out.join("runs.csv"), &rows)?;
+    let found = claims(&rows);
+    report::write(&opts.out, &params, &rows, &found, &timings, start.elapsed().as_secs_f64())?;
+    Ok(found)
+}

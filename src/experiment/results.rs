@@ -1,0 +1,162 @@
+//! The `results` and `optimum-gap` experiments: sweeps of training runs.
+
+use std::path::Path;
+
+use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
+use super::{ReproRow, ScaleParams, progress};
+use crate::envs;
+use crate::error::Result;
+use crate::rollout::mean_std;
+use crate::sweep::{GridFile, Run, RunRow, run_sweep};
+
+/// The results tasks, in the paper's figure order.
+pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "puddle-world"];
+/// The three compared methods.
+pub const METHODS: [&str; 3] = ["smbs", "delayed-q", "amdp"];
+/// Methods of the optimum-gap experiment.
+pub const GAP_METHODS: [&str; 6] = ["smbs", "delayed-q", "amdp", "exact-belief", "optimal-amdp", "random"];
+/// Tasks of the optimum-gap experiment, each at r = 0.1 (ours).
+pub const GAP_TASKS: [&str; 2] = ["frozen-lake", "stormy-road"];
+
+fn values<T: Into<toml::Value> + Clone>(xs: &[T]) -> Vec<toml::Value> {
+    xs.iter().cloned().map(Into::into).collect()
+}
+
+fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], methods: &[&str]) -> Result<Vec<Run>> {
+    let mut base = params.base();
+    base.insert("env".into(), env.into());
+    let mut grid = std::collections::BTreeMap::new();
+    // BTreeMap orders keys; prefix them so the id reads env, r, d, method, seed.
+    grid.insert("delay".to_string(), values(&delays.iter().map(|&d| d as i64).collect::<Vec<_>>()));
+    grid.insert("method".to_string(), values(methods));
+    grid.insert("r".to_string(), values(rs));
+    grid.insert("seed".to_string(), values(&(0..params.seeds as i64).collect::<Vec<_>>()));
+    let runs = GridFile { base, grid }.expand()?;
+    Ok(runs.into_iter().map(|r| Run { id: format!("env={env},{}", r.id), config: r.config }).collect())
+}
+
+fn to_rows(experiment: &str, rows: Vec<RunRow>) -> Vec<ReproRow> {
+    rows.into_iter()
+        .map(|r| ReproRow {
+            experiment: experiment.into(),
+            id: r.id,
+            env: r.env,
+            r: r.r,
+            delay: r.delay,
+            method: r.method,
+            alpha: r.alpha,
+            seed: r.seed,
+            variant: String::new(),
+            mean_return: r.mean_return,
+            std_return: f64::NAN,
+            mean_discounted: r.mean_discounted,
+            reward_per_step: r.reward_per_step,
+            episodes: r.episodes,
+            cliff_distance: f64::NAN,
+        })
+        .collect()
+}
+
+/// Mean of the best `k` values.
+pub fn top_k(xs: &[f64], k: usize) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(|a, b| b.total_cmp(a));
+    let k = k.min(v.len());
+    if k == 0 { f64::NAN } else { v[..k].iter().sum::<f64>() / k as f64 }
+}
+
+/// The `r` values a scale runs for `task`.
+pub fn task_rs(params: &ScaleParams, task: &str) -> Result<Vec<f64>> {
+    Ok(envs::info(task)?.grid.iter().copied().take(params.r_values).collect())
+}
+
+/// Runs the results grid and draws its figure.
+pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+    let mut runs = vec![];
+    for task in RESULT_TASKS {
+        runs.extend(grid_runs(params, task, &task_rs(params, task)?, &params.delays, &METHODS)?);
+    }
+    let bar = progress(runs.len() as u64, "results");
+    let rows = to_rows("results", run_sweep(&runs, &out.join("results"), jobs, &bar)?);
+    bar.finish_and_clear();
+    let mut panels = vec![];
+    for task in RESULT_TASKS {
+        let rs = task_rs(params, task)?;
+        let settings: Vec<(f64, usize)> = rs.iter().flat_map(|&r| params.delays.iter().map(move |&d| (r, d))).collect();
+        let series = METHODS
+            .iter()
+            .map(|&m| BarSeries {
+                label: m.into(),
+                color: method_color(m),
+                values: settings
+                    .iter()
+                    .map(|&(r, d)| {
+                        let v: Vec<f64> = rows
+                            .iter()
+                            .filter(|x| x.env == task && x.r == r && x.delay == d && x.method == m)
+                            .map(|x| x.mean_return)
+                            .collect();
+                        (top_k(&v, 4), mean_std(v.clone()).1)
+                    })
+                    .collect(),
+            })
+            .collect();
+        panels.push(BarPanel {
+            title: format!("{task}: mean episode return (top-4 seeds; error bar: std over seeds)"),
+            groups: settings.iter().map(|(r, d)| format!("r={r} d={d}")).collect(),
+            x_label: "randomness r, delay d".into(),
+            y_label: "return".into(),
+            series,
+        });
+    }
+    save(&Bars { title: "Results: SMBS vs Delayed-Q vs AMDP".into(), panels }, &out.join("figures").join("results"))?;
+    Ok(rows)
+}
+
+/// Normalised score `(R − R_random) / (R_optimal − R_random)` of discounted returns.
+pub fn normalised(r: f64, random: f64, optimal: f64) -> f64 {
+    (r - random) / (optimal - random)
+}
+
+/// Runs the optimum-gap grid and draws its figure.
+pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+    let mut runs = vec![];
+    for task in GAP_TASKS {
+        runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_METHODS)?);
+    }
+    let bar = progress(runs.len() as u64, "optimum-gap");
+    let rows = to_rows("optimum-gap", run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?);
+    bar.finish_and_clear();
+    let mut panels = vec![];
+    for task in GAP_TASKS {
+        let pick = |m: &str, d: usize| -> Vec<f64> {
+            rows.iter().filter(|x| x.env == task && x.delay == d && x.method == m).map(|x| x.mean_discounted).collect()
+        };
+        let series = GAP_METHODS
+            .iter()
+            .filter(|m| !matches!(**m, "random" | "optimal-amdp"))
+            .map(|&m| BarSeries {
+                label: m.into(),
+                color: method_color(m),
+                values: params
+                    .gap_delays
+                    .iter()
+                    .map(|&d| {
+                        let (lo, hi) = (mean_std(pick("random", d)).0, mean_std(pick("optimal-amdp", d)).0);
+                        let scores: Vec<f64> = pick(m, d).into_iter().map(|v| normalised(v, lo, hi)).collect();
+                        mean_std(scores)
+                    })
+                    .collect(),
+            })
+            .collect();
+        panels.push(BarPanel {
+            title: format!("{task} (r = 0.1): normalised discounted return, 0 = random, 1 = optimal AMDP"),
+            groups: params.gap_delays.iter().map(|d| format!("d={d}")).collect(),
+            x_label: "delay d".into(),
+            y_label: "normalised score".into(),
+            series,
+        });
+    }
+    save(&Bars { title: "Optimum gap (ours)".into(), panels }, &out.join("figures").join("optimum_gap"))?;
+    Ok(rows)
+}

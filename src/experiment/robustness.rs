@@ -1,0 +1,226 @@
+//! `q-robustness`: the paper's robustness figure. On Stormy Road, record consecutive Q
+//! snapshots during an SMBS training run, take the consecutive pair whose greedy policies
+//! differ most (Q1 is the one closer to the exact `q*`), and evaluate SMBS and Delayed-Q
+//! with each snapshot and the same model (the run's last one).
+//!
+//! Ours: r = 0.15 and d = 5 (the paper states neither).
+
+use std::path::Path;
+use std::sync::Mutex;
+
+use serde::{Deserialize, Serialize};
+
+use super::plot::{BarPanel, BarSeries, Bars, Line, LinePanel, Lines, method_color, save, series_color};
+use super::{ReproRow, ScaleParams, progress};
+use crate::agent::{Agent, Method, Snapshot};
+use crate::envs::StormyRoad;
+use crate::error::{Error, Result};
+use crate::eval::{EvalResult, evaluate};
+use crate::io;
+use crate::policy::value_iteration;
+use crate::rng::{Stream, seeded};
+use crate::rollout::mean_std;
+use crate::sweep::config_from_table;
+
+/// Storm strength of the experiment (ours).
+pub const R: f64 = 0.15;
+/// Delay of the experiment (ours).
+pub const DELAY: usize = 5;
+
+/// One seed's outcome, cached as JSON.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct SeedResult {
+    seed: u64,
+    q1_step: usize,
+    q2_step: usize,
+    q1: Vec<Vec<f32>>,
+    q2: Vec<Vec<f32>>,
+    disagreements: usize,
+    /// `(method, "Q1"|"Q2", result)`.
+    evals: Vec<(String, String, EvalResult)>,
+}
+
+fn greedy(q: &[f32]) -> usize {
+    crate::q::argmax(q)
+}
+
+fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
+    let mut table = params.base();
+    for (k, v) in [
+        ("env", toml::Value::from("stormy-road")),
+        ("method", "smbs".into()),
+        ("r", R.into()),
+        ("delay", (DELAY as i64).into()),
+        ("seed", (seed as i64).into()),
+    ] {
+        table.insert(k.into(), v);
+    }
+    let cfg = config_from_table(table, "q-robustness")?;
+    let mut snaps: Vec<(usize, Snapshot, Vec<Vec<f32>>)> = vec![];
+    crate::train::train_with(&cfg, None, &indicatif::ProgressBar::hidden(), &mut |step, agent| {
+        snaps.push((step, agent.snapshot()?, agent.q_table().expect("Stormy Road is tabular")));
+        Ok(())
+    })?;
+    if snaps.len() < 2 {
+        return Err(Error::Config("q-robustness needs at least two evaluations (steps >= 2 × eval_every)".into()));
+    }
+    let task = cfg.task()?;
+    let exact = value_iteration(&task.table().expect("tabular"), task.gamma(), 1e-10);
+    let exact = &exact;
+    let error = |q: &[Vec<f32>]| -> f64 {
+        q.iter()
+            .enumerate()
+            .flat_map(|(s, row)| row.iter().enumerate().map(move |(a, &v)| (v as f64 - exact.row(s)[a]).powi(2)))
+            .sum()
+    };
+    let disagree = |a: &[Vec<f32>], b: &[Vec<f32>]| a.iter().zip(b).filter(|(x, y)| greedy(x) != greedy(y)).count();
+    let k = (0..snaps.len() - 1).max_by_key(|&k| (disagree(&snaps[k].2, &snaps[k + 1].2), k)).expect("two snapshots");
+    let (mut i1, mut i2) = (k, k + 1);
+    if error(&snaps[i2].2) < error(&snaps[i1].2) {
+        std::mem::swap(&mut i1, &mut i2);
+    }
+    let last = &snaps[snaps.len() - 1].1;
+    let mut evals = vec![];
+    for method in [Method::Smbs, Method::DelayedQ] {
+        let spec = crate::agent::AgentSpec { method, ..cfg.agent_spec() };
+        let mut agent = Agent::new(task.clone(), spec, &mut seeded(seed, Stream::Init))?;
+        for (label, idx) in [("Q1", i1), ("Q2", i2)] {
+            agent.restore(last)?;
+            agent.restore_q(&snaps[idx].1)?;
+            let e = evaluate(&mut agent, &task, cfg.delay_config(), cfg.final_eval_steps, seed.wrapping_add(77))?;
+            evals.push((method.name().to_string(), label.to_string(), e));
+        }
+    }
+    Ok(SeedResult {
+        seed,
+        q1_step: snaps[i1].0,
+        q2_step: snaps[i2].0,
+        q1: snaps[i1].2.clone(),
+        q2: snaps[i2].2.clone(),
+        disagreements: disagree(&snaps[i1].2, &snaps[i2].2),
+        evals,
+    })
+}
+
+/// Runs (or reloads) every seed and draws the figures.
+pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+    let dir = out.join("q-robustness");
+    io::create_dir(&dir)?;
+    let seeds: Vec<u64> = (0..params.seeds).collect();
+    let bar = progress(seeds.len() as u64, "q-robustness");
+    let results: Mutex<Vec<Result<SeedResult>>> = Mutex::new(vec![]);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, seeds.len().max(1)) {
+            scope.spawn(|| {
+                while let Some(&seed) = seeds.get(next.fetch_add(1, std::sync::atomic::Ordering::SeqCst)) {
+                    let path = dir.join(format!("seed{seed}.json"));
+                    let r = if path.is_file() {
+                        io::read_json::<SeedResult>(&path)
+                    } else {
+                        run_seed(params, seed).and_then(|r| io::write_json(&path, &r).map(|_| r))
+                    };
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(r);
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let mut results =
+        results.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().collect::<Result<Vec<_>>>()?;
+    results.sort_by_key(|r| r.seed);
+
+    let rows: Vec<ReproRow> = results
+        .iter()
+        .flat_map(|r| {
+            r.evals.iter().map(move |(m, q, e)| ReproRow {
+                experiment: "q-robustness".into(),
+                id: format!("seed={},method={m},q={q}", r.seed),
+                env: "stormy-road".into(),
+                r: R,
+                delay: DELAY,
+                method: m.clone(),
+                alpha: if m == "smbs" { 0.01 } else { 0.0 },
+                seed: r.seed,
+                variant: q.clone(),
+                mean_return: e.mean_return,
+                std_return: f64::NAN,
+                mean_discounted: e.mean_discounted,
+                reward_per_step: e.reward_per_step,
+                episodes: e.episodes,
+                cliff_distance: f64::NAN,
+            })
+        })
+        .collect();
+
+    // Panels a, b, d for the first seed; panel c over all seeds.
+    let first = &results[0];
+    let names = ["hard-left", "mild-left", "mild-right", "hard-right"];
+    let xs: Vec<f64> = (0..21).map(|s| StormyRoad::position(s) as f64).collect();
+    let lines = |q: &[Vec<f32>], f: &dyn Fn(usize, usize) -> f64| -> Vec<Line> {
+        (0..4)
+            .map(|a| Line {
+                label: names[a].into(),
+                color: series_color(a + 1),
+                points: (0..q.len()).map(|s| (xs[s], f(s, a))).collect(),
+                dashed: false,
+            })
+            .collect()
+    };
+    let panel = |title: String, y: &str, l: Vec<Line>| LinePanel {
+        title,
+        x_label: "position x".into(),
+        y_label: y.into(),
+        lines: l,
+    };
+    save(
+        &Lines {
+            title: format!("Q-robustness on Stormy Road (r = {R}, d = {DELAY}), seed {}", first.seed),
+            per_row: 3,
+            panels: vec![
+                panel(
+                    format!("(a) Q1 (step {})", first.q1_step),
+                    "Q1(x, a)",
+                    lines(&first.q1, &|s, a| first.q1[s][a] as f64),
+                ),
+                panel(
+                    format!("(b) Q2 (step {})", first.q2_step),
+                    "Q2(x, a)",
+                    lines(&first.q2, &|s, a| first.q2[s][a] as f64),
+                ),
+                panel(
+                    "(d) Q1 − Q2".into(),
+                    "difference",
+                    lines(&first.q1, &|s, a| (first.q1[s][a] - first.q2[s][a]) as f64),
+                ),
+            ],
+        },
+        &out.join("figures").join("q_robustness"),
+    )?;
+    let series = ["smbs", "delayed-q"]
+        .iter()
+        .map(|&m| BarSeries {
+            label: m.into(),
+            color: method_color(m),
+            values: ["Q1", "Q2"]
+                .iter()
+                .map(|&q| mean_std(rows.iter().filter(|r| r.method == m && r.variant == q).map(|r| r.mean_return)))
+                .collect(),
+        })
+        .collect();
+    save(
+        &Bars {
+            title: "(c) Q-robustness: the same model, two consecutive Q snapshots".into(),
+            panels: vec![BarPanel {
+                title: format!("mean episode return over {} seeds (error bar: std)", results.len()),
+                groups: vec!["Q1".into(), "Q2".into()],
+                x_label: "Q snapshot".into(),
+                y_label: "return".into(),
+                series,
+            }],
+        },
+        &out.join("figures").join("q_robustness_returns"),
+    )?;
+    Ok(rows)
+}
