@@ -1,0 +1,146 @@
+//! `reproduce`: every file at tiny scale, and verdicts computed from the data.
+
+use delayrl::experiment::{ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
+
+#[test]
+fn tiny_reproduce_writes_every_file_well_formed() {
+    let out = std::env::temp_dir().join(format!("delayrl-repro-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let found = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2 }).unwrap();
+    assert_eq!(found.len(), 15);
+    let rows = read_rows(&out.join("runs.csv")).unwrap();
+    for exp in ["results", "q-robustness", "cliff", "optimum-gap"] {
+        assert!(rows.iter().any(|r| r.experiment == exp), "no {exp} rows");
+    }
+    // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
+    assert_eq!(rows.iter().filter(|r| r.experiment == "results").count(), 24);
+    assert!(rows.iter().all(|r| r.mean_return.is_finite() && r.episodes >= 1));
+    for fig in ["results", "q_robustness", "q_robustness_returns", "cliff_paths", "cliff_risk", "optimum_gap"] {
+        let png = std::fs::read(out.join("figures").join(format!("{fig}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{fig}.png is a PNG");
+        assert!(png.len() > 5_000, "{fig}.png has content");
+        let svg = std::fs::read_to_string(out.join("figures").join(format!("{fig}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("</svg>") && svg.contains("<text"), "{fig}.svg has text");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "## Claims and verdicts",
+        "Scale**: Tiny",
+        "Wall time",
+        "![results](figures/results.png)",
+        "## Cliff",
+        "## Optimum gap",
+    ] {
+        assert!(report.contains(needle), "report lacks {needle}");
+    }
+    // Rerunning resumes: nothing is retrained and the rows are identical.
+    let again = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2 }).unwrap();
+    assert_eq!(again.len(), found.len());
+    let rows_again = read_rows(&out.join("runs.csv")).unwrap();
+    assert_eq!(rows.len(), rows_again.len());
+    for (a, b) in rows.iter().zip(&rows_again) {
+        assert_eq!(format!("{a:?}"), format!("{b:?}"), "a resumed reproduce changed a row");
+    }
+    assert!(
+        reproduce(&ReproOptions { scale: Scale::Tiny, only: vec!["nope".into()], out: out.clone(), jobs: 1 }).is_err()
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+fn row(env: &str, r: f64, d: usize, method: &str, seed: u64, ret: f64) -> ReproRow {
+    ReproRow {
+        experiment: "results".into(),
+        id: format!("{env}-{r}-{d}-{method}-{seed}"),
+        env: env.into(),
+        r,
+        delay: d,
+        method: method.into(),
+        alpha: 0.01,
+        seed,
+        variant: String::new(),
+        mean_return: ret,
+        std_return: f64::NAN,
+        mean_discounted: ret / 10.0,
+        reward_per_step: 0.0,
+        episodes: 10,
+        cliff_distance: f64::NAN,
+    }
+}
+
+fn verdict(rows: &[ReproRow], id: &str) -> Verdict {
+    claims(rows).into_iter().find(|c| c.id == id).unwrap().verdict
+}
+
+/// Stormy Road rows where each method's seeds are `base + noise` around the given means.
+fn stormy(smbs: f64, amdp: f64, dq: f64, noise: f64) -> Vec<ReproRow> {
+    let mut rows = vec![];
+    for (r, d) in [(0.05, 5), (0.15, 20)] {
+        for seed in 0..5 {
+            let wiggle = noise * (seed as f64 - 2.0);
+            rows.push(row("stormy-road", r, d, "smbs", seed, smbs + wiggle));
+            rows.push(row("stormy-road", r, d, "amdp", seed, amdp + wiggle));
+            rows.push(row("stormy-road", r, d, "delayed-q", seed, dq + wiggle));
+        }
+    }
+    rows
+}
+
+#[test]
+fn verdicts_follow_the_numbers() {
+    // Clear separation: SMBS and AMDP above Delayed-Q, SMBS above AMDP.
+    let clear = stormy(100.0, 90.0, 50.0, 1.0);
+    assert_eq!(verdict(&clear, "sr-both-beat-dq"), Verdict::Holds);
+    assert_eq!(verdict(&clear, "sr-smbs-beats-amdp"), Verdict::Holds);
+    // Reversed: Delayed-Q on top.
+    let reversed = stormy(50.0, 60.0, 100.0, 1.0);
+    assert_eq!(verdict(&reversed, "sr-both-beat-dq"), Verdict::DoesNotHold);
+    assert_eq!(verdict(&reversed, "sr-smbs-beats-amdp"), Verdict::DoesNotHold);
+    // Differences buried in noise.
+    let noisy = stormy(51.0, 50.5, 50.0, 20.0);
+    assert_eq!(verdict(&noisy, "sr-both-beat-dq"), Verdict::Inconclusive);
+    assert_eq!(verdict(&noisy, "sr-smbs-beats-amdp"), Verdict::Inconclusive);
+    // A task that was not run is inconclusive, never "holds".
+    assert_eq!(verdict(&clear, "cp-smbs-best"), Verdict::Inconclusive);
+
+    // Frozen Lake: SMBS ≈ Delayed-Q, both above AMDP.
+    let mut fl = vec![];
+    for seed in 0..5 {
+        let w = 0.01 * (seed as f64 - 2.0);
+        fl.push(row("frozen-lake", 0.1, 5, "smbs", seed, 0.9 + w));
+        fl.push(row("frozen-lake", 0.1, 5, "delayed-q", seed, 0.9 - w));
+        fl.push(row("frozen-lake", 0.1, 5, "amdp", seed, 0.5 + w));
+    }
+    assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::Holds);
+    assert_eq!(verdict(&fl, "frozen-lake-beat-amdp"), Verdict::Holds);
+    for r in fl.iter_mut().filter(|r| r.method == "delayed-q") {
+        r.mean_return -= 0.6;
+    }
+    assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::DoesNotHold);
+    assert_eq!(verdict(&fl, "frozen-lake-beat-amdp"), Verdict::DoesNotHold);
+
+    // Cliff: the distance from the cliff rises with α, the spread falls.
+    let cliff = |alpha: f64, dist: f64, std: f64| ReproRow {
+        experiment: "cliff".into(),
+        env: "cliff".into(),
+        r: 0.2,
+        alpha,
+        std_return: std,
+        cliff_distance: dist,
+        episodes: 100,
+        ..row("cliff", 0.2, 5, "smbs", 0, -30.0)
+    };
+    let rising: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
+        .iter()
+        .enumerate()
+        .map(|(k, &a)| cliff(a, 1.0 + 0.2 * k as f64, 40.0 - 5.0 * k as f64))
+        .collect();
+    assert_eq!(verdict(&rising, "cliff-high-slip-farther"), Verdict::Holds);
+    assert_eq!(verdict(&rising, "cliff-high-slip-less-variable"), Verdict::Holds);
+    let falling: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
+        .iter()
+        .enumerate()
+        .map(|(k, &a)| cliff(a, 2.0 - 0.2 * k as f64, 20.0 + 5.0 * k as f64))
+        .collect();
+    assert_eq!(verdict(&falling, "cliff-high-slip-farther"), Verdict::DoesNotHold);
+    assert_eq!(verdict(&falling, "cliff-high-slip-less-variable"), Verdict::DoesNotHold);
+}
