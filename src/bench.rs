@@ -13,6 +13,18 @@ use crate::nn::{Mlp, Network, Workspace};
 use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::rng::{Stream, seeded};
 
+/// Calls `step` on every action and returns the rate.
+fn steps_per_sec(
+    actions: &[usize],
+    mut step: impl FnMut(usize) -> std::result::Result<(), EnvError>,
+) -> std::result::Result<f64, EnvError> {
+    let t = Instant::now();
+    for &a in actions {
+        step(a)?;
+    }
+    Ok(actions.len() as f64 / t.elapsed().as_secs_f64())
+}
+
 /// Raw throughput of task `name`: `(bare steps/s, delayed steps/s)` over `steps` random
 /// actions, resetting at episode ends, on the calling thread.
 pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<(f64, f64), EnvError> {
@@ -21,24 +33,20 @@ pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<
     let n = env.num_actions();
     let actions: Vec<usize> = (0..steps).map(|_| rng.random_range(0..n)).collect();
     env.reset(Some(0));
-    let t = Instant::now();
-    for &a in &actions {
-        let s = env.step(a)?;
-        if s.terminated || s.truncated {
+    let bare = steps_per_sec(&actions, |a| {
+        if env.step(a).map(|s| s.terminated || s.truncated)? {
             env.reset(None);
         }
-    }
-    let bare = steps as f64 / t.elapsed().as_secs_f64();
+        Ok(())
+    })?;
     let mut env = Delayed::new(envs::make(name, None)?, DelayConfig::constant(delay))?;
     env.reset(Some(0));
-    let t = Instant::now();
-    for &a in &actions {
-        let s = env.step(a)?;
-        if s.terminated || s.truncated {
+    let delayed = steps_per_sec(&actions, |a| {
+        if env.step(a).map(|s| s.terminated || s.truncated)? {
             env.reset(None);
         }
-    }
-    let delayed = steps as f64 / t.elapsed().as_secs_f64();
+        Ok(())
+    })?;
     Ok((bare, delayed))
 }
 

@@ -182,6 +182,9 @@ enum Command {
         /// Runs at a time, each on one thread.
         #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
         jobs: u64,
+        /// Restrict the results experiment to these tasks (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        tasks: Vec<String>,
     },
     /// Costs of the learning core: DDQN and Gaussian-model updates, and the batched forward
     /// of 50 rows against candle's in the same process.
@@ -483,7 +486,7 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
         }
-        Command::Reproduce { scale, only, out, jobs } => {
+        Command::Reproduce { scale, only, out, jobs, tasks } => {
             let params = delayrl::experiment::ScaleParams::of(scale);
             eprintln!("reproducing at scale {scale:?} into {}; shrunk: {}", out.display(), params.shrunk());
             let t = std::time::Instant::now();
@@ -492,6 +495,7 @@ fn run(cli: Cli) -> Result<()> {
                 only,
                 out: out.clone(),
                 jobs: jobs as usize,
+                tasks,
             })?;
             for c in &claims {
                 println!("{:<14} {}", c.verdict.to_string(), c.text);

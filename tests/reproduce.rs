@@ -6,7 +6,8 @@ use delayrl::experiment::{ReproOptions, ReproRow, Scale, Verdict, claims, read_r
 fn tiny_reproduce_writes_every_file_well_formed() {
     let out = std::env::temp_dir().join(format!("delayrl-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let found = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2 }).unwrap();
+    let found = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2, tasks: vec![] })
+        .unwrap();
     assert_eq!(found.len(), 15);
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     for exp in ["results", "q-robustness", "cliff", "optimum-gap"] {
@@ -34,7 +35,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         assert!(report.contains(needle), "report lacks {needle}");
     }
     // Rerunning resumes: nothing is retrained and the rows are identical.
-    let again = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2 }).unwrap();
+    let again = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2, tasks: vec![] })
+        .unwrap();
     assert_eq!(again.len(), found.len());
     let rows_again = read_rows(&out.join("runs.csv")).unwrap();
     assert_eq!(rows.len(), rows_again.len());
@@ -42,7 +44,14 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         assert_eq!(format!("{a:?}"), format!("{b:?}"), "a resumed reproduce changed a row");
     }
     assert!(
-        reproduce(&ReproOptions { scale: Scale::Tiny, only: vec!["nope".into()], out: out.clone(), jobs: 1 }).is_err()
+        reproduce(&ReproOptions {
+            scale: Scale::Tiny,
+            only: vec!["nope".into()],
+            out: out.clone(),
+            jobs: 1,
+            tasks: vec![]
+        })
+        .is_err()
     );
     std::fs::remove_dir_all(&out).unwrap();
 }

@@ -386,18 +386,9 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
     ));
 
     // Optimum gap (ours): SMBS near its M → ∞ limit.
-    let gap: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == "optimum-gap").collect();
     let mut parts = vec![];
-    let mut keys: Vec<(String, usize)> = vec![];
-    for x in &gap {
-        if !keys.contains(&(x.env.clone(), x.delay)) {
-            keys.push((x.env.clone(), x.delay));
-        }
-    }
-    for (env, d) in keys {
-        let pick = |m: &str| -> Vec<f64> {
-            gap.iter().filter(|x| x.env == env && x.delay == d && x.method == m).map(|x| x.mean_discounted).collect()
-        };
+    for (env, d) in super::results::gap_settings(rows) {
+        let pick = |m: &str| super::results::gap_values(rows, &env, d, m);
         let (lo, hi) = (mean_std(pick("random")).0, mean_std(pick("optimal-amdp")).0);
         if !(hi > lo) {
             continue;

@@ -94,7 +94,7 @@ impl ScaleParams {
                 eval_steps: 2_000,
                 final_eval_steps: 10_000,
                 learning_starts: 1_000,
-                train_freq: 1,
+                train_freq: 4,
                 m: 50,
                 r_values: 3,
                 delays: vec![5, 10, 20],
@@ -103,8 +103,8 @@ impl ScaleParams {
             },
             Scale::Quick => Self {
                 scale,
-                seeds: 3,
-                steps: 4_000,
+                seeds: 5,
+                steps: 5_000,
                 eval_every: 1_000,
                 eval_steps: 500,
                 final_eval_steps: 2_000,
@@ -139,12 +139,13 @@ impl ScaleParams {
         let paper = Self::of(Scale::Paper);
         if *self == paper {
             return "nothing: the paper's protocol (1e5 training steps, periodic evaluations of 2,000 steps every 1e4, \
-                    the best policy evaluated for 1e4 steps, 5 seeds, M = 50, updates every step)"
+                    the best policy evaluated for 1e4 steps, 5 seeds, M = 50; Q and model updates every 4 steps, ours, \
+                    as SB3's DQN default)"
                 .into();
         }
         format!(
             "seeds {} (paper 5); training steps {} (1e5); evaluation every {} steps for {} steps (1e4 / 2,000); final \
-             evaluation {} steps (1e4); learning starts at {} (1,000); Q and model updates every {} steps (1); M = {} (50); \
+             evaluation {} steps (1e4); learning starts at {} (1,000); Q and model updates every {} steps (4); M = {} (50); \
              r values per task {} of 3; results delays {:?} ([5, 10, 20]); optimum-gap delays {:?} ([1, 3, 5]); Cliff \
              episodes per (slip, α) {} (1,000)",
             self.seeds,
@@ -233,6 +234,8 @@ pub struct ReproOptions {
     pub out: PathBuf,
     /// Runs at a time.
     pub jobs: usize,
+    /// Tasks of the results experiment (all four when empty).
+    pub tasks: Vec<String>,
 }
 
 /// Reads a reproduction's `runs.csv`.
@@ -256,6 +259,14 @@ fn progress(total: u64, name: &str) -> indicatif::ProgressBar {
 /// Runs the chosen experiments at `opts.scale` into `opts.out`, then writes `runs.csv`,
 /// the figures under `figures/`, and `report.md`. Returns the report's claims.
 pub fn reproduce(opts: &ReproOptions) -> Result<Vec<Claim>> {
+    for t in &opts.tasks {
+        if !results::RESULT_TASKS.contains(&t.as_str()) {
+            return Err(config_err(
+                "--tasks",
+                format!("'{t}' is not a results task; known: {}", results::RESULT_TASKS.join(", ")),
+            ));
+        }
+    }
     for name in &opts.only {
         if !EXPERIMENTS.contains(&name.as_str()) {
             return Err(config_err(
@@ -278,7 +289,7 @@ pub fn reproduce(opts: &ReproOptions) -> Result<Vec<Claim>> {
         Ok(())
     };
     if wanted("results") {
-        timed("results", &mut || results::run_results(&params, &opts.out, opts.jobs))?;
+        timed("results", &mut || results::run_results(&params, &opts.out, opts.jobs, &opts.tasks))?;
     }
     if wanted("q-robustness") {
         timed("q-robustness", &mut || robustness::run(&params, &opts.out, opts.jobs))?;

@@ -4,7 +4,7 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, normalised, top_k};
+use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised, top_k};
 use super::{Claim, ReproRow, ScaleParams};
 use crate::error::Result;
 use crate::io;
@@ -151,19 +151,8 @@ pub fn write(
             "Mean discounted return over seeds (± std) and the normalised score `(R − R_random)/(R_optimal − R_random)`; the optimal AMDP and random policies are evaluated by the same protocol.\n"
         );
         let _ = writeln!(w, "| task | d | method | discounted return | normalised |\n|---|---|---|---|---|");
-        let mut keys: Vec<(String, usize)> = vec![];
-        for x in &gap {
-            if !keys.contains(&(x.env.clone(), x.delay)) {
-                keys.push((x.env.clone(), x.delay));
-            }
-        }
-        for (env, d) in keys {
-            let pick = |m: &str| -> Vec<f64> {
-                gap.iter()
-                    .filter(|x| x.env == env && x.delay == d && x.method == m)
-                    .map(|x| x.mean_discounted)
-                    .collect()
-            };
+        for (env, d) in gap_settings(rows) {
+            let pick = |m: &str| gap_values(rows, &env, d, m);
             let (lo, hi) = (mean_std(pick("random")).0, mean_std(pick("optimal-amdp")).0);
             for m in GAP_METHODS {
                 let v = pick(m);

@@ -71,16 +71,18 @@ pub fn task_rs(params: &ScaleParams, task: &str) -> Result<Vec<f64>> {
 }
 
 /// Runs the results grid and draws its figure.
-pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String]) -> Result<Vec<ReproRow>> {
+    let tasks: Vec<&str> =
+        RESULT_TASKS.iter().copied().filter(|t| only_tasks.is_empty() || only_tasks.iter().any(|o| o == t)).collect();
     let mut runs = vec![];
-    for task in RESULT_TASKS {
+    for &task in &tasks {
         runs.extend(grid_runs(params, task, &task_rs(params, task)?, &params.delays, &METHODS)?);
     }
     let bar = progress(runs.len() as u64, "results");
     let rows = to_rows("results", run_sweep(&runs, &out.join("results"), jobs, &bar)?);
     bar.finish_and_clear();
     let mut panels = vec![];
-    for task in RESULT_TASKS {
+    for &task in &tasks {
         let rs = task_rs(params, task)?;
         let settings: Vec<(f64, usize)> = rs.iter().flat_map(|&r| params.delays.iter().map(move |&d| (r, d))).collect();
         let series = METHODS
@@ -111,6 +113,25 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<
     }
     save(&Bars { title: "Results: SMBS vs Delayed-Q vs AMDP".into(), panels }, &out.join("figures").join("results"))?;
     Ok(rows)
+}
+
+/// The (task, delay) settings of the optimum-gap rows, in first-appearance order.
+pub fn gap_settings(rows: &[ReproRow]) -> Vec<(String, usize)> {
+    let mut keys: Vec<(String, usize)> = vec![];
+    for x in rows.iter().filter(|x| x.experiment == "optimum-gap") {
+        if !keys.contains(&(x.env.clone(), x.delay)) {
+            keys.push((x.env.clone(), x.delay));
+        }
+    }
+    keys
+}
+
+/// Per-seed mean discounted returns of one optimum-gap setting and method.
+pub fn gap_values(rows: &[ReproRow], env: &str, d: usize, method: &str) -> Vec<f64> {
+    rows.iter()
+        .filter(|x| x.experiment == "optimum-gap" && x.env == env && x.delay == d && x.method == method)
+        .map(|x| x.mean_discounted)
+        .collect()
 }
 
 /// Normalised score `(R − R_random) / (R_optimal − R_random)` of discounted returns.

@@ -1,6 +1,6 @@
 //! Deterministic planning: Delayed-Q (Derman et al. 2021) and the oblivious reference.
 
-use super::{QFunction, Scratch, argmax_f64};
+use super::{QFunction, Scratch, argmax};
 use crate::env::AugmentedState;
 use crate::error::Result;
 use crate::model::{Model, Paths};
@@ -33,7 +33,7 @@ pub fn oblivious_action(info: &AugmentedState, q: &dyn QFunction, scratch: &mut 
 fn greedy(paths: &Paths, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usize> {
     let mut values = std::mem::take(&mut scratch.q);
     q.q_batch(&paths.states, &mut values, scratch)?;
-    let best = argmax_f64(&values.iter().map(|&v| v as f64).collect::<Vec<_>>());
+    let best = argmax(&values);
     scratch.q = values;
     Ok(best)
 }

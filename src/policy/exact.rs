@@ -8,7 +8,7 @@
 //! - [`solve_amdp`]: value iteration over the augmented states `(s, a_1, …, a_d)`, the
 //!   exact optimum any delayed policy can reach (Katsikopoulos & Engelbrecht 2003).
 
-use super::{QFunction, Scratch, argmax_f64};
+use super::{QFunction, Scratch, argmax};
 use crate::env::{AugmentedState, EnvError, TransitionTable};
 use crate::error::Result;
 use crate::model::PathStates;
@@ -157,7 +157,7 @@ impl ExactBelief {
 
     /// The action maximising the exact mean minus α·std.
     pub fn act(&self, info: &AugmentedState, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usize> {
-        Ok(argmax_f64(&self.scores(info, q, scratch)?.2))
+        Ok(argmax(&self.scores(info, q, scratch)?.2))
     }
 }
 
@@ -220,7 +220,7 @@ impl AmdpSolution {
     }
     /// The optimal action.
     pub fn act(&self, info: &AugmentedState) -> Result<usize> {
-        Ok(argmax_f64(&self.q_values(info)?))
+        Ok(argmax(&self.q_values(info)?))
     }
 }
 

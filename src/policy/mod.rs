@@ -87,13 +87,4 @@ impl QFunction for MlpQ<'_> {
     }
 }
 
-/// Index of the largest value; ties go to the lowest index.
-pub fn argmax_f64(xs: &[f64]) -> usize {
-    let mut best = 0;
-    for (i, &x) in xs.iter().enumerate().skip(1) {
-        if x > xs[best] {
-            best = i;
-        }
-    }
-    best
-}
+pub use crate::q::argmax;

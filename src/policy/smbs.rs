@@ -13,7 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{QFunction, Scratch, argmax_f64};
+use super::{QFunction, Scratch, argmax};
 use crate::env::AugmentedState;
 use crate::error::{Result, config_err};
 use crate::model::{Model, Paths};
@@ -86,7 +86,7 @@ impl Smbs {
 
     /// The action of Eq. 1.
     pub fn act(&mut self, info: &AugmentedState, model: &dyn Model, q: &dyn QFunction, rng: &mut Rng) -> Result<usize> {
-        Ok(argmax_f64(&self.scores(info, model, q, rng)?.score))
+        Ok(argmax(&self.scores(info, model, q, rng)?.score))
     }
 
     /// The per-action statistics behind the choice.

@@ -250,10 +250,10 @@ pub fn clip_grad_norm(
 }
 
 /// Index of the largest value; ties go to the lowest index, so choices are deterministic.
-pub fn argmax(xs: &[f32]) -> usize {
+pub fn argmax<T: PartialOrd>(xs: &[T]) -> usize {
     let mut best = 0;
-    for (i, &x) in xs.iter().enumerate().skip(1) {
-        if x > xs[best] {
+    for (i, x) in xs.iter().enumerate().skip(1) {
+        if *x > xs[best] {
             best = i;
         }
     }

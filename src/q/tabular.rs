@@ -58,15 +58,14 @@ impl DoubleQTable {
     }
     /// The greedy action at `s` (lowest index on ties).
     pub fn greedy(&self, s: usize) -> usize {
-        let q: Vec<f32> = self.q(s).iter().map(|&x| x as f32).collect();
-        argmax(&q)
+        argmax(&self.q(s))
     }
     /// One double-Q update.
     pub fn update(&mut self, s: usize, a: usize, r: f64, next: usize, terminated: bool, rng: &mut Rng) {
         let n = self.n_actions;
         let (learn, judge) = if rng.random_bool(0.5) { (&mut self.a, &self.b) } else { (&mut self.b, &self.a) };
         let row = &learn[next * n..(next + 1) * n];
-        let a_star = (0..n).fold(0, |best, i| if row[i] > row[best] { i } else { best });
+        let a_star = argmax(row);
         let target = r + if terminated { 0.0 } else { self.gamma * judge[next * n + a_star] };
         let q = &mut learn[s * n + a];
         *q += self.alpha * (target - *q);
