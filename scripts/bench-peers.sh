@@ -1,27 +1,57 @@
 #!/usr/bin/env bash
-# Environment throughput against Gymnasium, both measured in this run on this machine.
-# Installs the peers into a virtualenv of its own (never a test dependency).
-#   scripts/bench-peers.sh [STEPS]
+# delayrl against the tools users would otherwise pick, measured in this run on this
+# machine, one thread each. The peers install into a virtualenv of their own (never a test
+# dependency); their scripts come from ../shared/peers (or $PEERS_DIR).
+#   scripts/bench-peers.sh [env|dqn|smbs|all] [STEPS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-steps=${1:-200000}
+what=${1:-env}
+steps=${2:-200000}
 peers=${PEERS_DIR:-../shared/peers}
 venv=.venv-peers
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
-"$venv/bin/pip" install -q gymnasium==1.4.0 numpy
+pkgs="gymnasium==1.4.0 numpy"
+case "$what" in dqn|smbs|all) pkgs="$pkgs torch stable-baselines3" ;; esac
+"$venv/bin/pip" install -q $pkgs
 cargo build --release -q
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1
-gym_out=$("$venv/bin/python" "$peers/bench_env.py" "$steps")
-ours=$(./target/release/delayrl bench-envs --steps "$steps")
-echo "$gym_out"
-echo "$ours"
-gym_cp=$(echo "$gym_out" | sed -n 's/^CartPole-v1:.*median=\([0-9]*\).*/\1/p')
-gym_fl=$(echo "$gym_out" | sed -n 's/^FrozenLake.*median=\([0-9]*\).*/\1/p')
-our_cp=$(echo "$ours" | awk '$1=="cartpole"{print $2}')
-our_fl=$(echo "$ours" | awk '$1=="frozen-lake"{print $2}')
-python3 - "$gym_cp" "$our_cp" "$gym_fl" "$our_fl" <<'PY'
-import sys
-g_cp, o_cp, g_fl, o_fl = map(float, sys.argv[1:])
-print(f"cartpole:    delayrl {o_cp:,.0f} vs gymnasium {g_cp:,.0f} steps/s -> {o_cp / g_cp:.1f}x")
-print(f"frozen-lake: delayrl {o_fl:,.0f} vs gymnasium {g_fl:,.0f} steps/s -> {o_fl / g_fl:.1f}x")
-PY
+bin=./target/release/delayrl
+ratio() { python3 -c "import sys; a, b = float(sys.argv[1]), float(sys.argv[2]); print(f'{a:,.0f} vs {b:,.0f} -> {a / b:.1f}x')" "$1" "$2"; }
+
+if [ "$what" = env ] || [ "$what" = all ]; then
+  gym_out=$("$venv/bin/python" "$peers/bench_env.py" "$steps")
+  ours=$($bin bench-envs --steps "$steps")
+  echo "$gym_out"; echo "$ours"
+  echo "cartpole steps/s:    delayrl $(ratio "$(echo "$ours" | awk '$1=="cartpole"{print $2}')" "$(echo "$gym_out" | sed -n 's/^CartPole-v1:.*median=\([0-9]*\).*/\1/p')") (Gymnasium)"
+  echo "frozen-lake steps/s: delayrl $(ratio "$(echo "$ours" | awk '$1=="frozen-lake"{print $2}')" "$(echo "$gym_out" | sed -n 's/^FrozenLake.*median=\([0-9]*\).*/\1/p')") (Gymnasium)"
+fi
+
+if [ "$what" = dqn ] || [ "$what" = all ]; then
+  sb3_out=$("$venv/bin/python" "$peers/bench_dqn.py" 1 0 1 2)
+  echo "$sb3_out"
+  rates=()
+  for seed in 0 1 2; do
+    dir=$(mktemp -d)
+    rmdir "$dir"
+    $bin train-q --env cartpole --r 0 --steps 20000 --seed $seed --eval-every 20000 --eval-episodes 20 --out "$dir" > /dev/null
+    rates+=("$(python3 -c "import json; print(json.load(open('$dir/summary.json'))['steps_per_sec'])")")
+    rm -rf "$dir"
+  done
+  ours=$(python3 -c "import statistics, sys; print(statistics.median(map(float, sys.argv[1:])))" "${rates[@]}")
+  echo "delayrl train-q (same settings: 20k steps, batch 64, train_freq 1, 2x64, learning_starts 1000): ${rates[*]} env steps/s"
+  echo "DQN env steps/s:     delayrl $(ratio "$ours" "$(echo "$sb3_out" | sed -n 's/.*median env_steps\/s=\([0-9]*\).*/\1/p')") (SB3)"
+fi
+
+if [ "$what" = smbs ] || [ "$what" = all ]; then
+  ours=$($bin bench-smbs --m 50 --alpha 1.0 --delays 5,25)
+  echo "$ours"
+  for backend in numpy torch; do
+    peer=$("$venv/bin/python" "$peers/bench_smbs.py" "$backend" 1)
+    echo "$peer"
+    for d in 5 25; do
+      theirs=$(echo "$peer" | sed -n "s/.*d= *$d M=50: wall decisions\/s median= *\([0-9]*\).*/\1/p")
+      mine=$(echo "$ours" | sed -n "s/.*d= *$d M=50: *\([0-9]*\) decisions.*/\1/p")
+      echo "SMBS d=$d decisions/s: delayrl $(ratio "$mine" "$theirs") ($backend)"
+    done
+  done
+fi

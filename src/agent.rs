@@ -417,7 +417,7 @@ impl Agent {
             let tmp = dir.join(format!("{name}.tmp"));
             f(&tmp)?;
             std::fs::rename(&tmp, dir.join(name))
-                .map_err(|e| Error::Io { path: dir.join(name).display().to_string(), source: e })
+                .map_err(|e| Error::Io { path: dir.join(name).display().to_string(), err: e })
         };
         if let Some(q) = &self.q {
             write("q.safetensors", &|p| Ok(q.q().save(p)?))?;

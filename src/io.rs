@@ -6,7 +6,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 
 fn io_err(path: &Path, source: std::io::Error) -> Error {
-    Error::Io { path: path.display().to_string(), source }
+    Error::Io { path: path.display().to_string(), err: source }
 }
 
 /// Writes `bytes` to `path` via a temporary file in the same directory and a rename.

@@ -488,15 +488,11 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Reproduce { scale, only, out, jobs, tasks } => {
             let params = delayrl::experiment::ScaleParams::of(scale);
+            let opts = delayrl::experiment::ReproOptions { scale, only, out: out.clone(), jobs: jobs as usize, tasks };
+            delayrl::experiment::check_options(&opts)?;
             eprintln!("reproducing at scale {scale:?} into {}; shrunk: {}", out.display(), params.shrunk());
             let t = std::time::Instant::now();
-            let claims = delayrl::experiment::reproduce(&delayrl::experiment::ReproOptions {
-                scale,
-                only,
-                out: out.clone(),
-                jobs: jobs as usize,
-                tasks,
-            })?;
+            let claims = delayrl::experiment::reproduce(&opts)?;
             for c in &claims {
                 println!("{:<14} {}", c.verdict.to_string(), c.text);
             }

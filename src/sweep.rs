@@ -95,8 +95,7 @@ fn value_label(v: &toml::Value) -> String {
 impl GridFile {
     /// Reads a grid file.
     pub fn read(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.display().to_string(), source: e })?;
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.display().to_string(), err: e })?;
         toml::from_str(&text)
             .map_err(|e| Error::Config(format!("{}: {}", path.display(), e.message().replace('\n', " "))))
     }
@@ -219,7 +218,7 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
                     let result = (|| -> Result<()> {
                         if run_dir.exists() {
                             std::fs::remove_dir_all(&run_dir)
-                                .map_err(|e| Error::Io { path: run_dir.display().to_string(), source: e })?;
+                                .map_err(|e| Error::Io { path: run_dir.display().to_string(), err: e })?;
                         }
                         io::create_dir(&run_dir)?;
                         let resolved = run.config.resolved()?;

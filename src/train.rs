@@ -382,7 +382,7 @@ pub fn train_with(
 pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
     let path = dir.join("config.toml");
     let text = std::fs::read_to_string(&path)
-        .map_err(|e| crate::error::Error::Io { path: path.display().to_string(), source: e })?;
+        .map_err(|e| crate::error::Error::Io { path: path.display().to_string(), err: e })?;
     let cfg = TrainConfig::from_toml(&text, &path.display().to_string())?;
     cfg.validate()?;
     let mut agent = Agent::new(cfg.task()?, cfg.agent_spec(), &mut seeded(cfg.seed, Stream::Init))?;

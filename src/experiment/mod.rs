@@ -259,6 +259,12 @@ fn progress(total: u64, name: &str) -> indicatif::ProgressBar {
 /// Runs the chosen experiments at `opts.scale` into `opts.out`, then writes `runs.csv`,
 /// the figures under `figures/`, and `report.md`. Returns the report's claims.
 pub fn reproduce(opts: &ReproOptions) -> Result<Vec<Claim>> {
+    check_options(opts)?;
+    reproduce_checked(opts)
+}
+
+/// Checks `--only` and `--tasks` against the known names.
+pub fn check_options(opts: &ReproOptions) -> Result<()> {
     for t in &opts.tasks {
         if !results::RESULT_TASKS.contains(&t.as_str()) {
             return Err(config_err(
@@ -275,6 +281,10 @@ pub fn reproduce(opts: &ReproOptions) -> Result<Vec<Claim>> {
             ));
         }
     }
+    Ok(())
+}
+
+fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     let wanted = |name: &str| opts.only.is_empty() || opts.only.iter().any(|o| o == name);
     let params = ScaleParams::of(opts.scale);
     let start = Instant::now();

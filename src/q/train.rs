@@ -223,7 +223,7 @@ pub fn train_q_on(
                     let tmp = dir.join("q.safetensors.tmp");
                     ddqn.q().save(&tmp)?;
                     std::fs::rename(&tmp, dir.join("q.safetensors"))
-                        .map_err(|e| crate::error::Error::Io { path: dir.display().to_string(), source: e })?;
+                        .map_err(|e| crate::error::Error::Io { path: dir.display().to_string(), err: e })?;
                 }
             }
             curve.push(point);
