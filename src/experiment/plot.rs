@@ -111,6 +111,9 @@ pub struct Bars {
     pub panels: Vec<BarPanel>,
 }
 
+/// Extra room right of the last group, in group widths, so the legend covers no bar.
+const LEGEND_ROOM: f64 = 1.3;
+
 fn range_of(values: impl Iterator<Item = (f64, f64)>) -> (f64, f64) {
     let (mut lo, mut hi) = (0.0f64, 0.0f64);
     for (v, e) in values.filter(|(v, _)| v.is_finite()) {
@@ -143,11 +146,11 @@ impl Figure for Bars {
                 .margin(12)
                 .x_label_area_size(45)
                 .y_label_area_size(70)
-                .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), lo..hi)?;
+                .build_cartesian_2d(-0.5f64..(n as f64 - 0.5 + LEGEND_ROOM), lo..hi)?;
             chart
                 .configure_mesh()
                 .disable_x_mesh()
-                .x_labels(n.max(1) * 2 + 1)
+                .x_labels(((n as f64 + LEGEND_ROOM) * 2.0) as usize + 1)
                 .x_label_formatter(&|x| {
                     let g = x.round();
                     if (x - g).abs() < 1e-6 && g >= 0.0 {
