@@ -84,6 +84,7 @@ proptest! {
         prop_assert_eq!(&first, &states[0]);
         prop_assert_eq!(seen.len(), transitions.len());
         for (k, (s, tr)) in seen.iter().zip(&transitions).enumerate() {
+            prop_assert!(s.pending.is_empty(), "no pending actions without delay");
             prop_assert_eq!(&s.obs, &states[k + 1]);
             prop_assert_eq!(s.reward, tr.reward);
             prop_assert_eq!((s.terminated, s.truncated), (tr.terminated, tr.truncated));

@@ -208,8 +208,10 @@ impl<E: Env> Delayed<E> {
         }
         // An action sent after the episode ended is dropped with the rest of the queue.
         let transition = self.arrivals.pop_front().expect("one arrival per step while the episode is live");
-        self.pending.pop_front();
-        self.pending.push_back(action);
+        if self.cfg.total() > 0 {
+            self.pending.pop_front();
+            self.pending.push_back(action);
+        }
         self.observed = transition.next_state.clone();
         if transition.terminated || transition.truncated {
             self.live = false;

@@ -1,6 +1,7 @@
 //! `cliff-paths` and `cliff-risk`: SMBS with the exact undelayed `q*` and the true model on
-//! Cliff, for α ∈ {0, 0.25, 0.5, 0.75, 1} at slip 0.05 and 0.2, delay 5 (ours). Records each
-//! episode's return and which cells it visits.
+//! Cliff, for α ∈ {0, 0.25, 0.5, 0.75, 1} at slip 0.05 and 0.2, delay 5 (ours), the pending
+//! actions filled with "up" at reset (ours). Records each episode's return and which cells
+//! it visits.
 
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -9,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::plot::{BoxStat, Boxes, Heat, Heats, save};
 use super::{ReproRow, ScaleParams, progress};
-use crate::env::{DelayConfig, Delayed, Env, Task};
+use crate::env::{DelayConfig, Delayed, Env, QueueFill, Task};
 use crate::envs::{self, Cliff};
 use crate::error::Result;
 use crate::io;
@@ -45,7 +46,9 @@ fn run_setting(slip: f64, alpha: f64, m: usize, episodes: usize) -> Result<Setti
     let q = value_iteration(&task.table().expect("tabular"), task.gamma(), 1e-10);
     let model = TrueModel::new(task.clone());
     let mut smbs = Smbs::new(SmbsConfig { m: if alpha > 0.0 { m.max(2) } else { m }, alpha })?;
-    let mut env = Delayed::new(envs::wrap(task.clone()), DelayConfig::constant(DELAY))?;
+    // The pending actions at reset are "up" (ours): a random fill walks into the cliff from
+    // the start a quarter of the time per action, which would drown the effect of α.
+    let mut env = Delayed::new(envs::wrap(task.clone()), DelayConfig::constant(DELAY).with_fill(QueueFill::Fixed(0)))?;
     let mut seeds = seeded((slip * 1000.0) as u64, Stream::Eval);
     let mut rng = seeded((slip * 1000.0) as u64, Stream::Planning);
     let n = task.observation_space().discrete_n().expect("tabular");
@@ -94,7 +97,7 @@ fn run_setting(slip: f64, alpha: f64, m: usize, episodes: usize) -> Result<Setti
 pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let dir = out.join("cliff");
     io::create_dir(&dir)?;
-    let cache = dir.join(format!("settings-{}.json", params.cliff_episodes));
+    let cache = dir.join(format!("settings-{}-m{}-fill-up.json", params.cliff_episodes, params.m));
     let settings: Vec<Setting> = if cache.is_file() {
         io::read_json(&cache)?
     } else {
