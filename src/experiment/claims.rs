@@ -264,10 +264,8 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         let r1 = rs.iter().copied().fold(f64::MIN, f64::max);
         for m in ["smbs", "delayed-q", "amdp"] {
             if d1 > d0 {
-                for &r in rs.iter().filter(|&&r| r == r0) {
-                    let (v, e) = above(&data.results(env, r, d0, m), &data.results(env, r, d1, m));
-                    by_d.push((format!("{env} {m} r={r} d{d0}−d{d1}"), v, e));
-                }
+                let (v, e) = above(&data.results(env, r0, d0, m), &data.results(env, r0, d1, m));
+                by_d.push((format!("{env} {m} r={r0} d{d0}−d{d1}"), v, e));
             }
             if r1 > r0 {
                 let (v, e) = above(&data.results(env, r0, d0, m), &data.results(env, r1, d0, m));

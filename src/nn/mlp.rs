@@ -19,10 +19,14 @@ pub struct Workspace {
 /// over contiguous outputs and vectorises.
 #[derive(Clone, Debug)]
 struct Dense {
+    /// `[inp][pad]`: the transposed weight, each row zero-padded to `pad` outputs.
     wt: Vec<f32>,
+    /// `[pad]`: the bias, zero-padded.
     b: Vec<f32>,
     inp: usize,
     out: usize,
+    /// `out` rounded up to a multiple of [`LANES`], so every output block is a full vector.
+    pad: usize,
 }
 
 /// An MLP with ReLU between layers and a linear output.
@@ -82,8 +86,15 @@ impl Mlp {
         self.fast.clear();
         for (w, b) in &self.vars {
             let (out, inp) = w.dims2()?;
-            let wt = w.as_tensor().t()?.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
-            self.fast.push(Dense { wt, b: b.as_tensor().to_vec1::<f32>()?, inp, out });
+            let pad = out.div_ceil(LANES) * LANES;
+            let flat = w.as_tensor().t()?.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+            let mut wt = vec![0.0; inp * pad];
+            for (dst, src) in wt.chunks_exact_mut(pad).zip(flat.chunks_exact(out)) {
+                dst[..out].copy_from_slice(src);
+            }
+            let mut bias = b.as_tensor().to_vec1::<f32>()?;
+            bias.resize(pad, 0.0);
+            self.fast.push(Dense { wt, b: bias, inp, out, pad });
         }
         Ok(())
     }
@@ -198,71 +209,87 @@ fn dense(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
             return unsafe { dense_avx2(layer, x, y, rows, relu) };
         }
     }
-    dense_generic(layer, x, y, rows, relu)
+    dense_generic::<false>(layer, x, y, rows, relu)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn dense_avx2(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
-    dense_generic(layer, x, y, rows, relu)
+    dense_generic::<true>(layer, x, y, rows, relu)
 }
 
 /// Output columns per register block: 32 floats are four AVX registers.
 const COLS: usize = 32;
 
+/// The narrow output block: one AVX register. Layers are padded to a multiple of it.
+const LANES: usize = 8;
+
 #[inline(always)]
-fn dense_generic(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
+/// `FMA` fuses each multiply-add into one instruction; only the AVX2+FMA build sets it,
+/// since without the instruction `mul_add` is a slow library call.
+fn dense_generic<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
     let (inp, out) = (layer.inp, layer.out);
     let mut r = 0;
     while r + 2 <= rows {
         let (y0, y1) = y[r * out..(r + 2) * out].split_at_mut(out);
-        rows2(layer, &x[r * inp..(r + 1) * inp], &x[(r + 1) * inp..(r + 2) * inp], y0, Some(y1));
+        rows2::<FMA>(layer, &x[r * inp..(r + 1) * inp], &x[(r + 1) * inp..(r + 2) * inp], y0, Some(y1));
         r += 2;
     }
     if r < rows {
         // The odd row rides as both inputs; only one output is kept.
         let xr = &x[r * inp..(r + 1) * inp];
-        rows2(layer, xr, xr, &mut y[r * out..(r + 1) * out], None);
+        rows2::<FMA>(layer, xr, xr, &mut y[r * out..(r + 1) * out], None);
     }
     if relu {
         y[..rows * out].iter_mut().for_each(|v| *v = v.max(0.0));
     }
 }
 
-/// Two rows at once. Register blocking: `2 × COLS` outputs accumulate in locals across the
-/// whole input loop, and each weight slice loaded serves both rows.
+/// Two rows at once: wide blocks of `COLS` outputs, then narrow blocks of `LANES`.
 #[inline(always)]
-fn rows2(layer: &Dense, x0: &[f32], x1: &[f32], y0: &mut [f32], mut y1: Option<&mut [f32]>) {
-    let (inp, out) = (layer.inp, layer.out);
-    let (x0, x1) = (&x0[..inp], &x1[..inp]);
+fn rows2<const FMA: bool>(layer: &Dense, x0: &[f32], x1: &[f32], y0: &mut [f32], mut y1: Option<&mut [f32]>) {
     let mut o0 = 0;
-    while o0 + COLS <= out {
-        let bias: [f32; COLS] = layer.b[o0..o0 + COLS].try_into().expect("COLS wide");
-        let (mut a0, mut a1) = (bias, bias);
-        for i in 0..inp {
-            let w: &[f32; COLS] = layer.wt[i * out + o0..i * out + o0 + COLS].try_into().expect("COLS wide");
-            let (u, v) = (x0[i], x1[i]);
-            for j in 0..COLS {
+    while o0 + COLS <= layer.pad {
+        block2::<COLS, FMA>(layer, o0, x0, x1, y0, y1.as_deref_mut());
+        o0 += COLS;
+    }
+    while o0 < layer.pad {
+        block2::<LANES, FMA>(layer, o0, x0, x1, y0, y1.as_deref_mut());
+        o0 += LANES;
+    }
+}
+
+/// Outputs `o0..o0 + W` of two rows. Register blocking: `2 × W` outputs accumulate in
+/// locals across the whole input loop, and each weight slice loaded serves both rows.
+#[inline(always)]
+fn block2<const W: usize, const FMA: bool>(
+    layer: &Dense,
+    o0: usize,
+    x0: &[f32],
+    x1: &[f32],
+    y0: &mut [f32],
+    y1: Option<&mut [f32]>,
+) {
+    let (inp, pad) = (layer.inp, layer.pad);
+    let (x0, x1) = (&x0[..inp], &x1[..inp]);
+    let bias: [f32; W] = layer.b[o0..o0 + W].try_into().expect("W wide");
+    let (mut a0, mut a1) = (bias, bias);
+    for i in 0..inp {
+        let w: &[f32; W] = layer.wt[i * pad + o0..i * pad + o0 + W].try_into().expect("W wide");
+        let (u, v) = (x0[i], x1[i]);
+        for j in 0..W {
+            if FMA {
+                a0[j] = u.mul_add(w[j], a0[j]);
+                a1[j] = v.mul_add(w[j], a1[j]);
+            } else {
                 a0[j] += u * w[j];
                 a1[j] += v * w[j];
             }
         }
-        y0[o0..o0 + COLS].copy_from_slice(&a0);
-        if let Some(y1) = y1.as_deref_mut() {
-            y1[o0..o0 + COLS].copy_from_slice(&a1);
-        }
-        o0 += COLS;
     }
-    for o in o0..out {
-        let (mut s0, mut s1) = (layer.b[o], layer.b[o]);
-        for i in 0..inp {
-            let w = layer.wt[i * out + o];
-            s0 += x0[i] * w;
-            s1 += x1[i] * w;
-        }
-        y0[o] = s0;
-        if let Some(y1) = y1.as_deref_mut() {
-            y1[o] = s1;
-        }
+    let valid = W.min(layer.out.saturating_sub(o0));
+    y0[o0..o0 + valid].copy_from_slice(&a0[..valid]);
+    if let Some(y1) = y1 {
+        y1[o0..o0 + valid].copy_from_slice(&a1[..valid]);
     }
 }
