@@ -104,8 +104,8 @@ impl ScaleParams {
             Scale::Quick => Self {
                 scale,
                 seeds: 5,
-                steps: 5_000,
-                eval_every: 1_000,
+                steps: 10_000,
+                eval_every: 2_000,
                 eval_steps: 500,
                 final_eval_steps: 2_000,
                 learning_starts: 500,

@@ -81,6 +81,9 @@ pub fn write(
                     settings.push((r.r, r.delay));
                 }
             }
+            if settings.is_empty() {
+                continue;
+            }
             let _ = writeln!(
                 w,
                 "### {task}\n\n| r | d | {} |\n|---|---|{}",
