@@ -30,6 +30,7 @@ pub mod experiment;
 pub mod io;
 pub mod model;
 pub mod nn;
+pub mod par;
 pub mod policy;
 pub mod q;
 pub mod rng;

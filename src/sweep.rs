@@ -23,8 +23,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::{Deserialize, Serialize};
 
@@ -205,40 +203,30 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
     let pending: Vec<&Run> = runs.iter().filter(|r| !summary_of(r).is_file()).collect();
     progress.set_length(runs.len() as u64);
     progress.set_position((runs.len() - pending.len()) as u64);
-    let next = AtomicUsize::new(0);
-    let failures: Mutex<Vec<String>> = Mutex::new(vec![]);
-    std::thread::scope(|scope| {
-        for _ in 0..jobs.max(1).min(pending.len().max(1)) {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(run) = pending.get(i) else { break };
-                    let run_dir: PathBuf = dir.join(&run.id);
-                    // A directory without a summary is a run killed midway: start it afresh.
-                    let result = (|| -> Result<()> {
-                        if run_dir.exists() {
-                            std::fs::remove_dir_all(&run_dir)
-                                .map_err(|e| Error::Io { path: run_dir.display().to_string(), err: e })?;
-                        }
-                        io::create_dir(&run_dir)?;
-                        let resolved = run.config.resolved()?;
-                        io::write_atomic(
-                            &run_dir.join("config.toml"),
-                            toml::to_string(&resolved).expect("configs serialise").as_bytes(),
-                        )?;
-                        train(&run.config, Some(&run_dir), &indicatif::ProgressBar::hidden())?;
-                        Ok(())
-                    })();
-                    if let Err(e) = result {
-                        failures.lock().expect("no panics hold it").push(format!("{}: {e}", run.id));
-                    }
-                    progress.inc(1);
-                }
-            });
-        }
-    });
+    let outcomes = crate::par::map(
+        &pending,
+        jobs,
+        |run| -> Result<()> {
+            // A directory without a summary is a run killed midway: start it afresh.
+            let run_dir: PathBuf = dir.join(&run.id);
+            if run_dir.exists() {
+                std::fs::remove_dir_all(&run_dir)
+                    .map_err(|e| Error::Io { path: run_dir.display().to_string(), err: e })?;
+            }
+            io::create_dir(&run_dir)?;
+            let resolved = run.config.resolved()?;
+            io::write_atomic(
+                &run_dir.join("config.toml"),
+                toml::to_string(&resolved).expect("configs serialise").as_bytes(),
+            )?;
+            train(&run.config, Some(&run_dir), &indicatif::ProgressBar::hidden())?;
+            Ok(())
+        },
+        || progress.inc(1),
+    );
+    let failures: Vec<String> =
+        pending.iter().zip(outcomes).filter_map(|(run, r)| r.err().map(|e| format!("{}: {e}", run.id))).collect();
     let rows = collect_rows(runs, out)?;
-    let failures = failures.into_inner().expect("no panics hold it");
     if !failures.is_empty() {
         return Err(Error::Config(format!("{} run(s) failed: {}", failures.len(), failures.join("; "))));
     }

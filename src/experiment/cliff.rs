@@ -4,7 +4,7 @@
 //! it visits.
 
 use std::path::Path;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -103,22 +103,14 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     } else {
         let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
         let bar = progress(todo.len() as u64, "cliff");
-        let done: Mutex<Vec<Result<Setting>>> = Mutex::new(vec![]);
-        let next = std::sync::atomic::AtomicUsize::new(0);
-        std::thread::scope(|scope| {
-            for _ in 0..jobs.clamp(1, todo.len()) {
-                scope.spawn(|| {
-                    while let Some(&(slip, alpha)) = todo.get(next.fetch_add(1, std::sync::atomic::Ordering::SeqCst)) {
-                        let r = run_setting(slip, alpha, params.m, params.cliff_episodes);
-                        done.lock().unwrap_or_else(|p| p.into_inner()).push(r);
-                        bar.inc(1);
-                    }
-                });
-            }
-        });
+        let s = crate::par::map(
+            &todo,
+            jobs,
+            |&(slip, alpha)| run_setting(slip, alpha, params.m, params.cliff_episodes),
+            || bar.inc(1),
+        );
         bar.finish_and_clear();
-        let mut s = done.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().collect::<Result<Vec<_>>>()?;
-        s.sort_by(|a, b| (a.slip, a.alpha).partial_cmp(&(b.slip, b.alpha)).expect("finite"));
+        let s = s.into_iter().collect::<Result<Vec<_>>>()?;
         io::write_json(&cache, &s)?;
         s
     };

@@ -6,7 +6,6 @@
 //! Ours: r = 0.15 and d = 5 (the paper states neither).
 
 use std::path::Path;
-use std::sync::Mutex;
 
 use serde::{Deserialize, Serialize};
 
@@ -108,28 +107,21 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     io::create_dir(&dir)?;
     let seeds: Vec<u64> = (0..params.seeds).collect();
     let bar = progress(seeds.len() as u64, "q-robustness");
-    let results: Mutex<Vec<Result<SeedResult>>> = Mutex::new(vec![]);
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    std::thread::scope(|scope| {
-        for _ in 0..jobs.clamp(1, seeds.len().max(1)) {
-            scope.spawn(|| {
-                while let Some(&seed) = seeds.get(next.fetch_add(1, std::sync::atomic::Ordering::SeqCst)) {
-                    let path = dir.join(format!("seed{seed}.json"));
-                    let r = if path.is_file() {
-                        io::read_json::<SeedResult>(&path)
-                    } else {
-                        run_seed(params, seed).and_then(|r| io::write_json(&path, &r).map(|_| r))
-                    };
-                    results.lock().unwrap_or_else(|p| p.into_inner()).push(r);
-                    bar.inc(1);
-                }
-            });
-        }
-    });
+    let results = crate::par::map(
+        &seeds,
+        jobs,
+        |&seed| {
+            let path = dir.join(format!("seed{seed}.json"));
+            if path.is_file() {
+                io::read_json::<SeedResult>(&path)
+            } else {
+                run_seed(params, seed).and_then(|r| io::write_json(&path, &r).map(|_| r))
+            }
+        },
+        || bar.inc(1),
+    );
     bar.finish_and_clear();
-    let mut results =
-        results.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().collect::<Result<Vec<_>>>()?;
-    results.sort_by_key(|r| r.seed);
+    let results = results.into_iter().collect::<Result<Vec<_>>>()?;
 
     let rows: Vec<ReproRow> = results
         .iter()
