@@ -153,7 +153,23 @@ enum Command {
         #[arg(long, default_value_t = 777)]
         seed: u64,
     },
-    /// Run a grid of runs, N at a time, resumably (see `delayrl::sweep`).
+    /// Run a grid of runs, N at a time, resumably.
+    ///
+    /// The grid file is TOML: `[base]` holds any `train` keys shared by every run, `[grid]`
+    /// maps keys (quoted and dotted for nested ones) to lists of values, e.g.
+    ///
+    ///     [base]
+    ///     env = "frozen-lake"
+    ///     steps = 100000
+    ///     [grid]
+    ///     method = ["smbs", "delayed-q", "amdp"]
+    ///     "smbs.alpha" = [0.0, 0.5]
+    ///     seed = [0, 1, 2, 3, 4]
+    ///
+    /// Each run goes to OUT/runs/<id>/; finished runs (with a summary.json) are skipped on a
+    /// rerun and unfinished ones redone. OUT/runs.csv (one row per finished run, grid order)
+    /// and OUT/settings.csv (top-4 mean and mean ± std over seeds per setting) are written
+    /// at the end.
     Sweep {
         /// The grid file.
         grid: PathBuf,
