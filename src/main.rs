@@ -170,6 +170,7 @@ enum Command {
     /// rerun and unfinished ones redone. OUT/runs.csv (one row per finished run, grid order)
     /// and OUT/settings.csv (top-4 mean and mean ± std over seeds per setting) are written
     /// at the end.
+    #[command(verbatim_doc_comment)]
     Sweep {
         /// The grid file.
         grid: PathBuf,
