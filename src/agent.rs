@@ -13,8 +13,7 @@ use crate::error::{Error, Result, config_err};
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
 use crate::nn::Network;
 use crate::policy::{
-    AmdpSolution, ExactBelief, MlpQ, Scratch, Smbs, SmbsConfig, TableQ, delayed_q_action, oblivious_action, solve_amdp,
-    value_iteration,
+    AmdpSolution, ExactBelief, MlpQ, Scratch, Smbs, SmbsConfig, delayed_q_action, oblivious_action, solve_amdp,
 };
 use crate::q::{Batch, Ddqn, DdqnConfig, Replay, argmax};
 use crate::rng::{Rng, RngExt};
@@ -442,11 +441,6 @@ impl Agent {
         }
         self.refresh_belief();
         Ok(())
-    }
-
-    /// The exact undelayed `q*` of a tabular task (for references and tests).
-    pub fn exact_q(task: &dyn Task) -> Option<TableQ> {
-        task.table().map(|t| value_iteration(&t, task.gamma(), 1e-10))
     }
 }
 

@@ -278,11 +278,12 @@ pub struct SettingStats {
     pub reward_per_step: f64,
 }
 
-fn top_k_mean(xs: &[f64], k: usize) -> f64 {
+/// Mean of the best `k` values (all of them if fewer; NaN if none): the paper's statistic.
+pub fn top_k_mean(xs: &[f64], k: usize) -> f64 {
     let mut v = xs.to_vec();
     v.sort_by(|a, b| b.total_cmp(a));
-    let k = k.min(v.len()).max(1);
-    v[..k].iter().sum::<f64>() / k as f64
+    let k = k.min(v.len());
+    if k == 0 { f64::NAN } else { v[..k].iter().sum::<f64>() / k as f64 }
 }
 
 /// Groups rows by setting, in first-appearance order, with the paper's statistic (the mean

@@ -4,7 +4,7 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised, top_k};
+use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised};
 use super::{Claim, ReproRow, ScaleParams};
 use crate::error::Result;
 use crate::io;
@@ -99,7 +99,7 @@ pub fn write(
                             .filter(|x| x.env == task && x.r == r && x.delay == d && x.method == *m)
                             .map(|x| x.mean_return)
                             .collect();
-                        format!("{:.3} ({})", top_k(&v, 4), pm(&v))
+                        format!("{:.3} ({})", crate::sweep::top_k_mean(&v, 4), pm(&v))
                     })
                     .collect();
                 let _ = writeln!(w, "| {r} | {d} | {} |", cells.join(" | "));

@@ -7,7 +7,7 @@ use super::{ReproRow, ScaleParams, progress};
 use crate::envs;
 use crate::error::Result;
 use crate::rollout::mean_std;
-use crate::sweep::{GridFile, Run, RunRow, run_sweep};
+use crate::sweep::{GridFile, Run, RunRow, run_sweep, top_k_mean};
 
 /// The results tasks, in the paper's figure order.
 pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "puddle-world"];
@@ -57,14 +57,6 @@ fn to_rows(experiment: &str, rows: Vec<RunRow>) -> Vec<ReproRow> {
         .collect()
 }
 
-/// Mean of the best `k` values.
-pub fn top_k(xs: &[f64], k: usize) -> f64 {
-    let mut v = xs.to_vec();
-    v.sort_by(|a, b| b.total_cmp(a));
-    let k = k.min(v.len());
-    if k == 0 { f64::NAN } else { v[..k].iter().sum::<f64>() / k as f64 }
-}
-
 /// The `r` values a scale runs for `task`.
 pub fn task_rs(params: &ScaleParams, task: &str) -> Result<Vec<f64>> {
     Ok(envs::info(task)?.grid.iter().copied().take(params.r_values).collect())
@@ -98,7 +90,7 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[
                             .filter(|x| x.env == task && x.r == r && x.delay == d && x.method == m)
                             .map(|x| x.mean_return)
                             .collect();
-                        (top_k(&v, 4), mean_std(v.clone()).1)
+                        (top_k_mean(&v, 4), mean_std(v.clone()).1)
                     })
                     .collect(),
             })
