@@ -21,6 +21,8 @@
 #![warn(missing_docs)]
 
 pub mod agent;
+#[cfg(feature = "atari")]
+pub mod atari;
 pub mod bench;
 pub mod env;
 pub mod envs;

@@ -1,5 +1,8 @@
 //! Observation spaces and observations.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use serde::{Deserialize, Serialize};
 
 /// Element type of a [`Space::Box`], as the task's reference implementation declares it.
@@ -33,6 +36,11 @@ pub enum Space {
         /// The reference implementation's element type.
         dtype: Dtype,
     },
+    /// Stacked `u8` frames, `[channels, height, width]` (Atari: `[4, 84, 84]`).
+    Image {
+        /// `[channels, height, width]`.
+        shape: [usize; 3],
+    },
 }
 
 impl Space {
@@ -42,6 +50,7 @@ impl Space {
         match self {
             Space::Discrete { n } => *n,
             Space::Box { low, .. } => low.len(),
+            Space::Image { shape } => shape.iter().product(),
         }
     }
 
@@ -49,7 +58,7 @@ impl Space {
     pub fn discrete_n(&self) -> Option<usize> {
         match self {
             Space::Discrete { n } => Some(*n),
-            Space::Box { .. } => None,
+            Space::Box { .. } | Space::Image { .. } => None,
         }
     }
 
@@ -60,6 +69,7 @@ impl Space {
             (Space::Box { low, high, .. }, Obs::Vector(v)) => {
                 v.len() == low.len() && v.iter().zip(low.iter().zip(high)).all(|(x, (lo, hi))| x >= lo && x <= hi)
             }
+            (Space::Image { shape }, Obs::Image(f)) => f.shape == *shape,
             _ => false,
         }
     }
@@ -70,6 +80,7 @@ impl std::fmt::Display for Space {
         match self {
             Space::Discrete { n } => write!(f, "Discrete({n})"),
             Space::Box { low, dtype, .. } => write!(f, "Box({}, {dtype:?})", low.len()),
+            Space::Image { shape: [c, h, w] } => write!(f, "Image({c}x{h}x{w}, U8)"),
         }
     }
 }
@@ -83,6 +94,41 @@ pub enum Obs {
     Discrete(usize),
     /// A continuous state vector.
     Vector(Vec<f64>),
+    /// Stacked frames with the simulator snapshot that produced them (Atari). Shared, since
+    /// a snapshot is kilobytes and planning copies states around.
+    #[serde(skip)]
+    Image(Arc<Frames>),
+}
+
+/// An image observation and the simulator state behind it.
+///
+/// The agent sees only `pixels`; `snapshot` is opaque to everything but the task that wrote
+/// it, which can restore it to continue from exactly this state (the emulator as model).
+#[derive(Clone, Debug)]
+pub struct Frames {
+    /// `[channels, height, width]`.
+    pub shape: [usize; 3],
+    /// The pixels, channel-major, newest frame last.
+    pub pixels: Vec<u8>,
+    /// The simulator state, as the task serialised it.
+    pub snapshot: Vec<u8>,
+    /// Unique within the process: a simulator that has just produced this state knows it
+    /// by its id and need not restore it.
+    pub id: u64,
+}
+
+impl PartialEq for Frames {
+    fn eq(&self, other: &Self) -> bool {
+        self.shape == other.shape && self.pixels == other.pixels && self.snapshot == other.snapshot
+    }
+}
+
+impl Frames {
+    /// A fresh process-unique id for a new state.
+    pub fn next_id() -> u64 {
+        static NEXT: AtomicU64 = AtomicU64::new(1);
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    }
 }
 
 impl Obs {
@@ -90,20 +136,21 @@ impl Obs {
     pub fn index(&self) -> Option<usize> {
         match self {
             Obs::Discrete(i) => Some(*i),
-            Obs::Vector(_) => None,
+            Obs::Vector(_) | Obs::Image(_) => None,
         }
     }
 
     /// The coordinates of a vector observation.
     pub fn as_slice(&self) -> Option<&[f64]> {
         match self {
-            Obs::Discrete(_) => None,
+            Obs::Discrete(_) | Obs::Image(_) => None,
             Obs::Vector(v) => Some(v),
         }
     }
 
     /// Writes the network features of this observation into `out` (`space.feature_dim()`
-    /// values): one-hot for a discrete state, the coordinates as `f32` for a vector.
+    /// values): one-hot for a discrete state, the coordinates as `f32` for a vector, the
+    /// pixels scaled to `[0, 1]` for an image.
     pub fn write_features(&self, out: &mut [f32]) {
         match self {
             Obs::Discrete(i) => {
@@ -113,6 +160,11 @@ impl Obs {
             Obs::Vector(v) => {
                 for (o, x) in out.iter_mut().zip(v) {
                     *o = *x as f32;
+                }
+            }
+            Obs::Image(f) => {
+                for (o, &p) in out.iter_mut().zip(&f.pixels) {
+                    *o = p as f32 * (1.0 / 255.0);
                 }
             }
         }
@@ -132,6 +184,10 @@ impl std::fmt::Display for Obs {
                     write!(f, "{x:.4}")?;
                 }
                 write!(f, "]")
+            }
+            Obs::Image(img) => {
+                let [c, h, w] = img.shape;
+                write!(f, "<{c}x{h}x{w} frames #{}>", img.id)
             }
         }
     }

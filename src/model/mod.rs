@@ -17,7 +17,9 @@ pub use gaussian::{GaussianConfig, GaussianModel};
 pub use tabular::TabularModel;
 pub use true_model::TrueModel;
 
-use crate::env::Obs;
+use std::sync::Arc;
+
+use crate::env::{Frames, Obs};
 use crate::error::Result;
 use crate::rng::Rng;
 
@@ -42,6 +44,8 @@ pub enum PathStates {
         /// The coordinates.
         data: Vec<f32>,
     },
+    /// Image states (Atari), shared with the observations they came from.
+    Images(Vec<Arc<Frames>>),
 }
 
 /// `M` sampled futures: their current states and which have hit a terminal state.
@@ -61,6 +65,7 @@ impl Paths {
             Obs::Vector(v) => {
                 PathStates::Vector { dim: v.len(), data: (0..m).flat_map(|_| v.iter().map(|&x| x as f32)).collect() }
             }
+            Obs::Image(f) => PathStates::Images(vec![f.clone(); m]),
         };
         Self { states, terminated: vec![false; m] }
     }
@@ -79,6 +84,7 @@ impl Paths {
             PathStates::Vector { dim, data } => {
                 Obs::Vector(data[i * dim..(i + 1) * dim].iter().map(|&x| x as f64).collect())
             }
+            PathStates::Images(f) => Obs::Image(f[i].clone()),
         }
     }
 }

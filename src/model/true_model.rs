@@ -44,6 +44,7 @@ impl Model for TrueModel {
                         *d = x as f32;
                     }
                 }
+                (PathStates::Images(f), Obs::Image(n)) => f[i] = n,
                 _ => unreachable!("a task's transition keeps its state kind"),
             }
         }

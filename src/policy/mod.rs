@@ -81,6 +81,12 @@ impl QFunction for MlpQ<'_> {
                 x.extend_from_slice(data);
                 data.len() / d
             }
+            PathStates::Images(_) => {
+                return Err(crate::env::EnvError::BadConfig(
+                    "image states need a convolutional Q-network, not an MLP".into(),
+                )
+                .into());
+            }
         };
         self.net.predict(x, rows, out, &mut scratch.ws);
         Ok(())

@@ -1,0 +1,358 @@
+//! An Atari game as a [`Task`]: pure dynamics over emulator snapshots.
+//!
+//! A state is an [`Obs::Image`]: the 4 × 84 × 84 frame stack the agent sees, and a snapshot
+//! of the emulator (plus the action applied on the last frame, which sticky actions repeat).
+//! [`Task::transition`] restores the snapshot into an emulator from a pool, plays one agent
+//! step and snapshots again, so the same function is the live environment (through
+//! [`TaskEnv`](crate::env::TaskEnv) and the [`Delayed`](crate::env::Delayed) wrapper) and the
+//! model SMBS samples from. An emulator that has just produced a state continues from it
+//! without a restore, so a live episode costs no restores at all.
+//!
+//! One agent step is `frameskip` emulator frames. On each frame, with probability
+//! `repeat_action_probability` the previous frame's action is repeated instead of the chosen
+//! one (Machado et al. 2018's sticky actions), drawn from the caller's generator. The
+//! observation is the maximum of the last two frames, resized to 84 × 84. The reward is the
+//! sum over the frames, unclipped (clipping is the learner's business).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use super::ale::{ACTION_NAMES, Emulator};
+use super::preprocess::{FRAME, FRAME_LEN, Resizer, STACK, max_pool, push_frame, repeat_frame};
+use crate::env::{EnvError, Frames, Obs, Outcome, Space, Task};
+use crate::error::{Error, Result, config_err};
+use crate::rng::Rng;
+
+/// The paper's seven games, by our name (ALE's ROM file without `.bin`, with dashes).
+pub const PAPER_GAMES: [&str; 7] =
+    ["freeway", "ms-pacman", "name-this-game", "qbert", "road-runner", "star-gunner", "time-pilot"];
+
+/// Settings of the Atari environment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AtariConfig {
+    /// Probability that a frame repeats the previous frame's action (the paper: 0.2).
+    pub repeat_action_probability: f64,
+    /// Emulator frames per agent step.
+    pub frameskip: usize,
+    /// At reset, up to this many no-op steps (uniform in `0..=noop_max`) vary the start.
+    pub noop_max: usize,
+    /// Agent steps per episode before truncation (27,000 = 108,000 frames, 30 minutes of play).
+    pub max_episode_steps: usize,
+}
+
+/// The paper's sticky-action probability.
+pub const DEFAULT_STICKY: f64 = 0.2;
+
+impl Default for AtariConfig {
+    fn default() -> Self {
+        Self { repeat_action_probability: DEFAULT_STICKY, frameskip: 4, noop_max: 30, max_episode_steps: 27_000 }
+    }
+}
+
+impl AtariConfig {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.repeat_action_probability) {
+            return Err(config_err("atari.repeat_action_probability", "must be in [0, 1]"));
+        }
+        if !(2..=16).contains(&self.frameskip) {
+            return Err(config_err("atari.frameskip", "must be in 2..=16 (the max-pool takes the last two frames)"));
+        }
+        if self.max_episode_steps == 0 {
+            return Err(config_err("atari.max_episode_steps", "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// Where the ROMs are: `$DELAYRL_ALE_ROMS`, else where `scripts/setup-ale.sh` put them when
+/// this binary was built.
+pub fn rom_dir() -> PathBuf {
+    std::env::var_os("DELAYRL_ALE_ROMS").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("DELAYRL_ALE_ROMS")))
+}
+
+/// The ROM file of `game` (`ms-pacman` → `ms_pacman.bin`), which must exist.
+pub fn rom_path(game: &str) -> Result<PathBuf> {
+    let dir = rom_dir();
+    let file = dir.join(format!("{}.bin", game.replace('-', "_")));
+    if file.is_file() {
+        return Ok(file);
+    }
+    let hint = if dir.is_dir() {
+        format!("no such ROM in {}; the paper's games are {}", dir.display(), PAPER_GAMES.join(", "))
+    } else {
+        format!("{} does not exist: run `bash scripts/setup-ale.sh`", dir.display())
+    };
+    Err(Error::Config(format!("unknown Atari game {game:?}: {hint}")))
+}
+
+/// Names leaked once per game, since [`Task`] hands out `&'static` names.
+fn static_names(game: &str, actions: &[i32]) -> (&'static str, &'static [&'static str]) {
+    static CACHE: OnceLock<Mutex<HashMap<String, (&'static str, &'static [&'static str])>>> = OnceLock::new();
+    let mut cache = CACHE.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    *cache.entry(game.to_string()).or_insert_with(|| {
+        let name: &'static str = Box::leak(format!("atari-{game}").into_boxed_str());
+        let names: Vec<&'static str> = actions.iter().map(|&a| ACTION_NAMES[a as usize]).collect();
+        (name, Box::leak(names.into_boxed_slice()))
+    })
+}
+
+/// An emulator and the id of the state it currently holds.
+struct Slot {
+    emu: Emulator,
+    holds: u64,
+}
+
+/// What one agent step did, frame by frame (for diagnostics and tests).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepTrace {
+    /// Index (into the minimal action set) of the action applied on each emulator frame.
+    pub executed: Vec<usize>,
+    /// The previous frame's action before the step's first frame.
+    pub previous: usize,
+}
+
+/// An Atari game's dynamics.
+pub struct AtariGame {
+    game: String,
+    name: &'static str,
+    rom: PathBuf,
+    cfg: AtariConfig,
+    actions: Vec<i32>,
+    action_names: &'static [&'static str],
+    noop: usize,
+    screen: (usize, usize),
+    resizer: Resizer,
+    pool: Mutex<Vec<Slot>>,
+}
+
+impl std::fmt::Debug for AtariGame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AtariGame").field("game", &self.game).field("cfg", &self.cfg).finish()
+    }
+}
+
+/// A pooled emulator, returned to the pool on drop.
+struct Lease<'a> {
+    game: &'a AtariGame,
+    slot: Option<Slot>,
+}
+
+impl Lease<'_> {
+    fn slot(&mut self) -> &mut Slot {
+        self.slot.as_mut().expect("a lease holds its slot until dropped")
+    }
+}
+
+impl Drop for Lease<'_> {
+    fn drop(&mut self) {
+        if let Some(slot) = self.slot.take() {
+            self.game.pool.lock().unwrap_or_else(|e| e.into_inner()).push(slot);
+        }
+    }
+}
+
+impl AtariGame {
+    /// Loads `game` (see [`PAPER_GAMES`]; any ROM the set-up installed works) with `cfg`.
+    pub fn new(game: &str, cfg: AtariConfig) -> Result<Self> {
+        cfg.validate()?;
+        let rom = rom_path(game)?;
+        let emu = Emulator::load(&rom)?;
+        let actions = emu.minimal_actions();
+        if actions.is_empty() {
+            return Err(Error::Config(format!("{}: ALE reports no actions", rom.display())));
+        }
+        let (name, action_names) = static_names(game, &actions);
+        let noop = actions.iter().position(|&a| a == 0).unwrap_or(0);
+        let screen = emu.screen_size();
+        let resizer = Resizer::new(screen.0, screen.1);
+        let pool = Mutex::new(vec![Slot { emu, holds: 0 }]);
+        Ok(Self { game: game.to_string(), name, rom, cfg, actions, action_names, noop, screen, resizer, pool })
+    }
+    /// The game's name, as given.
+    pub fn game(&self) -> &str {
+        &self.game
+    }
+    /// Its settings.
+    pub fn config(&self) -> &AtariConfig {
+        &self.cfg
+    }
+    /// The ROM file.
+    pub fn rom(&self) -> &Path {
+        &self.rom
+    }
+    /// The ALE action ids of the minimal action set, in our index order.
+    pub fn ale_actions(&self) -> &[i32] {
+        &self.actions
+    }
+    /// Loads emulators until the pool holds `n`, so parallel rollouts need not wait on a
+    /// ROM load.
+    pub fn warm_pool(&self, n: usize) -> Result<()> {
+        let have = self.pool.lock().unwrap_or_else(|e| e.into_inner()).len();
+        let mut fresh = Vec::new();
+        for _ in have..n {
+            fresh.push(Slot { emu: Emulator::load(&self.rom)?, holds: 0 });
+        }
+        self.pool.lock().unwrap_or_else(|e| e.into_inner()).extend(fresh);
+        Ok(())
+    }
+
+    /// An emulator, preferably one that holds state `id` already.
+    fn lease(&self, id: u64) -> Result<Lease<'_>> {
+        let found = {
+            let mut pool = self.pool.lock().unwrap_or_else(|e| e.into_inner());
+            match pool.iter().position(|s| s.holds == id && id != 0) {
+                Some(i) => Some(pool.swap_remove(i)),
+                None => pool.pop(),
+            }
+        };
+        let slot = match found {
+            Some(s) => s,
+            None => Slot { emu: Emulator::load(&self.rom)?, holds: 0 },
+        };
+        Ok(Lease { game: self, slot: Some(slot) })
+    }
+
+    fn frames_of(&self, state: &Obs) -> std::result::Result<Arc<Frames>, EnvError> {
+        match state {
+            Obs::Image(f) if f.shape == [STACK, FRAME, FRAME] && f.snapshot.len() > 1 => Ok(f.clone()),
+            _ => Err(self.out_of_space(state, &self.observation_space())),
+        }
+    }
+
+    /// Snapshots the emulator into a new state with `pixels`, remembering `previous`.
+    fn snapshot(&self, slot: &mut Slot, pixels: Vec<u8>, previous: usize) -> Obs {
+        let mut snapshot = Vec::with_capacity(4096);
+        slot.emu.clone_into(&mut snapshot);
+        snapshot.push(previous as u8);
+        let id = Frames::next_id();
+        slot.holds = id;
+        Obs::Image(Arc::new(Frames { shape: [STACK, FRAME, FRAME], pixels, snapshot, id }))
+    }
+
+    /// The preprocessed current screen.
+    fn observe(&self, emu: &Emulator) -> Vec<u8> {
+        let (h, w) = self.screen;
+        let mut screen = vec![0u8; h * w];
+        emu.screen_gray(&mut screen);
+        let mut frame = vec![0u8; FRAME_LEN];
+        self.resizer.resize(&screen, &mut frame);
+        frame
+    }
+
+    /// One agent step from `state`. `sticky` draws the sticky actions; `None` turns them off
+    /// (the most likely outcome, since the probability is below 1/2). `trace`, when given,
+    /// records the action applied on each frame.
+    pub fn advance(
+        &self,
+        state: &Obs,
+        action: usize,
+        mut sticky: Option<&mut Rng>,
+        trace: Option<&mut StepTrace>,
+    ) -> std::result::Result<Outcome, EnvError> {
+        self.check_action(action)?;
+        let frames = self.frames_of(state)?;
+        let (emu_state, previous) = frames.snapshot.split_at(frames.snapshot.len() - 1);
+        let mut previous = (previous[0] as usize).min(self.actions.len() - 1);
+        let mut lease = self.lease(frames.id).map_err(|e| EnvError::BadConfig(e.to_string()))?;
+        let slot = lease.slot();
+        if slot.holds != frames.id {
+            slot.emu.restore(emu_state).map_err(|e| EnvError::BadConfig(e.to_string()))?;
+            slot.holds = frames.id;
+        }
+        let mut trace = trace;
+        if let Some(t) = trace.as_deref_mut() {
+            t.executed.clear();
+            t.previous = previous;
+        }
+        let (h, w) = self.screen;
+        let mut last_two: [Option<Vec<u8>>; 2] = [None, None];
+        let mut reward = 0.0;
+        let n = self.cfg.frameskip;
+        let p = self.cfg.repeat_action_probability;
+        for k in 0..n {
+            let repeat = match sticky.as_deref_mut() {
+                Some(rng) => rng.random::<f64>() < p,
+                None => false,
+            };
+            if !repeat {
+                previous = action;
+            }
+            if let Some(t) = trace.as_deref_mut() {
+                t.executed.push(previous);
+            }
+            reward += slot.emu.act(self.actions[previous]) as f64;
+            let over = slot.emu.game_over();
+            if k + 2 >= n || over {
+                let mut screen = vec![0u8; h * w];
+                slot.emu.screen_gray(&mut screen);
+                last_two = [last_two[1].take(), Some(screen)];
+            }
+            if over {
+                break;
+            }
+        }
+        let terminated = slot.emu.game_over();
+        let newest = last_two[1].take().expect("the last frame is always grabbed");
+        let mut pooled = newest.clone();
+        if let Some(older) = &last_two[0] {
+            max_pool(&newest, older, &mut pooled);
+        }
+        let mut frame = vec![0u8; FRAME_LEN];
+        self.resizer.resize(&pooled, &mut frame);
+        let pixels = push_frame(&frames.pixels, &frame);
+        let next = self.snapshot(slot, pixels, previous);
+        Ok(Outcome { next, reward, terminated })
+    }
+}
+
+impl Task for AtariGame {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn observation_space(&self) -> Space {
+        Space::Image { shape: [STACK, FRAME, FRAME] }
+    }
+    fn num_actions(&self) -> usize {
+        self.actions.len()
+    }
+    fn action_names(&self) -> &'static [&'static str] {
+        self.action_names
+    }
+    fn initial_state(&self, rng: &mut Rng) -> Obs {
+        let noops = rng.random_range(0..=self.cfg.noop_max);
+        let mut lease = match self.lease(0) {
+            Ok(l) => l,
+            // The ROM loaded when the game was made; a later load of the same file failing
+            // means the machine is out of memory, which no caller can handle.
+            Err(e) => panic!("{e}"),
+        };
+        let slot = lease.slot();
+        slot.emu.reset();
+        for _ in 0..noops * self.cfg.frameskip {
+            slot.emu.act(self.actions[self.noop]);
+            if slot.emu.game_over() {
+                slot.emu.reset();
+            }
+        }
+        let frame = self.observe(&slot.emu);
+        self.snapshot(slot, repeat_frame(&frame), self.noop)
+    }
+    fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> std::result::Result<Outcome, EnvError> {
+        self.advance(state, action, Some(rng), None)
+    }
+    fn most_likely(&self, state: &Obs, action: usize) -> std::result::Result<Outcome, EnvError> {
+        self.advance(state, action, None, None)
+    }
+    fn max_episode_steps(&self) -> usize {
+        self.cfg.max_episode_steps
+    }
+    fn gamma(&self) -> f64 {
+        0.99
+    }
+}

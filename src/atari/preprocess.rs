@@ -1,0 +1,130 @@
+//! Atari frame preprocessing, after Mnih et al. (2015) and Gymnasium's `AtariPreprocessing`:
+//! the pixel-wise maximum of the last two frames (Atari sprites flicker), an area-average
+//! resize of the grayscale screen to 84 × 84, and a stack of the last 4 results.
+//!
+//! Everything stays `u8`; the network scales to `[0, 1]` when it builds its input.
+
+/// Side of the square frame the network sees.
+pub const FRAME: usize = 84;
+/// Frames in a stack.
+pub const STACK: usize = 4;
+/// Bytes in one preprocessed frame.
+pub const FRAME_LEN: usize = FRAME * FRAME;
+
+/// `out[i] = max(a[i], b[i])`.
+pub fn max_pool(a: &[u8], b: &[u8], out: &mut [u8]) {
+    assert!(a.len() == b.len() && b.len() == out.len(), "max_pool: buffers differ in length");
+    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+        *o = x.max(y);
+    }
+}
+
+/// Weights of one axis of an area resize: for each output pixel, the source pixels it
+/// covers and the fraction of each it covers (OpenCV's `INTER_AREA` rule).
+#[derive(Clone, Debug)]
+struct Axis {
+    taps: Vec<Vec<(usize, f32)>>,
+}
+
+impl Axis {
+    fn new(src: usize, dst: usize) -> Self {
+        let scale = src as f64 / dst as f64;
+        let taps = (0..dst)
+            .map(|o| {
+                let (lo, hi) = (o as f64 * scale, (o + 1) as f64 * scale);
+                let mut row = Vec::new();
+                let mut i = lo.floor() as usize;
+                while (i as f64) < hi && i < src {
+                    let cover = (hi.min(i as f64 + 1.0) - lo.max(i as f64)) / scale;
+                    if cover > 1e-9 {
+                        row.push((i, cover as f32));
+                    }
+                    i += 1;
+                }
+                row
+            })
+            .collect();
+        Self { taps }
+    }
+}
+
+/// An area-average resize from `height × width` to [`FRAME`] × [`FRAME`].
+#[derive(Clone, Debug)]
+pub struct Resizer {
+    height: usize,
+    width: usize,
+    rows: Axis,
+    cols: Axis,
+}
+
+impl Resizer {
+    /// A resizer for `height × width` screens.
+    pub fn new(height: usize, width: usize) -> Self {
+        Self { height, width, rows: Axis::new(height, FRAME), cols: Axis::new(width, FRAME) }
+    }
+    /// Resizes `src` (`height × width`) into `out` ([`FRAME_LEN`] bytes), rounding to nearest.
+    pub fn resize(&self, src: &[u8], out: &mut [u8]) {
+        assert_eq!(out.len(), FRAME_LEN, "resize: output must be 84 x 84");
+        assert_eq!(src.len(), self.height * self.width, "resize: input size");
+        let mut tmp = vec![0f32; self.height * FRAME];
+        // Columns first, into `height × 84`, then rows.
+        for (r, line) in src.chunks_exact(self.width).enumerate() {
+            for (c, taps) in self.cols.taps.iter().enumerate() {
+                tmp[r * FRAME + c] = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
+            }
+        }
+        for (r, taps) in self.rows.taps.iter().enumerate() {
+            for c in 0..FRAME {
+                let v: f32 = taps.iter().map(|&(i, w)| tmp[i * FRAME + c] * w).sum();
+                out[r * FRAME + c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+}
+
+/// The stack after `old` with `frame` pushed as the newest: drops the oldest frame.
+pub fn push_frame(old: &[u8], frame: &[u8]) -> Vec<u8> {
+    assert_eq!(old.len(), STACK * FRAME_LEN, "push_frame: stack size");
+    let mut out = Vec::with_capacity(old.len());
+    out.extend_from_slice(&old[FRAME_LEN..]);
+    out.extend_from_slice(frame);
+    out
+}
+
+/// A stack of `STACK` copies of `frame`, as at a reset.
+pub fn repeat_frame(frame: &[u8]) -> Vec<u8> {
+    frame.repeat(STACK)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_constant_screen_resizes_to_the_same_constant() {
+        let r = Resizer::new(210, 160);
+        let mut out = vec![0u8; FRAME_LEN];
+        r.resize(&vec![137u8; 210 * 160], &mut out);
+        assert!(out.iter().all(|&v| v == 137));
+    }
+
+    #[test]
+    fn area_weights_sum_to_one() {
+        for (src, dst) in [(210, 84), (160, 84), (168, 84)] {
+            for taps in Axis::new(src, dst).taps {
+                let s: f32 = taps.iter().map(|t| t.1).sum();
+                assert!((s - 1.0).abs() < 1e-5, "{src}->{dst}: {s}");
+            }
+        }
+    }
+
+    #[test]
+    fn an_exact_halving_averages_pairs() {
+        // 168 -> 84 is an exact 2:1, so each output is the mean of a 2 x 2 block.
+        let r = Resizer::new(168, 168);
+        let src: Vec<u8> = (0..168 * 168).map(|i| if (i / 168) % 2 == 0 { 100 } else { 200 }).collect();
+        let mut out = vec![0u8; FRAME_LEN];
+        r.resize(&src, &mut out);
+        assert!(out.iter().all(|&v| v == 150), "{:?}", &out[..4]);
+    }
+}

@@ -1,0 +1,204 @@
+//! The Atari environment (feature `atari`): ROMs, sticky actions, snapshots, preprocessing,
+//! and the delay wrapper on a game.
+#![cfg(feature = "atari")]
+
+use std::sync::Arc;
+
+use delayrl::atari::preprocess::{FRAME_LEN, max_pool};
+use delayrl::atari::{self, AtariConfig, AtariGame, PAPER_GAMES, StepTrace};
+use delayrl::env::{DelayConfig, Delayed, Env, Obs, Space, Task};
+use delayrl::rng::{RngExt, Stream, seeded};
+
+fn pixels(obs: &Obs) -> &[u8] {
+    match obs {
+        Obs::Image(f) => &f.pixels,
+        other => panic!("not an image: {other}"),
+    }
+}
+
+fn no_sticky() -> AtariConfig {
+    AtariConfig { repeat_action_probability: 0.0, ..AtariConfig::default() }
+}
+
+#[test]
+fn every_paper_rom_loads_and_steps() {
+    for game in PAPER_GAMES {
+        let (task, mut env) = atari::make(game, AtariConfig::default()).unwrap();
+        assert_eq!(env.observation_space(), Space::Image { shape: [4, 84, 84] });
+        assert!(task.num_actions() >= 3 && task.num_actions() <= 18, "{game}: {} actions", task.num_actions());
+        let first = env.reset(Some(1));
+        assert_eq!(pixels(&first).len(), 4 * FRAME_LEN);
+        let mut rng = seeded(3, Stream::Policy);
+        let mut distinct = false;
+        for _ in 0..60 {
+            let s = env.step(rng.random_range(0..task.num_actions())).unwrap();
+            assert!(env.observation_space().contains(&s.obs));
+            distinct |= pixels(&s.obs) != pixels(&first);
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        assert!(distinct, "{game}: 60 steps never changed the screen");
+    }
+}
+
+#[test]
+fn unknown_game_is_an_error_naming_the_games() {
+    let err = AtariGame::new("not-a-game", AtariConfig::default()).unwrap_err().to_string();
+    assert!(err.contains("unknown Atari game") && err.contains("freeway"), "{err}");
+    let bad = AtariConfig { repeat_action_probability: 1.5, ..AtariConfig::default() };
+    assert!(AtariGame::new("freeway", bad).is_err());
+}
+
+#[test]
+fn out_of_range_action_and_foreign_state_are_errors() {
+    let game = AtariGame::new("freeway", AtariConfig::default()).unwrap();
+    let s = game.initial_state(&mut seeded(0, Stream::Env));
+    let mut rng = seeded(0, Stream::Env);
+    assert!(game.transition(&s, game.num_actions(), &mut rng).is_err());
+    assert!(game.transition(&Obs::Discrete(3), 0, &mut rng).is_err());
+}
+
+#[test]
+fn sticky_repeat_frequency_is_the_configured_probability() {
+    // Ask for an action other than the one applied last; the first frame of the step then
+    // shows whether the old one was repeated.
+    let game = AtariGame::new("ms-pacman", AtariConfig::default()).unwrap();
+    let mut env_rng = seeded(11, Stream::Env);
+    let mut state = game.initial_state(&mut env_rng);
+    let (mut repeats, steps) = (0usize, 10_000);
+    let mut trace = StepTrace::default();
+    let n = game.num_actions();
+    for _ in 0..steps {
+        let prev = match &state {
+            Obs::Image(f) => *f.snapshot.last().unwrap() as usize,
+            _ => unreachable!(),
+        };
+        let action = (prev + 1 + env_rng.random_range(0..n - 1)) % n;
+        let out = game.advance(&state, action, Some(&mut env_rng), Some(&mut trace)).unwrap();
+        assert_eq!(trace.previous, prev);
+        repeats += (trace.executed[0] == prev) as usize;
+        state = if out.terminated { game.initial_state(&mut env_rng) } else { out.next };
+    }
+    let freq = repeats as f64 / steps as f64;
+    assert!((freq - 0.2).abs() <= 0.02, "sticky repeat frequency {freq}");
+}
+
+#[test]
+fn restored_snapshots_replay_the_same_frames() {
+    // A live run (no restores) and a replay from a snapshot in another emulator, with
+    // sticky actions off, give identical frames and rewards.
+    let live = AtariGame::new("ms-pacman", no_sticky()).unwrap();
+    let mut rng = seeded(5, Stream::Env);
+    let mut states = vec![live.initial_state(&mut rng)];
+    let actions: Vec<usize> = (0..150).map(|_| rng.random_range(0..live.num_actions())).collect();
+    let mut rewards = vec![];
+    for &a in &actions {
+        let out = live.transition(states.last().unwrap(), a, &mut rng).unwrap();
+        assert!(!out.terminated);
+        rewards.push(out.reward);
+        states.push(out.next);
+    }
+    let replay = AtariGame::new("ms-pacman", no_sticky()).unwrap();
+    // Move the replay's emulator somewhere else first, so it must restore.
+    let elsewhere = replay.initial_state(&mut seeded(99, Stream::Env));
+    replay.most_likely(&elsewhere, 1).unwrap();
+    let mut s = states[20].clone();
+    for (k, &a) in actions.iter().enumerate().skip(20) {
+        let out = replay.most_likely(&s, a).unwrap();
+        assert_eq!(pixels(&out.next), pixels(&states[k + 1]), "frame {k}");
+        assert_eq!(out.reward, rewards[k]);
+        s = out.next;
+    }
+    assert!(rewards.iter().any(|&r| r > 0.0), "ms-pacman scored nothing in 150 random steps");
+}
+
+#[test]
+fn sticky_rollouts_from_one_snapshot_differ() {
+    let game = Arc::new(AtariGame::new("road-runner", AtariConfig::default()).unwrap());
+    let mut rng = seeded(2, Stream::Env);
+    let mut root = game.initial_state(&mut rng);
+    for _ in 0..60 {
+        root = game.transition(&root, 2, &mut rng).unwrap().next;
+    }
+    let plan: Vec<usize> = (0..25).map(|k| (k * 7) % game.num_actions()).collect();
+    let finals: Vec<Vec<u8>> = (0..20)
+        .map(|i| {
+            let mut r = seeded(100 + i, Stream::Planning);
+            let mut s = root.clone();
+            for &a in &plan {
+                let out = game.transition(&s, a, &mut r).unwrap();
+                if out.terminated {
+                    break;
+                }
+                s = out.next;
+            }
+            pixels(&s).to_vec()
+        })
+        .collect();
+    assert!(finals.iter().any(|f| f != &finals[0]), "20 sticky rollouts were identical");
+    // The same generator seed gives the same future: randomness is ours, not the emulator's.
+    let again = {
+        let mut r = seeded(100, Stream::Planning);
+        let mut s = root.clone();
+        for &a in &plan {
+            s = game.transition(&s, a, &mut r).unwrap().next;
+        }
+        pixels(&s).to_vec()
+    };
+    assert_eq!(again, finals[0]);
+}
+
+#[test]
+fn preprocessing_shapes_and_max_pool() {
+    let a: Vec<u8> = (0..210 * 160).map(|i| (i % 256) as u8).collect();
+    let b: Vec<u8> = (0..210 * 160).map(|i| 255 - (i % 256) as u8).collect();
+    let mut out = vec![0u8; a.len()];
+    max_pool(&a, &b, &mut out);
+    for i in [0, 1, 127, 128, 255, 1000] {
+        assert_eq!(out[i], a[i].max(b[i]));
+    }
+    // A sprite drawn only on one of the two frames survives the pool.
+    let mut odd = vec![0u8; a.len()];
+    odd[500] = 200;
+    max_pool(&odd, &vec![0u8; a.len()], &mut out);
+    assert_eq!(out[500], 200);
+    let game = AtariGame::new("freeway", AtariConfig::default()).unwrap();
+    let s = game.initial_state(&mut seeded(0, Stream::Env));
+    let Obs::Image(f) = &s else { panic!() };
+    assert_eq!(f.shape, [4, 84, 84]);
+    assert_eq!(f.pixels.len(), 4 * 84 * 84);
+    // At reset the stack is four copies of one frame.
+    assert!(f.pixels.chunks(FRAME_LEN).all(|c| c == &f.pixels[..FRAME_LEN]));
+    // A step pushes one new frame and keeps the newest three.
+    let next = game.transition(&s, 1, &mut seeded(0, Stream::Env)).unwrap().next;
+    assert_eq!(&pixels(&next)[..3 * FRAME_LEN], &f.pixels[FRAME_LEN..]);
+}
+
+#[test]
+fn delay_wrapper_on_an_atari_game_shows_the_state_d_steps_late() {
+    let d = 5;
+    let actions: Vec<usize> = (0..40).map(|k| [1, 1, 2, 0][k % 4]).collect();
+    let (_, mut bare) = atari::make("freeway", AtariConfig::default()).unwrap();
+    let mut states = vec![bare.reset(Some(7))];
+    let mut rewards = vec![];
+    let (_, env) = atari::make("freeway", AtariConfig::default()).unwrap();
+    let mut delayed = Delayed::new(env, DelayConfig::constant(d).with_fill(delayrl::env::QueueFill::Fixed(0))).unwrap();
+    let first = delayed.reset(Some(7));
+    assert_eq!(pixels(&first.state), pixels(&states[0]));
+    assert_eq!(first.pending_actions, vec![0; d]);
+    // The bare env receives the fill first, then the agent's actions.
+    let applied: Vec<usize> = std::iter::repeat_n(0, d).chain(actions.iter().copied()).collect();
+    for &a in &applied {
+        let s = bare.step(a).unwrap();
+        states.push(s.obs);
+        rewards.push(s.reward);
+    }
+    for (t, &a) in actions.iter().enumerate() {
+        let s = delayed.step(a).unwrap();
+        assert_eq!(pixels(&s.state.state), pixels(&states[t + 1]), "step {t}");
+        assert_eq!(s.reward, rewards[t]);
+        assert_eq!(s.state.pending_actions, applied[t + 1..t + 1 + d].to_vec());
+        assert_eq!(s.transition.action, applied[t]);
+    }
+}
