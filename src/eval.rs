@@ -6,10 +6,10 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::Agent;
-use crate::env::{DelayConfig, Delayed, Task};
+use crate::env::{AugmentedState, DelayConfig, Delayed, Env, Task};
 use crate::envs;
 use crate::error::Result;
-use crate::rng::{RngExt, Stream, seeded};
+use crate::rng::{Rng, RngExt, Stream, seeded};
 
 /// What an evaluation measured.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -37,15 +37,27 @@ pub fn evaluate(
     steps: usize,
     seed: u64,
 ) -> Result<EvalResult> {
-    let gamma = task.gamma();
-    let mut env = Delayed::new(envs::wrap(task.clone()), delay)?;
+    let env = Delayed::new(envs::wrap(task.clone()), delay)?;
+    let mut act = |info: &AugmentedState, rng: &mut Rng| agent.act(info, rng);
+    evaluate_env(env, task.gamma(), steps, seed, &mut act)
+}
+
+/// The protocol on any delayed environment and any policy `act`: `steps` agent steps from
+/// episodes seeded from `seed`, the policy drawing from its own `seed`-derived stream.
+pub fn evaluate_env<E: Env>(
+    mut env: Delayed<E>,
+    gamma: f64,
+    steps: usize,
+    seed: u64,
+    act: &mut dyn FnMut(&AugmentedState, &mut Rng) -> Result<usize>,
+) -> Result<EvalResult> {
     let mut seeds = seeded(seed, Stream::Eval);
     let mut plan_rng = seeded(seed, Stream::Planning);
     let mut info = env.reset(Some(seeds.random()));
     let (mut total, mut ret, mut disc, mut discount) = (0.0, 0.0, 0.0, 1.0);
     let (mut rets, mut discs) = (vec![], vec![]);
     for _ in 0..steps {
-        let a = agent.act(&info, &mut plan_rng)?;
+        let a = act(&info, &mut plan_rng)?;
         let out = env.step(a)?;
         total += out.reward;
         ret += out.reward;

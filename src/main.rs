@@ -234,6 +234,22 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         delay: usize,
     },
+    /// Atari throughput (feature `atari`): emulator frames/s raw and through our env, SMBS
+    /// decisions/s with 1 and 2 workers, and one Nature-CNN update.
+    BenchAtari {
+        /// Game.
+        #[arg(long, default_value = "ms-pacman")]
+        game: String,
+        /// Emulator frames per throughput run.
+        #[arg(long, default_value_t = 40_000, value_parser = clap::value_parser!(u64).range(1..))]
+        frames: u64,
+        /// SMBS paths M.
+        #[arg(long, default_value_t = 20)]
+        m: usize,
+        /// Decisions per SMBS measurement.
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+        decisions: u64,
+    },
 }
 
 fn delay_config(delay: usize, fill: BlindPolicy) -> DelayConfig {
@@ -507,10 +523,14 @@ fn run(cli: Cli) -> Result<()> {
             let params = delayrl::experiment::ScaleParams::of(scale);
             let opts = delayrl::experiment::ReproOptions { scale, only, out: out.clone(), jobs: jobs as usize, tasks };
             delayrl::experiment::check_options(&opts)?;
-            eprintln!("reproducing at scale {scale:?} into {}; shrunk: {}", out.display(), params.shrunk());
+            if opts.only.iter().any(|o| o != "atari") || opts.only.is_empty() {
+                eprintln!("reproducing at scale {scale:?} into {}; shrunk: {}", out.display(), params.shrunk());
+            } else {
+                eprintln!("reproducing Atari at scale {scale:?} into {}", out.display());
+            }
             let t = std::time::Instant::now();
             let claims = delayrl::experiment::reproduce(&opts)?;
-            for c in &claims {
+            for c in claims.iter().filter(|c| c.evidence != "not run") {
                 println!("{:<14} {}", c.verdict.to_string(), c.text);
             }
             println!("wrote {}/report.md, runs.csv and figures/ in {:.0} s", out.display(), t.elapsed().as_secs_f64());
@@ -533,6 +553,7 @@ fn run(cli: Cli) -> Result<()> {
                 println!("  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision", 1e6 / rate);
             }
         }
+        Command::BenchAtari { game, frames, m, decisions } => bench_atari(&game, frames as usize, m, decisions as usize)?,
         Command::BenchEnvs { steps, delay } => {
             println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
             println!("{:<13} {:>14} {:>16} {:>8}", "env", "bare steps/s", "delayed steps/s", "ratio");
@@ -545,6 +566,36 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "atari")]
+fn bench_atari(game: &str, frames: usize, m: usize, decisions: usize) -> Result<()> {
+    use delayrl::atari::bench;
+    println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
+    let (raw, wrapped) = bench::bench_frames(game, frames)?;
+    println!("  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2})", wrapped / raw);
+    for d in [5, 25] {
+        let one = bench::bench_smbs(game, m, d, 1, decisions)?;
+        let two = bench::bench_smbs(game, m, d, 2, decisions)?;
+        println!(
+            "  SMBS M={m} d={d:2}: 1 worker {one:7.2} decisions/s ({:6.1} ms), 2 workers {two:7.2} decisions/s ({:6.1} ms), speed-up {:.2}",
+            1e3 / one,
+            1e3 / two,
+            two / one
+        );
+    }
+    let (update, forward) = bench::bench_cnn(game, 20, m)?;
+    println!("  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms", update / 1e3, forward / 1e3);
+    Ok(())
+}
+
+#[cfg(not(feature = "atari"))]
+fn bench_atari(_: &str, _: usize, _: usize, _: usize) -> Result<()> {
+    Err(anyhow::anyhow!(ATARI_MISSING))
+}
+
+/// What a build without the `atari` feature says when asked for Atari.
+#[cfg(not(feature = "atari"))]
+const ATARI_MISSING: &str = "this binary was built without Atari: run `bash scripts/atari.sh ARGS` (it sets ALE up and builds with --features atari)";
+
 fn main() -> ExitCode {
     // Die quietly when stdout is closed early (`delayrl demo | head`), as Unix tools do,
     // instead of panicking on the broken pipe.
@@ -552,6 +603,15 @@ fn main() -> ExitCode {
     // SAFETY: restoring the default disposition of a signal before any thread starts.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    // Keep freed tensor buffers in the heap instead of returning each to the kernel: candle
+    // allocates megabyte buffers per op, and re-faulting their pages cost the Nature-CNN
+    // update 160 ms instead of 115 ms (measured with bench-atari's update loop).
+    #[cfg(target_os = "linux")]
+    // SAFETY: mallopt only changes allocator thresholds; nothing has been allocated yet.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
     }
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // Small networks are fastest on one thread. SAFETY: no other thread exists yet.

@@ -12,9 +12,15 @@
 //! ALE is GPL-2.0: a binary built with this feature is a combined work under the GPL.
 
 pub mod ale;
+pub mod bench;
+pub mod cnn;
+pub mod dqn;
+pub mod emulator_model;
 pub mod game;
 pub mod preprocess;
+pub mod train;
 
+pub use emulator_model::EmulatorModel;
 pub use game::{AtariConfig, AtariGame, PAPER_GAMES, StepTrace, rom_dir, rom_path};
 
 use std::sync::Arc;

@@ -414,5 +414,33 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         "Optimum gap: SMBS is within 0.1 normalised score of the exact belief, its M → ∞ limit",
         all(&parts),
     ));
+
+    // Atari: one seed per setting, so these are counts over (game, d), not SE tests.
+    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
+    let mut settings: Vec<(String, usize)> = vec![];
+    for r in &atari {
+        if !settings.contains(&(r.env.clone(), r.delay)) {
+            settings.push((r.env.clone(), r.delay));
+        }
+    }
+    let score = |g: &str, d: usize, m: &str| atari.iter().find(|x| x.env == g && x.delay == d && x.method == m).map(|x| x.mean_return);
+    let (mut amdp_worst, mut smbs_ge, mut n) = (0, 0, 0);
+    for (g, d) in &settings {
+        if let (Some(s), Some(q), Some(a)) = (score(g, *d, "smbs"), score(g, *d, "delayed-q"), score(g, *d, "amdp")) {
+            n += 1;
+            amdp_worst += (a < s && a < q) as usize;
+            smbs_ge += (s >= q) as usize;
+        }
+    }
+    let majority = |k: usize| -> (Verdict, String) {
+        if n == 0 {
+            (Verdict::Inconclusive, "not run".into())
+        } else {
+            let v = if 2 * k > n { Verdict::Holds } else { Verdict::DoesNotHold };
+            (v, format!("{k} of {n} (game, d) settings, one seed each"))
+        }
+    };
+    out.push(claim("atari-amdp-worst", "paper", "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings", majority(amdp_worst)));
+    out.push(claim("atari-smbs-ge-dq", "paper", "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings", majority(smbs_ge)));
     out
 }

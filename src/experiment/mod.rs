@@ -6,10 +6,13 @@
 //! | `q-robustness` | two consecutive Q snapshots on Stormy Road, SMBS vs Delayed-Q |
 //! | `cliff-paths`, `cliff-risk` | SMBS with the exact `q*` on Cliff, α ∈ [0, 1], slip 0.05 / 0.2 |
 //! | `optimum-gap` (ours) | normalised scores against the optimal AMDP, d ∈ {1, 3, 5} |
+//! | `atari` (feature `atari`, only when named) | 7 games × d ∈ {5, 25} × {SMBS, Delayed-Q, AMDP} |
 //!
 //! Every experiment is resumable: sweeps skip finished runs, and the others cache their
 //! results in their own directory.
 
+#[cfg(feature = "atari")]
+pub mod atari;
 pub mod claims;
 mod cliff;
 pub mod plot;
@@ -185,7 +188,7 @@ impl ScaleParams {
 }
 
 /// The experiments, in report order.
-pub const EXPERIMENTS: [&str; 5] = ["results", "q-robustness", "cliff-paths", "cliff-risk", "optimum-gap"];
+pub const EXPERIMENTS: [&str; 6] = ["results", "q-robustness", "cliff-paths", "cliff-risk", "optimum-gap", "atari"];
 
 /// One row of the reproduction's `runs.csv`: one training run, or one evaluated setting
 /// of an experiment that does not train.
@@ -280,12 +283,20 @@ pub fn check_options(opts: &ReproOptions) -> Result<()> {
                 format!("unknown experiment '{name}'; known: {}", EXPERIMENTS.join(", ")),
             ));
         }
+        if name == "atari" && !cfg!(feature = "atari") {
+            return Err(config_err(
+                "--only",
+                "this binary was built without Atari: run `bash scripts/atari.sh reproduce --only atari` \
+                 (it sets ALE up and builds with --features atari)",
+            ));
+        }
     }
     Ok(())
 }
 
 fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
-    let wanted = |name: &str| opts.only.is_empty() || opts.only.iter().any(|o| o == name);
+    // Atari takes hours at paper scale and needs the feature, so it runs only when named.
+    let wanted = |name: &str| (opts.only.is_empty() && name != "atari") || opts.only.iter().any(|o| o == name);
     let params = ScaleParams::of(opts.scale);
     let start = Instant::now();
     io::create_dir(&opts.out)?;
@@ -309,6 +320,10 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     }
     if wanted("optimum-gap") {
         timed("optimum-gap", &mut || results::run_gap(&params, &opts.out, opts.jobs))?;
+    }
+    #[cfg(feature = "atari")]
+    if wanted("atari") {
+        timed("atari", &mut || atari::run(opts.scale, &opts.out, opts.jobs))?;
     }
     io::write_csv(&opts.out.join("runs.csv"), &rows)?;
     let found = claims(&rows);

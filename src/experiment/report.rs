@@ -54,7 +54,9 @@ pub fn write(
         "A comparison holds when the difference of means exceeds twice its standard error, fails when it is below minus twice, and is inconclusive between; a claim over several settings holds when all hold and fails when any fails. Margins are `difference ± standard error`.\n"
     );
     let _ = writeln!(w, "| claim | from | verdict | evidence |\n|---|---|---|---|");
-    for c in claims {
+    let not_run = claims.iter().filter(|c| c.evidence == "not run").count();
+    let claims: Vec<&Claim> = claims.iter().filter(|c| c.evidence != "not run").collect();
+    for c in &claims {
         let evidence = if c.evidence.len() > 600 {
             format!("{}…", &c.evidence[..c.evidence.char_indices().nth(600).map_or(c.evidence.len(), |x| x.0)])
         } else {
@@ -70,6 +72,9 @@ pub fn write(
         claims.len(),
         claims.len() - held - failed
     );
+    if not_run > 0 {
+        let _ = writeln!(w, "{not_run} further claims belong to experiments not run here.\n");
+    }
 
     let res: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "results").collect();
     if !res.is_empty() {
@@ -164,5 +169,58 @@ pub fn write(
             }
         }
     }
+    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
+    #[cfg(feature = "atari")]
+    if !atari.is_empty() {
+        atari_section(w, params.scale, &atari);
+    }
+    #[cfg(not(feature = "atari"))]
+    let _ = atari;
     io::write_atomic(&out.join("report.md"), md.as_bytes())
+}
+
+#[cfg(feature = "atari")]
+fn atari_section(w: &mut String, scale: super::Scale, rows: &[&ReproRow]) {
+    use super::atari::{ATARI_METHODS, AtariScale};
+    let sc = AtariScale::of(scale);
+    let _ = writeln!(w, "\n## Atari (sticky actions 0.2)\n\n![atari](figures/atari.png)\n");
+    let _ = writeln!(w, "Protocol at this scale: {}.\n", sc.describe());
+    let _ = writeln!(
+        w,
+        "`q*` is trained once per game without delay and shared by SMBS (the emulator as the model, M = {}, α = 0) and Delayed-Q (the sticky-free emulator rollout); AMDP is trained at each delay for the same number of steps. Scores are raw game scores: the mean episode return over the evaluation's episodes, where an episode still running when the evaluation ends counts with its partial score.\n",
+        sc.m
+    );
+    let _ = writeln!(
+        w,
+        "| game | d | {} | episodes | reward/step ({}) |\n|---|---|---|---|---|---|---|",
+        ATARI_METHODS.join(" | "),
+        ATARI_METHODS.join(", ")
+    );
+    let (mut smbs_ge_dq, mut amdp_last, mut settings) = (0, 0, 0);
+    for g in &sc.games {
+        for &d in &sc.delays {
+            let get = |m: &str| rows.iter().find(|x| x.env == *g && x.delay == d && x.method == m);
+            let found: Vec<&&ReproRow> = ATARI_METHODS.iter().filter_map(|m| get(m)).collect();
+            if found.len() < ATARI_METHODS.len() {
+                continue;
+            }
+            settings += 1;
+            let (s, q, a) = (found[0].mean_return, found[1].mean_return, found[2].mean_return);
+            smbs_ge_dq += (s >= q) as usize;
+            amdp_last += (a < s && a < q) as usize;
+            let _ = writeln!(
+                w,
+                "| {g} | {d} | {:.1} | {:.1} | {:.1} | {} | {} |",
+                s,
+                q,
+                a,
+                found.iter().map(|x| x.episodes.to_string()).collect::<Vec<_>>().join("/"),
+                found.iter().map(|x| format!("{:.3}", x.reward_per_step)).collect::<Vec<_>>().join(", ")
+            );
+        }
+    }
+    let _ = writeln!(
+        w,
+        "\nOrdering over the {settings} (game, d) settings: SMBS scores at least Delayed-Q's in {smbs_ge_dq}; AMDP scores below both in {amdp_last}. The paper reports AMDP worst in most games and SMBS no worse than Delayed-Q in most; one seed of a short training says little about either at reduced scale.\n"
+    );
 }

@@ -1,0 +1,104 @@
+//! Atari throughput: the emulator raw and through our environment, SMBS decisions, and one
+//! CNN update. Each figure sits beside its baseline measured in the same process: the
+//! wrapper against the bare emulator, 2 workers against 1.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use super::cnn::{CnnQ, NatureCnn};
+use super::dqn::{AtariBatch, AtariDqn, AtariDqnConfig, AtariReplay, Sample};
+use super::preprocess::FRAME_LEN;
+use super::{AtariConfig, AtariGame, EmulatorModel, ale::Emulator};
+use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Task};
+use crate::error::Result;
+use crate::policy::{Smbs, SmbsConfig};
+use crate::rng::{RngExt, Stream, seeded};
+
+/// Emulator frames per second: `(bare ALE, through AtariGame + TimeLimit + Delayed(5))`,
+/// random actions, on the calling thread.
+pub fn bench_frames(game: &str, frames: usize) -> Result<(f64, f64)> {
+    let task = AtariGame::new(game, AtariConfig::default())?;
+    let ids = task.ale_actions().to_vec();
+    let mut rng = seeded(0, Stream::Policy);
+    let mut emu = Emulator::load(task.rom())?;
+    let t = Instant::now();
+    for _ in 0..frames {
+        emu.act(ids[rng.random_range(0..ids.len())]);
+        if emu.game_over() {
+            emu.reset();
+        }
+    }
+    let raw = frames as f64 / t.elapsed().as_secs_f64();
+    let (_, env) = super::make(game, AtariConfig::default())?;
+    let mut env = Delayed::new(env, DelayConfig::constant(5))?;
+    env.reset(Some(0));
+    let steps = frames / task.config().frameskip;
+    let t = Instant::now();
+    for _ in 0..steps {
+        let s = env.step(rng.random_range(0..ids.len()))?;
+        if s.terminated || s.truncated {
+            env.reset(None);
+        }
+    }
+    let wrapped = (steps * task.config().frameskip) as f64 / t.elapsed().as_secs_f64();
+    Ok((raw, wrapped))
+}
+
+/// SMBS decisions per second with `m` paths at delay `d` on `workers` threads, over
+/// `decisions` decisions from states along one random trajectory (an untrained CNN: the
+/// cost does not depend on the weights).
+pub fn bench_smbs(game: &str, m: usize, d: usize, workers: usize, decisions: usize) -> Result<f64> {
+    let task = Arc::new(AtariGame::new(game, AtariConfig::default())?);
+    let model = EmulatorModel::new(task.clone(), workers);
+    model.warm(m)?;
+    let net = NatureCnn::new(task.num_actions(), 0, &mut seeded(0, Stream::Init))?;
+    let q = CnnQ { net: &net };
+    let mut smbs = Smbs::new(SmbsConfig { m, alpha: 0.0 })?;
+    let mut rng = seeded(1, Stream::Planning);
+    let mut env_rng = seeded(1, Stream::Env);
+    let mut state = task.initial_state(&mut env_rng);
+    let pending: Vec<usize> = (0..d).map(|k| k % task.num_actions()).collect();
+    let t = Instant::now();
+    for _ in 0..decisions {
+        let info = AugmentedState { state: state.clone(), pending_actions: pending.clone() };
+        let a = smbs.act(&info, &model, &q, &mut rng)?;
+        let out = task.transition(&state, a, &mut env_rng)?;
+        state = if out.terminated { task.initial_state(&mut env_rng) } else { out.next };
+    }
+    Ok(decisions as f64 / t.elapsed().as_secs_f64())
+}
+
+/// Microseconds per DDQN update (batch 32) and per Q evaluation of `m` states.
+pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
+    let task = AtariGame::new(game, AtariConfig::default())?;
+    let n = task.num_actions();
+    let mut rng = seeded(0, Stream::Policy);
+    let mut replay = AtariReplay::new(256, 0);
+    let mut state = task.initial_state(&mut rng);
+    for _ in 0..256 {
+        let a = rng.random_range(0..n);
+        let out = task.transition(&state, a, &mut rng)?;
+        let (Obs::Image(s), Obs::Image(next)) = (&state, &out.next) else { unreachable!("Atari states are images") };
+        let frame = &next.pixels[next.pixels.len() - FRAME_LEN..];
+        replay.push(&Sample { pixels: &s.pixels, pending: &[], action: a, reward: out.reward.signum(), next_frame: frame, next_pending: &[], terminated: out.terminated });
+        state = if out.terminated { task.initial_state(&mut rng) } else { out.next };
+    }
+    let mut dqn = AtariDqn::new(n, 0, AtariDqnConfig::default(), &mut seeded(0, Stream::Init))?;
+    let mut batch = AtariBatch::default();
+    replay.sample_into(32, n, &mut rng, &mut batch);
+    dqn.update(&batch)?;
+    let t = Instant::now();
+    for _ in 0..updates {
+        replay.sample_into(32, n, &mut rng, &mut batch);
+        dqn.update(&batch)?;
+    }
+    let update_us = t.elapsed().as_secs_f64() * 1e6 / updates as f64;
+    let x: Vec<f32> = batch.obs[..].iter().copied().cycle().take(m * super::cnn::PIXELS).collect();
+    let (mut out, mut ws) = (vec![], crate::nn::Workspace::default());
+    let t = Instant::now();
+    let reps = 20;
+    for _ in 0..reps {
+        crate::nn::Network::predict(dqn.q(), &x, m, &mut out, &mut ws);
+    }
+    Ok((update_us, t.elapsed().as_secs_f64() * 1e6 / reps as f64))
+}

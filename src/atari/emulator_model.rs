@@ -1,0 +1,86 @@
+//! The emulator as SMBS's model (DESIGN.md §3, after Derman et al.'s Atari code).
+//!
+//! A path is an emulator snapshot; one model step restores it and plays one agent step with
+//! sticky actions drawn from the path's own generator, so the M paths from one snapshot
+//! are M different futures. The most likely step, which Delayed-Q propagates, is the same
+//! step with sticky actions off: with a repeat probability below 1/2 the chosen action is
+//! the most likely one on every frame.
+//!
+//! [`EmulatorModel::sample_batch`] spreads the paths over `workers` threads. Each path gets
+//! a generator seeded from the caller's, in path order, so the futures do not depend on the
+//! number of workers. The game keeps an emulator per path in its pool, so after the first
+//! step each path continues on the emulator that produced it, without a restore.
+
+use std::sync::Arc;
+
+use super::AtariGame;
+use crate::env::Task;
+use crate::error::{Error, Result};
+use crate::model::{Model, ModelStep, PathStates, Paths};
+use crate::rng::{Rng, RngExt, SeedableRng};
+
+/// The emulator of one game, as a [`Model`].
+#[derive(Clone)]
+pub struct EmulatorModel {
+    game: Arc<AtariGame>,
+    workers: usize,
+}
+
+impl EmulatorModel {
+    /// The model of `game`, rolling paths out on `workers` threads (at least 1).
+    pub fn new(game: Arc<AtariGame>, workers: usize) -> Self {
+        Self { game, workers: workers.max(1) }
+    }
+    /// Loads emulators so that `paths` rollouts have one each.
+    pub fn warm(&self, paths: usize) -> Result<()> {
+        self.game.warm_pool(paths + 1)
+    }
+}
+
+impl Model for EmulatorModel {
+    fn sample(&self, state: &crate::env::Obs, action: usize, rng: &mut Rng) -> Result<ModelStep> {
+        let o = self.game.transition(state, action, rng)?;
+        Ok(ModelStep { next: o.next, terminated: o.terminated })
+    }
+    fn most_likely(&self, state: &crate::env::Obs, action: usize) -> Result<ModelStep> {
+        let o = self.game.most_likely(state, action)?;
+        Ok(ModelStep { next: o.next, terminated: o.terminated })
+    }
+    fn sample_batch(&self, paths: &mut Paths, actions: &[usize], rng: &mut Rng) -> Result<()> {
+        let PathStates::Images(states) = &mut paths.states else {
+            return Err(Error::Config("the emulator model steps Atari states only".into()));
+        };
+        let seeds: Vec<u64> = (0..states.len()).map(|_| rng.random()).collect();
+        let live: Vec<usize> = (0..states.len()).filter(|&i| !paths.terminated[i]).collect();
+        let chunk = live.len().div_ceil(self.workers).max(1);
+        let game = &self.game;
+        let results: Vec<Result<Vec<(usize, ModelStep)>>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = live
+                .chunks(chunk)
+                .map(|ids| {
+                    let states = &*states;
+                    let seeds = &seeds;
+                    scope.spawn(move || {
+                        ids.iter()
+                            .map(|&i| {
+                                let mut r = Rng::seed_from_u64(seeds[i]);
+                                let o = game.transition(&crate::env::Obs::Image(states[i].clone()), actions[i], &mut r)?;
+                                Ok((i, ModelStep { next: o.next, terminated: o.terminated }))
+                            })
+                            .collect::<Result<Vec<_>>>()
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))).collect()
+        });
+        for part in results {
+            for (i, step) in part? {
+                if let crate::env::Obs::Image(f) = step.next {
+                    states[i] = f;
+                }
+                paths.terminated[i] = step.terminated;
+            }
+        }
+        Ok(())
+    }
+}

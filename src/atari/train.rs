@@ -1,0 +1,262 @@
+//! Training and evaluating the Atari agents.
+//!
+//! - [`train`] is DDQN on the Nature CNN in a delayed game: ε-greedy acting, each
+//!   transition stored as it is observed, an update every `train_freq` steps, a periodic
+//!   greedy evaluation and the best weights kept. With `amdp` the network's input is the
+//!   augmented state (frames + one-hot pending actions) and the transitions are augmented
+//!   ones; without, the delay should be 0 and the result is the undelayed `q*` that SMBS and
+//!   Delayed-Q plan with.
+//! - [`AtariPolicy`] and [`evaluate`] run the three methods by the evaluation protocol.
+//!
+//! Departure from Algorithm 2, for compute (ours): `q*` is trained once per game without
+//! delay, by ε-greedy DDQN, and shared by SMBS and Delayed-Q at every delay, rather than
+//! trained while acting with each planner. Algorithm 2 learns from the undelayed transitions
+//! either way; what differs is only which policy collects them. With the emulator as the
+//! model there is no model to learn.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use candle_core::Tensor;
+use serde::{Deserialize, Serialize};
+
+use super::cnn::{CnnQ, NatureCnn, PIXELS};
+use super::dqn::{AtariBatch, AtariDqn, AtariDqnConfig, AtariReplay, Sample};
+use super::preprocess::FRAME_LEN;
+use super::{AtariGame, EmulatorModel};
+use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Task};
+use crate::error::{Error, Result};
+use crate::eval::EvalResult;
+use crate::nn::{Network, Workspace};
+use crate::policy::{Scratch, Smbs, SmbsConfig, delayed_q_action};
+use crate::q::argmax;
+use crate::rng::{Rng, RngExt, Stream, seeded};
+
+/// One training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AtariTrainConfig {
+    /// Agent steps in the (delayed) game.
+    pub steps: usize,
+    /// The delay `d` of the environment trained in.
+    pub delay: usize,
+    /// Train AMDP (augmented input) rather than the undelayed `q*`.
+    pub amdp: bool,
+    /// Steps between greedy evaluations (0: only the final weights are kept).
+    pub eval_every: usize,
+    /// Agent steps of each periodic evaluation.
+    pub eval_steps: usize,
+    /// Seed of everything in the run.
+    pub seed: u64,
+    /// The learner.
+    pub dqn: AtariDqnConfig,
+}
+
+impl Default for AtariTrainConfig {
+    fn default() -> Self {
+        Self { steps: 1_000_000, delay: 0, amdp: false, eval_every: 100_000, eval_steps: 5_000, seed: 0, dqn: AtariDqnConfig::default() }
+    }
+}
+
+/// What a run produced.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// `(step, mean episode return)` of each periodic evaluation.
+    pub curve: Vec<(usize, f64)>,
+    /// The return of the kept weights' evaluation (none without periodic evaluations).
+    pub best_return: Option<f64>,
+    /// Updates done.
+    pub updates: usize,
+    /// Episodes finished while training.
+    pub episodes: usize,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+/// The network input of an augmented state: scaled pixels, then one-hot pending actions
+/// when `amdp`.
+pub fn features(info: &AugmentedState, n_actions: usize, amdp: bool, out: &mut Vec<f32>) -> Result<()> {
+    let Obs::Image(f) = &info.state else { return Err(Error::Config("Atari agents need image states".into())) };
+    out.clear();
+    out.extend(f.pixels.iter().map(|&p| p as f32 * (1.0 / 255.0)));
+    if amdp {
+        let base = out.len();
+        out.resize(base + info.pending_actions.len() * n_actions, 0.0);
+        for (k, &a) in info.pending_actions.iter().enumerate() {
+            out[base + k * n_actions + a] = 1.0;
+        }
+    }
+    Ok(())
+}
+
+fn greedy(net: &NatureCnn, x: &[f32], ws: &mut Workspace, q: &mut Vec<f32>) -> usize {
+    net.predict(x, 1, q, ws);
+    argmax(q)
+}
+
+fn weights(net: &NatureCnn) -> Result<Vec<Tensor>> {
+    Ok(net.vars().iter().map(|v| v.as_tensor().copy()).collect::<candle_core::Result<_>>()?)
+}
+
+fn set_weights(net: &NatureCnn, w: &[Tensor]) -> Result<()> {
+    for (v, t) in net.vars().iter().zip(w) {
+        v.set(t)?;
+    }
+    Ok(())
+}
+
+/// Trains a network on `game`; `tick` is called once per agent step.
+pub fn train(game: &Arc<AtariGame>, cfg: &AtariTrainConfig, mut tick: impl FnMut()) -> Result<(NatureCnn, TrainSummary)> {
+    cfg.dqn.validate()?;
+    if !cfg.amdp && cfg.delay != 0 {
+        return Err(Error::Config("q* is trained without delay: set delay = 0 or amdp = true".into()));
+    }
+    let start = std::time::Instant::now();
+    let n = game.num_actions();
+    let d = if cfg.amdp { cfg.delay } else { 0 };
+    let mut env = Delayed::new(crate::envs::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
+    let mut dqn = AtariDqn::new(n, d * n, cfg.dqn.clone(), &mut seeded(cfg.seed, Stream::Init))?;
+    let mut replay = AtariReplay::new(cfg.dqn.buffer_size.min(cfg.steps.max(1)), d);
+    let mut rng = seeded(cfg.seed, Stream::Policy);
+    let mut replay_rng = seeded(cfg.seed, Stream::Replay);
+    let mut eval_seed = seeded(cfg.seed, Stream::Eval);
+    let (mut x, mut q, mut ws, mut batch) = (vec![], vec![], Workspace::default(), AtariBatch::default());
+    let mut info = env.reset(Some(cfg.seed));
+    let (mut curve, mut best, mut kept, mut episodes) = (vec![], f64::NEG_INFINITY, None, 0);
+    for t in 0..cfg.steps {
+        let eps = cfg.dqn.epsilon(t, cfg.steps);
+        let a = if rng.random::<f64>() < eps {
+            rng.random_range(0..n)
+        } else {
+            features(&info, n, cfg.amdp, &mut x)?;
+            greedy(dqn.q(), &x, &mut ws, &mut q)
+        };
+        let step = env.step(a)?;
+        let (Obs::Image(s), Obs::Image(next)) = (&info.state, &step.state.state) else {
+            return Err(Error::Config("Atari agents need image states".into()));
+        };
+        let reward = if cfg.dqn.clip_rewards { step.reward.signum() } else { step.reward };
+        let pending: &[usize] = if cfg.amdp { &info.pending_actions } else { &[] };
+        let next_pending: &[usize] = if cfg.amdp { &step.state.pending_actions } else { &[] };
+        replay.push(&Sample {
+            pixels: &s.pixels,
+            pending,
+            action: a,
+            reward,
+            next_frame: &next.pixels[PIXELS - FRAME_LEN..],
+            next_pending,
+            terminated: step.terminated,
+        });
+        info = if step.terminated || step.truncated {
+            episodes += 1;
+            env.reset(None)
+        } else {
+            step.state
+        };
+        if t + 1 >= cfg.dqn.learning_starts && (t + 1) % cfg.dqn.train_freq == 0 {
+            replay.sample_into(cfg.dqn.batch_size, n, &mut replay_rng, &mut batch);
+            dqn.update(&batch)?;
+        }
+        if cfg.eval_every > 0 && (t + 1) % cfg.eval_every == 0 {
+            let policy = if cfg.amdp { AtariPolicy::Amdp(dqn.q()) } else { AtariPolicy::Greedy(dqn.q()) };
+            let r = evaluate(game, policy, cfg.delay, cfg.eval_steps, eval_seed.random())?.mean_return;
+            curve.push((t + 1, r));
+            if r > best {
+                best = r;
+                kept = Some(weights(dqn.q())?);
+            }
+        }
+        tick();
+    }
+    if let Some(w) = &kept {
+        set_weights(dqn.q(), w)?;
+    }
+    let summary = TrainSummary {
+        curve,
+        best_return: kept.is_some().then_some(best),
+        updates: dqn.updates(),
+        episodes,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    let net = NatureCnn::new(n, d * n, &mut seeded(cfg.seed, Stream::Init))?;
+    set_weights(&net, &weights(dqn.q())?)?;
+    Ok((net, summary))
+}
+
+/// A policy for the delayed game.
+pub enum AtariPolicy<'a> {
+    /// Greedy on `q*` of the observed state (undelayed, or oblivious to the delay).
+    Greedy(&'a NatureCnn),
+    /// Greedy on an AMDP network of the augmented state.
+    Amdp(&'a NatureCnn),
+    /// SMBS with the emulator model.
+    Smbs {
+        /// `q*`.
+        q: &'a NatureCnn,
+        /// The emulator.
+        model: &'a EmulatorModel,
+        /// `M` and `α`.
+        cfg: SmbsConfig,
+    },
+    /// Delayed-Q: the sticky-free emulator rollout, then greedy on `q*`.
+    DelayedQ {
+        /// `q*`.
+        q: &'a NatureCnn,
+        /// The emulator.
+        model: &'a EmulatorModel,
+    },
+}
+
+/// Runs `policy` in `game` delayed by `delay` for `steps` agent steps and records the
+/// protocol's three returns (raw game score, γ = 0.99).
+pub fn evaluate(game: &Arc<AtariGame>, policy: AtariPolicy<'_>, delay: usize, steps: usize, seed: u64) -> Result<EvalResult> {
+    let n = game.num_actions();
+    let mut smbs = match &policy {
+        AtariPolicy::Smbs { cfg, model, .. } => {
+            model.warm(cfg.m)?;
+            Some(Smbs::new(cfg.clone())?)
+        }
+        _ => None,
+    };
+    let (mut x, mut q, mut ws, mut scratch) = (vec![], vec![], Workspace::default(), Scratch::default());
+    let mut act = |info: &AugmentedState, rng: &mut Rng| -> Result<usize> {
+        match &policy {
+            AtariPolicy::Greedy(net) => {
+                features(info, n, false, &mut x)?;
+                Ok(greedy(net, &x, &mut ws, &mut q))
+            }
+            AtariPolicy::Amdp(net) => {
+                features(info, n, true, &mut x)?;
+                Ok(greedy(net, &x, &mut ws, &mut q))
+            }
+            AtariPolicy::Smbs { q: net, model, .. } => {
+                smbs.as_mut().expect("made above").act(info, *model, &CnnQ { net }, rng)
+            }
+            AtariPolicy::DelayedQ { q: net, model } => delayed_q_action(info, *model, &CnnQ { net }, &mut scratch),
+        }
+    };
+    let env = Delayed::new(crate::envs::wrap(game.clone()), DelayConfig::constant(delay))?;
+    crate::eval::evaluate_env(env, 0.99, steps, seed, &mut act)
+}
+
+/// Saves a trained network and its summary into `dir` (`q.safetensors`, `summary.json`,
+/// the summary written last so that its presence marks a finished run).
+pub fn save_run(dir: &Path, net: &NatureCnn, summary: &TrainSummary) -> Result<()> {
+    crate::io::create_dir(dir)?;
+    let tmp = dir.join("q.safetensors.tmp");
+    net.save(&tmp)?;
+    std::fs::rename(&tmp, dir.join("q.safetensors")).map_err(|err| Error::Io { path: dir.display().to_string(), err })?;
+    crate::io::write_json(&dir.join("summary.json"), summary)
+}
+
+/// Loads a finished run saved by [`save_run`], if there is one.
+pub fn load_run(dir: &Path, actions: usize, extra: usize) -> Result<Option<(NatureCnn, TrainSummary)>> {
+    let summary = dir.join("summary.json");
+    if !summary.exists() {
+        return Ok(None);
+    }
+    let s: TrainSummary = crate::io::read_json(&summary)?;
+    let mut net = NatureCnn::new(actions, extra, &mut seeded(0, Stream::Init))?;
+    net.load(&dir.join("q.safetensors"))?;
+    Ok(Some((net, s)))
+}

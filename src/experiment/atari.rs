@@ -1,0 +1,312 @@
+//! The Atari experiment: 7 games × d ∈ {5, 25} × {SMBS, Delayed-Q, AMDP}, sticky actions 0.2
+//! (`delayrl reproduce --only atari`, feature `atari`).
+//!
+//! Per game: `q*` is trained once without delay and shared by SMBS (M = 20, α = 0, the
+//! emulator as model) and Delayed-Q (the sticky-free emulator rollout); AMDP is trained at
+//! each delay with the same number of steps. Every trained network is then evaluated in the
+//! delayed game by the protocol. Stage one (the trainings) and stage two (the evaluations)
+//! each run their items `jobs` at a time, and every item is cached in `atari/`, so a killed
+//! run resumes where it stopped.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
+use super::{ReproRow, Scale, progress};
+use crate::atari::train::{AtariPolicy, AtariTrainConfig, evaluate, load_run, save_run, train};
+use crate::atari::{AtariConfig, AtariGame, EmulatorModel, PAPER_GAMES};
+use crate::env::Task;
+use crate::error::{Error, Result};
+use crate::eval::EvalResult;
+use crate::policy::SmbsConfig;
+
+/// The methods compared, in the paper's order.
+pub const ATARI_METHODS: [&str; 3] = ["smbs", "delayed-q", "amdp"];
+
+/// The Atari protocol at one scale.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AtariScale {
+    /// Games.
+    pub games: Vec<&'static str>,
+    /// Delays.
+    pub delays: Vec<usize>,
+    /// Agent steps of every training run (`q*` and each AMDP).
+    pub steps: usize,
+    /// Steps before the first update.
+    pub learning_starts: usize,
+    /// Steps between periodic evaluations (0: keep the final weights).
+    pub eval_every: usize,
+    /// Steps of each periodic evaluation.
+    pub eval_steps: usize,
+    /// Steps of the final evaluation of each (game, d, method).
+    pub final_eval_steps: usize,
+    /// SMBS paths.
+    pub m: usize,
+}
+
+impl AtariScale {
+    /// The settings of `scale`.
+    pub fn of(scale: Scale) -> Self {
+        let games = PAPER_GAMES.to_vec();
+        match scale {
+            Scale::Paper => Self {
+                games,
+                delays: vec![5, 25],
+                steps: 1_000_000,
+                learning_starts: 10_000,
+                eval_every: 100_000,
+                eval_steps: 5_000,
+                final_eval_steps: 10_000,
+                m: 20,
+            },
+            Scale::Quick => Self {
+                games,
+                delays: vec![5, 25],
+                steps: 3_000,
+                learning_starts: 500,
+                eval_every: 0,
+                eval_steps: 0,
+                final_eval_steps: 300,
+                m: 20,
+            },
+            Scale::Tiny => Self {
+                games: vec!["freeway"],
+                delays: vec![5, 25],
+                steps: 120,
+                learning_starts: 60,
+                eval_every: 0,
+                eval_steps: 0,
+                final_eval_steps: 30,
+                m: 4,
+            },
+        }
+    }
+    /// What the scale changes against the paper-scale budget, in words.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} games; {} agent steps per training run (paper scale: 1,000,000 — the paper does not state its budget, so that is ours), \
+             learning starts at {}, {}; final evaluation {} agent steps per (game, d, method); SMBS M = {}, α = 0; sticky actions 0.2, \
+             frameskip 4, one seed",
+            self.games.len(),
+            self.steps,
+            self.learning_starts,
+            if self.eval_every > 0 {
+                format!("greedy evaluation of {} steps every {} steps with the best weights kept", self.eval_steps, self.eval_every)
+            } else {
+                "the final weights kept (no periodic evaluation)".into()
+            },
+            self.final_eval_steps,
+            self.m
+        )
+    }
+    fn train_config(&self, delay: usize, amdp: bool) -> AtariTrainConfig {
+        let mut cfg = AtariTrainConfig {
+            steps: self.steps,
+            delay,
+            amdp,
+            eval_every: self.eval_every,
+            eval_steps: self.eval_steps,
+            seed: 0,
+            ..AtariTrainConfig::default()
+        };
+        cfg.dqn.learning_starts = self.learning_starts;
+        cfg
+    }
+}
+
+/// A training item: `q*` (delay `None`) or AMDP at a delay.
+#[derive(Clone, Debug)]
+struct TrainItem {
+    game: &'static str,
+    amdp_delay: Option<usize>,
+}
+
+impl TrainItem {
+    fn dir(&self, out: &Path) -> std::path::PathBuf {
+        let name = match self.amdp_delay {
+            None => "q-star".to_string(),
+            Some(d) => format!("amdp-d{d}"),
+        };
+        out.join("atari").join(self.game).join(name)
+    }
+}
+
+/// Measured costs, for the projection printed before the run.
+struct Costs {
+    env_step: f64,
+    update: f64,
+    smbs_step_per_delay: f64,
+}
+
+fn measure_costs(game: &Arc<AtariGame>) -> Result<Costs> {
+    let (update_us, _) = crate::atari::bench::bench_cnn(game.game(), 3, 1)?;
+    let t = Instant::now();
+    let mut rng = crate::rng::seeded(0, crate::rng::Stream::Env);
+    let mut s = game.initial_state(&mut rng);
+    for k in 0..200 {
+        let out = game.transition(&s, k % game.num_actions(), &mut rng)?;
+        s = if out.terminated { game.initial_state(&mut rng) } else { out.next };
+    }
+    let env_step = t.elapsed().as_secs_f64() / 200.0;
+    Ok(Costs { env_step, update: update_us / 1e6, smbs_step_per_delay: env_step })
+}
+
+/// Projected single-core seconds of the whole experiment.
+fn projection(sc: &AtariScale, c: &Costs) -> f64 {
+    let runs = (sc.games.len() * (1 + sc.delays.len())) as f64;
+    let updates = sc.steps.saturating_sub(sc.learning_starts) as f64 / 4.0;
+    let periodic = if sc.eval_every > 0 { (sc.steps / sc.eval_every * sc.eval_steps) as f64 } else { 0.0 };
+    let train = runs * (sc.steps as f64 * c.env_step + updates * c.update + periodic * c.env_step);
+    let evals: f64 = sc
+        .delays
+        .iter()
+        .map(|&d| {
+            let smbs = sc.m as f64 * d as f64 * c.smbs_step_per_delay + c.update / 8.0;
+            let dq = d as f64 * c.env_step;
+            sc.final_eval_steps as f64 * (smbs + dq + 3.0 * c.env_step)
+        })
+        .sum::<f64>()
+        * sc.games.len() as f64;
+    train + evals
+}
+
+/// Runs the experiment into `out/atari` and returns its rows.
+pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+    let sc = AtariScale::of(scale);
+    let games: Vec<Arc<AtariGame>> =
+        sc.games.iter().map(|g| AtariGame::new(g, AtariConfig::default()).map(Arc::new)).collect::<Result<_>>()?;
+    let jobs = jobs.max(1);
+    let costs = measure_costs(&games[0])?;
+    let cpu = projection(&sc, &costs);
+    eprintln!(
+        "atari: projected CPU time {:.1} min ({:.1} min wall on {jobs} jobs); measured here: {:.2} ms per env step, {:.0} ms per CNN update",
+        cpu / 60.0,
+        cpu / 60.0 / jobs.min(2) as f64,
+        costs.env_step * 1e3,
+        costs.update * 1e3
+    );
+    let game_of = |name: &str| games.iter().find(|g| g.game() == name).expect("every game was loaded").clone();
+
+    // Stage one: the networks.
+    let mut items = vec![];
+    for &g in &sc.games {
+        items.push(TrainItem { game: g, amdp_delay: None });
+        for &d in &sc.delays {
+            items.push(TrainItem { game: g, amdp_delay: Some(d) });
+        }
+    }
+    let bar = progress((items.len() * sc.steps) as u64, "atari train");
+    let trained = crate::par::map(
+        &items,
+        jobs,
+        |item| -> Result<()> {
+            let game = game_of(item.game);
+            let dir = item.dir(out);
+            let n = game.num_actions();
+            let extra = item.amdp_delay.map_or(0, |d| d * n);
+            if load_run(&dir, n, extra)?.is_some() {
+                bar.inc(sc.steps as u64);
+                return Ok(());
+            }
+            let cfg = sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some());
+            let (net, summary) = train(&game, &cfg, || bar.inc(1))?;
+            save_run(&dir, &net, &summary)
+        },
+        || {},
+    );
+    bar.finish_and_clear();
+    trained.into_iter().collect::<Result<Vec<()>>>()?;
+
+    // Stage two: the evaluations.
+    let mut evals = vec![];
+    for &g in &sc.games {
+        for &d in &sc.delays {
+            for m in ATARI_METHODS {
+                evals.push((g, d, m));
+            }
+        }
+    }
+    let workers = (2 / jobs).max(1);
+    let bar = progress(evals.len() as u64, "atari eval");
+    let results = crate::par::map(
+        &evals,
+        jobs,
+        |&(g, d, method)| -> Result<ReproRow> {
+            let game = game_of(g);
+            let path = out.join("atari").join(g).join(format!("eval-{method}-d{d}.json"));
+            let res: EvalResult = if path.exists() {
+                crate::io::read_json(&path)?
+            } else {
+                let n = game.num_actions();
+                let missing = || Error::Config(format!("{g}: a trained network is missing from {}", out.display()));
+                let res = if method == "amdp" {
+                    let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?.ok_or_else(missing)?;
+                    evaluate(&game, AtariPolicy::Amdp(&net), d, sc.final_eval_steps, 1)?
+                } else {
+                    let (q, _) = load_run(&TrainItem { game: g, amdp_delay: None }.dir(out), n, 0)?.ok_or_else(missing)?;
+                    let model = EmulatorModel::new(game.clone(), workers);
+                    let policy = if method == "smbs" {
+                        AtariPolicy::Smbs { q: &q, model: &model, cfg: SmbsConfig { m: sc.m, alpha: 0.0 } }
+                    } else {
+                        AtariPolicy::DelayedQ { q: &q, model: &model }
+                    };
+                    evaluate(&game, policy, d, sc.final_eval_steps, 1)?
+                };
+                crate::io::write_json(&path, &res)?;
+                res
+            };
+            Ok(ReproRow {
+                experiment: "atari".into(),
+                id: format!("game={g},delay={d},method={method}"),
+                env: g.into(),
+                r: game.config().repeat_action_probability,
+                delay: d,
+                method: method.into(),
+                alpha: 0.0,
+                seed: 0,
+                variant: String::new(),
+                mean_return: res.mean_return,
+                std_return: f64::NAN,
+                mean_discounted: res.mean_discounted,
+                reward_per_step: res.reward_per_step,
+                episodes: res.episodes,
+                cliff_distance: f64::NAN,
+            })
+        },
+        || bar.inc(1),
+    );
+    bar.finish_and_clear();
+    let rows: Vec<ReproRow> = results.into_iter().collect::<Result<_>>()?;
+    plot(&sc, &rows, out)?;
+    Ok(rows)
+}
+
+fn plot(sc: &AtariScale, rows: &[ReproRow], out: &Path) -> Result<()> {
+    let panels = sc
+        .games
+        .iter()
+        .map(|&g| BarPanel {
+            title: format!("{g}: score per episode (sticky actions 0.2)"),
+            groups: sc.delays.iter().map(|d| format!("d={d}")).collect(),
+            x_label: "delay d".into(),
+            y_label: "score".into(),
+            series: ATARI_METHODS
+                .iter()
+                .map(|&m| BarSeries {
+                    label: m.into(),
+                    color: method_color(m),
+                    values: sc
+                        .delays
+                        .iter()
+                        .map(|&d| {
+                            let v = rows.iter().find(|x| x.env == g && x.delay == d && x.method == m).map_or(f64::NAN, |x| x.mean_return);
+                            (v, 0.0)
+                        })
+                        .collect(),
+                })
+                .collect(),
+        })
+        .collect();
+    save(&Bars { title: "Atari: SMBS vs Delayed-Q vs AMDP".into(), panels }, &out.join("figures").join("atari"))
+}
