@@ -2,7 +2,7 @@
 # delayrl against the tools users would otherwise pick, measured in this run on this
 # machine, one thread each. The peers install into a virtualenv of their own (never a test
 # dependency); their scripts come from ../shared/peers (or $PEERS_DIR).
-#   scripts/bench-peers.sh [env|dqn|smbs|all] [STEPS]
+#   scripts/bench-peers.sh [env|dqn|smbs|ale|all] [STEPS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-env}
@@ -12,6 +12,7 @@ venv=.venv-peers
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
 pkgs="gymnasium==1.4.0 numpy"
 case "$what" in dqn|smbs|all) pkgs="$pkgs torch stable-baselines3" ;; esac
+case "$what" in ale|all) pkgs="$pkgs ale-py==0.12.1" ;; esac
 "$venv/bin/pip" install -q $pkgs
 cargo build --release -q
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1
@@ -54,4 +55,14 @@ if [ "$what" = smbs ] || [ "$what" = all ]; then
       echo "SMBS d=$d decisions/s: delayrl $(ratio "$mine" "$theirs") ($backend)"
     done
   done
+fi
+
+if [ "$what" = ale ] || [ "$what" = all ]; then
+  peer=$("$venv/bin/python" "$peers/bench_ale.py" 20000)
+  echo "$peer"
+  ours=$(bash scripts/atari.sh bench-atari --game freeway --frames 80000 --frames-only)
+  echo "$ours"
+  theirs=$(echo "$peer" | sed -n 's/.*obs_type=grayscale.*median=\([0-9]*\) agent-steps.*/\1/p')
+  mine=$(echo "$ours" | sed -n 's/.*; \([0-9]*\) agent steps\/s).*/\1/p')
+  echo "Freeway agent steps/s (frameskip 4, sticky; ours also max-pools, resizes to 84x84, stacks 4 and delays by 5): delayrl $(ratio "$mine" "$theirs") (ale-py grayscale)"
 fi

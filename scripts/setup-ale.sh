@@ -11,7 +11,7 @@
 set -euo pipefail
 
 version=0.12.1
-dir="${DELAYRL_ALE_DIR:-$HOME/.cache/delayrl/ale-$version}"
+dir="${DELAYRL_ALE_DIR:-${HOME:-/root}/.cache/delayrl/ale-$version}"
 stamp="$dir/.complete"
 if [[ -f "$stamp" ]]; then
     exit 0

@@ -249,6 +249,9 @@ enum Command {
         /// Decisions per SMBS measurement.
         #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
         decisions: u64,
+        /// Measure the emulator throughput only (what `scripts/bench-peers.sh ale` compares).
+        #[arg(long)]
+        frames_only: bool,
     },
 }
 
@@ -323,12 +326,8 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Rollout { env, r, delay, policy, fill, episodes, seed } => {
             let stats = rollout::rollout(&env, r, delay_config(delay, fill), policy, episodes as usize, seed)?;
-            let info = envs::info(&env)?;
-            println!(
-                "env={env} {}={} delay={delay} policy={policy} fill={fill} seed={seed}",
-                info.param,
-                r.unwrap_or(info.default)
-            );
+            let (param, default) = envs::param(&env)?;
+            println!("env={env} {param}={} delay={delay} policy={policy} fill={fill} seed={seed}", r.unwrap_or(default));
             println!("{:>7} {:>10} {:>11} {:>7}  end", "episode", "return", "discounted", "length");
             for (i, s) in stats.iter().enumerate() {
                 let end = if s.terminated { "terminated" } else { "truncated" };
@@ -553,7 +552,9 @@ fn run(cli: Cli) -> Result<()> {
                 println!("  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision", 1e6 / rate);
             }
         }
-        Command::BenchAtari { game, frames, m, decisions } => bench_atari(&game, frames as usize, m, decisions as usize)?,
+        Command::BenchAtari { game, frames, m, decisions, frames_only } => {
+            bench_atari(&game, frames as usize, m, decisions as usize, frames_only)?
+        }
         Command::BenchEnvs { steps, delay } => {
             println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
             println!("{:<13} {:>14} {:>16} {:>8}", "env", "bare steps/s", "delayed steps/s", "ratio");
@@ -567,11 +568,18 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 #[cfg(feature = "atari")]
-fn bench_atari(game: &str, frames: usize, m: usize, decisions: usize) -> Result<()> {
+fn bench_atari(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<()> {
     use delayrl::atari::bench;
     println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
     let (raw, wrapped) = bench::bench_frames(game, frames)?;
-    println!("  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2})", wrapped / raw);
+    println!(
+        "  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2}; {:.0} agent steps/s)",
+        wrapped / raw,
+        wrapped / 4.0
+    );
+    if frames_only {
+        return Ok(());
+    }
     for d in [5, 25] {
         let one = bench::bench_smbs(game, m, d, 1, decisions)?;
         let two = bench::bench_smbs(game, m, d, 2, decisions)?;
@@ -588,7 +596,7 @@ fn bench_atari(game: &str, frames: usize, m: usize, decisions: usize) -> Result<
 }
 
 #[cfg(not(feature = "atari"))]
-fn bench_atari(_: &str, _: usize, _: usize, _: usize) -> Result<()> {
+fn bench_atari(_: &str, _: usize, _: usize, _: usize, _: bool) -> Result<()> {
     Err(anyhow::anyhow!(ATARI_MISSING))
 }
 

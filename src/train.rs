@@ -143,6 +143,12 @@ impl TrainConfig {
     /// once so model/task mismatches surface here too.
     pub fn validate(&self) -> Result<()> {
         let task = self.task()?;
+        if matches!(task.observation_space(), crate::env::Space::Image { .. }) {
+            return Err(config_err(
+                "env",
+                "Atari games train with the Nature CNN: use `delayrl reproduce --only atari` (this command's networks are MLPs)",
+            ));
+        }
         if self.delay > 1000 {
             return Err(config_err("delay", "must be in 0..=1000"));
         }

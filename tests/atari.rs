@@ -202,3 +202,43 @@ fn delay_wrapper_on_an_atari_game_shows_the_state_d_steps_late() {
         assert_eq!(s.transition.action, applied[t]);
     }
 }
+
+#[test]
+fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
+    use delayrl::experiment::{ReproOptions, Scale, read_rows, reproduce};
+    let out = std::env::temp_dir().join(format!("delayrl-atari-repro-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = ReproOptions { scale: Scale::Tiny, only: vec!["atari".into()], out: out.clone(), jobs: 2, tasks: vec![] };
+    let found = reproduce(&opts).unwrap();
+    let rows = read_rows(&out.join("runs.csv")).unwrap();
+    assert_eq!(rows.len(), 6, "1 game x 2 delays x 3 methods");
+    assert!(rows.iter().all(|r| r.experiment == "atari" && r.r == 0.2 && r.episodes >= 1));
+    for m in ["smbs", "delayed-q", "amdp"] {
+        for d in [5, 25] {
+            assert!(rows.iter().any(|r| r.method == m && r.delay == d), "{m} d={d}");
+        }
+    }
+    for f in ["figures/atari.png", "figures/atari.svg", "atari/freeway/q-star/q.safetensors", "atari/freeway/amdp-d25/q.safetensors"] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("## Atari (sticky actions 0.2)") && report.contains("| freeway | 25 |"), "{report}");
+    assert!(found.iter().any(|c| c.id == "atari-smbs-ge-dq" && c.evidence.contains("of 2")));
+    // A second run finds every network and evaluation cached and writes the same rows.
+    let before = std::fs::read(out.join("runs.csv")).unwrap();
+    reproduce(&opts).unwrap();
+    assert_eq!(std::fs::read(out.join("runs.csv")).unwrap(), before);
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn cli_refuses_an_unknown_game_in_one_line() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl"))
+        .args(["bench-atari", "--game", "no-such-game", "--frames", "10"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("unknown Atari game") && err.contains("freeway"), "{err}");
+}

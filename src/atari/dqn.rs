@@ -20,7 +20,8 @@ use crate::error::{Result, config_err};
 use crate::nn::{Network, Workspace};
 use crate::q::argmax;
 use crate::q::ddqn::clip_grad_norm;
-use crate::rng::{Rng, RngExt};
+use crate::q::replay::Ring;
+use crate::rng::Rng;
 
 /// DDQN hyperparameters for Atari.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -93,9 +94,7 @@ impl AtariDqnConfig {
     }
     /// ε after `step` of `total` steps.
     pub fn epsilon(&self, step: usize, total: usize) -> f64 {
-        let horizon = (self.exploration_fraction * total as f64).max(1.0);
-        let frac = (step as f64 / horizon).min(1.0);
-        self.start_epsilon + frac * (self.end_epsilon - self.start_epsilon)
+        crate::q::ddqn::linear_epsilon(self.start_epsilon, self.end_epsilon, self.exploration_fraction, step, total)
     }
 }
 
@@ -119,9 +118,7 @@ pub struct Sample<'a> {
 
 /// A ring buffer of `u8` transitions.
 pub struct AtariReplay {
-    cap: usize,
-    len: usize,
-    pos: usize,
+    ring: Ring,
     d: usize,
     pixels: Vec<u8>,
     next_frame: Vec<u8>,
@@ -135,11 +132,10 @@ pub struct AtariReplay {
 impl AtariReplay {
     /// Room for `cap` transitions with `d` pending actions each.
     pub fn new(cap: usize, d: usize) -> Self {
-        let cap = cap.max(1);
+        let ring = Ring::new(cap);
+        let cap = ring.capacity();
         Self {
-            cap,
-            len: 0,
-            pos: 0,
+            ring,
             d,
             pixels: vec![0; cap * PIXELS],
             next_frame: vec![0; cap * FRAME_LEN],
@@ -152,15 +148,15 @@ impl AtariReplay {
     }
     /// Stored transitions.
     pub fn len(&self) -> usize {
-        self.len
+        self.ring.len()
     }
     /// Whether nothing is stored.
     pub fn is_empty(&self) -> bool {
-        self.len == 0
+        self.ring.is_empty()
     }
     /// Stores one transition; `reward` is stored as given (clip before, if clipping).
     pub fn push(&mut self, s: &Sample<'_>) {
-        let (i, d) = (self.pos, self.d);
+        let (i, d) = (self.ring.claim(), self.d);
         self.pixels[i * PIXELS..(i + 1) * PIXELS].copy_from_slice(s.pixels);
         self.next_frame[i * FRAME_LEN..(i + 1) * FRAME_LEN].copy_from_slice(s.next_frame);
         for (dst, &a) in self.pending[i * d..(i + 1) * d].iter_mut().zip(s.pending) {
@@ -172,12 +168,9 @@ impl AtariReplay {
         self.actions[i] = s.action as u32;
         self.rewards[i] = s.reward as f32;
         self.terminated[i] = s.terminated as u8 as f32;
-        self.pos = (self.pos + 1) % self.cap;
-        self.len = (self.len + 1).min(self.cap);
     }
     /// Draws `size` transitions uniformly with replacement into `batch`.
     pub fn sample_into(&self, size: usize, n_actions: usize, rng: &mut Rng, batch: &mut AtariBatch) {
-        assert!(!self.is_empty(), "sample from an empty replay buffer");
         let (d, width) = (self.d, PIXELS + self.d * n_actions);
         batch.size = size;
         batch.obs.clear();
@@ -189,7 +182,7 @@ impl AtariReplay {
         batch.terminated.clear();
         const SCALE: f32 = 1.0 / 255.0;
         for row in 0..size {
-            let i = rng.random_range(0..self.len);
+            let i = self.ring.draw(rng);
             let px = &self.pixels[i * PIXELS..(i + 1) * PIXELS];
             let (obs, next) = (&mut batch.obs[row * width..(row + 1) * width], &mut batch.next[row * width..(row + 1) * width]);
             for (o, &p) in obs[..PIXELS].iter_mut().zip(px) {

@@ -100,8 +100,15 @@ pub fn info(name: &str) -> Result<&'static TaskInfo, EnvError> {
     })
 }
 
+/// Prefix of Atari games in the registry: `atari-freeway`, `atari-ms-pacman`, …, whose
+/// parameter `r` is the sticky-action probability (default 0.2).
+pub const ATARI_PREFIX: &str = "atari-";
+
 /// The pure dynamics of task `name` with parameter `r` (its default when `None`).
 pub fn make_task(name: &str, r: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
+    if let Some(game) = name.strip_prefix(ATARI_PREFIX) {
+        return atari_task(game, r);
+    }
     let info = info(name)?;
     let r = r.unwrap_or(info.default);
     Ok(match name {
@@ -112,6 +119,29 @@ pub fn make_task(name: &str, r: Option<f64>) -> Result<Arc<dyn Task>, EnvError> 
         "cliff" => Arc::new(Cliff::new(r)?),
         _ => unreachable!("every registry name is matched above"),
     })
+}
+
+/// The name and default of task `name`'s parameter (`sticky`, 0.2 for an Atari game).
+pub fn param(name: &str) -> Result<(&'static str, f64), EnvError> {
+    if name.starts_with(ATARI_PREFIX) {
+        return Ok(("sticky", 0.2));
+    }
+    let info = info(name)?;
+    Ok((info.param, info.default))
+}
+
+#[cfg(feature = "atari")]
+fn atari_task(game: &str, r: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
+    use crate::atari::{AtariConfig, AtariGame};
+    let cfg = AtariConfig { repeat_action_probability: r.unwrap_or(crate::atari::game::DEFAULT_STICKY), ..AtariConfig::default() };
+    Ok(Arc::new(AtariGame::new(game, cfg).map_err(|e| EnvError::BadConfig(e.to_string()))?))
+}
+
+#[cfg(not(feature = "atari"))]
+fn atari_task(game: &str, _: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
+    Err(EnvError::BadConfig(format!(
+        "env '{ATARI_PREFIX}{game}' needs Atari, and this binary was built without it: use `bash scripts/atari.sh ARGS`"
+    )))
 }
 
 /// A ready environment: the task with its time limit, as `gym.make` gives it.

@@ -122,9 +122,7 @@ impl DdqnConfig {
 
     /// The linear ε schedule at environment step `step` of `total`.
     pub fn epsilon(&self, step: usize, total: usize) -> f64 {
-        let horizon = (self.exploration_fraction * total as f64).max(1.0);
-        let frac = (step as f64 / horizon).min(1.0);
-        self.start_epsilon + frac * (self.end_epsilon - self.start_epsilon)
+        linear_epsilon(self.start_epsilon, self.end_epsilon, self.exploration_fraction, step, total)
     }
 }
 
@@ -223,6 +221,14 @@ impl Ddqn {
         }
         Ok(loss.to_scalar::<f32>()?)
     }
+}
+
+/// ε after `step` of `total` steps: linear from `start` to `end` over the first `fraction`
+/// of the steps, then `end`.
+pub fn linear_epsilon(start: f64, end: f64, fraction: f64, step: usize, total: usize) -> f64 {
+    let horizon = (fraction * total as f64).max(1.0);
+    let frac = (step as f64 / horizon).min(1.0);
+    start + frac * (end - start)
 }
 
 /// Scales the gradients of `vars` so their global L2 norm is at most `max_norm`.

@@ -7,5 +7,5 @@ pub mod tabular;
 pub mod train;
 
 pub use ddqn::{Ddqn, DdqnConfig, TargetUpdate, argmax};
-pub use replay::{Batch, Replay};
+pub use replay::{Batch, Replay, Ring};
 pub use tabular::{DoubleQTable, TabularQConfig};

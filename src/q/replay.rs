@@ -19,14 +19,50 @@ pub struct Batch {
     pub terminated: Vec<f32>,
 }
 
+/// The write cursor of a fixed-capacity ring: where the next entry goes, how many are
+/// stored, and a uniform draw of a stored slot. Shared by every replay buffer here.
+#[derive(Clone, Copy, Debug)]
+pub struct Ring {
+    capacity: usize,
+    len: usize,
+    pos: usize,
+}
+
+impl Ring {
+    /// A ring of `capacity` slots (at least 1).
+    pub fn new(capacity: usize) -> Self {
+        Self { capacity: capacity.max(1), len: 0, pos: 0 }
+    }
+    /// Slots in all.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+    /// Slots filled.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// The slot to write next; the oldest is overwritten once full.
+    pub fn claim(&mut self) -> usize {
+        let i = self.pos;
+        i
+    }
+    /// A filled slot, uniformly.
+    pub fn draw(&self, rng: &mut Rng) -> usize {
+        assert!(!self.is_empty(), "sample from an empty replay buffer");
+        rng.random_range(0..self.len)
+    }
+}
+
 /// Fixed-capacity storage of `(s, a, r, s', terminated)`; the oldest entry is overwritten
 /// once full. All storage is allocated up front.
 #[derive(Clone, Debug)]
 pub struct Replay {
     dim: usize,
-    capacity: usize,
-    len: usize,
-    pos: usize,
+    ring: Ring,
     obs: Vec<f32>,
     next: Vec<f32>,
     actions: Vec<u32>,
@@ -37,12 +73,11 @@ pub struct Replay {
 impl Replay {
     /// A buffer for `capacity` transitions of `dim` features each.
     pub fn new(dim: usize, capacity: usize) -> Self {
-        let capacity = capacity.max(1);
+        let ring = Ring::new(capacity);
+        let capacity = ring.capacity();
         Self {
             dim,
-            capacity,
-            len: 0,
-            pos: 0,
+            ring,
             obs: vec![0.0; dim * capacity],
             next: vec![0.0; dim * capacity],
             actions: vec![0; capacity],
@@ -52,11 +87,11 @@ impl Replay {
     }
     /// Stored transitions.
     pub fn len(&self) -> usize {
-        self.len
+        self.ring.len()
     }
     /// Whether nothing is stored.
     pub fn is_empty(&self) -> bool {
-        self.len == 0
+        self.ring.is_empty()
     }
     /// Feature width.
     pub fn dim(&self) -> usize {
@@ -64,18 +99,15 @@ impl Replay {
     }
     /// Stores one transition.
     pub fn push(&mut self, obs: &[f32], action: usize, reward: f64, next: &[f32], terminated: bool) {
-        let (d, i) = (self.dim, self.pos);
+        let (d, i) = (self.dim, self.ring.claim());
         self.obs[i * d..(i + 1) * d].copy_from_slice(obs);
         self.next[i * d..(i + 1) * d].copy_from_slice(next);
         self.actions[i] = action as u32;
         self.rewards[i] = reward as f32;
         self.terminated[i] = terminated as u8 as f32;
-        self.pos = (self.pos + 1) % self.capacity;
-        self.len = (self.len + 1).min(self.capacity);
     }
     /// Fills `batch` with `size` transitions drawn uniformly with replacement.
     pub fn sample_into(&self, size: usize, rng: &mut Rng, batch: &mut Batch) {
-        assert!(!self.is_empty(), "sample from an empty replay buffer");
         let d = self.dim;
         batch.size = size;
         for v in [&mut batch.obs, &mut batch.next, &mut batch.rewards, &mut batch.terminated] {
@@ -83,7 +115,7 @@ impl Replay {
         }
         batch.actions.clear();
         for _ in 0..size {
-            let i = rng.random_range(0..self.len);
+            let i = self.ring.draw(rng);
             batch.obs.extend_from_slice(&self.obs[i * d..(i + 1) * d]);
             batch.next.extend_from_slice(&self.next[i * d..(i + 1) * d]);
             batch.actions.push(self.actions[i]);
