@@ -327,7 +327,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Rollout { env, r, delay, policy, fill, episodes, seed } => {
             let stats = rollout::rollout(&env, r, delay_config(delay, fill), policy, episodes as usize, seed)?;
             let (param, default) = envs::param(&env)?;
-            println!("env={env} {param}={} delay={delay} policy={policy} fill={fill} seed={seed}", r.unwrap_or(default));
+            println!(
+                "env={env} {param}={} delay={delay} policy={policy} fill={fill} seed={seed}",
+                r.unwrap_or(default)
+            );
             println!("{:>7} {:>10} {:>11} {:>7}  end", "episode", "return", "discounted", "length");
             for (i, s) in stats.iter().enumerate() {
                 let end = if s.terminated { "terminated" } else { "truncated" };
@@ -529,7 +532,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             let t = std::time::Instant::now();
             let claims = delayrl::experiment::reproduce(&opts)?;
-            for c in claims.iter().filter(|c| c.evidence != "not run") {
+            for c in &claims {
                 println!("{:<14} {}", c.verdict.to_string(), c.text);
             }
             println!("wrote {}/report.md, runs.csv and figures/ in {:.0} s", out.display(), t.elapsed().as_secs_f64());
@@ -591,7 +594,11 @@ fn bench_atari(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
         );
     }
     let (update, forward) = bench::bench_cnn(game, 20, m)?;
-    println!("  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms", update / 1e3, forward / 1e3);
+    println!(
+        "  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms",
+        update / 1e3,
+        forward / 1e3
+    );
     Ok(())
 }
 

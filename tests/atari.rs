@@ -208,7 +208,8 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
     use delayrl::experiment::{ReproOptions, Scale, read_rows, reproduce};
     let out = std::env::temp_dir().join(format!("delayrl-atari-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let opts = ReproOptions { scale: Scale::Tiny, only: vec!["atari".into()], out: out.clone(), jobs: 2, tasks: vec![] };
+    let opts =
+        ReproOptions { scale: Scale::Tiny, only: vec!["atari".into()], out: out.clone(), jobs: 2, tasks: vec![] };
     let found = reproduce(&opts).unwrap();
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     assert_eq!(rows.len(), 6, "1 game x 2 delays x 3 methods");
@@ -218,7 +219,12 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
             assert!(rows.iter().any(|r| r.method == m && r.delay == d), "{m} d={d}");
         }
     }
-    for f in ["figures/atari.png", "figures/atari.svg", "atari/freeway/q-star/q.safetensors", "atari/freeway/amdp-d25/q.safetensors"] {
+    for f in [
+        "figures/atari.png",
+        "figures/atari.svg",
+        "atari/freeway/q-star/q.safetensors",
+        "atari/freeway/amdp-d25/q.safetensors",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();

@@ -27,10 +27,22 @@ fn reference(net: &NatureCnn, x: &[f32], rows: usize) -> Vec<f32> {
     let mut h = Tensor::from_slice(&x[..rows * PIXELS], (rows, 4, 84, 84), &Device::Cpu).unwrap();
     for (k, stride) in [(0, 4), (1, 2), (2, 1)] {
         let (w, b) = (vars[2 * k].as_tensor(), vars[2 * k + 1].as_tensor());
-        h = h.conv2d(w, 0, stride, 1, 1).unwrap().broadcast_add(&b.reshape((1, (), 1, 1)).unwrap()).unwrap().relu().unwrap();
+        h = h
+            .conv2d(w, 0, stride, 1, 1)
+            .unwrap()
+            .broadcast_add(&b.reshape((1, (), 1, 1)).unwrap())
+            .unwrap()
+            .relu()
+            .unwrap();
     }
     let h = h.permute((0, 2, 3, 1)).unwrap().contiguous().unwrap().flatten_from(1).unwrap();
-    let h = h.matmul(&vars[6].as_tensor().t().unwrap()).unwrap().broadcast_add(vars[7].as_tensor()).unwrap().relu().unwrap();
+    let h = h
+        .matmul(&vars[6].as_tensor().t().unwrap())
+        .unwrap()
+        .broadcast_add(vars[7].as_tensor())
+        .unwrap()
+        .relu()
+        .unwrap();
     let q = h.matmul(&vars[8].as_tensor().t().unwrap()).unwrap().broadcast_add(vars[9].as_tensor()).unwrap();
     q.flatten_all().unwrap().to_vec1().unwrap()
 }
@@ -62,7 +74,9 @@ fn amdp_features_enter_after_the_convolutions() {
     assert_ne!(a, b, "the pending-action features must reach the output");
     // SMBS's image paths carry no pending actions, so an AMDP network refuses them.
     let paths = delayrl::model::PathStates::Images(vec![]);
-    assert!(delayrl::policy::QFunction::q_batch(&CnnQ { net: &net }, &paths, &mut vec![], &mut Default::default()).is_err());
+    assert!(
+        delayrl::policy::QFunction::q_batch(&CnnQ { net: &net }, &paths, &mut vec![], &mut Default::default()).is_err()
+    );
 }
 
 #[test]
@@ -109,7 +123,15 @@ fn replay_rebuilds_the_next_stack_from_one_frame() {
     let data = transitions(&game, 40);
     let mut replay = AtariReplay::new(1, 2);
     let (s, a, r, next, t) = &data[39];
-    replay.push(&Sample { pixels: s, pending: &[1, 3], action: *a, reward: *r, next_frame: &next[PIXELS - FRAME_LEN..], next_pending: &[3, *a], terminated: *t });
+    replay.push(&Sample {
+        pixels: s,
+        pending: &[1, 3],
+        action: *a,
+        reward: *r,
+        next_frame: &next[PIXELS - FRAME_LEN..],
+        next_pending: &[3, *a],
+        terminated: *t,
+    });
     let mut batch = AtariBatch::default();
     replay.sample_into(2, n, &mut seeded(0, Stream::Replay), &mut batch);
     let width = PIXELS + 2 * n;
@@ -131,7 +153,15 @@ fn ddqn_updates_fit_a_fixed_batch() {
     for (s, a, _, next, t) in transitions(&game, 64) {
         // A reward the network can learn from the action alone.
         let r = if a == 0 { 1.0 } else { 0.0 };
-        replay.push(&Sample { pixels: &s, pending: &[], action: a, reward: r, next_frame: &next[PIXELS - FRAME_LEN..], next_pending: &[], terminated: t });
+        replay.push(&Sample {
+            pixels: &s,
+            pending: &[],
+            action: a,
+            reward: r,
+            next_frame: &next[PIXELS - FRAME_LEN..],
+            next_pending: &[],
+            terminated: t,
+        });
     }
     let cfg = AtariDqnConfig { learning_rate: 1e-3, gamma: 0.0, ..AtariDqnConfig::default() };
     let mut dqn = AtariDqn::new(n, 0, cfg, &mut seeded(0, Stream::Init)).unwrap();
@@ -148,7 +178,8 @@ fn ddqn_updates_fit_a_fixed_batch() {
 #[test]
 fn training_is_deterministic_for_a_seed() {
     let game = Arc::new(AtariGame::new("freeway", AtariConfig::default()).unwrap());
-    let mut cfg = AtariTrainConfig { steps: 48, delay: 3, amdp: true, eval_every: 0, seed: 3, ..AtariTrainConfig::default() };
+    let mut cfg =
+        AtariTrainConfig { steps: 48, delay: 3, amdp: true, eval_every: 0, seed: 3, ..AtariTrainConfig::default() };
     cfg.dqn.learning_starts = 24;
     let run = || {
         let (net, summary) = train(&game, &cfg, || {}).unwrap();
@@ -180,7 +211,12 @@ fn emulator_model_paths_do_not_depend_on_the_worker_count() {
         for k in 0..8 {
             model.sample_batch(&mut paths, &[k % game.num_actions(); 6], &mut r).unwrap();
         }
-        (0..6).map(|i| match paths.state(i) { Obs::Image(f) => f.pixels.clone(), _ => unreachable!() }).collect::<Vec<_>>()
+        (0..6)
+            .map(|i| match paths.state(i) {
+                Obs::Image(f) => f.pixels.clone(),
+                _ => unreachable!(),
+            })
+            .collect::<Vec<_>>()
     };
     let one = roll(1);
     assert_eq!(one, roll(2));
@@ -198,7 +234,10 @@ fn without_sticky_actions_smbs_values_the_delayed_q_state() {
     let q = CnnQ { net: &net };
     let state = game.initial_state(&mut seeded(0, Stream::Env));
     let info = AugmentedState { state: state.clone(), pending_actions: vec![2, 3, 2, 4, 1] };
-    let scores = Smbs::new(SmbsConfig { m: 5, alpha: 0.0 }).unwrap().scores(&info, &model, &q, &mut seeded(0, Stream::Planning)).unwrap();
+    let scores = Smbs::new(SmbsConfig { m: 5, alpha: 0.0 })
+        .unwrap()
+        .scores(&info, &model, &q, &mut seeded(0, Stream::Planning))
+        .unwrap();
     assert!(scores.std.iter().all(|&s| s < 1e-6), "{:?}", scores.std);
     let mut s = state;
     for &a in &info.pending_actions {

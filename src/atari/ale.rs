@@ -117,7 +117,8 @@ impl Emulator {
     /// Restores a state written by [`Emulator::clone_into`] for the same ROM.
     pub fn restore(&mut self, state: &[u8]) -> Result<()> {
         let mut err = [0u8; 512];
-        let rc = unsafe { drl_ale_restore(self.handle, state.as_ptr(), state.len(), err.as_mut_ptr().cast(), err.len()) };
+        let rc =
+            unsafe { drl_ale_restore(self.handle, state.as_ptr(), state.len(), err.as_mut_ptr().cast(), err.len()) };
         if rc == 0 { Ok(()) } else { Err(Error::Config(format!("ALE could not restore a state: {}", message(&err)))) }
     }
 }

@@ -80,7 +80,15 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
         let out = task.transition(&state, a, &mut rng)?;
         let (Obs::Image(s), Obs::Image(next)) = (&state, &out.next) else { unreachable!("Atari states are images") };
         let frame = &next.pixels[next.pixels.len() - FRAME_LEN..];
-        replay.push(&Sample { pixels: &s.pixels, pending: &[], action: a, reward: out.reward.signum(), next_frame: frame, next_pending: &[], terminated: out.terminated });
+        replay.push(&Sample {
+            pixels: &s.pixels,
+            pending: &[],
+            action: a,
+            reward: out.reward.signum(),
+            next_frame: frame,
+            next_pending: &[],
+            terminated: out.terminated,
+        });
         state = if out.terminated { task.initial_state(&mut rng) } else { out.next };
     }
     let mut dqn = AtariDqn::new(n, 0, AtariDqnConfig::default(), &mut seeded(0, Stream::Init))?;

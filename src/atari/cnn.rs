@@ -112,8 +112,16 @@ impl NatureCnn {
             vars.push((uniform(&[out, inp], inp, rng)?, uniform(&[out], inp, rng)?));
         }
         let patches = [
-            Tensor::from_vec(patch_indices(SIDES[1], CONVS[0].0, CONVS[1].1, CONVS[1].2), SIDES[2] * SIDES[2] * CONVS[0].0 * CONVS[1].1 * CONVS[1].1, &Device::Cpu)?,
-            Tensor::from_vec(patch_indices(SIDES[2], CONVS[1].0, CONVS[2].1, CONVS[2].2), SIDES[3] * SIDES[3] * CONVS[1].0 * CONVS[2].1 * CONVS[2].1, &Device::Cpu)?,
+            Tensor::from_vec(
+                patch_indices(SIDES[1], CONVS[0].0, CONVS[1].1, CONVS[1].2),
+                SIDES[2] * SIDES[2] * CONVS[0].0 * CONVS[1].1 * CONVS[1].1,
+                &Device::Cpu,
+            )?,
+            Tensor::from_vec(
+                patch_indices(SIDES[2], CONVS[1].0, CONVS[2].1, CONVS[2].2),
+                SIDES[3] * SIDES[3] * CONVS[1].0 * CONVS[2].1 * CONVS[2].1,
+                &Device::Cpu,
+            )?,
         ];
         Ok(Self { extra, actions, vars, patches })
     }
@@ -166,7 +174,8 @@ impl NatureCnn {
         };
         let k = CONVS[0].1;
         let patches = Tensor::from_vec(pixels, (rows * SIDES[1] * SIDES[1], INPUT[0] * k * k), &Device::Cpu)?;
-        let extra = if self.extra > 0 { Some(Tensor::from_vec(extra, (rows, self.extra), &Device::Cpu)?) } else { None };
+        let extra =
+            if self.extra > 0 { Some(Tensor::from_vec(extra, (rows, self.extra), &Device::Cpu)?) } else { None };
         Ok((patches, extra))
     }
     /// `θ ← θ_other` (the hard target update).
@@ -199,7 +208,12 @@ impl NatureCnn {
                 let key = format!("{name}.{suffix}");
                 let v = t.get(&key).ok_or_else(|| bad(format!("missing tensor {key}")))?;
                 if v.dims() != var.dims() || v.dtype() != DType::F32 {
-                    return Err(bad(format!("tensor {key} is {:?} {:?}, this network needs {:?} F32", v.dtype(), v.dims(), var.dims())));
+                    return Err(bad(format!(
+                        "tensor {key} is {:?} {:?}, this network needs {:?} F32",
+                        v.dtype(),
+                        v.dims(),
+                        var.dims()
+                    )));
                 }
                 var.set(v)?;
             }
@@ -247,7 +261,9 @@ impl crate::policy::QFunction for CnnQ<'_> {
             return Err(crate::error::Error::Config("the Nature CNN takes image states only".into()));
         };
         if self.net.extra() > 0 {
-            return Err(crate::error::Error::Config("an AMDP network needs pending actions, not image paths alone".into()));
+            return Err(crate::error::Error::Config(
+                "an AMDP network needs pending actions, not image paths alone".into(),
+            ));
         }
         let x = &mut scratch.x;
         x.clear();

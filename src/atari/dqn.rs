@@ -184,14 +184,17 @@ impl AtariReplay {
         for row in 0..size {
             let i = self.ring.draw(rng);
             let px = &self.pixels[i * PIXELS..(i + 1) * PIXELS];
-            let (obs, next) = (&mut batch.obs[row * width..(row + 1) * width], &mut batch.next[row * width..(row + 1) * width]);
+            let (obs, next) =
+                (&mut batch.obs[row * width..(row + 1) * width], &mut batch.next[row * width..(row + 1) * width]);
             for (o, &p) in obs[..PIXELS].iter_mut().zip(px) {
                 *o = p as f32 * SCALE;
             }
             for (o, &p) in next[..PIXELS - FRAME_LEN].iter_mut().zip(&px[FRAME_LEN..]) {
                 *o = p as f32 * SCALE;
             }
-            for (o, &p) in next[PIXELS - FRAME_LEN..PIXELS].iter_mut().zip(&self.next_frame[i * FRAME_LEN..(i + 1) * FRAME_LEN]) {
+            for (o, &p) in
+                next[PIXELS - FRAME_LEN..PIXELS].iter_mut().zip(&self.next_frame[i * FRAME_LEN..(i + 1) * FRAME_LEN])
+            {
                 *o = p as f32 * SCALE;
             }
             for k in 0..d {
@@ -241,8 +244,20 @@ impl AtariDqn {
         let online = NatureCnn::new(actions, extra, rng)?;
         let mut target = NatureCnn::new(actions, extra, rng)?;
         target.copy_from(&online)?;
-        let opt = AdamW::new(online.vars(), ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() })?;
-        Ok(Self { cfg, online, target, opt, updates: 0, ws: Workspace::default(), next_online: vec![], next_target: vec![] })
+        let opt = AdamW::new(
+            online.vars(),
+            ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() },
+        )?;
+        Ok(Self {
+            cfg,
+            online,
+            target,
+            opt,
+            updates: 0,
+            ws: Workspace::default(),
+            next_online: vec![],
+            next_target: vec![],
+        })
     }
     /// The settings.
     pub fn config(&self) -> &AtariDqnConfig {
@@ -269,7 +284,8 @@ impl AtariDqn {
         let y: Vec<f32> = (0..b)
             .map(|i| {
                 let a_star = argmax(&self.next_online[i * n..(i + 1) * n]);
-                batch.rewards[i] + self.cfg.gamma as f32 * (1.0 - batch.terminated[i]) * self.next_target[i * n + a_star]
+                batch.rewards[i]
+                    + self.cfg.gamma as f32 * (1.0 - batch.terminated[i]) * self.next_target[i * n + a_star]
             })
             .collect();
 

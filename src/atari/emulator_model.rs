@@ -64,7 +64,8 @@ impl Model for EmulatorModel {
                         ids.iter()
                             .map(|&i| {
                                 let mut r = Rng::seed_from_u64(seeds[i]);
-                                let o = game.transition(&crate::env::Obs::Image(states[i].clone()), actions[i], &mut r)?;
+                                let o =
+                                    game.transition(&crate::env::Obs::Image(states[i].clone()), actions[i], &mut r)?;
                                 Ok((i, ModelStep { next: o.next, terminated: o.terminated }))
                             })
                             .collect::<Result<Vec<_>>>()

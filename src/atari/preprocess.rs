@@ -76,7 +76,8 @@ impl Resizer {
         for (r, taps) in self.rows.taps.iter().enumerate() {
             for c in 0..FRAME {
                 let v: f32 = taps.iter().map(|&(i, w)| tmp[i * FRAME + c] * w).sum();
-                out[r * FRAME + c] = v.round().clamp(0.0, 255.0) as u8;
+                // `v` is a convex mix of bytes, so it lies in [0, 255]; +0.5 rounds half up.
+                out[r * FRAME + c] = (v + 0.5) as u8;
             }
         }
     }

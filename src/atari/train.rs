@@ -54,7 +54,15 @@ pub struct AtariTrainConfig {
 
 impl Default for AtariTrainConfig {
     fn default() -> Self {
-        Self { steps: 1_000_000, delay: 0, amdp: false, eval_every: 100_000, eval_steps: 5_000, seed: 0, dqn: AtariDqnConfig::default() }
+        Self {
+            steps: 1_000_000,
+            delay: 0,
+            amdp: false,
+            eval_every: 100_000,
+            eval_steps: 5_000,
+            seed: 0,
+            dqn: AtariDqnConfig::default(),
+        }
     }
 }
 
@@ -106,7 +114,11 @@ fn set_weights(net: &NatureCnn, w: &[Tensor]) -> Result<()> {
 }
 
 /// Trains a network on `game`; `tick` is called once per agent step.
-pub fn train(game: &Arc<AtariGame>, cfg: &AtariTrainConfig, mut tick: impl FnMut()) -> Result<(NatureCnn, TrainSummary)> {
+pub fn train(
+    game: &Arc<AtariGame>,
+    cfg: &AtariTrainConfig,
+    mut tick: impl FnMut(),
+) -> Result<(NatureCnn, TrainSummary)> {
     cfg.dqn.validate()?;
     if !cfg.amdp && cfg.delay != 0 {
         return Err(Error::Config("q* is trained without delay: set delay = 0 or amdp = true".into()));
@@ -209,7 +221,13 @@ pub enum AtariPolicy<'a> {
 
 /// Runs `policy` in `game` delayed by `delay` for `steps` agent steps and records the
 /// protocol's three returns (raw game score, γ = 0.99).
-pub fn evaluate(game: &Arc<AtariGame>, policy: AtariPolicy<'_>, delay: usize, steps: usize, seed: u64) -> Result<EvalResult> {
+pub fn evaluate(
+    game: &Arc<AtariGame>,
+    policy: AtariPolicy<'_>,
+    delay: usize,
+    steps: usize,
+    seed: u64,
+) -> Result<EvalResult> {
     let n = game.num_actions();
     let mut smbs = match &policy {
         AtariPolicy::Smbs { cfg, model, .. } => {
@@ -245,7 +263,8 @@ pub fn save_run(dir: &Path, net: &NatureCnn, summary: &TrainSummary) -> Result<(
     crate::io::create_dir(dir)?;
     let tmp = dir.join("q.safetensors.tmp");
     net.save(&tmp)?;
-    std::fs::rename(&tmp, dir.join("q.safetensors")).map_err(|err| Error::Io { path: dir.display().to_string(), err })?;
+    std::fs::rename(&tmp, dir.join("q.safetensors"))
+        .map_err(|err| Error::Io { path: dir.display().to_string(), err })?;
     crate::io::write_json(&dir.join("summary.json"), summary)
 }
 

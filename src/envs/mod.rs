@@ -133,7 +133,10 @@ pub fn param(name: &str) -> Result<(&'static str, f64), EnvError> {
 #[cfg(feature = "atari")]
 fn atari_task(game: &str, r: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
     use crate::atari::{AtariConfig, AtariGame};
-    let cfg = AtariConfig { repeat_action_probability: r.unwrap_or(crate::atari::game::DEFAULT_STICKY), ..AtariConfig::default() };
+    let cfg = AtariConfig {
+        repeat_action_probability: r.unwrap_or(crate::atari::game::DEFAULT_STICKY),
+        ..AtariConfig::default()
+    };
     Ok(Arc::new(AtariGame::new(game, cfg).map_err(|e| EnvError::BadConfig(e.to_string()))?))
 }
 

@@ -92,7 +92,10 @@ impl AtariScale {
             self.steps,
             self.learning_starts,
             if self.eval_every > 0 {
-                format!("greedy evaluation of {} steps every {} steps with the best weights kept", self.eval_steps, self.eval_every)
+                format!(
+                    "greedy evaluation of {} steps every {} steps with the best weights kept",
+                    self.eval_steps, self.eval_every
+                )
             } else {
                 "the final weights kept (no periodic evaluation)".into()
             },
@@ -241,10 +244,12 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
                 let n = game.num_actions();
                 let missing = || Error::Config(format!("{g}: a trained network is missing from {}", out.display()));
                 let res = if method == "amdp" {
-                    let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?.ok_or_else(missing)?;
+                    let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?
+                        .ok_or_else(missing)?;
                     evaluate(&game, AtariPolicy::Amdp(&net), d, sc.final_eval_steps, 1)?
                 } else {
-                    let (q, _) = load_run(&TrainItem { game: g, amdp_delay: None }.dir(out), n, 0)?.ok_or_else(missing)?;
+                    let (q, _) =
+                        load_run(&TrainItem { game: g, amdp_delay: None }.dir(out), n, 0)?.ok_or_else(missing)?;
                     let model = EmulatorModel::new(game.clone(), workers);
                     let policy = if method == "smbs" {
                         AtariPolicy::Smbs { q: &q, model: &model, cfg: SmbsConfig { m: sc.m, alpha: 0.0 } }
@@ -300,7 +305,10 @@ fn plot(sc: &AtariScale, rows: &[ReproRow], out: &Path) -> Result<()> {
                         .delays
                         .iter()
                         .map(|&d| {
-                            let v = rows.iter().find(|x| x.env == g && x.delay == d && x.method == m).map_or(f64::NAN, |x| x.mean_return);
+                            let v = rows
+                                .iter()
+                                .find(|x| x.env == g && x.delay == d && x.method == m)
+                                .map_or(f64::NAN, |x| x.mean_return);
                             (v, 0.0)
                         })
                         .collect(),

@@ -48,6 +48,23 @@ pub struct Claim {
     pub evidence: String,
 }
 
+impl Claim {
+    /// The experiment whose rows decide the claim.
+    pub fn experiment(&self) -> &'static str {
+        match self.id.split('-').next().unwrap_or("") {
+            "q" => "q-robustness",
+            "cliff" => "cliff",
+            "gap" => "optimum-gap",
+            "atari" => "atari",
+            _ => "results",
+        }
+    }
+    /// Whether `rows` hold any row of the claim's experiment.
+    pub fn was_run(&self, rows: &[ReproRow]) -> bool {
+        rows.iter().any(|r| r.experiment == self.experiment())
+    }
+}
+
 /// Difference of means `mean(a) − mean(b)` and its standard error.
 fn diff(a: &[f64], b: &[f64]) -> Option<(f64, f64)> {
     if a.is_empty() || b.is_empty() {
@@ -423,13 +440,16 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             settings.push((r.env.clone(), r.delay));
         }
     }
-    let score = |g: &str, d: usize, m: &str| atari.iter().find(|x| x.env == g && x.delay == d && x.method == m).map(|x| x.mean_return);
-    let (mut amdp_worst, mut smbs_ge, mut n) = (0, 0, 0);
+    let score = |g: &str, d: usize, m: &str| {
+        atari.iter().find(|x| x.env == g && x.delay == d && x.method == m).map(|x| x.mean_return)
+    };
+    let (mut amdp_worst, mut smbs_ge, mut ties, mut n) = (0, 0, 0, 0);
     for (g, d) in &settings {
         if let (Some(s), Some(q), Some(a)) = (score(g, *d, "smbs"), score(g, *d, "delayed-q"), score(g, *d, "amdp")) {
             n += 1;
             amdp_worst += (a < s && a < q) as usize;
             smbs_ge += (s >= q) as usize;
+            ties += (s == q) as usize;
         }
     }
     let majority = |k: usize| -> (Verdict, String) {
@@ -440,7 +460,19 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             (v, format!("{k} of {n} (game, d) settings, one seed each"))
         }
     };
-    out.push(claim("atari-amdp-worst", "paper", "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings", majority(amdp_worst)));
-    out.push(claim("atari-smbs-ge-dq", "paper", "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings", majority(smbs_ge)));
+    out.push(claim(
+        "atari-amdp-worst",
+        "paper",
+        "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings",
+        majority(amdp_worst),
+    ));
+    let (verdict, evidence) = majority(smbs_ge);
+    let evidence = if n > 0 { format!("{evidence}; {ties} of them ties") } else { evidence };
+    out.push(claim(
+        "atari-smbs-ge-dq",
+        "paper",
+        "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings",
+        (verdict, evidence),
+    ));
     out
 }

@@ -260,7 +260,7 @@ fn progress(total: u64, name: &str) -> indicatif::ProgressBar {
 }
 
 /// Runs the chosen experiments at `opts.scale` into `opts.out`, then writes `runs.csv`,
-/// the figures under `figures/`, and `report.md`. Returns the report's claims.
+/// the figures under `figures/`, and `report.md`. Returns the claims whose experiments ran.
 pub fn reproduce(opts: &ReproOptions) -> Result<Vec<Claim>> {
     check_options(opts)?;
     reproduce_checked(opts)
@@ -328,5 +328,5 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     io::write_csv(&opts.out.join("runs.csv"), &rows)?;
     let found = claims(&rows);
     report::write(&opts.out, &params, &rows, &found, &timings, start.elapsed().as_secs_f64())?;
-    Ok(found)
+    Ok(found.into_iter().filter(|c| c.was_run(&rows)).collect())
 }

@@ -54,8 +54,8 @@ pub fn write(
         "A comparison holds when the difference of means exceeds twice its standard error, fails when it is below minus twice, and is inconclusive between; a claim over several settings holds when all hold and fails when any fails. Margins are `difference ± standard error`.\n"
     );
     let _ = writeln!(w, "| claim | from | verdict | evidence |\n|---|---|---|---|");
-    let not_run = claims.iter().filter(|c| c.evidence == "not run").count();
-    let claims: Vec<&Claim> = claims.iter().filter(|c| c.evidence != "not run").collect();
+    let not_run = claims.iter().filter(|c| !c.was_run(rows)).count();
+    let claims: Vec<&Claim> = claims.iter().filter(|c| c.was_run(rows)).collect();
     for c in &claims {
         let evidence = if c.evidence.len() > 600 {
             format!("{}…", &c.evidence[..c.evidence.char_indices().nth(600).map_or(c.evidence.len(), |x| x.0)])

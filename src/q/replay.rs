@@ -48,6 +48,8 @@ impl Ring {
     /// The slot to write next; the oldest is overwritten once full.
     pub fn claim(&mut self) -> usize {
         let i = self.pos;
+        self.pos = (self.pos + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
         i
     }
     /// A filled slot, uniformly.
