@@ -19,25 +19,31 @@ pub fn max_pool(a: &[u8], b: &[u8], out: &mut [u8]) {
     }
 }
 
+/// Most source pixels one output pixel covers on an axis: a scale below 3 covers at most 4.
+const TAPS: usize = 4;
+
 /// Weights of one axis of an area resize: for each output pixel, the source pixels it
-/// covers and the fraction of each it covers (OpenCV's `INTER_AREA` rule).
+/// covers and the fraction of each it covers (OpenCV's `INTER_AREA` rule), padded with
+/// zero weights to [`TAPS`] so the inner loops have a fixed length.
 #[derive(Clone, Debug)]
 struct Axis {
-    taps: Vec<Vec<(usize, f32)>>,
+    taps: Vec<[(usize, f32); TAPS]>,
 }
 
 impl Axis {
     fn new(src: usize, dst: usize) -> Self {
         let scale = src as f64 / dst as f64;
+        assert!(scale < 3.0, "an area resize by {scale} needs more than {TAPS} taps");
         let taps = (0..dst)
             .map(|o| {
                 let (lo, hi) = (o as f64 * scale, (o + 1) as f64 * scale);
-                let mut row = Vec::new();
-                let mut i = lo.floor() as usize;
+                let mut row = [(0, 0.0); TAPS];
+                let (mut i, mut k) = (lo.floor() as usize, 0);
                 while (i as f64) < hi && i < src {
                     let cover = (hi.min(i as f64 + 1.0) - lo.max(i as f64)) / scale;
                     if cover > 1e-9 {
-                        row.push((i, cover as f32));
+                        row[k] = (i, cover as f32);
+                        k += 1;
                     }
                     i += 1;
                 }
@@ -58,7 +64,7 @@ pub struct Resizer {
 }
 
 impl Resizer {
-    /// A resizer for `height × width` screens.
+    /// A resizer for `height × width` screens (each side less than 3 × 84).
     pub fn new(height: usize, width: usize) -> Self {
         Self { height, width, rows: Axis::new(height, FRAME), cols: Axis::new(width, FRAME) }
     }
@@ -66,18 +72,24 @@ impl Resizer {
     pub fn resize(&self, src: &[u8], out: &mut [u8]) {
         assert_eq!(out.len(), FRAME_LEN, "resize: output must be 84 x 84");
         assert_eq!(src.len(), self.height * self.width, "resize: input size");
+        // Columns first, into `height × 84`; then rows, a weighted sum of whole rows.
         let mut tmp = vec![0f32; self.height * FRAME];
-        // Columns first, into `height × 84`, then rows.
-        for (r, line) in src.chunks_exact(self.width).enumerate() {
-            for (c, taps) in self.cols.taps.iter().enumerate() {
-                tmp[r * FRAME + c] = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
+        for (line, dst) in src.chunks_exact(self.width).zip(tmp.chunks_exact_mut(FRAME)) {
+            for (d, taps) in dst.iter_mut().zip(&self.cols.taps) {
+                *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
             }
         }
-        for (r, taps) in self.rows.taps.iter().enumerate() {
-            for c in 0..FRAME {
-                let v: f32 = taps.iter().map(|&(i, w)| tmp[i * FRAME + c] * w).sum();
-                // `v` is a convex mix of bytes, so it lies in [0, 255]; +0.5 rounds half up.
-                out[r * FRAME + c] = (v + 0.5) as u8;
+        let mut acc = [0f32; FRAME];
+        for (taps, dst) in self.rows.taps.iter().zip(out.chunks_exact_mut(FRAME)) {
+            acc.fill(0.5); // rounds half up below
+            for &(i, w) in taps {
+                for (a, &t) in acc.iter_mut().zip(&tmp[i * FRAME..(i + 1) * FRAME]) {
+                    *a += t * w;
+                }
+            }
+            // Each value is a convex mix of bytes plus 0.5, so the cast truncates in range.
+            for (o, &a) in dst.iter_mut().zip(&acc) {
+                *o = a as u8;
             }
         }
     }
@@ -114,6 +126,7 @@ mod tests {
         for (src, dst) in [(210, 84), (160, 84), (168, 84)] {
             for taps in Axis::new(src, dst).taps {
                 let s: f32 = taps.iter().map(|t| t.1).sum();
+                assert!(taps.iter().all(|t| t.0 < src));
                 assert!((s - 1.0).abs() < 1e-5, "{src}->{dst}: {s}");
             }
         }

@@ -182,10 +182,12 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let jobs = jobs.max(1);
     let costs = measure_costs(&games[0])?;
     let cpu = projection(&sc, &costs);
+    let wall = cpu / jobs as f64;
+    let human = |secs: f64| if secs > 7200.0 { format!("{:.1} h", secs / 3600.0) } else { format!("{:.1} min", secs / 60.0) };
     eprintln!(
-        "atari: projected CPU time {:.1} min ({:.1} min wall on {jobs} jobs); measured here: {:.2} ms per env step, {:.0} ms per CNN update",
-        cpu / 60.0,
-        cpu / 60.0 / jobs.min(2) as f64,
+        "atari: projected CPU time {} ({} wall on {jobs} jobs, if the machine has {jobs} cores); measured here: {:.2} ms per env step, {:.0} ms per CNN update",
+        human(cpu),
+        human(wall),
         costs.env_step * 1e3,
         costs.update * 1e3
     );
