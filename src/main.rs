@@ -572,33 +572,7 @@ fn run(cli: Cli) -> Result<()> {
 
 #[cfg(feature = "atari")]
 fn bench_atari(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<()> {
-    use delayrl::atari::bench;
-    println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
-    let (raw, wrapped) = bench::bench_frames(game, frames)?;
-    println!(
-        "  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2}; {:.0} agent steps/s)",
-        wrapped / raw,
-        wrapped / 4.0
-    );
-    if frames_only {
-        return Ok(());
-    }
-    for d in [5, 25] {
-        let one = bench::bench_smbs(game, m, d, 1, decisions)?;
-        let two = bench::bench_smbs(game, m, d, 2, decisions)?;
-        println!(
-            "  SMBS M={m} d={d:2}: 1 worker {one:7.2} decisions/s ({:6.1} ms), 2 workers {two:7.2} decisions/s ({:6.1} ms), speed-up {:.2}",
-            1e3 / one,
-            1e3 / two,
-            two / one
-        );
-    }
-    let (update, forward) = bench::bench_cnn(game, 20, m)?;
-    println!(
-        "  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms",
-        update / 1e3,
-        forward / 1e3
-    );
+    delayrl::atari::bench::print_all(game, frames, m, decisions, frames_only)?;
     Ok(())
 }
 

@@ -110,3 +110,34 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
     }
     Ok((update_us, t.elapsed().as_secs_f64() * 1e6 / reps as f64))
 }
+
+/// Runs every Atari benchmark and prints one line each (`delayrl bench-atari`).
+pub fn print_all(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<()> {
+    println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
+    let (raw, wrapped) = bench_frames(game, frames)?;
+    println!(
+        "  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2}; {:.0} agent steps/s)",
+        wrapped / raw,
+        wrapped / 4.0
+    );
+    if frames_only {
+        return Ok(());
+    }
+    for d in [5, 25] {
+        let one = bench_smbs(game, m, d, 1, decisions)?;
+        let two = bench_smbs(game, m, d, 2, decisions)?;
+        println!(
+            "  SMBS M={m} d={d:2}: 1 worker {one:7.2} decisions/s ({:6.1} ms), 2 workers {two:7.2} decisions/s ({:6.1} ms), speed-up {:.2}",
+            1e3 / one,
+            1e3 / two,
+            two / one
+        );
+    }
+    let (update, forward) = bench_cnn(game, 20, m)?;
+    println!(
+        "  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms",
+        update / 1e3,
+        forward / 1e3
+    );
+    Ok(())
+}

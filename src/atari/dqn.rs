@@ -1,10 +1,11 @@
 //! Double DQN on the Nature CNN, with a `u8` replay buffer, CleanRL style: every
 //! hyperparameter in [`AtariDqnConfig`] with its default, one update that reads top to bottom.
 //!
-//! Defaults are the Atari settings of Derman et al. (their code builds on OpenAI Baselines'
-//! `deepq`): Adam at lr 1e-4, batch 32, a 10,000-transition buffer, a hard target update
-//! every 1,000 updates, ε linear from 1 to 0.01 over 10% of the steps, γ = 0.99, rewards
-//! clipped to their sign, Huber loss.
+//! Defaults are Derman et al.'s Atari settings: Adam at lr 1e-4, batch 32, a hard target
+//! update every 1,000 updates, ε linear from 1 to 0.01 over 10% of the steps, γ = 0.99,
+//! rewards clipped to their sign, Huber loss. The buffer (10,000 transitions), the first
+//! update at 10,000 steps and an update every 4 steps are OpenAI Baselines' `deepq` Atari
+//! values (ours: the issue leaves them open).
 //!
 //! The buffer keeps pixels as `u8` and stores each transition's next state as the one new
 //! frame it adds to the stack (the other three are the current stack's newest three), so a
@@ -300,7 +301,7 @@ impl AtariDqn {
         }
         self.opt.step(&grads)?;
         self.updates += 1;
-        if self.updates % self.cfg.target_update_every == 0 {
+        if self.updates.is_multiple_of(self.cfg.target_update_every) {
             self.target.copy_from(&self.online)?;
         }
         Ok(loss.to_scalar::<f32>()?)

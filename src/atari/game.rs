@@ -91,9 +91,12 @@ pub fn rom_path(game: &str) -> Result<PathBuf> {
     Err(Error::Config(format!("unknown Atari game {game:?}: {hint}")))
 }
 
+/// A game's task name and action names.
+type Names = (&'static str, &'static [&'static str]);
+
 /// Names leaked once per game, since [`Task`] hands out `&'static` names.
-fn static_names(game: &str, actions: &[i32]) -> (&'static str, &'static [&'static str]) {
-    static CACHE: OnceLock<Mutex<HashMap<String, (&'static str, &'static [&'static str])>>> = OnceLock::new();
+fn static_names(game: &str, actions: &[i32]) -> Names {
+    static CACHE: OnceLock<Mutex<HashMap<String, Names>>> = OnceLock::new();
     let mut cache = CACHE.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
     *cache.entry(game.to_string()).or_insert_with(|| {
         let name: &'static str = Box::leak(format!("atari-{game}").into_boxed_str());

@@ -159,7 +159,7 @@ fn measure_costs(game: &Arc<AtariGame>) -> Result<Costs> {
 fn projection(sc: &AtariScale, c: &Costs) -> f64 {
     let runs = (sc.games.len() * (1 + sc.delays.len())) as f64;
     let updates = sc.steps.saturating_sub(sc.learning_starts) as f64 / 4.0;
-    let periodic = if sc.eval_every > 0 { (sc.steps / sc.eval_every * sc.eval_steps) as f64 } else { 0.0 };
+    let periodic = sc.steps.checked_div(sc.eval_every).map_or(0.0, |n| (n * sc.eval_steps) as f64);
     let train = runs * (sc.steps as f64 * c.env_step + updates * c.update + periodic * c.env_step);
     let evals: f64 = sc
         .delays
