@@ -28,6 +28,19 @@ void copy_message(const char* msg, char* err, size_t cap) {
 
 extern "C" {
 
+// 1 when ALE knows `rom` (by its MD5), 0 when it does not, -1 with a message on error.
+// Checked before loading, since ALE ends the process on a file it cannot emulate.
+int32_t drl_ale_supported(const char* rom, char* err, size_t cap) {
+    try {
+        return ale::ALEInterface::isSupportedROM(rom).has_value() ? 1 : 0;
+    } catch (const std::exception& e) {
+        copy_message(e.what(), err, cap);
+    } catch (...) {
+        copy_message("unknown ALE error", err, cap);
+    }
+    return -1;
+}
+
 // Loads `rom` into a new emulator with ALE's own sticky actions and frame skip turned
 // off: delayrl applies both itself, from its own seeded generator.
 void* drl_ale_new(const char* rom, int32_t seed, char* err, size_t cap) {

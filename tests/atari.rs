@@ -248,3 +248,21 @@ fn cli_refuses_an_unknown_game_in_one_line() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("unknown Atari game") && err.contains("freeway"), "{err}");
 }
+
+#[test]
+fn cli_refuses_a_file_that_is_not_a_known_rom() {
+    // ALE itself would end the process on such a file; we check its MD5 first.
+    let dir = std::env::temp_dir().join(format!("delayrl-badrom-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("freeway.bin"), vec![7u8; 4096]).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl"))
+        .args(["rollout", "--env", "atari-freeway", "--episodes", "1"])
+        .env("DELAYRL_ALE_ROMS", &dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a ROM ALE supports") && err.contains("setup-ale.sh"), "{err}");
+    assert!(out.stdout.is_empty());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

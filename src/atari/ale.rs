@@ -10,6 +10,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 
 unsafe extern "C" {
+    fn drl_ale_supported(rom: *const c_char, err: *mut c_char, cap: usize) -> i32;
     fn drl_ale_new(rom: *const c_char, seed: i32, err: *mut c_char, cap: usize) -> *mut c_void;
     fn drl_ale_free(h: *mut c_void);
     fn drl_ale_act(h: *mut c_void, action: i32) -> i32;
@@ -67,6 +68,16 @@ impl Emulator {
         let path = CString::new(rom.as_os_str().as_encoded_bytes())
             .map_err(|_| Error::Config(format!("ROM path {} contains a NUL byte", rom.display())))?;
         let mut err = [0u8; 512];
+        match unsafe { drl_ale_supported(path.as_ptr(), err.as_mut_ptr().cast(), err.len()) } {
+            1 => {}
+            0 => {
+                return Err(Error::Config(format!(
+                    "{} is not a ROM ALE supports (unknown MD5): reinstall the ROMs with `bash scripts/setup-ale.sh`",
+                    rom.display()
+                )));
+            }
+            _ => return Err(Error::Config(format!("ALE could not read {}: {}", rom.display(), message(&err)))),
+        }
         let handle = unsafe { drl_ale_new(path.as_ptr(), 0, err.as_mut_ptr().cast(), err.len()) };
         if handle.is_null() {
             return Err(Error::Config(format!("ALE could not load {}: {}", rom.display(), message(&err))));
