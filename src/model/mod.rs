@@ -5,6 +5,8 @@
 //! - [`GaussianModel`]: a probabilistic MLP predicting the mean and log-variance of the
 //!   state change, with a termination head.
 //! - [`TrueModel`]: a task's own pure transition function, for oracles and tests.
+//! - `atari::EmulatorModel` (feature `atari`): the emulator itself, restored from a
+//!   snapshot, with the paths spread over worker threads.
 //!
 //! A model predicts the next state and whether it is terminal, not the reward: SMBS and
 //! Delayed-Q only need where the pending actions lead.
