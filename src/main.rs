@@ -323,6 +323,13 @@ fn run(cli: Cli) -> Result<()> {
                     t.source
                 );
             }
+            println!(
+                "\n{}GAME    Atari through ALE (feature `atari`{}): param sticky, default 0.2, [0, 1]; obs Image(4x84x84, U8); \
+                 minimal action set; γ 0.99; 27000 steps. The paper's games: freeway, ms-pacman, name-this-game, qbert, \
+                 road-runner, star-gunner, time-pilot.",
+                envs::ATARI_PREFIX,
+                if cfg!(feature = "atari") { ", built in" } else { ", not in this build: bash scripts/atari.sh envs" }
+            );
         }
         Command::Rollout { env, r, delay, policy, fill, episodes, seed } => {
             let stats = rollout::rollout(&env, r, delay_config(delay, fill), policy, episodes as usize, seed)?;
