@@ -184,3 +184,47 @@ fn a_bad_fill_or_action_is_an_error() {
     assert_eq!(env.augmented_state().pending_actions.len(), 3, "a rejected action changes nothing");
     assert!(env.step(3).is_ok());
 }
+
+/// The same invariants on Atari games (feature `atari`): few cases, since each loads ROMs.
+#[cfg(feature = "atari")]
+mod atari {
+    use super::*;
+
+    fn game_and_actions() -> impl Strategy<Value = (&'static str, Vec<usize>)> {
+        (0..2usize, prop::collection::vec(0..3usize, 1..40))
+            .prop_map(|(g, actions)| (["atari-freeway", "atari-ms-pacman"][g], actions))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 6, ..ProptestConfig::default() })]
+
+        #[test]
+        fn atari_delayed_stream_is_the_bare_stream_shifted_by_d(
+            (name, actions) in game_and_actions(), d in 0..8usize, seed in 0..1000u64
+        ) {
+            let (first, fill_actions, seen) = delayed_run(name, 0.2, DelayConfig::constant(d), seed, &actions);
+            let sent: Vec<usize> = fill_actions.iter().chain(&actions).copied().collect();
+            let (states, transitions) = bare_run(name, 0.2, seed, &sent);
+            prop_assert_eq!(&first, &states[0]);
+            prop_assert_eq!(seen.len(), actions.len());
+            for (k, s) in seen.iter().enumerate() {
+                prop_assert_eq!(&s.obs, &states[k + 1], "step {}: obs is s_(t-d)", k);
+                prop_assert_eq!(s.reward, transitions[k].reward, "step {}: reward shifted by d", k);
+                prop_assert_eq!(&s.transition, &transitions[k], "step {}: undelayed transition", k);
+                prop_assert_eq!(&s.pending[..], &sent[k + 1..k + 1 + d], "step {}: pending actions", k);
+            }
+        }
+
+        #[test]
+        fn atari_delay_splits_are_equivalent(
+            (name, actions) in game_and_actions(), d in 1..8usize, split in 0..8usize, seed in 0..1000u64
+        ) {
+            let obs_delay = split % (d + 1);
+            let split_cfg = DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
+            prop_assert_eq!(
+                delayed_run(name, 0.2, DelayConfig::constant(d), seed, &actions),
+                delayed_run(name, 0.2, split_cfg, seed, &actions)
+            );
+        }
+    }
+}
