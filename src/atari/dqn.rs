@@ -19,8 +19,7 @@ use super::cnn::{NatureCnn, PIXELS};
 use super::preprocess::FRAME_LEN;
 use crate::error::{Result, config_err};
 use crate::nn::{Network, Workspace};
-use crate::q::argmax;
-use crate::q::ddqn::clip_grad_norm;
+use crate::q::ddqn::{clip_grad_norm, double_q_targets};
 use crate::q::replay::Ring;
 use crate::rng::Rng;
 
@@ -83,14 +82,7 @@ impl AtariDqnConfig {
         check((0.0..=1.0).contains(&self.gamma), "dqn.gamma", "must be in [0, 1]")?;
         check(self.train_freq >= 1, "dqn.train_freq", "must be >= 1")?;
         check(self.target_update_every >= 1, "dqn.target_update_every", "must be >= 1")?;
-        for (key, v) in [("dqn.start_epsilon", self.start_epsilon), ("dqn.end_epsilon", self.end_epsilon)] {
-            check((0.0..=1.0).contains(&v), key, "must be in [0, 1]")?;
-        }
-        check(
-            self.exploration_fraction > 0.0 && self.exploration_fraction <= 1.0,
-            "dqn.exploration_fraction",
-            "must be in (0, 1]",
-        )?;
+        crate::q::ddqn::check_exploration("dqn", self.start_epsilon, self.end_epsilon, self.exploration_fraction)?;
         check(self.max_grad_norm.is_none_or(|g| g > 0.0), "dqn.max_grad_norm", "must be > 0")
     }
     /// ε after `step` of `total` steps.
@@ -282,13 +274,14 @@ impl AtariDqn {
         // Double-Q target, outside the graph: online picks a', target values it.
         self.online.predict(&batch.next, b, &mut self.next_online, &mut self.ws);
         self.target.predict(&batch.next, b, &mut self.next_target, &mut self.ws);
-        let y: Vec<f32> = (0..b)
-            .map(|i| {
-                let a_star = argmax(&self.next_online[i * n..(i + 1) * n]);
-                batch.rewards[i]
-                    + self.cfg.gamma as f32 * (1.0 - batch.terminated[i]) * self.next_target[i * n + a_star]
-            })
-            .collect();
+        let y = double_q_targets(
+            &self.next_online,
+            &self.next_target,
+            &batch.rewards,
+            &batch.terminated,
+            self.cfg.gamma,
+            n,
+        );
 
         let (pixels, extra) = self.online.inputs(&batch.obs, b)?;
         let actions = Tensor::from_slice(&batch.actions, (b, 1), &Device::Cpu)?;

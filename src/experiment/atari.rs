@@ -183,7 +183,8 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let costs = measure_costs(&games[0])?;
     let cpu = projection(&sc, &costs);
     let wall = cpu / jobs as f64;
-    let human = |secs: f64| if secs > 7200.0 { format!("{:.1} h", secs / 3600.0) } else { format!("{:.1} min", secs / 60.0) };
+    let human =
+        |secs: f64| if secs > 7200.0 { format!("{:.1} h", secs / 3600.0) } else { format!("{:.1} min", secs / 60.0) };
     eprintln!(
         "atari: projected CPU time {} ({} wall on {jobs} jobs, if the machine has {jobs} cores); measured here: {:.2} ms per env step, {:.0} ms per CNN update",
         human(cpu),

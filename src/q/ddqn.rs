@@ -110,14 +110,7 @@ impl DdqnConfig {
         }
         check(self.huber_delta > 0.0, "ddqn.huber_delta", "must be > 0")?;
         check(self.max_grad_norm.is_none_or(|g| g > 0.0), "ddqn.max_grad_norm", "must be > 0")?;
-        for (key, v) in [("ddqn.start_epsilon", self.start_epsilon), ("ddqn.end_epsilon", self.end_epsilon)] {
-            check((0.0..=1.0).contains(&v), key, "must be in [0, 1]")?;
-        }
-        check(
-            self.exploration_fraction > 0.0 && self.exploration_fraction <= 1.0,
-            "ddqn.exploration_fraction",
-            "must be in (0, 1]",
-        )
+        check_exploration("ddqn", self.start_epsilon, self.end_epsilon, self.exploration_fraction)
     }
 
     /// The linear ε schedule at environment step `step` of `total`.
@@ -192,14 +185,14 @@ impl Ddqn {
         // Double-Q target, computed outside the graph: online picks, target evaluates.
         self.online.predict(&batch.next, b, &mut self.next_online, &mut self.ws);
         self.target.predict(&batch.next, b, &mut self.next_target, &mut self.ws);
-        let y: Vec<f32> = (0..b)
-            .map(|i| {
-                let row = &self.next_online[i * n_actions..(i + 1) * n_actions];
-                let a_star = argmax(row);
-                let bootstrap = self.next_target[i * n_actions + a_star];
-                batch.rewards[i] + self.gamma as f32 * (1.0 - batch.terminated[i]) * bootstrap
-            })
-            .collect();
+        let y = double_q_targets(
+            &self.next_online,
+            &self.next_target,
+            &batch.rewards,
+            &batch.terminated,
+            self.gamma,
+            n_actions,
+        );
 
         let x = Tensor::from_slice(&batch.obs, (b, dim), &Device::Cpu)?;
         let actions = Tensor::from_slice(&batch.actions, (b, 1), &Device::Cpu)?;
@@ -221,6 +214,37 @@ impl Ddqn {
         }
         Ok(loss.to_scalar::<f32>()?)
     }
+}
+
+/// The double-Q targets `y_i = r_i + γ (1 − terminated_i) Q_target(s'_i, argmax_a Q_online(s'_i, a))`
+/// from both networks' rows of `n_actions` values at the next states.
+pub fn double_q_targets(
+    next_online: &[f32],
+    next_target: &[f32],
+    rewards: &[f32],
+    terminated: &[f32],
+    gamma: f64,
+    n_actions: usize,
+) -> Vec<f32> {
+    next_online
+        .chunks_exact(n_actions)
+        .zip(next_target.chunks_exact(n_actions))
+        .zip(rewards.iter().zip(terminated))
+        .map(|((online, target), (&r, &done))| r + gamma as f32 * (1.0 - done) * target[argmax(online)])
+        .collect()
+}
+
+/// Checks an ε schedule's settings, naming the keys under `prefix`.
+pub fn check_exploration(prefix: &str, start: f64, end: f64, fraction: f64) -> Result<()> {
+    for (key, v) in [("start_epsilon", start), ("end_epsilon", end)] {
+        if !(0.0..=1.0).contains(&v) {
+            return Err(config_err(&format!("{prefix}.{key}"), "must be in [0, 1]"));
+        }
+    }
+    if !(fraction > 0.0 && fraction <= 1.0) {
+        return Err(config_err(&format!("{prefix}.exploration_fraction"), "must be in (0, 1]"));
+    }
+    Ok(())
 }
 
 /// ε after `step` of `total` steps: linear from `start` to `end` over the first `fraction`
