@@ -52,6 +52,20 @@ void* drl_ale_new(const char* rom, int32_t seed, char* err, size_t cap) {
         h->ale.setInt("frame_skip", 1);
         h->ale.setInt("max_num_frames_per_episode", 0);
         h->ale.loadROM(rom);
+        // A snapshot does not hold all of the emulator's state, and what it lacks differs
+        // between a freshly loaded emulator and one that has restored a snapshot and run
+        // frames since (measured: restored into the two kinds, one snapshot and the same
+        // actions gave other RAM two steps later). A reset and a burn-in of restores and
+        // frames at load puts every emulator in the second kind, so the emulators of a pool
+        // are interchangeable; tests/atari_learning.rs checks paths against each other.
+        h->ale.reset_game();
+        {
+            ale::ALEState start = h->ale.cloneState(false);
+            for (int i = 0; i < 20; ++i) h->ale.act(ale::PLAYER_A_NOOP);
+            h->ale.restoreState(start);
+            for (int i = 0; i < 20; ++i) h->ale.act(ale::PLAYER_A_NOOP);
+            h->ale.restoreState(start);
+        }
         const auto& screen = h->ale.getScreen();
         h->gray.resize(screen.width() * screen.height());
         return h;

@@ -253,3 +253,23 @@ fn without_sticky_actions_smbs_values_the_delayed_q_state() {
     let dq = delayed_q_action(&info, &model, &q, &mut Default::default()).unwrap();
     assert_eq!(dq, delayrl::q::argmax(&scores.score));
 }
+
+#[test]
+fn without_sticky_actions_every_path_is_the_same_future() {
+    // The emulators of a pool must be interchangeable: a path's future may not depend on
+    // which emulator ran it (fresh ones, or the one that made the root). This caught a
+    // divergence two steps after a restore into a freshly loaded emulator.
+    let cfg = AtariConfig { repeat_action_probability: 0.0, ..AtariConfig::default() };
+    let game = Arc::new(AtariGame::new("qbert", cfg).unwrap());
+    let model = EmulatorModel::new(game.clone(), 2);
+    let root = game.initial_state(&mut seeded(0, Stream::Env));
+    for decision in 0..4 {
+        let mut paths = Paths::replicate(&root, 6);
+        let mut r = seeded(decision, Stream::Planning);
+        for (k, &a) in [2, 3, 2, 4, 1, 5].iter().enumerate() {
+            model.sample_batch(&mut paths, &[a; 6], &mut r).unwrap();
+            let states: Vec<Obs> = (0..6).map(|i| paths.state(i)).collect();
+            assert!(states.iter().all(|s| s == &states[0]), "decision {decision}, step {k}: paths differ");
+        }
+    }
+}

@@ -8,8 +8,8 @@
 //!
 //! [`EmulatorModel::sample_batch`] spreads the paths over `workers` threads. Each path gets
 //! a generator seeded from the caller's, in path order, so the futures do not depend on the
-//! number of workers. The game keeps an emulator per path in its pool, so after the first
-//! step each path continues on the emulator that produced it, without a restore.
+//! number of workers. Every step restores its path's snapshot into whichever emulator of
+//! the game's pool is free, so no path depends on which emulator ran it (tested).
 
 use std::sync::Arc;
 

@@ -5,8 +5,12 @@
 //! [`Task::transition`] restores the snapshot into an emulator from a pool, plays one agent
 //! step and snapshots again, so the same function is the live environment (through
 //! [`TaskEnv`](crate::env::TaskEnv) and the [`Delayed`](crate::env::Delayed) wrapper) and the
-//! model SMBS samples from. An emulator that has just produced a state continues from it
-//! without a restore, so a live episode costs no restores at all.
+//! model SMBS samples from. Every step restores, even on the emulator that has just
+//! produced the state: an emulator that continues differs from a restored one in state the
+//! snapshot does not hold (measured: right after a reset, the RIOT timer of a continuing
+//! emulator ran one count apart from restored ones, and their frames parted a step later).
+//! Restoring every time makes a step a function of the snapshot alone, whichever emulator
+//! of the pool runs it; it costs one deserialisation per step.
 //!
 //! One agent step is `frameskip` emulator frames. On each frame, with probability
 //! `repeat_action_probability` the previous frame's action is repeated instead of the chosen
@@ -105,10 +109,9 @@ fn static_names(game: &str, actions: &[i32]) -> Names {
     })
 }
 
-/// An emulator and the id of the state it currently holds.
+/// A pooled emulator.
 struct Slot {
     emu: Emulator,
-    holds: u64,
 }
 
 /// What one agent step did, frame by frame (for diagnostics and tests).
@@ -174,7 +177,7 @@ impl AtariGame {
         let noop = actions.iter().position(|&a| a == 0).unwrap_or(0);
         let screen = emu.screen_size();
         let resizer = Resizer::new(screen.0, screen.1);
-        let pool = Mutex::new(vec![Slot { emu, holds: 0 }]);
+        let pool = Mutex::new(vec![Slot { emu }]);
         Ok(Self { game: game.to_string(), name, rom, cfg, actions, action_names, noop, screen, resizer, pool })
     }
     /// The game's name, as given.
@@ -199,24 +202,18 @@ impl AtariGame {
         let have = self.pool.lock().unwrap_or_else(|e| e.into_inner()).len();
         let mut fresh = Vec::new();
         for _ in have..n {
-            fresh.push(Slot { emu: Emulator::load(&self.rom)?, holds: 0 });
+            fresh.push(Slot { emu: Emulator::load(&self.rom)? });
         }
         self.pool.lock().unwrap_or_else(|e| e.into_inner()).extend(fresh);
         Ok(())
     }
 
-    /// An emulator, preferably one that holds state `id` already.
-    fn lease(&self, id: u64) -> Result<Lease<'_>> {
-        let found = {
-            let mut pool = self.pool.lock().unwrap_or_else(|e| e.into_inner());
-            match pool.iter().position(|s| s.holds == id && id != 0) {
-                Some(i) => Some(pool.swap_remove(i)),
-                None => pool.pop(),
-            }
-        };
+    /// An emulator from the pool, or a new one.
+    fn lease(&self) -> Result<Lease<'_>> {
+        let found = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
         let slot = match found {
             Some(s) => s,
-            None => Slot { emu: Emulator::load(&self.rom)?, holds: 0 },
+            None => Slot { emu: Emulator::load(&self.rom)? },
         };
         Ok(Lease { game: self, slot: Some(slot) })
     }
@@ -233,9 +230,7 @@ impl AtariGame {
         let mut snapshot = Vec::with_capacity(4096);
         slot.emu.clone_into(&mut snapshot);
         snapshot.push(previous as u8);
-        let id = Frames::next_id();
-        slot.holds = id;
-        Obs::Image(Arc::new(Frames { shape: [STACK, FRAME, FRAME], pixels, snapshot, id }))
+        Obs::Image(Arc::new(Frames { shape: [STACK, FRAME, FRAME], pixels, snapshot, id: Frames::next_id() }))
     }
 
     /// The preprocessed current screen.
@@ -262,12 +257,9 @@ impl AtariGame {
         let frames = self.frames_of(state)?;
         let (emu_state, previous) = frames.snapshot.split_at(frames.snapshot.len() - 1);
         let mut previous = (previous[0] as usize).min(self.actions.len() - 1);
-        let mut lease = self.lease(frames.id).map_err(|e| EnvError::BadConfig(e.to_string()))?;
+        let mut lease = self.lease().map_err(|e| EnvError::BadConfig(e.to_string()))?;
         let slot = lease.slot();
-        if slot.holds != frames.id {
-            slot.emu.restore(emu_state).map_err(|e| EnvError::BadConfig(e.to_string()))?;
-            slot.holds = frames.id;
-        }
+        slot.emu.restore(emu_state).map_err(|e| EnvError::BadConfig(e.to_string()))?;
         let mut trace = trace;
         if let Some(t) = trace.as_deref_mut() {
             t.executed.clear();
@@ -329,7 +321,7 @@ impl Task for AtariGame {
     }
     fn initial_state(&self, rng: &mut Rng) -> Obs {
         let noops = rng.random_range(0..=self.cfg.noop_max);
-        let mut lease = match self.lease(0) {
+        let mut lease = match self.lease() {
             Ok(l) => l,
             // The ROM loaded when the game was made; a later load of the same file failing
             // means the machine is out of memory, which no caller can handle.

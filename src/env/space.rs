@@ -112,8 +112,8 @@ pub struct Frames {
     pub pixels: Vec<u8>,
     /// The simulator state, as the task serialised it.
     pub snapshot: Vec<u8>,
-    /// Unique within the process: a simulator that has just produced this state knows it
-    /// by its id and need not restore it.
+    /// Unique within the process, for telling states apart in logs and displays; not part
+    /// of equality.
     pub id: u64,
 }
 
