@@ -99,8 +99,6 @@ void drl_ale_reset(void* h) {
 
 int32_t drl_ale_lives(void* h) { return static_cast<Handle*>(h)->ale.lives(); }
 
-int32_t drl_ale_frame_number(void* h) { return static_cast<Handle*>(h)->ale.getEpisodeFrameNumber(); }
-
 // Writes up to `cap` minimal-action ids to `out`; returns how many there are.
 size_t drl_ale_minimal_actions(void* h, int32_t* out, size_t cap) {
     auto actions = static_cast<Handle*>(h)->ale.getMinimalActionSet();

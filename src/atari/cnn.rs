@@ -265,10 +265,14 @@ impl crate::policy::QFunction for CnnQ<'_> {
                 "an AMDP network needs pending actions, not image paths alone".into(),
             ));
         }
+        if let Some(f) = frames.iter().find(|f| f.pixels.len() != PIXELS) {
+            return Err(crate::error::Error::Config(format!("the Nature CNN takes 4x84x84 stacks, not {:?}", f.shape)));
+        }
         let x = &mut scratch.x;
         x.clear();
-        for f in frames {
-            x.extend(f.pixels.iter().map(|&p| p as f32 * (1.0 / 255.0)));
+        x.resize(frames.len() * PIXELS, 0.0);
+        for (row, f) in x.chunks_exact_mut(PIXELS).zip(frames) {
+            crate::env::scale_pixels(&f.pixels, row);
         }
         self.net.predict(x, frames.len(), out, &mut scratch.ws);
         Ok(())

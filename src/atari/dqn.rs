@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cnn::{NatureCnn, PIXELS};
 use super::preprocess::FRAME_LEN;
+use crate::env::scale_pixels;
 use crate::error::{Result, config_err};
 use crate::nn::{Network, Workspace};
 use crate::q::ddqn::{clip_grad_norm, double_q_targets};
@@ -173,23 +174,14 @@ impl AtariReplay {
         batch.actions.clear();
         batch.rewards.clear();
         batch.terminated.clear();
-        const SCALE: f32 = 1.0 / 255.0;
         for row in 0..size {
             let i = self.ring.draw(rng);
             let px = &self.pixels[i * PIXELS..(i + 1) * PIXELS];
             let (obs, next) =
                 (&mut batch.obs[row * width..(row + 1) * width], &mut batch.next[row * width..(row + 1) * width]);
-            for (o, &p) in obs[..PIXELS].iter_mut().zip(px) {
-                *o = p as f32 * SCALE;
-            }
-            for (o, &p) in next[..PIXELS - FRAME_LEN].iter_mut().zip(&px[FRAME_LEN..]) {
-                *o = p as f32 * SCALE;
-            }
-            for (o, &p) in
-                next[PIXELS - FRAME_LEN..PIXELS].iter_mut().zip(&self.next_frame[i * FRAME_LEN..(i + 1) * FRAME_LEN])
-            {
-                *o = p as f32 * SCALE;
-            }
+            scale_pixels(px, &mut obs[..PIXELS]);
+            scale_pixels(&px[FRAME_LEN..], &mut next[..PIXELS - FRAME_LEN]);
+            scale_pixels(&self.next_frame[i * FRAME_LEN..(i + 1) * FRAME_LEN], &mut next[PIXELS - FRAME_LEN..PIXELS]);
             for k in 0..d {
                 obs[PIXELS + k * n_actions + self.pending[i * d + k] as usize] = 1.0;
                 next[PIXELS + k * n_actions + self.next_pending[i * d + k] as usize] = 1.0;

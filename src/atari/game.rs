@@ -109,11 +109,6 @@ fn static_names(game: &str, actions: &[i32]) -> Names {
     })
 }
 
-/// A pooled emulator.
-struct Slot {
-    emu: Emulator,
-}
-
 /// What one agent step did, frame by frame (for diagnostics and tests).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepTrace {
@@ -134,7 +129,7 @@ pub struct AtariGame {
     noop: usize,
     screen: (usize, usize),
     resizer: Resizer,
-    pool: Mutex<Vec<Slot>>,
+    pool: Mutex<Vec<Emulator>>,
 }
 
 impl std::fmt::Debug for AtariGame {
@@ -146,19 +141,19 @@ impl std::fmt::Debug for AtariGame {
 /// A pooled emulator, returned to the pool on drop.
 struct Lease<'a> {
     game: &'a AtariGame,
-    slot: Option<Slot>,
+    emu: Option<Emulator>,
 }
 
 impl Lease<'_> {
-    fn slot(&mut self) -> &mut Slot {
-        self.slot.as_mut().expect("a lease holds its slot until dropped")
+    fn emu(&mut self) -> &mut Emulator {
+        self.emu.as_mut().expect("a lease holds its emulator until dropped")
     }
 }
 
 impl Drop for Lease<'_> {
     fn drop(&mut self) {
-        if let Some(slot) = self.slot.take() {
-            self.game.pool.lock().unwrap_or_else(|e| e.into_inner()).push(slot);
+        if let Some(emu) = self.emu.take() {
+            self.game.pool.lock().unwrap_or_else(|e| e.into_inner()).push(emu);
         }
     }
 }
@@ -177,7 +172,7 @@ impl AtariGame {
         let noop = actions.iter().position(|&a| a == 0).unwrap_or(0);
         let screen = emu.screen_size();
         let resizer = Resizer::new(screen.0, screen.1);
-        let pool = Mutex::new(vec![Slot { emu }]);
+        let pool = Mutex::new(vec![emu]);
         Ok(Self { game: game.to_string(), name, rom, cfg, actions, action_names, noop, screen, resizer, pool })
     }
     /// The game's name, as given.
@@ -202,7 +197,7 @@ impl AtariGame {
         let have = self.pool.lock().unwrap_or_else(|e| e.into_inner()).len();
         let mut fresh = Vec::new();
         for _ in have..n {
-            fresh.push(Slot { emu: Emulator::load(&self.rom)? });
+            fresh.push(Emulator::load(&self.rom)?);
         }
         self.pool.lock().unwrap_or_else(|e| e.into_inner()).extend(fresh);
         Ok(())
@@ -211,11 +206,11 @@ impl AtariGame {
     /// An emulator from the pool, or a new one.
     fn lease(&self) -> Result<Lease<'_>> {
         let found = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
-        let slot = match found {
-            Some(s) => s,
-            None => Slot { emu: Emulator::load(&self.rom)? },
+        let emu = match found {
+            Some(e) => e,
+            None => Emulator::load(&self.rom)?,
         };
-        Ok(Lease { game: self, slot: Some(slot) })
+        Ok(Lease { game: self, emu: Some(emu) })
     }
 
     fn frames_of(&self, state: &Obs) -> std::result::Result<Arc<Frames>, EnvError> {
@@ -226,11 +221,11 @@ impl AtariGame {
     }
 
     /// Snapshots the emulator into a new state with `pixels`, remembering `previous`.
-    fn snapshot(&self, slot: &mut Slot, pixels: Vec<u8>, previous: usize) -> Obs {
+    fn snapshot(&self, emu: &mut Emulator, pixels: Vec<u8>, previous: usize) -> Obs {
         let mut snapshot = Vec::with_capacity(4096);
-        slot.emu.clone_into(&mut snapshot);
+        emu.clone_into(&mut snapshot);
         snapshot.push(previous as u8);
-        Obs::Image(Arc::new(Frames { shape: [STACK, FRAME, FRAME], pixels, snapshot, id: Frames::next_id() }))
+        Obs::Image(Arc::new(Frames { shape: [STACK, FRAME, FRAME], pixels, snapshot }))
     }
 
     /// The preprocessed current screen.
@@ -258,8 +253,8 @@ impl AtariGame {
         let (emu_state, previous) = frames.snapshot.split_at(frames.snapshot.len() - 1);
         let mut previous = (previous[0] as usize).min(self.actions.len() - 1);
         let mut lease = self.lease().map_err(|e| EnvError::BadConfig(e.to_string()))?;
-        let slot = lease.slot();
-        slot.emu.restore(emu_state).map_err(|e| EnvError::BadConfig(e.to_string()))?;
+        let emu = lease.emu();
+        emu.restore(emu_state).map_err(|e| EnvError::BadConfig(e.to_string()))?;
         let mut trace = trace;
         if let Some(t) = trace.as_deref_mut() {
             t.executed.clear();
@@ -281,18 +276,18 @@ impl AtariGame {
             if let Some(t) = trace.as_deref_mut() {
                 t.executed.push(previous);
             }
-            reward += slot.emu.act(self.actions[previous]) as f64;
-            let over = slot.emu.game_over();
+            reward += emu.act(self.actions[previous]) as f64;
+            let over = emu.game_over();
             if k + 2 >= n || over {
                 let mut screen = vec![0u8; h * w];
-                slot.emu.screen_gray(&mut screen);
+                emu.screen_gray(&mut screen);
                 last_two = [last_two[1].take(), Some(screen)];
             }
             if over {
                 break;
             }
         }
-        let terminated = slot.emu.game_over();
+        let terminated = emu.game_over();
         let newest = last_two[1].take().expect("the last frame is always grabbed");
         let mut pooled = newest.clone();
         if let Some(older) = &last_two[0] {
@@ -301,7 +296,7 @@ impl AtariGame {
         let mut frame = vec![0u8; FRAME_LEN];
         self.resizer.resize(&pooled, &mut frame);
         let pixels = push_frame(&frames.pixels, &frame);
-        let next = self.snapshot(slot, pixels, previous);
+        let next = self.snapshot(emu, pixels, previous);
         Ok(Outcome { next, reward, terminated })
     }
 }
@@ -327,16 +322,16 @@ impl Task for AtariGame {
             // means the machine is out of memory, which no caller can handle.
             Err(e) => panic!("{e}"),
         };
-        let slot = lease.slot();
-        slot.emu.reset();
+        let emu = lease.emu();
+        emu.reset();
         for _ in 0..noops * self.cfg.frameskip {
-            slot.emu.act(self.actions[self.noop]);
-            if slot.emu.game_over() {
-                slot.emu.reset();
+            emu.act(self.actions[self.noop]);
+            if emu.game_over() {
+                emu.reset();
             }
         }
-        let frame = self.observe(&slot.emu);
-        self.snapshot(slot, repeat_frame(&frame), self.noop)
+        let frame = self.observe(emu);
+        self.snapshot(emu, repeat_frame(&frame), self.noop)
     }
     fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> std::result::Result<Outcome, EnvError> {
         self.advance(state, action, Some(rng), None)

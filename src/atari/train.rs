@@ -85,13 +85,16 @@ pub struct TrainSummary {
 /// when `amdp`.
 pub fn features(info: &AugmentedState, n_actions: usize, amdp: bool, out: &mut Vec<f32>) -> Result<()> {
     let Obs::Image(f) = &info.state else { return Err(Error::Config("Atari agents need image states".into())) };
+    if f.pixels.len() != PIXELS {
+        return Err(Error::Config(format!("the Nature CNN takes 4x84x84 stacks, not {:?}", f.shape)));
+    }
+    let extra = if amdp { info.pending_actions.len() * n_actions } else { 0 };
     out.clear();
-    out.extend(f.pixels.iter().map(|&p| p as f32 * (1.0 / 255.0)));
+    out.resize(PIXELS + extra, 0.0);
+    crate::env::scale_pixels(&f.pixels, &mut out[..PIXELS]);
     if amdp {
-        let base = out.len();
-        out.resize(base + info.pending_actions.len() * n_actions, 0.0);
         for (k, &a) in info.pending_actions.iter().enumerate() {
-            out[base + k * n_actions + a] = 1.0;
+            out[PIXELS + k * n_actions + a] = 1.0;
         }
     }
     Ok(())

@@ -16,7 +16,7 @@ mod time_limit;
 use std::sync::Arc;
 
 pub use delay::{AugmentedState, DelayConfig, Delayed, DelayedStep, QueueFill, Transition};
-pub use space::{Dtype, Frames, Obs, Space};
+pub use space::{Dtype, Frames, Obs, Space, scale_pixels};
 pub use table::{TableEntry, TransitionTable};
 pub use time_limit::TimeLimit;
 

@@ -1,7 +1,6 @@
 //! Observation spaces and observations.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use serde::{Deserialize, Serialize};
 
@@ -104,7 +103,7 @@ pub enum Obs {
 ///
 /// The agent sees only `pixels`; `snapshot` is opaque to everything but the task that wrote
 /// it, which can restore it to continue from exactly this state (the emulator as model).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Frames {
     /// `[channels, height, width]`.
     pub shape: [usize; 3],
@@ -112,22 +111,14 @@ pub struct Frames {
     pub pixels: Vec<u8>,
     /// The simulator state, as the task serialised it.
     pub snapshot: Vec<u8>,
-    /// Unique within the process, for telling states apart in logs and displays; not part
-    /// of equality.
-    pub id: u64,
 }
 
-impl PartialEq for Frames {
-    fn eq(&self, other: &Self) -> bool {
-        self.shape == other.shape && self.pixels == other.pixels && self.snapshot == other.snapshot
-    }
-}
-
-impl Frames {
-    /// A fresh process-unique id for a new state.
-    pub fn next_id() -> u64 {
-        static NEXT: AtomicU64 = AtomicU64::new(1);
-        NEXT.fetch_add(1, Ordering::Relaxed)
+/// Writes `pixels` scaled to `[0, 1]` into `out` (equal lengths): the one conversion from
+/// stored `u8` frames to network input.
+pub fn scale_pixels(pixels: &[u8], out: &mut [f32]) {
+    debug_assert_eq!(pixels.len(), out.len());
+    for (o, &p) in out.iter_mut().zip(pixels) {
+        *o = p as f32 * (1.0 / 255.0);
     }
 }
 
@@ -162,11 +153,7 @@ impl Obs {
                     *o = *x as f32;
                 }
             }
-            Obs::Image(f) => {
-                for (o, &p) in out.iter_mut().zip(&f.pixels) {
-                    *o = p as f32 * (1.0 / 255.0);
-                }
-            }
+            Obs::Image(f) => scale_pixels(&f.pixels, &mut out[..f.pixels.len()]),
         }
     }
 }
@@ -187,7 +174,7 @@ impl std::fmt::Display for Obs {
             }
             Obs::Image(img) => {
                 let [c, h, w] = img.shape;
-                write!(f, "<{c}x{h}x{w} frames #{}>", img.id)
+                write!(f, "<{c}x{h}x{w} frames, {}-byte snapshot>", img.snapshot.len())
             }
         }
     }
