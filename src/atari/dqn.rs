@@ -252,6 +252,10 @@ impl AtariDqn {
     pub fn q(&self) -> &NatureCnn {
         &self.online
     }
+    /// The online network, keeping it when the learner is done.
+    pub fn into_q(self) -> NatureCnn {
+        self.online
+    }
     /// The online network, mutably (to load a checkpoint).
     pub fn q_mut(&mut self) -> &mut NatureCnn {
         &mut self.online

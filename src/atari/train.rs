@@ -193,9 +193,7 @@ pub fn train(
         episodes,
         seconds: start.elapsed().as_secs_f64(),
     };
-    let net = NatureCnn::new(n, d * n, &mut seeded(cfg.seed, Stream::Init))?;
-    set_weights(&net, &weights(dqn.q())?)?;
-    Ok((net, summary))
+    Ok((dqn.into_q(), summary))
 }
 
 /// A policy for the delayed game.

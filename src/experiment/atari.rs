@@ -139,7 +139,6 @@ impl TrainItem {
 struct Costs {
     env_step: f64,
     update: f64,
-    smbs_step_per_delay: f64,
 }
 
 fn measure_costs(game: &Arc<AtariGame>) -> Result<Costs> {
@@ -152,7 +151,7 @@ fn measure_costs(game: &Arc<AtariGame>) -> Result<Costs> {
         s = if out.terminated { game.initial_state(&mut rng) } else { out.next };
     }
     let env_step = t.elapsed().as_secs_f64() / 200.0;
-    Ok(Costs { env_step, update: update_us / 1e6, smbs_step_per_delay: env_step })
+    Ok(Costs { env_step, update: update_us / 1e6 })
 }
 
 /// Projected single-core seconds of the whole experiment.
@@ -165,7 +164,9 @@ fn projection(sc: &AtariScale, c: &Costs) -> f64 {
         .delays
         .iter()
         .map(|&d| {
-            let smbs = sc.m as f64 * d as f64 * c.smbs_step_per_delay + c.update / 8.0;
+            // M paths of d model steps, each an env step; the Q pass of M states costs about
+            // an eighth of an update (measured: 12 ms against 110 ms).
+            let smbs = sc.m as f64 * d as f64 * c.env_step + c.update / 8.0;
             let dq = d as f64 * c.env_step;
             sc.final_eval_steps as f64 * (smbs + dq + 3.0 * c.env_step)
         })
