@@ -234,7 +234,9 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
             }
         }
     }
-    let workers = (2 / jobs).max(1);
+    // SMBS's rollouts take the cores the parallel evaluations leave.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let workers = (cores / jobs).max(1);
     let bar = progress(evals.len() as u64, "atari eval");
     let results = crate::par::map(
         &evals,
