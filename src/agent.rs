@@ -15,8 +15,9 @@ use crate::nn::Network;
 use crate::policy::{
     AmdpSolution, ExactBelief, MlpQ, Scratch, Smbs, SmbsConfig, delayed_q_action, oblivious_action, solve_amdp,
 };
-use crate::q::{Batch, Ddqn, DdqnConfig, Replay, argmax};
+use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::rng::{Rng, RngExt};
+use crate::stats::argmax;
 
 /// How a delayed agent chooses its action.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]

@@ -55,7 +55,7 @@ fn cartpole_replay(n: usize) -> Result<(std::sync::Arc<dyn crate::env::Task>, Re
     let task = envs::make_task("cartpole", Some(0.1))?;
     let mut rng = seeded(0, Stream::Policy);
     let mut replay = Replay::new(4, n);
-    let mut env = envs::wrap(task.clone());
+    let mut env = crate::env::wrap(task.clone());
     let mut obs = env.reset(Some(0));
     let (mut x, mut y) = (vec![0.0; 4], vec![0.0; 4]);
     for _ in 0..n {

@@ -7,7 +7,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::Agent;
 use crate::env::{AugmentedState, DelayConfig, Delayed, Env, Task};
-use crate::envs;
 use crate::error::Result;
 use crate::rng::{Rng, RngExt, Stream, seeded};
 
@@ -37,7 +36,7 @@ pub fn evaluate(
     steps: usize,
     seed: u64,
 ) -> Result<EvalResult> {
-    let env = Delayed::new(envs::wrap(task.clone()), delay)?;
+    let env = Delayed::new(crate::env::wrap(task.clone()), delay)?;
     let mut act = |info: &AugmentedState, rng: &mut Rng| agent.act(info, rng);
     evaluate_env(env, task.gamma(), steps, seed, &mut act)
 }

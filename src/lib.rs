@@ -2,7 +2,7 @@
 //!
 //! Control of systems whose feedback arrives late. At decision time `t` a delayed agent
 //! sees the state `s_{t-d}` and the `d` actions it has sent since; delayrl provides the
-//! environments, the delay wrapper, and (in later modules) the SMBS planner of Yao,
+//! environments, the delay wrapper, the SMBS planner of Yao,
 //! Florescu & Lee (ICAPS 2024) with its baselines.
 //!
 //! ```
@@ -37,5 +37,6 @@ pub mod policy;
 pub mod q;
 pub mod rng;
 pub mod rollout;
+pub mod stats;
 pub mod sweep;
 pub mod train;

@@ -18,7 +18,8 @@ use delayrl::train::{load_run, train};
 
 use delayrl::env::{DelayConfig, QueueFill};
 use delayrl::envs::{self, TASKS};
-use delayrl::rollout::{self, BlindPolicy, mean_std};
+use delayrl::rollout::{self, BlindPolicy};
+use delayrl::stats::mean_std;
 
 /// Control under delayed feedback: SMBS, Delayed-Q and AMDP on delayed tasks.
 #[derive(Parser)]

@@ -100,15 +100,3 @@ pub fn rollout(
         })
         .collect()
 }
-
-/// Mean and sample standard deviation.
-pub fn mean_std(xs: impl IntoIterator<Item = f64>) -> (f64, f64) {
-    let xs: Vec<f64> = xs.into_iter().collect();
-    let n = xs.len() as f64;
-    if xs.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = if xs.len() > 1 { xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    (mean, var.sqrt())
-}

@@ -278,14 +278,6 @@ pub struct SettingStats {
     pub reward_per_step: f64,
 }
 
-/// Mean of the best `k` values (all of them if fewer; NaN if none): the paper's statistic.
-pub fn top_k_mean(xs: &[f64], k: usize) -> f64 {
-    let mut v = xs.to_vec();
-    v.sort_by(|a, b| b.total_cmp(a));
-    let k = k.min(v.len());
-    if k == 0 { f64::NAN } else { v[..k].iter().sum::<f64>() / k as f64 }
-}
-
 /// Groups rows by setting, in first-appearance order, with the paper's statistic (the mean
 /// of the top 4 seeds) and the mean ± std over all seeds.
 pub fn setting_stats(rows: &[RunRow]) -> Vec<SettingStats> {
@@ -304,8 +296,8 @@ pub fn setting_stats(rows: &[RunRow]) -> Vec<SettingStats> {
             let g = &groups[&key];
             let rets: Vec<f64> = g.iter().map(|r| r.mean_return).collect();
             let discs: Vec<f64> = g.iter().map(|r| r.mean_discounted).collect();
-            let (mean_return, std_return) = crate::rollout::mean_std(rets.clone());
-            let (mean_discounted, std_discounted) = crate::rollout::mean_std(discs.clone());
+            let (mean_return, std_return) = crate::stats::mean_std(rets.clone());
+            let (mean_discounted, std_discounted) = crate::stats::mean_std(discs.clone());
             SettingStats {
                 env: g[0].env.clone(),
                 r: g[0].r,
@@ -313,10 +305,10 @@ pub fn setting_stats(rows: &[RunRow]) -> Vec<SettingStats> {
                 method: g[0].method.clone(),
                 alpha: g[0].alpha,
                 seeds: g.len(),
-                top4_return: top_k_mean(&rets, 4),
+                top4_return: crate::stats::top_k_mean(&rets, 4),
                 mean_return,
                 std_return,
-                top4_discounted: top_k_mean(&discs, 4),
+                top4_discounted: crate::stats::top_k_mean(&discs, 4),
                 mean_discounted,
                 std_discounted,
                 reward_per_step: g.iter().map(|r| r.reward_per_step).sum::<f64>() / g.len() as f64,

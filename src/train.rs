@@ -279,7 +279,7 @@ pub fn train_with(
     let task = cfg.task()?;
     let n_actions = task.num_actions();
     let mut agent = Agent::new(task.clone(), cfg.agent_spec(), &mut seeded(cfg.seed, Stream::Init))?;
-    let mut env = Delayed::new(envs::wrap(task.clone()), cfg.delay_config())?;
+    let mut env = Delayed::new(crate::env::wrap(task.clone()), cfg.delay_config())?;
     let mut explore_rng = seeded(cfg.seed, Stream::Policy);
     let mut plan_rng = seeded(cfg.seed, Stream::Planning);
     let mut replay_rng = seeded(cfg.seed, Stream::Replay);

@@ -251,7 +251,7 @@ fn without_sticky_actions_smbs_values_the_delayed_q_state() {
         assert!((m - *want as f64).abs() < 1e-5, "{m} vs {want}");
     }
     let dq = delayed_q_action(&info, &model, &q, &mut Default::default()).unwrap();
-    assert_eq!(dq, delayrl::q::argmax(&scores.score));
+    assert_eq!(dq, delayrl::stats::argmax(&scores.score));
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! The learning core: Double DQN, tabular double Q-learning, and the three models.
 
 mod common;
+#[path = "common/tabular_q.rs"]
+mod tabular_q;
 
 use std::sync::Arc;
 
@@ -9,9 +11,11 @@ use delayrl::envs::{self, FrozenLake, StormyRoad};
 use delayrl::model::{GaussianConfig, GaussianModel, Model, PathStates, Paths, TabularModel, TrueModel};
 use delayrl::nn::{Mlp, Network, Workspace};
 use delayrl::q::train::{TrainQConfig, train_q, train_q_on};
-use delayrl::q::{Batch, DdqnConfig, DoubleQTable, TabularQConfig, argmax};
+use delayrl::q::{Batch, DdqnConfig};
 use delayrl::rng::{RngExt, Stream, seeded};
+use delayrl::stats::argmax;
 use rand_distr::{Distribution, StandardNormal};
+use tabular_q::{DoubleQTable, TabularQConfig};
 
 use common::{CHAIN_OPTIMAL, Chain, chain_values};
 

@@ -31,5 +31,5 @@ use crate::error::Result;
 /// `game` as a time-limited environment, ready for [`Delayed`](crate::env::Delayed).
 pub fn make(game: &str, cfg: AtariConfig) -> Result<(Arc<AtariGame>, Box<dyn Env>)> {
     let task = Arc::new(AtariGame::new(game, cfg)?);
-    Ok((task.clone(), crate::envs::wrap(task)))
+    Ok((task.clone(), crate::env::wrap(task)))
 }

@@ -29,8 +29,8 @@ use crate::error::{Error, Result};
 use crate::eval::EvalResult;
 use crate::nn::{Network, Workspace};
 use crate::policy::{Scratch, Smbs, SmbsConfig, delayed_q_action};
-use crate::q::argmax;
 use crate::rng::{Rng, RngExt, Stream, seeded};
+use crate::stats::argmax;
 
 /// One training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -129,7 +129,7 @@ pub fn train(
     let start = std::time::Instant::now();
     let n = game.num_actions();
     let d = if cfg.amdp { cfg.delay } else { 0 };
-    let mut env = Delayed::new(crate::envs::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
+    let mut env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
     let mut dqn = AtariDqn::new(n, d * n, cfg.dqn.clone(), &mut seeded(cfg.seed, Stream::Init))?;
     let mut replay = AtariReplay::new(cfg.dqn.buffer_size.min(cfg.steps.max(1)), d);
     let mut rng = seeded(cfg.seed, Stream::Policy);
@@ -254,7 +254,7 @@ pub fn evaluate(
             AtariPolicy::DelayedQ { q: net, model } => delayed_q_action(info, *model, &CnnQ { net }, &mut scratch),
         }
     };
-    let env = Delayed::new(crate::envs::wrap(game.clone()), DelayConfig::constant(delay))?;
+    let env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(delay))?;
     crate::eval::evaluate_env(env, 0.99, steps, seed, &mut act)
 }
 

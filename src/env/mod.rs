@@ -265,3 +265,9 @@ impl Env for TaskEnv {
         &self.task
     }
 }
+
+/// Runs `task` as an environment with its own time limit, as `gym.make` gives it.
+pub fn wrap(task: Arc<dyn Task>) -> Box<dyn Env> {
+    let limit = task.max_episode_steps();
+    Box::new(TimeLimit::new(TaskEnv::new(task), limit))
+}

@@ -22,7 +22,7 @@ pub use frozen_lake::FrozenLake;
 pub use puddle_world::PuddleWorld;
 pub use stormy_road::StormyRoad;
 
-use crate::env::{Env, EnvError, Task, TaskEnv, TimeLimit};
+use crate::env::{Env, EnvError, Task};
 
 /// What the registry knows about a task, for listings and validation.
 #[derive(Clone, Copy, Debug)]
@@ -149,11 +149,5 @@ fn atari_task(game: &str, _: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
 
 /// A ready environment: the task with its time limit, as `gym.make` gives it.
 pub fn make(name: &str, r: Option<f64>) -> Result<Box<dyn Env>, EnvError> {
-    Ok(wrap(make_task(name, r)?))
-}
-
-/// Runs `task` as an environment with its own time limit.
-pub fn wrap(task: Arc<dyn Task>) -> Box<dyn Env> {
-    let limit = task.max_episode_steps();
-    Box::new(TimeLimit::new(TaskEnv::new(task), limit))
+    Ok(crate::env::wrap(make_task(name, r)?))
 }

@@ -10,7 +10,7 @@
 use serde::Serialize;
 
 use super::ReproRow;
-use crate::rollout::mean_std;
+use crate::stats::mean_std;
 
 /// A verdict on a claim.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

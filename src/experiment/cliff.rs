@@ -17,7 +17,7 @@ use crate::io;
 use crate::model::TrueModel;
 use crate::policy::{Smbs, SmbsConfig, value_iteration};
 use crate::rng::{RngExt, Stream, seeded};
-use crate::rollout::mean_std;
+use crate::stats::mean_std;
 
 /// The slips of the study.
 pub const SLIPS: [f64; 2] = [0.05, 0.2];
@@ -48,7 +48,8 @@ fn run_setting(slip: f64, alpha: f64, m: usize, episodes: usize) -> Result<Setti
     let mut smbs = Smbs::new(SmbsConfig { m: if alpha > 0.0 { m.max(2) } else { m }, alpha })?;
     // The pending actions at reset are "up" (ours): a random fill walks into the cliff from
     // the start a quarter of the time per action, which would drown the effect of α.
-    let mut env = Delayed::new(envs::wrap(task.clone()), DelayConfig::constant(DELAY).with_fill(QueueFill::Fixed(0)))?;
+    let mut env =
+        Delayed::new(crate::env::wrap(task.clone()), DelayConfig::constant(DELAY).with_fill(QueueFill::Fixed(0)))?;
     let mut seeds = seeded((slip * 1000.0) as u64, Stream::Eval);
     let mut rng = seeded((slip * 1000.0) as u64, Stream::Planning);
     let n = task.observation_space().discrete_n().expect("tabular");

@@ -8,7 +8,7 @@ use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_value
 use super::{Claim, ReproRow, ScaleParams};
 use crate::error::Result;
 use crate::io;
-use crate::rollout::mean_std;
+use crate::stats::mean_std;
 
 fn pm(v: &[f64]) -> String {
     if v.is_empty() {
@@ -104,7 +104,7 @@ pub fn write(
                             .filter(|x| x.env == task && x.r == r && x.delay == d && x.method == *m)
                             .map(|x| x.mean_return)
                             .collect();
-                        format!("{:.3} ({})", crate::sweep::top_k_mean(&v, 4), pm(&v))
+                        format!("{:.3} ({})", crate::stats::top_k_mean(&v, 4), pm(&v))
                     })
                     .collect();
                 let _ = writeln!(w, "| {r} | {d} | {} |", cells.join(" | "));

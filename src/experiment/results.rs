@@ -6,8 +6,9 @@ use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{ReproRow, ScaleParams, progress};
 use crate::envs;
 use crate::error::Result;
-use crate::rollout::mean_std;
-use crate::sweep::{GridFile, Run, RunRow, run_sweep, top_k_mean};
+use crate::stats::mean_std;
+use crate::stats::top_k_mean;
+use crate::sweep::{GridFile, Run, RunRow, run_sweep};
 
 /// The results tasks, in the paper's figure order.
 pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "puddle-world"];

@@ -18,7 +18,7 @@ use crate::eval::{EvalResult, evaluate};
 use crate::io;
 use crate::policy::value_iteration;
 use crate::rng::{Stream, seeded};
-use crate::rollout::mean_std;
+use crate::stats::mean_std;
 use crate::sweep::config_from_table;
 
 /// Storm strength of the experiment (ours).
@@ -40,7 +40,7 @@ struct SeedResult {
 }
 
 fn greedy(q: &[f32]) -> usize {
-    crate::q::argmax(q)
+    crate::stats::argmax(q)
 }
 
 fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {

@@ -169,7 +169,7 @@ impl Model for TabularModel {
         }
         // Ties go to the lowest state index, so Delayed-Q is deterministic.
         let row = self.row(s, action);
-        let next = crate::q::argmax(row);
+        let next = crate::stats::argmax(row);
         Ok(ModelStep { next: Obs::Discrete(next), terminated: self.is_terminal(s, action, next) })
     }
     fn sample_batch(&self, paths: &mut Paths, actions: &[usize], rng: &mut Rng) -> Result<()> {

@@ -1,9 +1,10 @@
 //! Deterministic planning: Delayed-Q (Derman et al. 2021) and the oblivious reference.
 
-use super::{QFunction, Scratch, argmax};
+use super::{QFunction, Scratch};
 use crate::env::AugmentedState;
 use crate::error::Result;
 use crate::model::{Model, Paths};
+use crate::stats::argmax;
 
 /// Delayed-Q, the paper's Eq. 4: propagate the most likely state through the pending
 /// actions, `ŝ_{k+1} = argmax_s' μ(s' | ŝ_k, a_k)`, then take `argmax_a q*(ŝ_t, a)`. If the

@@ -8,10 +8,11 @@
 //! - [`solve_amdp`]: value iteration over the augmented states `(s, a_1, …, a_d)`, the
 //!   exact optimum any delayed policy can reach (Katsikopoulos & Engelbrecht 2003).
 
-use super::{QFunction, Scratch, argmax};
+use super::{QFunction, Scratch};
 use crate::env::{AugmentedState, EnvError, TransitionTable};
 use crate::error::Result;
 use crate::model::PathStates;
+use crate::stats::argmax;
 
 /// A tabular Q-function `q[s · A + a]`.
 #[derive(Clone, Debug, PartialEq)]

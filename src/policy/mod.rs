@@ -92,5 +92,3 @@ impl QFunction for MlpQ<'_> {
         Ok(())
     }
 }
-
-pub use crate::q::argmax;

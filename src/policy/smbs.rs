@@ -13,11 +13,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{QFunction, Scratch, argmax};
+use super::{QFunction, Scratch};
 use crate::env::AugmentedState;
 use crate::error::{Result, config_err};
 use crate::model::{Model, Paths};
 use crate::rng::Rng;
+use crate::stats::argmax;
 
 /// SMBS hyperparameters (the paper's defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

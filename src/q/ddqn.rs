@@ -14,6 +14,7 @@ use super::replay::Batch;
 use crate::error::{Result, config_err};
 use crate::nn::{Mlp, Network, Workspace};
 use crate::rng::Rng;
+use crate::stats::argmax;
 
 /// How the target network follows the online one.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -277,15 +278,4 @@ pub fn clip_grad_norm(
         }
     }
     Ok(())
-}
-
-/// Index of the largest value; ties go to the lowest index, so choices are deterministic.
-pub fn argmax<T: PartialOrd>(xs: &[T]) -> usize {
-    let mut best = 0;
-    for (i, x) in xs.iter().enumerate().skip(1) {
-        if *x > xs[best] {
-            best = i;
-        }
-    }
-    best
 }

@@ -95,10 +95,6 @@ impl Replay {
     pub fn is_empty(&self) -> bool {
         self.ring.is_empty()
     }
-    /// Feature width.
-    pub fn dim(&self) -> usize {
-        self.dim
-    }
     /// Stores one transition.
     pub fn push(&mut self, obs: &[f32], action: usize, reward: f64, next: &[f32], terminated: bool) {
         let (d, i) = (self.dim, self.ring.claim());

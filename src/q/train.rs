@@ -8,13 +8,14 @@ use std::time::Instant;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use super::{Batch, Ddqn, DdqnConfig, Replay, argmax};
+use super::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::env::{Env, Obs, Task};
 use crate::envs;
 use crate::error::{Result, config_err};
 use crate::io;
 use crate::nn::{Mlp, Network, Workspace};
 use crate::rng::{RngExt, Stream, seeded};
+use crate::stats::argmax;
 
 /// One `train-q` run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -110,7 +111,7 @@ pub struct EvalStats {
 
 /// Runs `episodes` greedy episodes of `q` on `task` (undelayed), seeded from `seed`.
 pub fn evaluate_greedy(q: &Mlp, task: &Arc<dyn Task>, episodes: usize, seed: u64) -> Result<EvalStats> {
-    let mut env = envs::wrap(task.clone());
+    let mut env = crate::env::wrap(task.clone());
     let gamma = task.gamma();
     let dim = task.observation_space().feature_dim();
     let (mut x, mut out, mut ws) = (vec![0.0; dim], vec![], Workspace::default());
@@ -135,8 +136,8 @@ pub fn evaluate_greedy(q: &Mlp, task: &Arc<dyn Task>, episodes: usize, seed: u64
         rets.push(ret);
         discs.push(disc);
     }
-    let (mean_return, std_return) = crate::rollout::mean_std(rets);
-    let (mean_discounted, _) = crate::rollout::mean_std(discs);
+    let (mean_return, std_return) = crate::stats::mean_std(rets);
+    let (mean_discounted, _) = crate::stats::mean_std(discs);
     Ok(EvalStats { mean_return, std_return, mean_discounted, episodes })
 }
 
@@ -163,7 +164,7 @@ pub fn train_q_on(
     cfg.ddqn.validate()?;
     let start = Instant::now();
     let (dim, n_actions) = (task.observation_space().feature_dim(), task.num_actions());
-    let mut env = envs::wrap(task.clone());
+    let mut env = crate::env::wrap(task.clone());
     let mut policy_rng = seeded(cfg.seed, Stream::Policy);
     let mut replay_rng = seeded(cfg.seed, Stream::Replay);
     let mut ddqn = Ddqn::new(dim, n_actions, task.gamma(), cfg.ddqn.clone(), &mut seeded(cfg.seed, Stream::Init))?;

@@ -1,4 +1,4 @@
-//! Tabular double Q-learning (van Hasselt 2010), for the discrete tasks.
+//! Tabular double Q-learning (van Hasselt 2010), a reference learner for the tests.
 //!
 //! Two tables `Q_A`, `Q_B`; each update picks one at random, say A, and moves
 //! `Q_A(s, a)` toward `r + γ (1 − terminated) Q_B(s', argmax_a' Q_A(s', a'))`. Acting uses
@@ -6,9 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, config_err};
-use crate::q::argmax;
-use crate::rng::{Rng, RngExt};
+use delayrl::error::{Result, config_err};
+use delayrl::rng::{Rng, RngExt};
+use delayrl::stats::argmax;
 
 /// Tabular double Q-learning hyperparameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
