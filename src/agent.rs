@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::env::{AugmentedState, Obs, Space, Task, Transition};
 use crate::error::{Error, Result, config_err};
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
-use crate::nn::Network;
+use crate::nn::{Network, Trainable};
 use crate::policy::{
     AmdpSolution, ExactBelief, MlpQ, Scratch, Smbs, SmbsConfig, delayed_q_action, oblivious_action, solve_amdp,
 };

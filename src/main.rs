@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use clap::{Parser, Subcommand};
 use delayrl::io;
-use delayrl::nn::Mlp;
+use delayrl::nn::{Mlp, Trainable};
 use delayrl::q::DdqnConfig;
 use delayrl::q::train::{TrainQConfig, TrainQSummary, evaluate_greedy, train_q};
 use delayrl::rng::{Stream, seeded};
@@ -580,7 +580,29 @@ fn run(cli: Cli) -> Result<()> {
 
 #[cfg(feature = "atari")]
 fn bench_atari(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<()> {
-    delayrl::atari::bench::print_all(game, frames, m, decisions, frames_only)?;
+    let b = delayrl::bench::atari::bench_all(game, frames, m, decisions, frames_only)?;
+    println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
+    let (raw, wrapped) = (b.raw_frames_per_sec, b.wrapped_frames_per_sec);
+    println!(
+        "  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2}; {:.0} agent steps/s)",
+        wrapped / raw,
+        wrapped / 4.0
+    );
+    for (d, one, two) in b.smbs {
+        println!(
+            "  SMBS M={m} d={d:2}: 1 worker {one:7.2} decisions/s ({:6.1} ms), 2 workers {two:7.2} decisions/s ({:6.1} ms), speed-up {:.2}",
+            1e3 / one,
+            1e3 / two,
+            two / one
+        );
+    }
+    if let Some((update, forward)) = b.cnn_us {
+        println!(
+            "  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms",
+            update / 1e3,
+            forward / 1e3
+        );
+    }
     Ok(())
 }
 

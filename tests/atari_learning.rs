@@ -5,15 +5,15 @@
 use std::sync::Arc;
 
 use candle_core::{Device, Tensor};
-use delayrl::atari::cnn::{CnnQ, NatureCnn, PIXELS};
-use delayrl::atari::dqn::{AtariBatch, AtariDqn, AtariDqnConfig, AtariReplay, Sample};
 use delayrl::atari::preprocess::FRAME_LEN;
 use delayrl::atari::train::{AtariTrainConfig, train};
 use delayrl::atari::{AtariConfig, AtariGame, EmulatorModel};
 use delayrl::env::{AugmentedState, Obs, Task};
 use delayrl::model::{Model, Paths};
-use delayrl::nn::{Network, Workspace};
-use delayrl::policy::{Smbs, SmbsConfig, delayed_q_action};
+use delayrl::nn::cnn::PIXELS;
+use delayrl::nn::{NatureCnn, Network, Trainable, Workspace};
+use delayrl::policy::{CnnQ, Smbs, SmbsConfig, delayed_q_action};
+use delayrl::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use delayrl::rng::{RngExt, Stream, seeded};
 
 fn random_input(rows: usize, extra: usize, seed: u64) -> Vec<f32> {
@@ -121,9 +121,9 @@ fn replay_rebuilds_the_next_stack_from_one_frame() {
     let game = AtariGame::new("ms-pacman", AtariConfig::default()).unwrap();
     let n = game.num_actions();
     let data = transitions(&game, 40);
-    let mut replay = AtariReplay::new(1, 2);
+    let mut replay = FrameReplay::new(1, 2);
     let (s, a, r, next, t) = &data[39];
-    replay.push(&Sample {
+    replay.push(&FrameSample {
         pixels: s,
         pending: &[1, 3],
         action: *a,
@@ -132,7 +132,7 @@ fn replay_rebuilds_the_next_stack_from_one_frame() {
         next_pending: &[3, *a],
         terminated: *t,
     });
-    let mut batch = AtariBatch::default();
+    let mut batch = Batch::default();
     replay.sample_into(2, n, &mut seeded(0, Stream::Replay), &mut batch);
     let width = PIXELS + 2 * n;
     let scaled = |p: &[u8]| -> Vec<f32> { p.iter().map(|&v| v as f32 * (1.0 / 255.0)).collect() };
@@ -149,11 +149,11 @@ fn replay_rebuilds_the_next_stack_from_one_frame() {
 fn ddqn_updates_fit_a_fixed_batch() {
     let game = AtariGame::new("ms-pacman", AtariConfig::default()).unwrap();
     let n = game.num_actions();
-    let mut replay = AtariReplay::new(64, 0);
+    let mut replay = FrameReplay::new(64, 0);
     for (s, a, _, next, t) in transitions(&game, 64) {
         // A reward the network can learn from the action alone.
         let r = if a == 0 { 1.0 } else { 0.0 };
-        replay.push(&Sample {
+        replay.push(&FrameSample {
             pixels: &s,
             pending: &[],
             action: a,
@@ -163,9 +163,11 @@ fn ddqn_updates_fit_a_fixed_batch() {
             terminated: t,
         });
     }
-    let cfg = AtariDqnConfig { learning_rate: 1e-3, gamma: 0.0, ..AtariDqnConfig::default() };
-    let mut dqn = AtariDqn::new(n, 0, cfg, &mut seeded(0, Stream::Init)).unwrap();
-    let mut batch = AtariBatch::default();
+    let cfg = DdqnConfig { learning_rate: 1e-3, gamma: Some(0.0), ..DdqnConfig::atari() };
+    let mut init = seeded(0, Stream::Init);
+    let (online, target) = (NatureCnn::new(n, 0, &mut init).unwrap(), NatureCnn::new(n, 0, &mut init).unwrap());
+    let mut dqn = Ddqn::from_networks(online, target, 0.99, cfg).unwrap();
+    let mut batch = Batch::default();
     replay.sample_into(32, n, &mut seeded(0, Stream::Replay), &mut batch);
     let first = dqn.update(&batch).unwrap();
     let mut last = first;
@@ -180,7 +182,7 @@ fn training_is_deterministic_for_a_seed() {
     let game = Arc::new(AtariGame::new("freeway", AtariConfig::default()).unwrap());
     let mut cfg =
         AtariTrainConfig { steps: 48, delay: 3, amdp: true, eval_every: 0, seed: 3, ..AtariTrainConfig::default() };
-    cfg.dqn.learning_starts = 24;
+    cfg.ddqn.learning_starts = 24;
     let run = || {
         let (net, summary) = train(&game, &cfg, || {}).unwrap();
         let x = random_input(1, 3 * game.num_actions(), 1);

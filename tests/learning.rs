@@ -9,7 +9,7 @@ use std::sync::Arc;
 use delayrl::env::{Obs, Space, Task};
 use delayrl::envs::{self, FrozenLake, StormyRoad};
 use delayrl::model::{GaussianConfig, GaussianModel, Model, PathStates, Paths, TabularModel, TrueModel};
-use delayrl::nn::{Mlp, Network, Workspace};
+use delayrl::nn::{Mlp, Network, Trainable, Workspace};
 use delayrl::q::train::{TrainQConfig, train_q, train_q_on};
 use delayrl::q::{Batch, DdqnConfig};
 use delayrl::rng::{RngExt, Stream, seeded};

@@ -7,14 +7,10 @@
 //!   [`TaskEnv`](crate::env::TaskEnv), [`TimeLimit`](crate::env::TimeLimit) and
 //!   [`Delayed`](crate::env::Delayed) wrappers.
 //! - [`emulator_model`]: the emulator as SMBS's model, M rollouts in parallel.
-//! - [`cnn`]: the Nature CNN Q-network and its DDQN training.
 //!
 //! ALE is GPL-2.0: a binary built with this feature is a combined work under the GPL.
 
 pub mod ale;
-pub mod bench;
-pub mod cnn;
-pub mod dqn;
 pub mod emulator_model;
 pub mod game;
 pub mod preprocess;

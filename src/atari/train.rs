@@ -17,18 +17,17 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use super::cnn::{CnnQ, NatureCnn, PIXELS};
-use super::dqn::{AtariBatch, AtariDqn, AtariDqnConfig, AtariReplay, Sample};
 use super::preprocess::FRAME_LEN;
 use super::{AtariGame, EmulatorModel};
 use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Task};
 use crate::error::{Error, Result};
 use crate::eval::EvalResult;
-use crate::nn::{Network, Workspace};
-use crate::policy::{Scratch, Smbs, SmbsConfig, delayed_q_action};
+use crate::nn::cnn::PIXELS;
+use crate::nn::{NatureCnn, Network, Trainable, Weights, Workspace};
+use crate::policy::{CnnQ, Scratch, Smbs, SmbsConfig, delayed_q_action};
+use crate::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use crate::rng::{Rng, RngExt, Stream, seeded};
 use crate::stats::argmax;
 
@@ -48,8 +47,8 @@ pub struct AtariTrainConfig {
     pub eval_steps: usize,
     /// Seed of everything in the run.
     pub seed: u64,
-    /// The learner.
-    pub dqn: AtariDqnConfig,
+    /// The learner ([`DdqnConfig::atari`] by default).
+    pub ddqn: DdqnConfig,
 }
 
 impl Default for AtariTrainConfig {
@@ -61,7 +60,7 @@ impl Default for AtariTrainConfig {
             eval_every: 100_000,
             eval_steps: 5_000,
             seed: 0,
-            dqn: AtariDqnConfig::default(),
+            ddqn: DdqnConfig::atari(),
         }
     }
 }
@@ -105,24 +104,13 @@ fn greedy(net: &NatureCnn, x: &[f32], ws: &mut Workspace, q: &mut Vec<f32>) -> u
     argmax(q)
 }
 
-fn weights(net: &NatureCnn) -> Result<Vec<Tensor>> {
-    Ok(net.vars().iter().map(|v| v.as_tensor().copy()).collect::<candle_core::Result<_>>()?)
-}
-
-fn set_weights(net: &NatureCnn, w: &[Tensor]) -> Result<()> {
-    for (v, t) in net.vars().iter().zip(w) {
-        v.set(t)?;
-    }
-    Ok(())
-}
-
 /// Trains a network on `game`; `tick` is called once per agent step.
 pub fn train(
     game: &Arc<AtariGame>,
     cfg: &AtariTrainConfig,
     mut tick: impl FnMut(),
 ) -> Result<(NatureCnn, TrainSummary)> {
-    cfg.dqn.validate()?;
+    cfg.ddqn.validate()?;
     if !cfg.amdp && cfg.delay != 0 {
         return Err(Error::Config("q* is trained without delay: set delay = 0 or amdp = true".into()));
     }
@@ -130,16 +118,18 @@ pub fn train(
     let n = game.num_actions();
     let d = if cfg.amdp { cfg.delay } else { 0 };
     let mut env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
-    let mut dqn = AtariDqn::new(n, d * n, cfg.dqn.clone(), &mut seeded(cfg.seed, Stream::Init))?;
-    let mut replay = AtariReplay::new(cfg.dqn.buffer_size.min(cfg.steps.max(1)), d);
+    let mut init = seeded(cfg.seed, Stream::Init);
+    let (online, target) = (NatureCnn::new(n, d * n, &mut init)?, NatureCnn::new(n, d * n, &mut init)?);
+    let mut dqn = Ddqn::from_networks(online, target, game.gamma(), cfg.ddqn.clone())?;
+    let mut replay = FrameReplay::new(cfg.ddqn.buffer_size.min(cfg.steps.max(1)), d);
     let mut rng = seeded(cfg.seed, Stream::Policy);
     let mut replay_rng = seeded(cfg.seed, Stream::Replay);
     let mut eval_seed = seeded(cfg.seed, Stream::Eval);
-    let (mut x, mut q, mut ws, mut batch) = (vec![], vec![], Workspace::default(), AtariBatch::default());
+    let (mut x, mut q, mut ws, mut batch) = (vec![], vec![], Workspace::default(), Batch::default());
     let mut info = env.reset(Some(cfg.seed));
-    let (mut curve, mut best, mut kept, mut episodes) = (vec![], f64::NEG_INFINITY, None, 0);
+    let (mut curve, mut best, mut kept, mut episodes) = (vec![], f64::NEG_INFINITY, None::<Weights>, 0);
     for t in 0..cfg.steps {
-        let eps = cfg.dqn.epsilon(t, cfg.steps);
+        let eps = cfg.ddqn.epsilon(t, cfg.steps);
         let a = if rng.random::<f64>() < eps {
             rng.random_range(0..n)
         } else {
@@ -150,10 +140,10 @@ pub fn train(
         let (Obs::Image(s), Obs::Image(next)) = (&info.state, &step.state.state) else {
             return Err(Error::Config("Atari agents need image states".into()));
         };
-        let reward = if cfg.dqn.clip_rewards { step.reward.signum() } else { step.reward };
+        let reward = if cfg.ddqn.clip_rewards { step.reward.signum() } else { step.reward };
         let pending: &[usize] = if cfg.amdp { &info.pending_actions } else { &[] };
         let next_pending: &[usize] = if cfg.amdp { &step.state.pending_actions } else { &[] };
-        replay.push(&Sample {
+        replay.push(&FrameSample {
             pixels: &s.pixels,
             pending,
             action: a,
@@ -168,8 +158,8 @@ pub fn train(
         } else {
             step.state
         };
-        if t + 1 >= cfg.dqn.learning_starts && (t + 1) % cfg.dqn.train_freq == 0 {
-            replay.sample_into(cfg.dqn.batch_size, n, &mut replay_rng, &mut batch);
+        if t + 1 >= cfg.ddqn.learning_starts && (t + 1) % cfg.ddqn.train_freq == 0 {
+            replay.sample_into(cfg.ddqn.batch_size, n, &mut replay_rng, &mut batch);
             dqn.update(&batch)?;
         }
         if cfg.eval_every > 0 && (t + 1) % cfg.eval_every == 0 {
@@ -178,13 +168,13 @@ pub fn train(
             curve.push((t + 1, r));
             if r > best {
                 best = r;
-                kept = Some(weights(dqn.q())?);
+                kept = Some(dqn.q().weights()?);
             }
         }
         tick();
     }
     if let Some(w) = &kept {
-        set_weights(dqn.q(), w)?;
+        dqn.q_mut().set_weights(w)?;
     }
     let summary = TrainSummary {
         curve,

@@ -113,7 +113,7 @@ impl AtariScale {
             seed: 0,
             ..AtariTrainConfig::default()
         };
-        cfg.dqn.learning_starts = self.learning_starts;
+        cfg.ddqn.learning_starts = self.learning_starts;
         cfg
     }
 }
@@ -142,7 +142,7 @@ struct Costs {
 }
 
 fn measure_costs(game: &Arc<AtariGame>) -> Result<Costs> {
-    let (update_us, _) = crate::atari::bench::bench_cnn(game.game(), 3, 1)?;
+    let (update_us, _) = crate::bench::atari::bench_cnn(game.game(), 3, 1)?;
     let t = Instant::now();
     let mut rng = crate::rng::seeded(0, crate::rng::Stream::Env);
     let mut s = game.initial_state(&mut rng);

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use super::{Model, ModelStep, PathStates, Paths};
 use crate::env::{EnvError, Obs, Space};
 use crate::error::{Result, config_err};
-use crate::nn::{Mlp, Network, NnError, Workspace};
+use crate::nn::{Mlp, Network, NnError, Trainable, Workspace};
 use crate::q::Batch;
 use crate::rng::{Rng, RngExt};
 

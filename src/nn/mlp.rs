@@ -5,7 +5,7 @@ use std::path::Path;
 
 use candle_core::{DType, Device, Tensor, Var};
 
-use super::{Network, NnError};
+use super::{Network, NnError, Trainable};
 use crate::rng::{Rng, RngExt};
 
 /// Scratch buffers for [`Network::predict`]; keep one per thread and reuse it.
@@ -63,11 +63,6 @@ impl Mlp {
         &self.dims
     }
 
-    /// The trainable variables, in layer order (weight, bias, weight, bias, …).
-    pub fn vars(&self) -> Vec<Var> {
-        self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
-    }
-
     /// The differentiable forward pass, `[rows, in] -> [rows, out]`, for training.
     pub fn forward_t(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let mut h = x.clone();
@@ -99,25 +94,6 @@ impl Mlp {
         Ok(())
     }
 
-    /// Makes `self` an exact copy of `other`'s weights (a hard target-network update).
-    pub fn copy_from(&mut self, other: &Mlp) -> Result<(), NnError> {
-        self.polyak_from(other, 1.0)
-    }
-
-    /// `θ ← τ·θ_other + (1 − τ)·θ` (a soft target-network update).
-    pub fn polyak_from(&mut self, other: &Mlp, tau: f64) -> Result<(), NnError> {
-        for ((w, b), (ow, ob)) in self.vars.iter().zip(&other.vars) {
-            for (mine, theirs) in [(w, ow), (b, ob)] {
-                if tau == 1.0 {
-                    mine.set(&theirs.as_tensor().copy()?)?;
-                } else {
-                    mine.set(&((theirs.as_tensor() * tau)? + (mine.as_tensor() * (1.0 - tau))?)?)?;
-                }
-            }
-        }
-        self.sync()
-    }
-
     fn names(&self) -> Vec<String> {
         (0..self.vars.len()).flat_map(|k| [format!("l{k}.weight"), format!("l{k}.bias")]).collect()
     }
@@ -126,28 +102,9 @@ impl Mlp {
     pub fn tensors(&self, prefix: &str) -> Vec<(String, Tensor)> {
         self.names()
             .into_iter()
-            .zip(self.vars())
+            .zip(Trainable::vars(self))
             .map(|(n, v)| (format!("{prefix}{n}"), v.as_tensor().clone()))
             .collect()
-    }
-
-    /// Writes the weights to a safetensors file.
-    pub fn save(&self, path: &Path) -> Result<(), NnError> {
-        let tensors: std::collections::HashMap<String, Tensor> = self.tensors("").into_iter().collect();
-        candle_core::safetensors::save(&tensors, path)?;
-        Ok(())
-    }
-
-    /// Reads weights written by [`Mlp::save`]. The file must hold exactly this network's
-    /// tensors, with the same shapes; anything else is an error naming the difference.
-    pub fn load(&mut self, path: &Path) -> Result<(), NnError> {
-        let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
-        let tensors =
-            candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
-        self.set_tensors(&tensors, "").map_err(|e| match e {
-            NnError::Checkpoint { why, .. } => bad(why),
-            e => e,
-        })
     }
 
     /// Loads weights named `prefix + l{k}.weight` etc. from a map of tensors.
@@ -157,7 +114,7 @@ impl Mlp {
         prefix: &str,
     ) -> Result<(), NnError> {
         let bad = |why: String| NnError::Checkpoint { path: String::new(), why };
-        for (name, var) in self.names().into_iter().zip(self.vars()) {
+        for (name, var) in self.names().into_iter().zip(Trainable::vars(self)) {
             let key = format!("{prefix}{name}");
             let t = tensors.get(&key).ok_or_else(|| bad(format!("missing tensor {key}")))?;
             if t.dims() != var.dims() || t.dtype() != DType::F32 {
@@ -171,6 +128,37 @@ impl Mlp {
             var.set(t)?;
         }
         self.sync()
+    }
+}
+
+impl Trainable for Mlp {
+    /// In layer order: weight, bias, weight, bias, ….
+    fn vars(&self) -> Vec<Var> {
+        self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
+    }
+    fn forward_rows(&self, x: &[f32], rows: usize) -> candle_core::Result<Tensor> {
+        self.forward_t(&Tensor::from_slice(x, (rows, self.input_dim()), &Device::Cpu)?)
+    }
+    fn after_update(&mut self) -> Result<(), NnError> {
+        self.sync()
+    }
+    /// Writes the weights to a safetensors file.
+    fn save(&self, path: &Path) -> Result<(), NnError> {
+        let tensors: std::collections::HashMap<String, Tensor> = self.tensors("").into_iter().collect();
+        candle_core::safetensors::save(&tensors, path)?;
+        Ok(())
+    }
+
+    /// Reads weights written by `save`. The file must hold exactly this network's
+    /// tensors, with the same shapes; anything else is an error naming the difference.
+    fn load(&mut self, path: &Path) -> Result<(), NnError> {
+        let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
+        let tensors =
+            candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
+        self.set_tensors(&tensors, "").map_err(|e| match e {
+            NnError::Checkpoint { why, .. } => bad(why),
+            e => e,
+        })
     }
 }
 

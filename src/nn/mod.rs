@@ -1,11 +1,14 @@
-//! Neural networks: a small trait of ours, and an MLP on candle.
+//! Neural networks: two small traits of ours, an MLP and the Nature CNN, on candle.
 //!
 //! [`Network`] is what planning needs: batched inference into a caller's buffer, with no
 //! allocation per row (nor per call, once the [`Workspace`] has grown), and checkpoints.
 //! [`Mlp`] implements it. Training runs through candle (autograd and Adam); after every
 //! optimiser step the weights are mirrored into plain `f32` buffers, and inference runs on
 //! those with a cache-friendly loop, because for 2×64 networks candle's per-op overhead
-//! dominates the arithmetic. Another backend (burn, tch, CUDA) implements the same trait.
+//! dominates the arithmetic. [`Trainable`] is what the Double DQN learner needs: the
+//! variables, a differentiable forward pass, target updates and checkpoints. [`NatureCnn`]
+//! implements both for image stacks. Another backend (burn, tch, CUDA) implements the same
+//! traits.
 //!
 //! ```
 //! use delayrl::nn::{Mlp, Network, Workspace};
@@ -16,9 +19,15 @@
 //! assert_eq!(out.len(), 6);
 //! ```
 
+pub mod cnn;
 mod mlp;
 
+pub use cnn::NatureCnn;
 pub use mlp::{Mlp, Workspace};
+
+use std::path::Path;
+
+use candle_core::{Tensor, Var};
 
 /// A network `f: R^in -> R^out` that planning can evaluate in batches.
 pub trait Network: Send + Sync {
@@ -30,6 +39,57 @@ pub trait Network: Send + Sync {
     /// `rows × output_dim` values to `out`, reusing its capacity and that of `ws`.
     fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace);
 }
+
+/// A network that a gradient learner can train: its variables, a forward pass in candle's
+/// graph, target-network updates and checkpoints.
+pub trait Trainable: Network + Sized {
+    /// The trainable variables, in a fixed order.
+    fn vars(&self) -> Vec<Var>;
+    /// The differentiable forward pass of `rows` row-major inputs (`rows × input_dim`),
+    /// `[rows, output_dim]`.
+    fn forward_rows(&self, x: &[f32], rows: usize) -> candle_core::Result<Tensor>;
+    /// Called whenever the variables changed (an optimiser step, a copy, a restore); the
+    /// MLP refreshes its inference copy here.
+    fn after_update(&mut self) -> Result<(), NnError> {
+        Ok(())
+    }
+    /// Writes the weights to a safetensors file.
+    fn save(&self, path: &Path) -> Result<(), NnError>;
+    /// Reads weights written by [`Trainable::save`] for a network of the same shape; a
+    /// missing or misshapen tensor is an error naming it.
+    fn load(&mut self, path: &Path) -> Result<(), NnError>;
+
+    /// `θ ← τ·θ_other + (1 − τ)·θ` (a soft target-network update; τ = 1 copies exactly).
+    fn polyak_from(&mut self, other: &Self, tau: f64) -> Result<(), NnError> {
+        for (mine, theirs) in self.vars().iter().zip(other.vars()) {
+            if tau == 1.0 {
+                mine.set(&theirs.as_tensor().copy()?)?;
+            } else {
+                mine.set(&((theirs.as_tensor() * tau)? + (mine.as_tensor() * (1.0 - tau))?)?)?;
+            }
+        }
+        self.after_update()
+    }
+    /// Makes `self` an exact copy of `other`'s weights (a hard target-network update).
+    fn copy_from(&mut self, other: &Self) -> Result<(), NnError> {
+        self.polyak_from(other, 1.0)
+    }
+    /// A deep copy of the weights, to keep the best policy.
+    fn weights(&self) -> Result<Weights, NnError> {
+        Ok(Weights(self.vars().iter().map(|v| v.as_tensor().copy()).collect::<candle_core::Result<_>>()?))
+    }
+    /// Restores [`Trainable::weights`] taken from a network of the same shape.
+    fn set_weights(&mut self, w: &Weights) -> Result<(), NnError> {
+        for (v, t) in self.vars().iter().zip(&w.0) {
+            v.set(t)?;
+        }
+        self.after_update()
+    }
+}
+
+/// A deep copy of a network's variables, in [`Trainable::vars`] order.
+#[derive(Clone, Debug)]
+pub struct Weights(Vec<Tensor>);
 
 /// Errors from networks and checkpoints.
 #[derive(Debug, thiserror::Error)]

@@ -16,7 +16,8 @@ pub mod smbs;
 use crate::env::Space;
 use crate::error::Result;
 use crate::model::PathStates;
-use crate::nn::{Mlp, Network, Workspace};
+use crate::nn::cnn::PIXELS;
+use crate::nn::{Mlp, NatureCnn, Network, Workspace};
 
 pub use delayed_q::{delayed_q_action, oblivious_action};
 pub use exact::{AmdpSolution, ExactBelief, TableQ, solve_amdp, value_iteration};
@@ -89,6 +90,44 @@ impl QFunction for MlpQ<'_> {
             }
         };
         self.net.predict(x, rows, out, &mut scratch.ws);
+        Ok(())
+    }
+}
+
+/// The undelayed Q-function `q*` on image paths, for SMBS and Delayed-Q.
+pub struct CnnQ<'a> {
+    /// The network; it must have no extra features.
+    pub net: &'a NatureCnn,
+}
+
+impl QFunction for CnnQ<'_> {
+    fn num_actions(&self) -> usize {
+        self.net.output_dim()
+    }
+    fn q_batch(
+        &self,
+        states: &crate::model::PathStates,
+        out: &mut Vec<f32>,
+        scratch: &mut Scratch,
+    ) -> crate::error::Result<()> {
+        let crate::model::PathStates::Images(frames) = states else {
+            return Err(crate::error::Error::Config("the Nature CNN takes image states only".into()));
+        };
+        if self.net.extra() > 0 {
+            return Err(crate::error::Error::Config(
+                "an AMDP network needs pending actions, not image paths alone".into(),
+            ));
+        }
+        if let Some(f) = frames.iter().find(|f| f.pixels.len() != PIXELS) {
+            return Err(crate::error::Error::Config(format!("the Nature CNN takes 4x84x84 stacks, not {:?}", f.shape)));
+        }
+        let x = &mut scratch.x;
+        x.clear();
+        x.resize(frames.len() * PIXELS, 0.0);
+        for (row, f) in x.chunks_exact_mut(PIXELS).zip(frames) {
+            crate::env::scale_pixels(&f.pixels, row);
+        }
+        self.net.predict(x, frames.len(), out, &mut scratch.ws);
         Ok(())
     }
 }

@@ -1,5 +1,6 @@
-//! Double DQN (van Hasselt, Guez & Silver 2016) on an MLP, CleanRL style: every
-//! hyperparameter in [`DdqnConfig`] with its default, one update that reads top to bottom.
+//! Double DQN (van Hasselt, Guez & Silver 2016), CleanRL style: every hyperparameter in
+//! [`DdqnConfig`] with its default, one update that reads top to bottom. One learner for
+//! every network ([`Trainable`]): the MLP of the classic tasks and the Nature CNN of Atari.
 //!
 //! The target of a transition `(s, a, r, s', terminated)` is
 //! `y = r + γ (1 − terminated) · Q_target(s', argmax_a' Q_online(s', a'))`:
@@ -12,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::replay::Batch;
 use crate::error::{Result, config_err};
-use crate::nn::{Mlp, Network, Workspace};
+use crate::nn::{Mlp, Trainable, Workspace};
 use crate::rng::Rng;
 use crate::stats::argmax;
 
@@ -33,11 +34,12 @@ pub enum TargetUpdate {
 }
 
 /// Double DQN hyperparameters. The defaults reached a greedy return of 500 on undelayed
-/// CartPole within 1e5 steps for 5 of 5 seeds (see the README).
+/// CartPole within 1e5 steps for 5 of 5 seeds (see the README); [`DdqnConfig::atari`] holds
+/// the Atari defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DdqnConfig {
-    /// Hidden layer widths of the Q-network.
+    /// Hidden layer widths of the MLP Q-network (the Nature CNN's layout is fixed).
     pub hidden: Vec<usize>,
     /// Adam learning rate.
     pub learning_rate: f64,
@@ -65,6 +67,8 @@ pub struct DdqnConfig {
     pub end_epsilon: f64,
     /// Fraction of the training steps over which ε decays linearly.
     pub exploration_fraction: f64,
+    /// Learn from rewards clipped to their sign (evaluations report the raw return).
+    pub clip_rewards: bool,
 }
 
 impl Default for DdqnConfig {
@@ -84,11 +88,33 @@ impl Default for DdqnConfig {
             start_epsilon: 1.0,
             end_epsilon: 0.02,
             exploration_fraction: 0.1,
+            clip_rewards: false,
         }
     }
 }
 
 impl DdqnConfig {
+    /// The Atari defaults. Derman et al.'s Atari settings: Adam at lr 1e-4, batch 32, a hard
+    /// target update every 1,000 updates, ε linear from 1 to 0.01 over 10% of the steps,
+    /// γ = 0.99, rewards clipped to their sign, Huber loss (δ = 1). The buffer (10,000
+    /// transitions), the first update at 10,000 steps and an update every 4 steps are OpenAI
+    /// Baselines' `deepq` Atari values (ours: the paper leaves them open).
+    pub fn atari() -> Self {
+        Self {
+            learning_rate: 1e-4,
+            buffer_size: 10_000,
+            batch_size: 32,
+            gamma: Some(0.99),
+            learning_starts: 10_000,
+            train_freq: 4,
+            gradient_steps: 1,
+            target_update: TargetUpdate::Hard { every: 1_000 },
+            end_epsilon: 0.01,
+            clip_rewards: true,
+            ..Self::default()
+        }
+    }
+
     /// Checks every value's range, naming the offending key.
     pub fn validate(&self) -> Result<()> {
         let check = |ok: bool, key: &str, allowed: &str| if ok { Ok(()) } else { Err(config_err(key, allowed)) };
@@ -121,11 +147,11 @@ impl DdqnConfig {
 }
 
 /// A Double DQN learner: online and target Q-networks and their optimiser.
-pub struct Ddqn {
+pub struct Ddqn<N = Mlp> {
     cfg: DdqnConfig,
     gamma: f64,
-    online: Mlp,
-    target: Mlp,
+    online: N,
+    target: N,
     opt: AdamW,
     updates: usize,
     ws: Workspace,
@@ -133,13 +159,22 @@ pub struct Ddqn {
     next_target: Vec<f32>,
 }
 
-impl Ddqn {
-    /// A learner for `input_dim` features and `n_actions` actions, discounting by `gamma`
-    /// unless the config overrides it. Weights are drawn from `rng`.
+impl Ddqn<Mlp> {
+    /// A learner on MLPs of `cfg.hidden` widths for `input_dim` features and `n_actions`
+    /// actions, discounting by `gamma` unless the config overrides it. Weights are drawn
+    /// from `rng`, the online network's first.
     pub fn new(input_dim: usize, n_actions: usize, gamma: f64, cfg: DdqnConfig, rng: &mut Rng) -> Result<Self> {
         cfg.validate()?;
         let online = Mlp::new(input_dim, &cfg.hidden, n_actions, rng)?;
-        let mut target = Mlp::new(input_dim, &cfg.hidden, n_actions, rng)?;
+        let target = Mlp::new(input_dim, &cfg.hidden, n_actions, rng)?;
+        Self::from_networks(online, target, gamma, cfg)
+    }
+}
+
+impl<N: Trainable> Ddqn<N> {
+    /// A learner over two networks of one shape; the target starts as a copy of `online`.
+    pub fn from_networks(online: N, mut target: N, gamma: f64, cfg: DdqnConfig) -> Result<Self> {
+        cfg.validate()?;
         target.copy_from(&online)?;
         let opt = AdamW::new(
             online.vars(),
@@ -168,12 +203,16 @@ impl Ddqn {
         self.gamma
     }
     /// The online Q-network, `q(s, ·)`.
-    pub fn q(&self) -> &Mlp {
+    pub fn q(&self) -> &N {
         &self.online
     }
     /// Mutable access to the online network (to load a checkpoint).
-    pub fn q_mut(&mut self) -> &mut Mlp {
+    pub fn q_mut(&mut self) -> &mut N {
         &mut self.online
+    }
+    /// The online network, keeping it when the learner is done.
+    pub fn into_q(self) -> N {
+        self.online
     }
     /// Gradient updates done so far.
     pub fn updates(&self) -> usize {
@@ -182,7 +221,7 @@ impl Ddqn {
 
     /// One gradient step on a minibatch; returns the Huber loss before the step.
     pub fn update(&mut self, batch: &Batch) -> Result<f32> {
-        let (b, n_actions, dim) = (batch.size, self.online.output_dim(), self.online.input_dim());
+        let (b, n_actions) = (batch.size, self.online.output_dim());
         // Double-Q target, computed outside the graph: online picks, target evaluates.
         self.online.predict(&batch.next, b, &mut self.next_online, &mut self.ws);
         self.target.predict(&batch.next, b, &mut self.next_target, &mut self.ws);
@@ -195,17 +234,16 @@ impl Ddqn {
             n_actions,
         );
 
-        let x = Tensor::from_slice(&batch.obs, (b, dim), &Device::Cpu)?;
         let actions = Tensor::from_slice(&batch.actions, (b, 1), &Device::Cpu)?;
         let y = Tensor::from_vec(y, b, &Device::Cpu)?;
-        let q_sa = self.online.forward_t(&x)?.gather(&actions, 1)?.squeeze(1)?;
+        let q_sa = self.online.forward_rows(&batch.obs, b)?.gather(&actions, 1)?.squeeze(1)?;
         let loss = candle_nn::loss::huber(&q_sa, &y, self.cfg.huber_delta)?;
         let mut grads = loss.backward()?;
         if let Some(max_norm) = self.cfg.max_grad_norm {
             clip_grad_norm(&mut grads, &self.online.vars(), max_norm)?;
         }
         self.opt.step(&grads)?;
-        self.online.sync()?;
+        self.online.after_update()?;
 
         self.updates += 1;
         match self.cfg.target_update {

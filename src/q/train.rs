@@ -13,7 +13,7 @@ use crate::env::{Env, Obs, Task};
 use crate::envs;
 use crate::error::{Result, config_err};
 use crate::io;
-use crate::nn::{Mlp, Network, Workspace};
+use crate::nn::{Mlp, Network, Trainable, Workspace};
 use crate::rng::{RngExt, Stream, seeded};
 use crate::stats::argmax;
 

@@ -1,4 +1,5 @@
-//! Benchmarks: each prints its figure next to a baseline measured in the same process.
+//! Benchmarks: each returns its figure next to a baseline measured in the same process; the
+//! command line prints them.
 
 use std::time::Instant;
 
@@ -12,6 +13,9 @@ use crate::model::{GaussianConfig, GaussianModel};
 use crate::nn::{Mlp, Network, Workspace};
 use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::rng::{Stream, seeded};
+
+#[cfg(feature = "atari")]
+pub mod atari;
 
 /// Calls `step` on every action and returns the rate.
 fn steps_per_sec(

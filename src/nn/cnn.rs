@@ -19,13 +19,15 @@ use std::path::Path;
 
 use candle_core::{DType, Device, Tensor, Var};
 
-use crate::nn::{Network, NnError, Workspace};
+use super::{Network, NnError, Trainable, Workspace};
 use crate::rng::{Rng, RngExt};
 
 /// Input planes, height and width.
 pub const INPUT: [usize; 3] = [4, 84, 84];
 /// Pixels per input.
 pub const PIXELS: usize = 4 * 84 * 84;
+/// Pixels per frame of the stack (the newest frame is the last `FRAME_PIXELS` of an input).
+pub const FRAME_PIXELS: usize = 84 * 84;
 /// Width of the flattened convolutional features.
 pub const CONV_OUT: usize = 64 * 7 * 7;
 
@@ -129,10 +131,6 @@ impl NatureCnn {
     pub fn extra(&self) -> usize {
         self.extra
     }
-    /// The trainable variables.
-    pub fn vars(&self) -> Vec<Var> {
-        self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
-    }
     /// The forward pass: `patches` (conv1's input patches, from [`NatureCnn::inputs`]) and
     /// `extra` `[B, extra]` (or `None` when the network has none) → `[B, actions]`.
     pub fn forward_t(&self, patches: &Tensor, extra: Option<&Tensor>) -> candle_core::Result<Tensor> {
@@ -178,47 +176,8 @@ impl NatureCnn {
             if self.extra > 0 { Some(Tensor::from_vec(extra, (rows, self.extra), &Device::Cpu)?) } else { None };
         Ok((patches, extra))
     }
-    /// `θ ← θ_other` (the hard target update).
-    pub fn copy_from(&mut self, other: &NatureCnn) -> Result<(), NnError> {
-        for ((w, b), (ow, ob)) in self.vars.iter().zip(&other.vars) {
-            w.set(&ow.as_tensor().copy()?)?;
-            b.set(&ob.as_tensor().copy()?)?;
-        }
-        Ok(())
-    }
     fn names() -> [&'static str; 5] {
         ["conv1", "conv2", "conv3", "fc1", "fc2"]
-    }
-    /// Writes the weights to a safetensors file.
-    pub fn save(&self, path: &Path) -> Result<(), NnError> {
-        let mut t = HashMap::new();
-        for (name, (w, b)) in Self::names().iter().zip(&self.vars) {
-            t.insert(format!("{name}.weight"), w.as_tensor().clone());
-            t.insert(format!("{name}.bias"), b.as_tensor().clone());
-        }
-        candle_core::safetensors::save(&t, path)?;
-        Ok(())
-    }
-    /// Reads weights written by [`NatureCnn::save`] for a network of the same shape.
-    pub fn load(&mut self, path: &Path) -> Result<(), NnError> {
-        let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
-        let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
-        for (name, (w, b)) in Self::names().iter().zip(&self.vars) {
-            for (suffix, var) in [("weight", w), ("bias", b)] {
-                let key = format!("{name}.{suffix}");
-                let v = t.get(&key).ok_or_else(|| bad(format!("missing tensor {key}")))?;
-                if v.dims() != var.dims() || v.dtype() != DType::F32 {
-                    return Err(bad(format!(
-                        "tensor {key} is {:?} {:?}, this network needs {:?} F32",
-                        v.dtype(),
-                        v.dims(),
-                        var.dims()
-                    )));
-                }
-                var.set(v)?;
-            }
-        }
-        Ok(())
     }
 }
 
@@ -241,40 +200,43 @@ impl Network for NatureCnn {
     }
 }
 
-/// The undelayed Q-function `q*` on image paths, for SMBS and Delayed-Q.
-pub struct CnnQ<'a> {
-    /// The network; it must have no extra features.
-    pub net: &'a NatureCnn,
-}
-
-impl crate::policy::QFunction for CnnQ<'_> {
-    fn num_actions(&self) -> usize {
-        self.net.output_dim()
+impl Trainable for NatureCnn {
+    fn vars(&self) -> Vec<Var> {
+        self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
     }
-    fn q_batch(
-        &self,
-        states: &crate::model::PathStates,
-        out: &mut Vec<f32>,
-        scratch: &mut crate::policy::Scratch,
-    ) -> crate::error::Result<()> {
-        let crate::model::PathStates::Images(frames) = states else {
-            return Err(crate::error::Error::Config("the Nature CNN takes image states only".into()));
-        };
-        if self.net.extra() > 0 {
-            return Err(crate::error::Error::Config(
-                "an AMDP network needs pending actions, not image paths alone".into(),
-            ));
+    fn forward_rows(&self, x: &[f32], rows: usize) -> candle_core::Result<Tensor> {
+        let (patches, extra) = self.inputs(x, rows)?;
+        self.forward_t(&patches, extra.as_ref())
+    }
+    /// Writes the weights to a safetensors file (`conv1.weight`, …, `fc2.bias`).
+    fn save(&self, path: &Path) -> Result<(), NnError> {
+        let mut t = HashMap::new();
+        for (name, (w, b)) in Self::names().iter().zip(&self.vars) {
+            t.insert(format!("{name}.weight"), w.as_tensor().clone());
+            t.insert(format!("{name}.bias"), b.as_tensor().clone());
         }
-        if let Some(f) = frames.iter().find(|f| f.pixels.len() != PIXELS) {
-            return Err(crate::error::Error::Config(format!("the Nature CNN takes 4x84x84 stacks, not {:?}", f.shape)));
+        candle_core::safetensors::save(&t, path)?;
+        Ok(())
+    }
+    /// Reads weights written by `save` for a network of the same shape.
+    fn load(&mut self, path: &Path) -> Result<(), NnError> {
+        let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
+        let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
+        for (name, (w, b)) in Self::names().iter().zip(&self.vars) {
+            for (suffix, var) in [("weight", w), ("bias", b)] {
+                let key = format!("{name}.{suffix}");
+                let v = t.get(&key).ok_or_else(|| bad(format!("missing tensor {key}")))?;
+                if v.dims() != var.dims() || v.dtype() != DType::F32 {
+                    return Err(bad(format!(
+                        "tensor {key} is {:?} {:?}, this network needs {:?} F32",
+                        v.dtype(),
+                        v.dims(),
+                        var.dims()
+                    )));
+                }
+                var.set(v)?;
+            }
         }
-        let x = &mut scratch.x;
-        x.clear();
-        x.resize(frames.len() * PIXELS, 0.0);
-        for (row, f) in x.chunks_exact_mut(PIXELS).zip(frames) {
-            crate::env::scale_pixels(&f.pixels, row);
-        }
-        self.net.predict(x, frames.len(), out, &mut scratch.ws);
         Ok(())
     }
 }

@@ -5,13 +5,14 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use super::cnn::{CnnQ, NatureCnn};
-use super::dqn::{AtariBatch, AtariDqn, AtariDqnConfig, AtariReplay, Sample};
-use super::preprocess::FRAME_LEN;
-use super::{AtariConfig, AtariGame, EmulatorModel, ale::Emulator};
+use crate::atari::preprocess::FRAME_LEN;
+use crate::atari::{AtariConfig, AtariGame, EmulatorModel, ale::Emulator};
 use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Task};
 use crate::error::Result;
-use crate::policy::{Smbs, SmbsConfig};
+use crate::nn::NatureCnn;
+use crate::nn::cnn::PIXELS;
+use crate::policy::{CnnQ, Smbs, SmbsConfig};
+use crate::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use crate::rng::{RngExt, Stream, seeded};
 
 /// Emulator frames per second: `(bare ALE, through AtariGame + TimeLimit + Delayed(5))`,
@@ -29,7 +30,7 @@ pub fn bench_frames(game: &str, frames: usize) -> Result<(f64, f64)> {
         }
     }
     let raw = frames as f64 / t.elapsed().as_secs_f64();
-    let (_, env) = super::make(game, AtariConfig::default())?;
+    let (_, env) = crate::atari::make(game, AtariConfig::default())?;
     let mut env = Delayed::new(env, DelayConfig::constant(5))?;
     env.reset(Some(0));
     let steps = frames / task.config().frameskip;
@@ -73,14 +74,14 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
     let task = AtariGame::new(game, AtariConfig::default())?;
     let n = task.num_actions();
     let mut rng = seeded(0, Stream::Policy);
-    let mut replay = AtariReplay::new(256, 0);
+    let mut replay = FrameReplay::new(256, 0);
     let mut state = task.initial_state(&mut rng);
     for _ in 0..256 {
         let a = rng.random_range(0..n);
         let out = task.transition(&state, a, &mut rng)?;
         let (Obs::Image(s), Obs::Image(next)) = (&state, &out.next) else { unreachable!("Atari states are images") };
         let frame = &next.pixels[next.pixels.len() - FRAME_LEN..];
-        replay.push(&Sample {
+        replay.push(&FrameSample {
             pixels: &s.pixels,
             pending: &[],
             action: a,
@@ -91,8 +92,10 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
         });
         state = if out.terminated { task.initial_state(&mut rng) } else { out.next };
     }
-    let mut dqn = AtariDqn::new(n, 0, AtariDqnConfig::default(), &mut seeded(0, Stream::Init))?;
-    let mut batch = AtariBatch::default();
+    let mut init = seeded(0, Stream::Init);
+    let (online, target) = (NatureCnn::new(n, 0, &mut init)?, NatureCnn::new(n, 0, &mut init)?);
+    let mut dqn = Ddqn::from_networks(online, target, task.gamma(), DdqnConfig::atari())?;
+    let mut batch = Batch::default();
     replay.sample_into(32, n, &mut rng, &mut batch);
     dqn.update(&batch)?;
     let t = Instant::now();
@@ -101,7 +104,7 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
         dqn.update(&batch)?;
     }
     let update_us = t.elapsed().as_secs_f64() * 1e6 / updates as f64;
-    let x: Vec<f32> = batch.obs[..].iter().copied().cycle().take(m * super::cnn::PIXELS).collect();
+    let x: Vec<f32> = batch.obs[..].iter().copied().cycle().take(m * PIXELS).collect();
     let (mut out, mut ws) = (vec![], crate::nn::Workspace::default());
     let t = Instant::now();
     let reps = 20;
@@ -111,33 +114,30 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
     Ok((update_us, t.elapsed().as_secs_f64() * 1e6 / reps as f64))
 }
 
-/// Runs every Atari benchmark and prints one line each (`delayrl bench-atari`).
-pub fn print_all(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<()> {
-    println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
+/// What `delayrl bench-atari` measured.
+#[derive(Clone, Debug)]
+pub struct AtariBench {
+    /// Emulator frames per second, bare ALE.
+    pub raw_frames_per_sec: f64,
+    /// Emulator frames per second through AtariGame + TimeLimit + Delayed(5).
+    pub wrapped_frames_per_sec: f64,
+    /// `(d, decisions/s with 1 worker, with 2 workers)` (empty with `frames_only`).
+    pub smbs: Vec<(usize, f64, f64)>,
+    /// Microseconds per DDQN update (batch 32) and per Q evaluation of `m` states.
+    pub cnn_us: Option<(f64, f64)>,
+}
+
+/// Runs every Atari benchmark (`delayrl bench-atari`); SMBS and the CNN are skipped with
+/// `frames_only`.
+pub fn bench_all(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<AtariBench> {
     let (raw, wrapped) = bench_frames(game, frames)?;
-    println!(
-        "  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2}; {:.0} agent steps/s)",
-        wrapped / raw,
-        wrapped / 4.0
-    );
+    let mut out = AtariBench { raw_frames_per_sec: raw, wrapped_frames_per_sec: wrapped, smbs: vec![], cnn_us: None };
     if frames_only {
-        return Ok(());
+        return Ok(out);
     }
     for d in [5, 25] {
-        let one = bench_smbs(game, m, d, 1, decisions)?;
-        let two = bench_smbs(game, m, d, 2, decisions)?;
-        println!(
-            "  SMBS M={m} d={d:2}: 1 worker {one:7.2} decisions/s ({:6.1} ms), 2 workers {two:7.2} decisions/s ({:6.1} ms), speed-up {:.2}",
-            1e3 / one,
-            1e3 / two,
-            two / one
-        );
+        out.smbs.push((d, bench_smbs(game, m, d, 1, decisions)?, bench_smbs(game, m, d, 2, decisions)?));
     }
-    let (update, forward) = bench_cnn(game, 20, m)?;
-    println!(
-        "  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms",
-        update / 1e3,
-        forward / 1e3
-    );
-    Ok(())
+    out.cnn_us = Some(bench_cnn(game, 20, m)?);
+    Ok(out)
 }
