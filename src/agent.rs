@@ -11,72 +11,11 @@ use serde::{Deserialize, Serialize};
 use crate::env::{AugmentedState, Obs, Space, Task, Transition};
 use crate::error::{Error, Result, config_err};
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
-use crate::nn::{Network, Trainable};
-use crate::policy::{
-    AmdpSolution, ExactBelief, MlpQ, Scratch, Smbs, SmbsConfig, delayed_q_action, oblivious_action, solve_amdp,
-};
+use crate::nn::{Network, Trainable, Weights};
+pub use crate::policy::Method;
+use crate::policy::{DelayedPolicy, Learned, MlpQ, PolicySpec, SmbsConfig, amdp_features};
 use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
-use crate::rng::{Rng, RngExt};
-use crate::stats::argmax;
-
-/// How a delayed agent chooses its action.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
-#[serde(rename_all = "kebab-case")]
-pub enum Method {
-    /// SMBS(M, α) over the learned model and `q*` (the paper's method).
-    Smbs,
-    /// Most-likely propagation through the learned model, then `argmax q*`.
-    DelayedQ,
-    /// Double DQN on the augmented state `[s_{t-d}, onehot(a_{t-d}), …]`.
-    Amdp,
-    /// SMBS's `M → ∞` limit: the exact belief over the learned (or true) table.
-    ExactBelief,
-    /// `argmax q*(s_{t-d}, ·)`, ignoring the delay.
-    Oblivious,
-    /// The optimal AMDP policy, by value iteration on the true table (no learning).
-    OptimalAmdp,
-    /// Uniformly random actions (no learning).
-    Random,
-}
-
-impl Method {
-    /// Every method, in report order.
-    pub const ALL: [Method; 7] = [
-        Method::Smbs,
-        Method::DelayedQ,
-        Method::Amdp,
-        Method::ExactBelief,
-        Method::Oblivious,
-        Method::OptimalAmdp,
-        Method::Random,
-    ];
-    /// The name used in configs and files.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Method::Smbs => "smbs",
-            Method::DelayedQ => "delayed-q",
-            Method::Amdp => "amdp",
-            Method::ExactBelief => "exact-belief",
-            Method::Oblivious => "oblivious",
-            Method::OptimalAmdp => "optimal-amdp",
-            Method::Random => "random",
-        }
-    }
-    /// Whether the method learns anything (the others skip training).
-    pub fn learns(&self) -> bool {
-        !matches!(self, Method::OptimalAmdp | Method::Random)
-    }
-    /// Whether it plans through a model `μ`.
-    pub fn uses_model(&self) -> bool {
-        matches!(self, Method::Smbs | Method::DelayedQ | Method::ExactBelief)
-    }
-}
-
-impl std::fmt::Display for Method {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+use crate::rng::Rng;
 
 /// Which model `μ` to learn or use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -115,7 +54,7 @@ impl LearnedModel {
 
 /// A deep copy of what an agent has learned, to keep the best policy.
 pub struct Snapshot {
-    q: Option<Vec<(String, Tensor)>>,
+    q: Option<Weights>,
     tabular: Option<TabularModel>,
     gaussian: Option<HashMap<String, Tensor>>,
 }
@@ -142,19 +81,28 @@ pub struct AgentSpec {
 /// A delayed agent. See the module docs.
 pub struct Agent {
     spec: AgentSpec,
-    task: Arc<dyn Task>,
     space: Space,
     n_actions: usize,
     q: Option<Ddqn>,
     model: Option<LearnedModel>,
-    smbs: Option<Smbs>,
-    belief: Option<ExactBelief>,
-    optimal: Option<AmdpSolution>,
+    policy: Box<dyn DelayedPolicy>,
     replay: Replay,
-    scratch: Scratch,
     feat: Vec<f32>,
     next_feat: Vec<f32>,
     batch: Batch,
+}
+
+/// The learned parts of an agent, lent to its policy. A macro rather than a method so the
+/// borrow of `q` and `model` stays apart from the mutable borrow of the policy.
+macro_rules! learned {
+    ($agent:expr, $mlp:ident) => {{
+        $mlp = $agent.q.as_ref().map(|q| MlpQ { net: q.q() });
+        Learned {
+            q: $mlp.as_ref().map(|q| q as &dyn crate::policy::QFunction),
+            model: $agent.model.as_ref().map(|m| m.as_model()),
+            augmented: $agent.q.as_ref().map(|q| q.q() as &dyn Network),
+        }
+    }};
 }
 
 impl Agent {
@@ -177,38 +125,22 @@ impl Agent {
         } else {
             None
         };
-        let smbs = if spec.method == Method::Smbs { Some(Smbs::new(spec.smbs.clone())?) } else { None };
-        let optimal = if spec.method == Method::OptimalAmdp {
-            let table = task.table().ok_or_else(|| {
-                config_err("method", format!("optimal-amdp needs a tabular task; {} is continuous", task.name()))
-            })?;
-            Some(solve_amdp(&table, task.gamma(), spec.delay, 1e-9, spec.max_amdp_states)?)
-        } else {
-            None
-        };
-        if spec.method == Method::ExactBelief && space.discrete_n().is_none() {
-            return Err(config_err(
-                "method",
-                format!("exact-belief needs a tabular task; {} is continuous", task.name()),
-            ));
-        }
+        let policy_spec =
+            PolicySpec { delay: spec.delay, smbs: spec.smbs.clone(), max_amdp_states: spec.max_amdp_states };
+        let policy = crate::policy::build(spec.method, &policy_spec, task.as_ref())?;
         let mut agent = Self {
             replay: Replay::new(q_dim, if q.is_some() { spec.ddqn.buffer_size } else { 1 }),
             spec,
-            task,
             space,
             n_actions,
             q,
             model,
-            smbs,
-            belief: None,
-            optimal,
-            scratch: Scratch::default(),
+            policy,
             feat: vec![0.0; q_dim],
             next_feat: vec![0.0; q_dim],
             batch: Batch::default(),
         };
-        agent.refresh_belief();
+        agent.refresh_belief()?;
         Ok(agent)
     }
 
@@ -254,56 +186,20 @@ impl Agent {
         self.model.as_ref()
     }
 
-    /// Rebuilds the exact-belief table from the current model (the true table for the
-    /// oracle). Cheap for the small tabular tasks; training calls it periodically.
-    pub fn refresh_belief(&mut self) {
-        if self.spec.method != Method::ExactBelief {
-            return;
-        }
-        let table = match &self.model {
-            Some(LearnedModel::Tabular(m)) => Some(m.to_table()),
-            Some(LearnedModel::True(_)) => self.task.table(),
-            _ => None,
-        };
-        self.belief = table.map(|t| ExactBelief::new(t, self.spec.smbs.alpha));
-    }
-
-    /// The AMDP's features `[features(s_{t-d}), onehot(a_{t-d}), …, onehot(a_{t-1})]`.
-    fn augmented_features(info: &AugmentedState, space_dim: usize, n_actions: usize, out: &mut [f32]) {
-        info.state.write_features(&mut out[..space_dim]);
-        let rest = &mut out[space_dim..];
-        rest.fill(0.0);
-        for (k, &a) in info.pending_actions.iter().enumerate() {
-            rest[k * n_actions + a] = 1.0;
-        }
+    /// Lets the policy rebuild what it derives from the learned parts (the exact belief's
+    /// table from the current counts). Cheap for the small tabular tasks; training calls it
+    /// periodically.
+    pub fn refresh_belief(&mut self) -> Result<()> {
+        let mlp;
+        let learned = learned!(self, mlp);
+        self.policy.refresh(learned)
     }
 
     /// Chooses `a_t` from `I_t` (no exploration).
     pub fn act(&mut self, info: &AugmentedState, rng: &mut Rng) -> Result<usize> {
-        let n = self.n_actions;
-        Ok(match self.spec.method {
-            Method::Random => rng.random_range(0..n),
-            Method::OptimalAmdp => self.optimal.as_ref().expect("built with the method").act(info)?,
-            Method::Amdp => {
-                Self::augmented_features(info, self.space.feature_dim(), n, &mut self.feat);
-                let q = self.q.as_ref().expect("AMDP learns");
-                q.q().predict(&self.feat, 1, &mut self.scratch.q, &mut self.scratch.ws);
-                argmax(&self.scratch.q)
-            }
-            method => {
-                let q = MlpQ { net: self.q.as_ref().expect("learns q*").q() };
-                let model = self.model.as_ref().map(|m| m.as_model());
-                match method {
-                    Method::Smbs => {
-                        self.smbs.as_mut().expect("built").act(info, model.expect("uses a model"), &q, rng)?
-                    }
-                    Method::DelayedQ => delayed_q_action(info, model.expect("uses a model"), &q, &mut self.scratch)?,
-                    Method::Oblivious => oblivious_action(info, &q, &mut self.scratch)?,
-                    Method::ExactBelief => self.belief.as_ref().expect("refreshed").act(info, &q, &mut self.scratch)?,
-                    _ => unreachable!("handled above"),
-                }
-            }
-        })
+        let mlp;
+        let learned = learned!(self, mlp);
+        self.policy.act(info, learned, rng)
     }
 
     /// Stores what one agent step revealed (Algorithm 2, line 9): the undelayed transition
@@ -320,8 +216,8 @@ impl Agent {
         }
         if self.spec.method == Method::Amdp {
             let (dim, n) = (self.space.feature_dim(), self.n_actions);
-            Self::augmented_features(info, dim, n, &mut self.feat);
-            Self::augmented_features(next_info, dim, n, &mut self.next_feat);
+            amdp_features(info, dim, n, &mut self.feat);
+            amdp_features(next_info, dim, n, &mut self.next_feat);
             self.replay.push(&self.feat, action, tr.reward, &self.next_feat, tr.terminated);
             return Ok(());
         }
@@ -359,12 +255,7 @@ impl Agent {
 
     /// A deep copy of the learned parts.
     pub fn snapshot(&self) -> Result<Snapshot> {
-        let q = match &self.q {
-            Some(q) => {
-                Some(q.q().tensors("").into_iter().map(|(n, t)| Ok((n, t.copy()?))).collect::<Result<Vec<_>>>()?)
-            }
-            None => None,
-        };
+        let q = self.q.as_ref().map(|q| q.q().weights()).transpose()?;
         let (tabular, gaussian) = match &self.model {
             Some(LearnedModel::Tabular(m)) => (Some(m.clone()), None),
             Some(LearnedModel::Gaussian(m)) => (None, Some(m.snapshot()?)),
@@ -375,22 +266,19 @@ impl Agent {
 
     /// Restores a [`Agent::snapshot`].
     pub fn restore(&mut self, snap: &Snapshot) -> Result<()> {
-        if let (Some(q), Some(w)) = (&mut self.q, &snap.q) {
-            q.q_mut().set_tensors(&w.iter().cloned().collect(), "")?;
-        }
+        self.restore_q(snap)?;
         match (&mut self.model, &snap.tabular, &snap.gaussian) {
             (Some(LearnedModel::Tabular(m)), Some(t), _) => *m = t.clone(),
             (Some(LearnedModel::Gaussian(m)), _, Some(g)) => m.restore(g)?,
             _ => {}
         }
-        self.refresh_belief();
-        Ok(())
+        self.refresh_belief()
     }
 
     /// Restores only the Q-network of a snapshot, keeping the current model.
     pub fn restore_q(&mut self, snap: &Snapshot) -> Result<()> {
         if let (Some(q), Some(w)) = (&mut self.q, &snap.q) {
-            q.q_mut().set_tensors(&w.iter().cloned().collect(), "")?;
+            q.q_mut().set_weights(w)?;
         }
         Ok(())
     }
@@ -440,8 +328,7 @@ impl Agent {
             Some(LearnedModel::Gaussian(m)) => m.load(&dir.join("model.safetensors"))?,
             _ => {}
         }
-        self.refresh_belief();
-        Ok(())
+        self.refresh_belief()
     }
 }
 

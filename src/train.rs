@@ -316,12 +316,12 @@ pub fn train_with(
             }
         }
         if (step + 1) % cfg.belief_refresh == 0 {
-            agent.refresh_belief();
+            agent.refresh_belief()?;
         }
 
         // Evaluate periodically and keep the best policy.
         if (step + 1) % cfg.eval_every == 0 || step + 1 == train_steps {
-            agent.refresh_belief();
+            agent.refresh_belief()?;
             let eval = evaluate(&mut agent, &task, cfg.delay_config(), cfg.eval_steps, eval_seed)?;
             curve.push(CurveRow {
                 step: step + 1,

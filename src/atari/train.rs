@@ -6,7 +6,8 @@
 //!   augmented state (frames + one-hot pending actions) and the transitions are augmented
 //!   ones; without, the delay should be 0 and the result is the undelayed `q*` that SMBS and
 //!   Delayed-Q plan with.
-//! - [`AtariPolicy`] and [`evaluate`] run the three methods by the evaluation protocol.
+//! - [`evaluate`] runs a method's [`DelayedPolicy`](crate::policy::DelayedPolicy) by the
+//!   evaluation protocol.
 //!
 //! Departure from Algorithm 2, for compute (ours): `q*` is trained once per game without
 //! delay, by ε-greedy DDQN, and shared by SMBS and Delayed-Q at every delay, rather than
@@ -24,12 +25,12 @@ use super::{AtariGame, EmulatorModel};
 use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Task};
 use crate::error::{Error, Result};
 use crate::eval::EvalResult;
+use crate::model::Model;
 use crate::nn::cnn::PIXELS;
-use crate::nn::{NatureCnn, Network, Trainable, Weights, Workspace};
-use crate::policy::{CnnQ, Scratch, Smbs, SmbsConfig, delayed_q_action};
+use crate::nn::{NatureCnn, Trainable, Weights};
+use crate::policy::{self, CnnQ, Learned, Method, PolicySpec, SmbsConfig};
 use crate::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use crate::rng::{Rng, RngExt, Stream, seeded};
-use crate::stats::argmax;
 
 /// One training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -80,30 +81,6 @@ pub struct TrainSummary {
     pub seconds: f64,
 }
 
-/// The network input of an augmented state: scaled pixels, then one-hot pending actions
-/// when `amdp`.
-pub fn features(info: &AugmentedState, n_actions: usize, amdp: bool, out: &mut Vec<f32>) -> Result<()> {
-    let Obs::Image(f) = &info.state else { return Err(Error::Config("Atari agents need image states".into())) };
-    if f.pixels.len() != PIXELS {
-        return Err(Error::Config(format!("the Nature CNN takes 4x84x84 stacks, not {:?}", f.shape)));
-    }
-    let extra = if amdp { info.pending_actions.len() * n_actions } else { 0 };
-    out.clear();
-    out.resize(PIXELS + extra, 0.0);
-    crate::env::scale_pixels(&f.pixels, &mut out[..PIXELS]);
-    if amdp {
-        for (k, &a) in info.pending_actions.iter().enumerate() {
-            out[PIXELS + k * n_actions + a] = 1.0;
-        }
-    }
-    Ok(())
-}
-
-fn greedy(net: &NatureCnn, x: &[f32], ws: &mut Workspace, q: &mut Vec<f32>) -> usize {
-    net.predict(x, 1, q, ws);
-    argmax(q)
-}
-
 /// Trains a network on `game`; `tick` is called once per agent step.
 pub fn train(
     game: &Arc<AtariGame>,
@@ -125,7 +102,14 @@ pub fn train(
     let mut rng = seeded(cfg.seed, Stream::Policy);
     let mut replay_rng = seeded(cfg.seed, Stream::Replay);
     let mut eval_seed = seeded(cfg.seed, Stream::Eval);
-    let (mut x, mut q, mut ws, mut batch) = (vec![], vec![], Workspace::default(), Batch::default());
+    // Acting greedily: AMDP on its augmented input, q* on the state.
+    let method = if cfg.amdp { Method::Amdp } else { Method::Oblivious };
+    let mut greedy = policy::build(
+        method,
+        &PolicySpec { delay: d, smbs: SmbsConfig::default(), max_amdp_states: 0 },
+        game.as_ref(),
+    )?;
+    let mut batch = Batch::default();
     let mut info = env.reset(Some(cfg.seed));
     let (mut curve, mut best, mut kept, mut episodes) = (vec![], f64::NEG_INFINITY, None::<Weights>, 0);
     for t in 0..cfg.steps {
@@ -133,8 +117,8 @@ pub fn train(
         let a = if rng.random::<f64>() < eps {
             rng.random_range(0..n)
         } else {
-            features(&info, n, cfg.amdp, &mut x)?;
-            greedy(dqn.q(), &x, &mut ws, &mut q)
+            let q = CnnQ { net: dqn.q() };
+            greedy.act(&info, Learned { q: Some(&q), model: None, augmented: Some(dqn.q()) }, &mut rng)?
         };
         let step = env.step(a)?;
         let (Obs::Image(s), Obs::Image(next)) = (&info.state, &step.state.state) else {
@@ -163,8 +147,17 @@ pub fn train(
             dqn.update(&batch)?;
         }
         if cfg.eval_every > 0 && (t + 1) % cfg.eval_every == 0 {
-            let policy = if cfg.amdp { AtariPolicy::Amdp(dqn.q()) } else { AtariPolicy::Greedy(dqn.q()) };
-            let r = evaluate(game, policy, cfg.delay, cfg.eval_steps, eval_seed.random())?.mean_return;
+            let r = evaluate(
+                game,
+                method,
+                dqn.q(),
+                None,
+                SmbsConfig::default(),
+                cfg.delay,
+                cfg.eval_steps,
+                eval_seed.random(),
+            )?
+            .mean_return;
             curve.push((t + 1, r));
             if r > best {
                 best = r;
@@ -186,64 +179,27 @@ pub fn train(
     Ok((dqn.into_q(), summary))
 }
 
-/// A policy for the delayed game.
-pub enum AtariPolicy<'a> {
-    /// Greedy on `q*` of the observed state (undelayed, or oblivious to the delay).
-    Greedy(&'a NatureCnn),
-    /// Greedy on an AMDP network of the augmented state.
-    Amdp(&'a NatureCnn),
-    /// SMBS with the emulator model.
-    Smbs {
-        /// `q*`.
-        q: &'a NatureCnn,
-        /// The emulator.
-        model: &'a EmulatorModel,
-        /// `M` and `α`.
-        cfg: SmbsConfig,
-    },
-    /// Delayed-Q: the sticky-free emulator rollout, then greedy on `q*`.
-    DelayedQ {
-        /// `q*`.
-        q: &'a NatureCnn,
-        /// The emulator.
-        model: &'a EmulatorModel,
-    },
-}
-
-/// Runs `policy` in `game` delayed by `delay` for `steps` agent steps and records the
-/// protocol's three returns (raw game score, γ = 0.99).
+/// Runs `method` in `game` delayed by `delay` for `steps` agent steps and records the
+/// protocol's three returns (raw game score, γ = 0.99). `net` is `q*` for SMBS, Delayed-Q
+/// and the oblivious (greedy) policy, and AMDP's own network for AMDP; the planners roll
+/// their futures through `model`.
 pub fn evaluate(
     game: &Arc<AtariGame>,
-    policy: AtariPolicy<'_>,
+    method: Method,
+    net: &NatureCnn,
+    model: Option<&EmulatorModel>,
+    smbs: SmbsConfig,
     delay: usize,
     steps: usize,
     seed: u64,
 ) -> Result<EvalResult> {
-    let n = game.num_actions();
-    let mut smbs = match &policy {
-        AtariPolicy::Smbs { cfg, model, .. } => {
-            model.warm(cfg.m)?;
-            Some(Smbs::new(cfg.clone())?)
-        }
-        _ => None,
-    };
-    let (mut x, mut q, mut ws, mut scratch) = (vec![], vec![], Workspace::default(), Scratch::default());
-    let mut act = |info: &AugmentedState, rng: &mut Rng| -> Result<usize> {
-        match &policy {
-            AtariPolicy::Greedy(net) => {
-                features(info, n, false, &mut x)?;
-                Ok(greedy(net, &x, &mut ws, &mut q))
-            }
-            AtariPolicy::Amdp(net) => {
-                features(info, n, true, &mut x)?;
-                Ok(greedy(net, &x, &mut ws, &mut q))
-            }
-            AtariPolicy::Smbs { q: net, model, .. } => {
-                smbs.as_mut().expect("made above").act(info, *model, &CnnQ { net }, rng)
-            }
-            AtariPolicy::DelayedQ { q: net, model } => delayed_q_action(info, *model, &CnnQ { net }, &mut scratch),
-        }
-    };
+    if let (Method::Smbs, Some(model)) = (method, model) {
+        model.warm(smbs.m)?;
+    }
+    let mut policy = policy::build(method, &PolicySpec { delay, smbs, max_amdp_states: 0 }, game.as_ref())?;
+    let q = CnnQ { net };
+    let learned = Learned { q: Some(&q), model: model.map(|m| m as &dyn Model), augmented: Some(net) };
+    let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
     let env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(delay))?;
     crate::eval::evaluate_env(env, 0.99, steps, seed, &mut act)
 }

@@ -14,11 +14,12 @@ use std::time::Instant;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{ReproRow, Scale, progress};
-use crate::atari::train::{AtariPolicy, AtariTrainConfig, evaluate, load_run, save_run, train};
+use crate::atari::train::{AtariTrainConfig, evaluate, load_run, save_run, train};
 use crate::atari::{AtariConfig, AtariGame, EmulatorModel, PAPER_GAMES};
 use crate::env::Task;
 use crate::error::{Error, Result};
 use crate::eval::EvalResult;
+use crate::policy::Method;
 use crate::policy::SmbsConfig;
 
 /// The methods compared, in the paper's order.
@@ -249,20 +250,17 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
             } else {
                 let n = game.num_actions();
                 let missing = || Error::Config(format!("{g}: a trained network is missing from {}", out.display()));
+                let smbs = SmbsConfig { m: sc.m, alpha: 0.0 };
                 let res = if method == "amdp" {
                     let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?
                         .ok_or_else(missing)?;
-                    evaluate(&game, AtariPolicy::Amdp(&net), d, sc.final_eval_steps, 1)?
+                    evaluate(&game, Method::Amdp, &net, None, smbs, d, sc.final_eval_steps, 1)?
                 } else {
                     let (q, _) =
                         load_run(&TrainItem { game: g, amdp_delay: None }.dir(out), n, 0)?.ok_or_else(missing)?;
                     let model = EmulatorModel::new(game.clone(), workers);
-                    let policy = if method == "smbs" {
-                        AtariPolicy::Smbs { q: &q, model: &model, cfg: SmbsConfig { m: sc.m, alpha: 0.0 } }
-                    } else {
-                        AtariPolicy::DelayedQ { q: &q, model: &model }
-                    };
-                    evaluate(&game, policy, d, sc.final_eval_steps, 1)?
+                    let method = if method == "smbs" { Method::Smbs } else { Method::DelayedQ };
+                    evaluate(&game, method, &q, Some(&model), smbs, d, sc.final_eval_steps, 1)?
                 };
                 crate::io::write_json(&path, &res)?;
                 res

@@ -21,7 +21,7 @@ pub use true_model::TrueModel;
 
 use std::sync::Arc;
 
-use crate::env::{Frames, Obs};
+use crate::env::{Frames, Obs, TransitionTable};
 use crate::error::Result;
 use crate::rng::Rng;
 
@@ -101,4 +101,9 @@ pub trait Model: Send + Sync {
     /// (`actions[i]` for path `i`); terminated paths stay frozen where they are. One call
     /// per delay step is all SMBS needs.
     fn sample_batch(&self, paths: &mut Paths, actions: &[usize], rng: &mut Rng) -> Result<()>;
+    /// The model as a full transition table, where it has one (the tabular estimate, or a
+    /// tabular task's true table): what the exact belief propagates.
+    fn table(&self) -> Option<TransitionTable> {
+        None
+    }
 }

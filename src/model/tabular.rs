@@ -186,4 +186,7 @@ impl Model for TabularModel {
         }
         Ok(())
     }
+    fn table(&self) -> Option<crate::env::TransitionTable> {
+        Some(self.to_table())
+    }
 }

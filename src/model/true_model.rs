@@ -50,4 +50,7 @@ impl Model for TrueModel {
         }
         Ok(())
     }
+    fn table(&self) -> Option<crate::env::TransitionTable> {
+        self.task.table()
+    }
 }

@@ -1,9 +1,10 @@
 //! Deterministic planning: Delayed-Q (Derman et al. 2021) and the oblivious reference.
 
-use super::{QFunction, Scratch};
+use super::{DelayedPolicy, Learned, Method, QFunction, Scratch};
 use crate::env::AugmentedState;
 use crate::error::Result;
 use crate::model::{Model, Paths};
+use crate::rng::Rng;
 use crate::stats::argmax;
 
 /// Delayed-Q, the paper's Eq. 4: propagate the most likely state through the pending
@@ -37,4 +38,28 @@ fn greedy(paths: &Paths, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usi
     let best = argmax(&values);
     scratch.q = values;
     Ok(best)
+}
+
+/// Delayed-Q as a [`DelayedPolicy`]: [`delayed_q_action`] through the lent model and `q*`.
+#[derive(Clone, Debug, Default)]
+pub struct DelayedQ {
+    scratch: Scratch,
+}
+
+impl DelayedPolicy for DelayedQ {
+    fn act(&mut self, info: &AugmentedState, learned: Learned<'_>, _: &mut Rng) -> Result<usize> {
+        delayed_q_action(info, learned.model(Method::DelayedQ)?, learned.q(Method::DelayedQ)?, &mut self.scratch)
+    }
+}
+
+/// The oblivious reference as a [`DelayedPolicy`]: [`oblivious_action`] on the lent `q*`.
+#[derive(Clone, Debug, Default)]
+pub struct Oblivious {
+    scratch: Scratch,
+}
+
+impl DelayedPolicy for Oblivious {
+    fn act(&mut self, info: &AugmentedState, learned: Learned<'_>, _: &mut Rng) -> Result<usize> {
+        oblivious_action(info, learned.q(Method::Oblivious)?, &mut self.scratch)
+    }
 }

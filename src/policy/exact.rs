@@ -8,10 +8,11 @@
 //! - [`solve_amdp`]: value iteration over the augmented states `(s, a_1, …, a_d)`, the
 //!   exact optimum any delayed policy can reach (Katsikopoulos & Engelbrecht 2003).
 
-use super::{QFunction, Scratch};
+use super::{DelayedPolicy, Learned, Method, QFunction, Scratch};
 use crate::env::{AugmentedState, EnvError, TransitionTable};
 use crate::error::Result;
 use crate::model::PathStates;
+use crate::rng::Rng;
 use crate::stats::argmax;
 
 /// A tabular Q-function `q[s · A + a]`.
@@ -159,6 +160,35 @@ impl ExactBelief {
     /// The action maximising the exact mean minus α·std.
     pub fn act(&self, info: &AugmentedState, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usize> {
         Ok(argmax(&self.scores(info, q, scratch)?.2))
+    }
+}
+
+/// The exact belief as a [`DelayedPolicy`]: rebuilt from the lent model's table on every
+/// [`DelayedPolicy::refresh`] (the learned counts change as training goes on).
+#[derive(Clone, Debug)]
+pub struct BeliefPolicy {
+    alpha: f64,
+    belief: Option<ExactBelief>,
+    scratch: Scratch,
+}
+
+impl BeliefPolicy {
+    /// A policy weighting the exact std by `alpha`; it acts once refreshed.
+    pub fn new(alpha: f64) -> Self {
+        Self { alpha, belief: None, scratch: Scratch::default() }
+    }
+}
+
+impl DelayedPolicy for BeliefPolicy {
+    fn act(&mut self, info: &AugmentedState, learned: Learned<'_>, _: &mut Rng) -> Result<usize> {
+        let belief = self.belief.as_ref().ok_or_else(|| {
+            crate::error::config_err("model", "the exact belief needs a model with a transition table")
+        })?;
+        belief.act(info, learned.q(Method::ExactBelief)?, &mut self.scratch)
+    }
+    fn refresh(&mut self, learned: Learned<'_>) -> Result<()> {
+        self.belief = learned.model.and_then(|m| m.table()).map(|t| ExactBelief::new(t, self.alpha));
+        Ok(())
     }
 }
 

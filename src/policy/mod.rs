@@ -5,23 +5,189 @@
 //! - [`delayed_q`]: Delayed-Q (Derman et al.) and the oblivious reference.
 //! - [`exact`]: the exact references for tabular tasks — the exact-belief policy, the
 //!   undelayed `q*` and the optimal AMDP policy by value iteration.
+//! - [`amdp`]: the learned AMDP policy, greedy on a network of the augmented state.
+//!
+//! Every method is a [`DelayedPolicy`], built once by [`build`]: the training loop, the
+//! evaluation protocol and the Atari agents all act through it. A policy owns its settings
+//! and buffers; what it consults but does not own — `q*`, the model, AMDP's network — comes
+//! with each call as [`Learned`], because the learner keeps updating those.
 //!
 //! Ties in an argmax go to the lowest action index everywhere, so choices are
 //! deterministic.
 
+pub mod amdp;
 pub mod delayed_q;
 pub mod exact;
 pub mod smbs;
 
-use crate::env::Space;
-use crate::error::Result;
-use crate::model::PathStates;
+use serde::{Deserialize, Serialize};
+
+use crate::env::{AugmentedState, Space, Task};
+use crate::error::{Result, config_err};
+use crate::model::{Model, PathStates};
 use crate::nn::cnn::PIXELS;
 use crate::nn::{Mlp, NatureCnn, Network, Workspace};
+use crate::rng::{Rng, RngExt};
 
-pub use delayed_q::{delayed_q_action, oblivious_action};
-pub use exact::{AmdpSolution, ExactBelief, TableQ, solve_amdp, value_iteration};
+pub use amdp::{Amdp, amdp_features};
+pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
+pub use exact::{AmdpSolution, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
 pub use smbs::{Smbs, SmbsConfig};
+
+/// How a delayed agent chooses its action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// SMBS(M, α) over the learned model and `q*` (the paper's method).
+    Smbs,
+    /// Most-likely propagation through the learned model, then `argmax q*`.
+    DelayedQ,
+    /// Double DQN on the augmented state `[s_{t-d}, onehot(a_{t-d}), …]`.
+    Amdp,
+    /// SMBS's `M → ∞` limit: the exact belief over the learned (or true) table.
+    ExactBelief,
+    /// `argmax q*(s_{t-d}, ·)`, ignoring the delay.
+    Oblivious,
+    /// The optimal AMDP policy, by value iteration on the true table (no learning).
+    OptimalAmdp,
+    /// Uniformly random actions (no learning).
+    Random,
+}
+
+impl Method {
+    /// Every method, in report order.
+    pub const ALL: [Method; 7] = [
+        Method::Smbs,
+        Method::DelayedQ,
+        Method::Amdp,
+        Method::ExactBelief,
+        Method::Oblivious,
+        Method::OptimalAmdp,
+        Method::Random,
+    ];
+    /// The name used in configs and files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Smbs => "smbs",
+            Method::DelayedQ => "delayed-q",
+            Method::Amdp => "amdp",
+            Method::ExactBelief => "exact-belief",
+            Method::Oblivious => "oblivious",
+            Method::OptimalAmdp => "optimal-amdp",
+            Method::Random => "random",
+        }
+    }
+    /// Whether the method learns anything (the others skip training).
+    pub fn learns(&self) -> bool {
+        !matches!(self, Method::OptimalAmdp | Method::Random)
+    }
+    /// Whether it plans through a model `μ`.
+    pub fn uses_model(&self) -> bool {
+        matches!(self, Method::Smbs | Method::DelayedQ | Method::ExactBelief)
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What a policy consults and does not own, lent for one call: the undelayed `q*`, the
+/// model `μ`, and AMDP's network of the augmented state. A method that needs a part the
+/// caller lacks fails with an error naming it.
+#[derive(Clone, Copy, Default)]
+pub struct Learned<'a> {
+    /// The undelayed action values `q*(s, ·)`.
+    pub q: Option<&'a dyn QFunction>,
+    /// The one-step model.
+    pub model: Option<&'a dyn Model>,
+    /// AMDP's network, on [`amdp_features`] of the augmented state.
+    pub augmented: Option<&'a dyn Network>,
+}
+
+impl<'a> Learned<'a> {
+    /// `q*`, or an error naming the method that needs it.
+    pub fn q(&self, method: Method) -> Result<&'a dyn QFunction> {
+        self.q.ok_or_else(|| config_err("method", format!("{method} needs a Q-function q*")))
+    }
+    /// The model, or an error naming the method that needs it.
+    pub fn model(&self, method: Method) -> Result<&'a dyn Model> {
+        self.model.ok_or_else(|| config_err("method", format!("{method} needs a model")))
+    }
+}
+
+/// A delayed policy: chooses `a_t` from `I_t = (s_{t-d}, a_{t-d}, …, a_{t-1})`, without
+/// exploration, drawing any randomness it needs from `rng`.
+pub trait DelayedPolicy: Send {
+    /// The action.
+    fn act(&mut self, info: &AugmentedState, learned: Learned<'_>, rng: &mut Rng) -> Result<usize>;
+    /// The learned parts changed (an update, a restore, a load): rebuild whatever the
+    /// policy derives from them. Only the exact belief derives anything.
+    fn refresh(&mut self, _learned: Learned<'_>) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Uniformly random actions.
+#[derive(Clone, Copy, Debug)]
+pub struct RandomPolicy {
+    /// Number of actions.
+    pub n_actions: usize,
+}
+
+impl DelayedPolicy for RandomPolicy {
+    fn act(&mut self, _: &AugmentedState, _: Learned<'_>, rng: &mut Rng) -> Result<usize> {
+        Ok(rng.random_range(0..self.n_actions))
+    }
+}
+
+impl DelayedPolicy for Smbs {
+    fn act(&mut self, info: &AugmentedState, learned: Learned<'_>, rng: &mut Rng) -> Result<usize> {
+        Smbs::act(self, info, learned.model(Method::Smbs)?, learned.q(Method::Smbs)?, rng)
+    }
+}
+
+impl DelayedPolicy for AmdpSolution {
+    fn act(&mut self, info: &AugmentedState, _: Learned<'_>, _: &mut Rng) -> Result<usize> {
+        AmdpSolution::act(self, info)
+    }
+}
+
+/// The settings a method's policy is built from.
+#[derive(Clone, Debug)]
+pub struct PolicySpec {
+    /// The delay `d`.
+    pub delay: usize,
+    /// SMBS's `M` and `α` (α also weights the exact belief's std).
+    pub smbs: SmbsConfig,
+    /// Refuse the optimal AMDP above this many augmented states.
+    pub max_amdp_states: usize,
+}
+
+/// The policy of `method` on `task`: the one place methods are dispatched. The optimal
+/// AMDP is solved here, from the task's true table.
+pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<dyn DelayedPolicy>> {
+    let tabular =
+        |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
+    Ok(match method {
+        Method::Smbs => Box::new(Smbs::new(spec.smbs.clone())?),
+        Method::DelayedQ => Box::new(DelayedQ::default()),
+        Method::Amdp => Box::new(Amdp::default()),
+        Method::Oblivious => Box::new(Oblivious::default()),
+        Method::Random => Box::new(RandomPolicy { n_actions: task.num_actions() }),
+        Method::ExactBelief => {
+            if task.observation_space().discrete_n().is_none() {
+                return Err(tabular("exact-belief"));
+            }
+            Box::new(BeliefPolicy::new(spec.smbs.alpha))
+        }
+        Method::OptimalAmdp => {
+            let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
+            Box::new(solve_amdp(&table, task.gamma(), spec.delay, 1e-9, spec.max_amdp_states)?)
+        }
+    })
+}
 
 /// An undelayed action-value function `q(s, ·)`, evaluated on a batch of states.
 pub trait QFunction: Send + Sync {
