@@ -142,7 +142,7 @@ pub fn train(
         } else {
             step.state
         };
-        if t + 1 >= cfg.ddqn.learning_starts && (t + 1) % cfg.ddqn.train_freq == 0 {
+        if t >= cfg.ddqn.learning_starts && t % cfg.ddqn.train_freq == 0 {
             replay.sample_into(cfg.ddqn.batch_size, n, &mut replay_rng, &mut batch);
             dqn.update(&batch)?;
         }
