@@ -8,14 +8,16 @@ use std::sync::Arc;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{AugmentedState, Obs, Space, Task, Transition};
-use crate::error::{Error, Result, config_err};
+use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Space, Task, Transition};
+use crate::error::{Result, config_err};
+use crate::eval::{EvalResult, evaluate_env};
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
 use crate::nn::{Network, Trainable, Weights};
 pub use crate::policy::Method;
 use crate::policy::{DelayedPolicy, Learned, MlpQ, PolicySpec, SmbsConfig, amdp_features};
 use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::rng::Rng;
+use crate::train::{Learner, RunDir};
 
 /// Which model `μ` to learn or use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -76,6 +78,61 @@ pub struct AgentSpec {
     pub gaussian: GaussianConfig,
     /// Refuse the optimal AMDP above this many augmented states.
     pub max_amdp_states: usize,
+    /// Minibatch of a Gaussian-model update.
+    pub model_batch_size: usize,
+}
+
+impl AgentSpec {
+    /// Checks the spec against `task` without building anything: every setting's range,
+    /// the model against the state space, and the exact references against the task (the
+    /// optimal AMDP's size is counted, not solved).
+    pub fn validate(&self, task: &dyn Task) -> Result<()> {
+        self.smbs.validate()?;
+        self.ddqn.validate()?;
+        self.gaussian.validate()?;
+        let space = task.observation_space();
+        if self.method.uses_model() {
+            resolve_model(self.model, &space, task)?;
+        }
+        let tabular =
+            |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
+        match self.method {
+            Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),
+            Method::OptimalAmdp => {
+                let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
+                let size = (table.n_actions() as f64).powi(self.delay as i32) * table.n_states() as f64;
+                if size > self.max_amdp_states as f64 {
+                    return Err(config_err(
+                        "max_amdp_states",
+                        format!(
+                            "the optimal AMDP needs {size} augmented states, above the limit of {}",
+                            self.max_amdp_states
+                        ),
+                    ));
+                }
+                Ok(())
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The model kind `kind` stands for on `space` (`auto`: counts for discrete states, the
+/// Gaussian MLP for continuous ones), or an error when it does not fit.
+fn resolve_model(kind: ModelKind, space: &Space, task: &dyn Task) -> Result<ModelKind> {
+    let resolved = match (kind, space) {
+        (ModelKind::Auto, Space::Discrete { .. }) => ModelKind::Tabular,
+        (ModelKind::Auto, Space::Box { .. }) => ModelKind::Gaussian,
+        (k, _) => k,
+    };
+    match (resolved, space) {
+        (ModelKind::Tabular, Space::Discrete { .. })
+        | (ModelKind::Gaussian, Space::Box { .. })
+        | (ModelKind::True, _) => Ok(resolved),
+        (k, _) => {
+            Err(config_err("model", format!("{k:?} does not fit {}'s {space} states", task.name()).to_lowercase()))
+        }
+    }
 }
 
 /// A delayed agent. See the module docs.
@@ -108,9 +165,7 @@ macro_rules! learned {
 impl Agent {
     /// Builds the agent for `task`, drawing initial weights from `rng`.
     pub fn new(task: Arc<dyn Task>, spec: AgentSpec, rng: &mut Rng) -> Result<Self> {
-        spec.smbs.validate()?;
-        spec.ddqn.validate()?;
-        spec.gaussian.validate()?;
+        spec.validate(task.as_ref())?;
         let space = task.observation_space();
         let n_actions = task.num_actions();
         let state_dim = space.feature_dim();
@@ -151,25 +206,14 @@ impl Agent {
         gaussian: &GaussianConfig,
         rng: &mut Rng,
     ) -> Result<LearnedModel> {
-        let kind = match (kind, space) {
-            (ModelKind::Auto, Space::Discrete { .. }) => ModelKind::Tabular,
-            (ModelKind::Auto, Space::Box { .. }) => ModelKind::Gaussian,
-            (k, _) => k,
-        };
-        Ok(match (kind, space) {
+        Ok(match (resolve_model(kind, space, task.as_ref())?, space) {
             (ModelKind::Tabular, Space::Discrete { n }) => {
                 LearnedModel::Tabular(TabularModel::new(*n, task.num_actions()))
             }
-            (ModelKind::Gaussian, Space::Box { .. }) => {
+            (ModelKind::Gaussian, _) => {
                 LearnedModel::Gaussian(GaussianModel::new(space, task.num_actions(), gaussian.clone(), rng)?)
             }
-            (ModelKind::True, _) => LearnedModel::True(TrueModel::new(task.clone())),
-            (k, _) => {
-                return Err(config_err(
-                    "model",
-                    format!("{k:?} does not fit {}'s {space} states", task.name()).to_lowercase(),
-                ));
-            }
+            _ => LearnedModel::True(TrueModel::new(task.clone())),
         })
     }
 
@@ -243,10 +287,10 @@ impl Agent {
     }
 
     /// One Gaussian-model update from the undelayed replay (other models learn by counting).
-    pub fn train_model(&mut self, batch_size: usize, rng: &mut Rng) -> Result<()> {
+    pub fn train_model(&mut self, rng: &mut Rng) -> Result<()> {
         if let Some(LearnedModel::Gaussian(m)) = &mut self.model {
             if !self.replay.is_empty() {
-                self.replay.sample_into(batch_size, rng, &mut self.batch);
+                self.replay.sample_into(self.spec.model_batch_size, rng, &mut self.batch);
                 m.update(&self.batch)?;
             }
         }
@@ -299,23 +343,32 @@ impl Agent {
         )
     }
 
-    /// Writes the learned parts to `dir` (`q.safetensors`, `model.safetensors`).
-    pub fn save(&self, dir: &Path) -> Result<()> {
-        let write = |name: &str, f: &dyn Fn(&Path) -> Result<()>| -> Result<()> {
-            let tmp = dir.join(format!("{name}.tmp"));
-            f(&tmp)?;
-            std::fs::rename(&tmp, dir.join(name))
-                .map_err(|e| Error::Io { path: dir.join(name).display().to_string(), err: e })
-        };
+    /// Writes the learned parts into `dir` (`q.safetensors`, `model.safetensors`).
+    pub fn save(&self, dir: &RunDir) -> Result<()> {
         if let Some(q) = &self.q {
-            write("q.safetensors", &|p| Ok(q.q().save(p)?))?;
+            dir.write_checkpoint("q.safetensors", |p| Ok(q.q().save(p)?))?;
         }
         match &self.model {
-            Some(LearnedModel::Tabular(m)) => write("model.safetensors", &|p| m.save(p))?,
-            Some(LearnedModel::Gaussian(m)) => write("model.safetensors", &|p| m.save(p))?,
+            Some(LearnedModel::Tabular(m)) => dir.write_checkpoint("model.safetensors", |p| m.save(p))?,
+            Some(LearnedModel::Gaussian(m)) => dir.write_checkpoint("model.safetensors", |p| m.save(p))?,
             _ => {}
         }
         Ok(())
+    }
+
+    /// Evaluates the agent by the protocol ([`evaluate_env`]) for `steps` agent steps on
+    /// `task` delayed by `delay`. Episode `k` is reset from the evaluation stream of
+    /// `seed`, so every checkpoint of a run meets the same episodes.
+    pub fn evaluate(
+        &mut self,
+        task: &Arc<dyn Task>,
+        delay: DelayConfig,
+        steps: usize,
+        seed: u64,
+    ) -> Result<EvalResult> {
+        let env = Delayed::new(crate::env::wrap(task.clone()), delay)?;
+        let mut act = |info: &AugmentedState, rng: &mut Rng| self.act(info, rng);
+        evaluate_env(env, task.gamma(), steps, seed, &mut act)
     }
 
     /// Reads what [`Agent::save`] wrote.
@@ -334,4 +387,35 @@ impl Agent {
 
 fn index(obs: &Obs) -> Result<usize> {
     obs.index().ok_or_else(|| config_err("model", "the tabular model needs discrete states"))
+}
+
+impl Learner for Agent {
+    type Snapshot = Snapshot;
+    fn act(&mut self, info: &AugmentedState, rng: &mut Rng) -> Result<usize> {
+        Agent::act(self, info, rng)
+    }
+    fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()> {
+        Agent::observe(self, info, action, &step.state, &step.transition)
+    }
+    fn train_q(&mut self, rng: &mut Rng) -> Result<()> {
+        Agent::train_q(self, rng)
+    }
+    fn train_model(&mut self, rng: &mut Rng) -> Result<()> {
+        Agent::train_model(self, rng)
+    }
+    fn refresh(&mut self) -> Result<()> {
+        self.refresh_belief()
+    }
+    fn updates(&self) -> usize {
+        self.q.as_ref().map_or(0, |q| q.updates())
+    }
+    fn snapshot(&self) -> Result<Snapshot> {
+        Agent::snapshot(self)
+    }
+    fn restore(&mut self, snap: &Snapshot) -> Result<()> {
+        Agent::restore(self, snap)
+    }
+    fn save(&self, dir: &RunDir) -> Result<()> {
+        Agent::save(self, dir)
+    }
 }

@@ -1,12 +1,9 @@
 //! The evaluation protocol (DESIGN.md §4): run a policy in the delayed task for a number
 //! of agent steps and record three returns.
 
-use std::sync::Arc;
-
 use serde::{Deserialize, Serialize};
 
-use crate::agent::Agent;
-use crate::env::{AugmentedState, DelayConfig, Delayed, Env, Task};
+use crate::env::{AugmentedState, Delayed, Env};
 use crate::error::Result;
 use crate::rng::{Rng, RngExt, Stream, seeded};
 
@@ -24,21 +21,6 @@ pub struct EvalResult {
     pub episodes: usize,
     /// Agent steps run.
     pub steps: usize,
-}
-
-/// Evaluates `agent` without exploration for `steps` agent steps on `task` delayed by
-/// `delay`. Episode `k` is reset from the evaluation stream of `seed`, so every checkpoint
-/// of a run meets the same episodes.
-pub fn evaluate(
-    agent: &mut Agent,
-    task: &Arc<dyn Task>,
-    delay: DelayConfig,
-    steps: usize,
-    seed: u64,
-) -> Result<EvalResult> {
-    let env = Delayed::new(crate::env::wrap(task.clone()), delay)?;
-    let mut act = |info: &AugmentedState, rng: &mut Rng| agent.act(info, rng);
-    evaluate_env(env, task.gamma(), steps, seed, &mut act)
 }
 
 /// The protocol on any delayed environment and any policy `act`: `steps` agent steps from

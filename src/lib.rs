@@ -24,6 +24,7 @@ pub mod agent;
 #[cfg(feature = "atari")]
 pub mod atari;
 pub mod bench;
+pub mod config;
 pub mod env;
 pub mod envs;
 pub mod error;

@@ -4,17 +4,16 @@ use std::process::ExitCode;
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use clap::{Parser, Subcommand};
+use delayrl::config::{apply_sets, int_value, train_config};
 use delayrl::io;
-use delayrl::nn::{Mlp, Trainable};
 use delayrl::q::DdqnConfig;
-use delayrl::q::train::{TrainQConfig, TrainQSummary, evaluate_greedy, train_q};
-use delayrl::rng::{Stream, seeded};
 use delayrl::sweep;
-use delayrl::train::{load_run, train};
+use delayrl::train::q_star::{TrainQConfig, evaluate_greedy, load_q, train_q};
+use delayrl::train::{RunDir, load_run, train};
 
 use delayrl::env::{DelayConfig, QueueFill};
 use delayrl::envs::{self, TASKS};
@@ -263,23 +262,6 @@ fn delay_config(delay: usize, fill: BlindPolicy) -> DelayConfig {
     })
 }
 
-/// Refuses to write into a directory that already holds something.
-fn ensure_fresh(out: &std::path::Path) -> Result<()> {
-    if out.exists() && out.read_dir().map(|mut d| d.next().is_some()).unwrap_or(true) {
-        bail!("--out {} already exists and is not empty; choose a new directory", out.display());
-    }
-    Ok(())
-}
-
-/// Applies `--set KEY=VALUE` overrides.
-fn apply_sets(table: &mut toml::Table, sets: &[String]) -> Result<()> {
-    for kv in sets {
-        let (k, v) = kv.split_once('=').ok_or_else(|| anyhow::anyhow!("--set {kv}: expected KEY=VALUE"))?;
-        sweep::set_key(table, k.trim(), sweep::parse_value(v.trim()))?;
-    }
-    Ok(())
-}
-
 fn progress_bar(len: u64) -> ProgressBar {
     let bar = ProgressBar::new(len);
     bar.set_style(
@@ -381,49 +363,32 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::TrainQ { env, r, steps, seed, out, eval_every, eval_episodes, ddqn } => {
             let ddqn = match ddqn {
-                Some(path) => {
-                    let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
-                    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message()))?
-                }
+                Some(path) => delayrl::config::read_table(&path)?
+                    .try_into::<DdqnConfig>()
+                    .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " ")))?,
                 None => DdqnConfig::default(),
             };
             let r = r.unwrap_or(envs::info(&env)?.default);
             let cfg = TrainQConfig { env, r, steps, seed, eval_every, eval_episodes, ddqn };
             cfg.validate()?;
-            ensure_fresh(&out)?;
-            io::create_dir(&out)?;
-            io::write_json(&out.join("config.json"), &cfg)?;
+            let dir = RunDir::create(&out)?;
+            dir.write_config(&cfg)?;
             let bar = progress_bar(steps as u64);
-            let result = train_q(&cfg, Some(&out), &bar)?;
+            let summary = train_q(&cfg, Some(&out), &bar)?.summary;
             bar.finish_and_clear();
-            let last = result.curve.last().expect("one evaluation at least").clone();
-            let summary = TrainQSummary {
-                best: result.best.clone(),
-                last,
-                steps_per_sec: result.steps_per_sec,
-                wall_s: result.curve.last().map_or(0.0, |c| c.wall_s),
-            };
-            io::write_json(&out.join("summary.json"), &summary)?;
+            let best = summary.best.as_ref().context("train-q evaluates at least once")?;
             println!(
                 "best mean return {:.2} at step {} (discounted {:.3}); {:.0} steps/s; wrote {}",
-                summary.best.mean_return,
-                summary.best.step,
-                summary.best.mean_discounted,
-                summary.steps_per_sec,
+                best.mean_return,
+                best.step,
+                best.mean_discounted,
+                summary.train_steps_per_sec,
                 out.display()
             );
         }
         Command::EvalQ { dir, episodes, seed } => {
-            let cfg: TrainQConfig = io::read_json(&dir.join("config.json"))?;
-            cfg.validate()?;
+            let (cfg, q) = load_q(&dir)?;
             let task = envs::make_task(&cfg.env, Some(cfg.r))?;
-            let mut q = Mlp::new(
-                task.observation_space().feature_dim(),
-                &cfg.ddqn.hidden,
-                task.num_actions(),
-                &mut seeded(0, Stream::Init),
-            )?;
-            q.load(&dir.join("q.safetensors"))?;
             let stats = evaluate_greedy(&q, &task, episodes as usize, seed)?;
             println!(
                 "env={} r={} episodes={}: mean return {:.2} ± {:.2} (std), mean discounted {:.4}",
@@ -431,36 +396,32 @@ fn run(cli: Cli) -> Result<()> {
             );
         }
         Command::Train { config, env, r, delay, method, seed, steps, set, out } => {
-            let mut table = match &config {
-                Some(path) => {
-                    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
-                    text.parse::<toml::Table>()
-                        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " ")))?
-                }
-                None => toml::Table::new(),
-            };
-            let flags: [(&str, Option<toml::Value>); 6] = [
-                ("env", env.map(toml::Value::String)),
-                ("r", r.map(toml::Value::Float)),
-                ("delay", delay.map(|d| toml::Value::Integer(d as i64))),
-                ("method", method.map(toml::Value::String)),
-                ("seed", seed.map(|s| toml::Value::Integer(s as i64))),
-                ("steps", steps.map(|s| toml::Value::Integer(s as i64))),
-            ];
-            for (key, value) in flags {
-                if let Some(v) = value {
-                    sweep::set_key(&mut table, key, v)?;
-                }
+            let mut flags: Vec<(&str, toml::Value)> = vec![];
+            if let Some(v) = env {
+                flags.push(("env", toml::Value::String(v)));
             }
-            apply_sets(&mut table, &set)?;
-            let cfg = sweep::config_from_table(table, "config")?;
-            ensure_fresh(&out)?;
-            io::create_dir(&out)?;
-            io::write_atomic(&out.join("config.toml"), toml::to_string(&cfg.resolved()?)?.as_bytes())?;
+            if let Some(v) = r {
+                flags.push(("r", toml::Value::Float(v)));
+            }
+            if let Some(v) = delay {
+                flags.push(("delay", int_value("--delay", v as u64)?));
+            }
+            if let Some(v) = method {
+                flags.push(("method", toml::Value::String(v)));
+            }
+            if let Some(v) = seed {
+                flags.push(("seed", int_value("--seed", v)?));
+            }
+            if let Some(v) = steps {
+                flags.push(("steps", int_value("--steps", v as u64)?));
+            }
+            let cfg = train_config(config.as_deref(), &flags, &set)?;
+            RunDir::create(&out)?.write_config(&cfg.resolved()?)?;
             let bar = progress_bar(cfg.steps as u64);
             let result = train(&cfg, Some(&out), &bar)?;
             bar.finish_and_clear();
             let s = &result.summary;
+            let e = s.final_eval()?;
             println!(
                 "{} {} r={} d={} seed={}: best at step {}; final eval over {} steps: return {:.3}, discounted {:.4}, per step {:.4} ({} episodes); {:.1}s, {:.0} train steps/s, {:.0} decisions/s",
                 s.method,
@@ -469,11 +430,11 @@ fn run(cli: Cli) -> Result<()> {
                 s.delay,
                 s.seed,
                 s.best_step,
-                s.eval.steps,
-                s.eval.mean_return,
-                s.eval.mean_discounted,
-                s.eval.reward_per_step,
-                s.eval.episodes,
+                e.steps,
+                e.mean_return,
+                e.mean_discounted,
+                e.reward_per_step,
+                e.episodes,
                 s.wall_s,
                 s.train_steps_per_sec,
                 s.decisions_per_sec
@@ -482,7 +443,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval { dir, steps, seed } => {
             let (cfg, mut agent) = load_run(&dir)?;
             let steps = steps.unwrap_or(cfg.final_eval_steps);
-            let e = delayrl::eval::evaluate(&mut agent, &cfg.task()?, cfg.delay_config(), steps, seed)?;
+            let e = agent.evaluate(&cfg.task()?, cfg.delay_config(), steps, seed)?;
             println!(
                 "{} {} d={}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
                 cfg.method,

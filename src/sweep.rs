@@ -22,13 +22,14 @@
 //! sweep writes the same file as an uninterrupted one.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::{config_from_table, set_key};
 use crate::error::{Error, Result, config_err};
 use crate::io;
-use crate::train::{RunSummary, TrainConfig, train};
+use crate::train::{RunDir, RunSummary, TrainConfig, train};
 
 /// A parsed grid file.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -49,38 +50,6 @@ pub struct Run {
     pub id: String,
     /// Its config.
     pub config: TrainConfig,
-}
-
-/// Sets `key` (dotted) in a TOML table, creating tables on the way.
-pub fn set_key(root: &mut toml::Table, key: &str, value: toml::Value) -> Result<()> {
-    let mut parts: Vec<&str> = key.split('.').collect();
-    let last = parts.pop().filter(|k| !k.is_empty()).ok_or_else(|| config_err(key, "is not a key"))?;
-    let mut table = root;
-    for p in parts {
-        table = table
-            .entry(p.to_string())
-            .or_insert_with(|| toml::Value::Table(Default::default()))
-            .as_table_mut()
-            .ok_or_else(|| config_err(key, format!("'{p}' is not a table")))?;
-    }
-    table.insert(last.to_string(), value);
-    Ok(())
-}
-
-/// Parses a command-line value as TOML (`0.1`, `[64, 64]`, `true`), or else as a string.
-pub fn parse_value(text: &str) -> toml::Value {
-    toml::from_str::<toml::Table>(&format!("v = {text}"))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(text.to_string()))
-}
-
-/// Builds a config from a base table, validating every key.
-pub fn config_from_table(table: toml::Table, origin: &str) -> Result<TrainConfig> {
-    let text = toml::to_string(&table).map_err(|e| Error::Config(format!("{origin}: {e}")))?;
-    let cfg = TrainConfig::from_toml(&text, origin)?;
-    cfg.validate().map_err(|e| Error::Config(format!("{origin}: {e}")))?;
-    Ok(cfg)
 }
 
 fn value_label(v: &toml::Value) -> String {
@@ -174,8 +143,9 @@ pub struct RunRow {
 }
 
 impl RunRow {
-    fn new(run: &Run, s: &RunSummary) -> Self {
-        Self {
+    fn new(run: &Run, s: &RunSummary) -> Result<Self> {
+        let eval = s.final_eval()?;
+        Ok(Self {
             id: run.id.clone(),
             env: s.env.clone(),
             r: s.r,
@@ -186,11 +156,11 @@ impl RunRow {
             alpha: run.config.smbs.alpha,
             steps: s.steps,
             best_step: s.best_step,
-            mean_return: s.eval.mean_return,
-            mean_discounted: s.eval.mean_discounted,
-            reward_per_step: s.eval.reward_per_step,
-            episodes: s.eval.episodes,
-        }
+            mean_return: eval.mean_return,
+            mean_discounted: eval.mean_discounted,
+            reward_per_step: eval.reward_per_step,
+            episodes: eval.episodes,
+        })
     }
 }
 
@@ -199,8 +169,7 @@ impl RunRow {
 pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::ProgressBar) -> Result<Vec<RunRow>> {
     let dir = out.join("runs");
     io::create_dir(&dir)?;
-    let summary_of = |run: &Run| dir.join(&run.id).join("summary.json");
-    let pending: Vec<&Run> = runs.iter().filter(|r| !summary_of(r).is_file()).collect();
+    let pending: Vec<&Run> = runs.iter().filter(|r| !RunDir::open(&dir.join(&r.id)).is_finished()).collect();
     progress.set_length(runs.len() as u64);
     progress.set_position((runs.len() - pending.len()) as u64);
     let outcomes = crate::par::map(
@@ -208,18 +177,9 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
         jobs,
         |run| -> Result<()> {
             // A directory without a summary is a run killed midway: start it afresh.
-            let run_dir: PathBuf = dir.join(&run.id);
-            if run_dir.exists() {
-                std::fs::remove_dir_all(&run_dir)
-                    .map_err(|e| Error::Io { path: run_dir.display().to_string(), err: e })?;
-            }
-            io::create_dir(&run_dir)?;
-            let resolved = run.config.resolved()?;
-            io::write_atomic(
-                &run_dir.join("config.toml"),
-                toml::to_string(&resolved).expect("configs serialise").as_bytes(),
-            )?;
-            train(&run.config, Some(&run_dir), &indicatif::ProgressBar::hidden())?;
+            let run_dir = RunDir::recreate(&dir.join(&run.id))?;
+            run_dir.write_config(&run.config.resolved()?)?;
+            train(&run.config, Some(run_dir.path()), &indicatif::ProgressBar::hidden())?;
             Ok(())
         },
         || progress.inc(1),
@@ -237,10 +197,9 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
 pub fn collect_rows(runs: &[Run], out: &Path) -> Result<Vec<RunRow>> {
     let mut rows = vec![];
     for run in runs {
-        let path = out.join("runs").join(&run.id).join("summary.json");
-        if path.is_file() {
-            let s: RunSummary = io::read_json(&path)?;
-            rows.push(RunRow::new(run, &s));
+        let run_dir = RunDir::open(&out.join("runs").join(&run.id));
+        if run_dir.is_finished() {
+            rows.push(RunRow::new(run, &run_dir.read_summary()?)?);
         }
     }
     io::write_csv(&out.join("runs.csv"), &rows)?;

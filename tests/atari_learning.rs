@@ -6,7 +6,6 @@ use std::sync::Arc;
 
 use candle_core::{Device, Tensor};
 use delayrl::atari::preprocess::FRAME_LEN;
-use delayrl::atari::train::{AtariTrainConfig, train};
 use delayrl::atari::{AtariConfig, AtariGame, EmulatorModel};
 use delayrl::env::{AugmentedState, Obs, Task};
 use delayrl::model::{Model, Paths};
@@ -15,6 +14,7 @@ use delayrl::nn::{NatureCnn, Network, Trainable, Workspace};
 use delayrl::policy::{CnnQ, Smbs, SmbsConfig, delayed_q_action};
 use delayrl::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use delayrl::rng::{RngExt, Stream, seeded};
+use delayrl::train::atari::{AtariTrainConfig, train};
 
 fn random_input(rows: usize, extra: usize, seed: u64) -> Vec<f32> {
     let mut r = seeded(seed, Stream::Policy);
@@ -184,18 +184,19 @@ fn training_is_deterministic_for_a_seed() {
         AtariTrainConfig { steps: 48, delay: 3, amdp: true, eval_every: 0, seed: 3, ..AtariTrainConfig::default() };
     cfg.ddqn.learning_starts = 24;
     let run = || {
-        let (net, summary) = train(&game, &cfg, || {}).unwrap();
+        let (net, summary) = train(&game, &cfg, None, &indicatif::ProgressBar::hidden()).unwrap();
         let x = random_input(1, 3 * game.num_actions(), 1);
         let (mut q, mut ws) = (vec![], Workspace::default());
         net.predict(&x, 1, &mut q, &mut ws);
         (q, summary.updates)
     };
     let (a, updates) = run();
-    assert_eq!(updates, 7);
+    // Updates at steps 24, 28, …, 44: from learning_starts on, every train_freq steps.
+    assert_eq!(updates, 6);
     assert_eq!(a, run().0);
     // q* is trained without delay; asking otherwise is an error, not a silent change.
     let bad = AtariTrainConfig { amdp: false, delay: 5, ..cfg.clone() };
-    assert!(train(&game, &bad, || {}).is_err());
+    assert!(train(&game, &bad, None, &indicatif::ProgressBar::hidden()).is_err());
 }
 
 #[test]

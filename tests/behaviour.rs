@@ -158,7 +158,7 @@ fn train_q_on_cartpole() {
     let out_s = out.to_str().unwrap();
     let args = ["train-q", "--env", "cartpole", "--steps", "1500", "--eval-every", "500", "--eval-episodes", "3"];
     delayrl(&[&args[..], &["--seed", "4", "--out", out_s]].concat());
-    check(case, &out, &["summary.json", "curve.csv", "config.json"]);
+    check(case, &out, &["summary.json", "curve.csv", "config.toml"]);
     check_stdout(case, "eval-q.txt", &delayrl(&["eval-q", out_s, "--episodes", "4"]));
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -96,7 +96,7 @@ fn train_q_writes_its_files_and_eval_q_reads_them() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("best mean return"), "{stdout}");
-    for f in ["config.json", "q.safetensors", "curve.csv", "summary.json"] {
+    for f in ["config.toml", "q.safetensors", "curve.csv", "summary.json"] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap();
@@ -116,12 +116,10 @@ fn train_q_writes_its_files_and_eval_q_reads_them() {
     assert_eq!((code, err.trim_end().lines().count()), (2, 1), "{err}");
     assert!(err.contains("q.safetensors"), "{err}");
     // A checkpoint of another shape is an error naming the tensor.
-    let cfg = std::fs::read_to_string(out.join("config.json")).unwrap();
-    std::fs::write(
-        out.join("config.json"),
-        cfg.replace("\"cartpole\"", "\"frozen-lake\"").replace("\"r\": 0.0", "\"r\": 0.1"),
-    )
-    .unwrap();
+    let cfg = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(cfg.contains("env = \"cartpole\"") && cfg.contains("r = 0.0"), "{cfg}");
+    std::fs::write(out.join("config.toml"), cfg.replace("\"cartpole\"", "\"frozen-lake\"").replace("r = 0.0", "r = 0.1"))
+        .unwrap();
     let (code, _, err) = delayrl(&["eval-q", out_s]);
     assert_eq!(code, 2);
     assert!(err.contains("unreadable") || err.contains("l0.weight"), "{err}");

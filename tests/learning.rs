@@ -10,10 +10,10 @@ use delayrl::env::{Obs, Space, Task};
 use delayrl::envs::{self, FrozenLake, StormyRoad};
 use delayrl::model::{GaussianConfig, GaussianModel, Model, PathStates, Paths, TabularModel, TrueModel};
 use delayrl::nn::{Mlp, Network, Trainable, Workspace};
-use delayrl::q::train::{TrainQConfig, train_q, train_q_on};
 use delayrl::q::{Batch, DdqnConfig};
 use delayrl::rng::{RngExt, Stream, seeded};
 use delayrl::stats::argmax;
+use delayrl::train::q_star::{TrainQConfig, train_q, train_q_on};
 use rand_distr::{Distribution, StandardNormal};
 use tabular_q::{DoubleQTable, TabularQConfig};
 
@@ -42,7 +42,7 @@ fn ddqn_learns_the_optimal_policy_of_a_chain() {
     let (mut q, mut ws, mut x) = (vec![], Workspace::default(), vec![0.0f32; 8]);
     for s in 1..7 {
         Obs::Discrete(s).write_features(&mut x);
-        out.ddqn.q().predict(&x, 1, &mut q, &mut ws);
+        out.agent.ddqn().unwrap().q().predict(&x, 1, &mut q, &mut ws);
         assert_eq!(argmax(&q), CHAIN_OPTIMAL[s - 1], "state {s}: Q = {q:?}");
         let best = q.iter().copied().fold(f32::MIN, f32::max) as f64;
         assert!((best - v[s]).abs() < 0.1, "state {s}: max Q {best:.3} vs V* {:.3}", v[s]);

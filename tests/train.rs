@@ -25,9 +25,10 @@ fn quick(method: Method, seed: u64) -> TrainConfig {
 
 #[test]
 fn delayed_training_really_improves_on_random() {
-    let random = train(&quick(Method::Random, 0), None, &indicatif::ProgressBar::hidden()).unwrap().summary.eval;
+    let random =
+        train(&quick(Method::Random, 0), None, &indicatif::ProgressBar::hidden()).unwrap().summary.eval.unwrap();
     for method in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
-        let learned = train(&quick(method, 0), None, &indicatif::ProgressBar::hidden()).unwrap().summary.eval;
+        let learned = train(&quick(method, 0), None, &indicatif::ProgressBar::hidden()).unwrap().summary.eval.unwrap();
         // Random steering on the road earns about -3 per step; a learned policy stays on it.
         assert!(
             learned.reward_per_step > random.reward_per_step + 2.0,

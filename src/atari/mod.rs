@@ -14,7 +14,6 @@ pub mod ale;
 pub mod emulator_model;
 pub mod game;
 pub mod preprocess;
-pub mod train;
 
 pub use emulator_model::EmulatorModel;
 pub use game::{AtariConfig, AtariGame, PAPER_GAMES, StepTrace, rom_dir, rom_path};

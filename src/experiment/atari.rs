@@ -14,13 +14,14 @@ use std::time::Instant;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{ReproRow, Scale, progress};
-use crate::atari::train::{AtariTrainConfig, evaluate, load_run, save_run, train};
 use crate::atari::{AtariConfig, AtariGame, EmulatorModel, PAPER_GAMES};
 use crate::env::Task;
 use crate::error::{Error, Result};
 use crate::eval::EvalResult;
 use crate::policy::Method;
 use crate::policy::SmbsConfig;
+use crate::train::RunDir;
+use crate::train::atari::{AtariTrainConfig, evaluate, load_run, train};
 
 /// The methods compared, in the paper's order.
 pub const ATARI_METHODS: [&str; 3] = ["smbs", "delayed-q", "amdp"];
@@ -127,12 +128,12 @@ struct TrainItem {
 }
 
 impl TrainItem {
-    fn dir(&self, out: &Path) -> std::path::PathBuf {
+    fn dir(&self, out: &Path) -> RunDir {
         let name = match self.amdp_delay {
             None => "q-star".to_string(),
             Some(d) => format!("amdp-d{d}"),
         };
-        out.join("atari").join(self.game).join(name)
+        RunDir::open(&out.join("atari").join(self.game).join(name))
     }
 }
 
@@ -218,8 +219,10 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
                 return Ok(());
             }
             let cfg = sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some());
-            let (net, summary) = train(&game, &cfg, || bar.inc(1))?;
-            save_run(&dir, &net, &summary)
+            let dir = RunDir::recreate(dir.path())?;
+            dir.write_config(&cfg)?;
+            train(&game, &cfg, Some(&dir), &bar)?;
+            Ok(())
         },
         || {},
     );

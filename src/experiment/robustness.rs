@@ -12,14 +12,14 @@ use serde::{Deserialize, Serialize};
 use super::plot::{BarPanel, BarSeries, Bars, Line, LinePanel, Lines, method_color, save, series_color};
 use super::{ReproRow, ScaleParams, progress};
 use crate::agent::{Agent, Method, Snapshot};
+use crate::config::config_from_table;
 use crate::envs::StormyRoad;
 use crate::error::{Error, Result};
-use crate::eval::{EvalResult, evaluate};
+use crate::eval::EvalResult;
 use crate::io;
 use crate::policy::value_iteration;
 use crate::rng::{Stream, seeded};
 use crate::stats::mean_std;
-use crate::sweep::config_from_table;
 
 /// Storm strength of the experiment (ours).
 pub const R: f64 = 0.15;
@@ -86,7 +86,7 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         for (label, idx) in [("Q1", i1), ("Q2", i2)] {
             agent.restore(last)?;
             agent.restore_q(&snaps[idx].1)?;
-            let e = evaluate(&mut agent, &task, cfg.delay_config(), cfg.final_eval_steps, seed.wrapping_add(77))?;
+            let e = agent.evaluate(&task, cfg.delay_config(), cfg.final_eval_steps, seed.wrapping_add(77))?;
             evals.push((method.name().to_string(), label.to_string(), e));
         }
     }

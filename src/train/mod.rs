@@ -1,10 +1,19 @@
-//! Algorithm 2: training a delayed agent in the delayed environment, with periodic
-//! evaluation and the best policy kept, then the protocol's final evaluation.
+//! Training: Algorithm 2 for a delayed agent ([`train`]), the undelayed `q*`
+//! ([`q_star`], the `train-q` command) and the Atari networks (`atari`, feature `atari`),
+//! all through the one [`training_loop`] and into one [`RunDir`] layout.
 //!
-//! The loop, line by line as in the paper's Algorithm 2 (with DESIGN.md's interleaving):
-//! act with the method's own policy plus ε-greedy; step the delayed environment; store
-//! the undelayed transition that just became observable; update `q*` (and the Gaussian
-//! model) on the configured schedule; evaluate every `eval_every` steps and keep the best.
+//! [`train`] runs the loop with the delayed agent of a [`TrainConfig`], evaluating by the
+//! protocol (docs/design.md §4) every `eval_every` steps and keeping the best policy, then
+//! evaluates the best policy once more for `final_eval_steps` steps.
+
+#[cfg(feature = "atari")]
+pub mod atari;
+pub mod q_star;
+mod run_dir;
+pub mod training_loop;
+
+pub use run_dir::RunDir;
+pub use training_loop::{CurveRow, Learner, LoopOutcome, Schedule, SelectBy};
 
 use std::path::Path;
 use std::sync::Arc;
@@ -12,26 +21,15 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Agent, AgentSpec, Method, ModelKind};
+use crate::agent::{Agent, AgentSpec, ModelKind};
 use crate::env::{DelayConfig, Delayed, QueueFill, Task};
 use crate::envs;
 use crate::error::{Result, config_err};
-use crate::eval::{EvalResult, evaluate};
-use crate::io;
+use crate::eval::EvalResult;
 use crate::model::GaussianConfig;
-use crate::policy::SmbsConfig;
+use crate::policy::{Method, SmbsConfig};
 use crate::q::DdqnConfig;
-use crate::rng::{RngExt, Stream, seeded};
-
-/// Which evaluation statistic picks the best checkpoint.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SelectBy {
-    /// Mean undiscounted episode return (the paper's "highest average reward").
-    Return,
-    /// Mean discounted episode return.
-    Discounted,
-}
+use crate::rng::{Stream, seeded};
 
 /// One training run. Every key has a default; a TOML file sets any of them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -136,6 +134,7 @@ impl TrainConfig {
             ddqn: self.ddqn.clone(),
             gaussian: self.gaussian.clone(),
             max_amdp_states: self.max_amdp_states,
+            model_batch_size: self.model_batch_size,
         }
     }
 
@@ -173,45 +172,23 @@ impl TrainConfig {
                 return Err(config_err(key, "must be >= 1"));
             }
         }
-        // Building the agent checks the method against the task (and solves nothing big:
-        // the optimal AMDP's size is checked before it is solved).
-        if self.method != Method::OptimalAmdp {
-            Agent::new(task, self.agent_spec(), &mut seeded(0, Stream::Init))?;
-        } else {
-            let table = task.table().ok_or_else(|| config_err("method", "optimal-amdp needs a tabular task"))?;
-            let size = (table.n_actions() as f64).powi(self.delay as i32) * table.n_states() as f64;
-            if size > self.max_amdp_states as f64 {
-                return Err(config_err(
-                    "max_amdp_states",
-                    format!(
-                        "the optimal AMDP needs {size} augmented states, above the limit of {}",
-                        self.max_amdp_states
-                    ),
-                ));
-            }
+        self.agent_spec().validate(task.as_ref())
+    }
+
+    /// The loop's schedule for this run (no steps for methods that do not learn).
+    pub fn schedule(&self) -> Schedule {
+        Schedule {
+            steps: if self.method.learns() { self.steps } else { 0 },
+            ddqn: self.ddqn.clone(),
+            model_train_freq: self.model_train_freq,
+            refresh_every: self.belief_refresh,
+            eval_every: self.eval_every,
+            select_by: self.select_by,
         }
-        Ok(())
     }
 }
 
-/// One evaluation during training.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CurveRow {
-    /// Training steps so far.
-    pub step: usize,
-    /// Mean undiscounted episode return.
-    pub mean_return: f64,
-    /// Mean discounted episode return.
-    pub mean_discounted: f64,
-    /// Reward per step.
-    pub reward_per_step: f64,
-    /// Episodes in the evaluation.
-    pub episodes: usize,
-    /// ε at this step.
-    pub epsilon: f64,
-}
-
-/// What `summary.json` holds: the protocol's numbers for one run.
+/// What `summary.json` holds: the outcome of one training run of any kind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
     /// Task.
@@ -220,22 +197,37 @@ pub struct RunSummary {
     pub r: f64,
     /// Delay.
     pub delay: usize,
-    /// Method.
+    /// Method (the undelayed `q*` is `oblivious` at delay 0: greedy on the state it sees).
     pub method: Method,
     /// Seed.
     pub seed: u64,
     /// Training steps.
     pub steps: usize,
-    /// Step of the best checkpoint (0 for methods that do not learn).
+    /// Step of the best checkpoint (0 for methods that do not learn, or without evaluations).
     pub best_step: usize,
-    /// The final evaluation of the best policy.
-    pub eval: EvalResult,
+    /// The periodic evaluation of the kept checkpoint.
+    pub best: Option<CurveRow>,
+    /// The protocol's final evaluation of the best policy (runs of `train` and sweeps).
+    pub eval: Option<EvalResult>,
+    /// Gradient updates of the Q-network.
+    pub updates: usize,
+    /// Episodes finished while training.
+    pub episodes: usize,
     /// Wall time of the run in seconds.
     pub wall_s: f64,
     /// Training steps per second.
     pub train_steps_per_sec: f64,
-    /// Decisions per second during the final evaluation.
+    /// Decisions per second during the final evaluation (0 without one).
     pub decisions_per_sec: f64,
+}
+
+impl RunSummary {
+    /// The final evaluation, or an error naming the run that lacks one.
+    pub fn final_eval(&self) -> Result<&EvalResult> {
+        self.eval.as_ref().ok_or_else(|| {
+            config_err("summary", format!("the {} run on {} has no final evaluation", self.method, self.env))
+        })
+    }
 }
 
 /// The outcome of [`train`].
@@ -246,16 +238,6 @@ pub struct TrainOutcome {
     pub curve: Vec<CurveRow>,
     /// The summary.
     pub summary: RunSummary,
-}
-
-/// Whether `a` beats `b`; ties on the chosen statistic fall to the other one, so on Frozen
-/// Lake, where many checkpoints reach the goal every time, the faster one is kept.
-fn better(a: &EvalResult, b: &EvalResult, by: SelectBy) -> bool {
-    let (ka, kb) = match by {
-        SelectBy::Return => ((a.mean_return, a.mean_discounted), (b.mean_return, b.mean_discounted)),
-        SelectBy::Discounted => ((a.mean_discounted, a.mean_return), (b.mean_discounted, b.mean_return)),
-    };
-    ka > kb
 }
 
 /// Trains one run. With `out`, writes `curve.csv` after every evaluation, the best
@@ -277,90 +259,20 @@ pub fn train_with(
     let cfg = cfg.resolved()?;
     let start = Instant::now();
     let task = cfg.task()?;
-    let n_actions = task.num_actions();
+    let dir = out.map(RunDir::open);
     let mut agent = Agent::new(task.clone(), cfg.agent_spec(), &mut seeded(cfg.seed, Stream::Init))?;
     let mut env = Delayed::new(crate::env::wrap(task.clone()), cfg.delay_config())?;
-    let mut explore_rng = seeded(cfg.seed, Stream::Policy);
-    let mut plan_rng = seeded(cfg.seed, Stream::Planning);
-    let mut replay_rng = seeded(cfg.seed, Stream::Replay);
     // Evaluation episodes come from their own seed, the same for every checkpoint.
     let eval_seed = cfg.seed.wrapping_add(1_000_003);
-
-    let mut curve: Vec<CurveRow> = vec![];
-    let mut best: Option<(EvalResult, usize, crate::agent::Snapshot)> = None;
-    let train_steps = if cfg.method.learns() { cfg.steps } else { 0 };
-    let train_start = Instant::now();
-    let mut info = env.reset(Some(cfg.seed));
-    for step in 0..train_steps {
-        // Act with the method's own policy, plus ε-greedy (Algorithm 2, line 7).
-        let epsilon = cfg.ddqn.epsilon(step, cfg.steps);
-        let action = if explore_rng.random::<f64>() < epsilon {
-            explore_rng.random_range(0..n_actions)
-        } else {
-            agent.act(&info, &mut plan_rng)?
-        };
-        // Step; the undelayed transition (s_{t-d}, a_{t-d}, r_{t-d}, s_{t-d+1}) arrives now (line 8-9).
-        let out_step = env.step(action)?;
-        agent.observe(&info, action, &out_step.state, &out_step.transition)?;
-        info = if out_step.terminated || out_step.truncated { env.reset(None) } else { out_step.state };
-
-        // Interleaved updates of q and μ.
-        if step >= cfg.ddqn.learning_starts {
-            if step % cfg.ddqn.train_freq == 0 {
-                for _ in 0..cfg.ddqn.gradient_steps {
-                    agent.train_q(&mut replay_rng)?;
-                }
-            }
-            if step % cfg.model_train_freq == 0 {
-                agent.train_model(cfg.model_batch_size, &mut replay_rng)?;
-            }
-        }
-        if (step + 1) % cfg.belief_refresh == 0 {
-            agent.refresh_belief()?;
-        }
-
-        // Evaluate periodically and keep the best policy.
-        if (step + 1) % cfg.eval_every == 0 || step + 1 == train_steps {
-            agent.refresh_belief()?;
-            let eval = evaluate(&mut agent, &task, cfg.delay_config(), cfg.eval_steps, eval_seed)?;
-            curve.push(CurveRow {
-                step: step + 1,
-                mean_return: eval.mean_return,
-                mean_discounted: eval.mean_discounted,
-                reward_per_step: eval.reward_per_step,
-                episodes: eval.episodes,
-                epsilon,
-            });
-            if best.as_ref().is_none_or(|(b, _, _)| better(&eval, b, cfg.select_by)) {
-                best = Some((eval, step + 1, agent.snapshot()?));
-                if let Some(dir) = out {
-                    agent.save(dir)?;
-                }
-            }
-            if let Some(dir) = out {
-                io::write_csv(&dir.join("curve.csv"), &curve)?;
-            }
-            on_eval(step + 1, &agent)?;
-            progress.set_message(format!(
-                "eval {:.2}, best {:.2}",
-                eval.mean_return,
-                best.as_ref().map_or(f64::NAN, |b| b.0.mean_return)
-            ));
-        }
-        progress.inc(1);
-    }
-    let train_s = train_start.elapsed().as_secs_f64();
-    let best_step = match &best {
-        Some((_, step, snap)) => {
-            agent.restore(snap)?;
-            *step
-        }
-        None => 0,
-    };
+    let (delay, eval_steps) = (cfg.delay_config(), cfg.eval_steps);
+    let mut evaluate = |agent: &mut Agent, _: usize| agent.evaluate(&task, delay, eval_steps, eval_seed);
+    let schedule = cfg.schedule();
+    let outcome =
+        training_loop::run(&mut agent, &mut env, &schedule, cfg.seed, dir.as_ref(), progress, &mut evaluate, on_eval)?;
 
     // The protocol's final evaluation of the best policy.
     let final_start = Instant::now();
-    let eval = evaluate(&mut agent, &task, cfg.delay_config(), cfg.final_eval_steps, eval_seed.wrapping_add(1))?;
+    let eval = agent.evaluate(&task, cfg.delay_config(), cfg.final_eval_steps, eval_seed.wrapping_add(1))?;
     let final_s = final_start.elapsed().as_secs_f64();
     let summary = RunSummary {
         env: cfg.env.clone(),
@@ -368,28 +280,25 @@ pub fn train_with(
         delay: cfg.delay,
         method: cfg.method,
         seed: cfg.seed,
-        steps: train_steps,
-        best_step,
-        eval,
+        steps: schedule.steps,
+        best_step: outcome.best.as_ref().map_or(0, |b| b.step),
+        best: outcome.best.clone(),
+        eval: Some(eval),
+        updates: agent.ddqn().map_or(0, |q| q.updates()),
+        episodes: outcome.episodes,
         wall_s: start.elapsed().as_secs_f64(),
-        train_steps_per_sec: if train_steps > 0 { train_steps as f64 / train_s } else { 0.0 },
+        train_steps_per_sec: if schedule.steps > 0 { schedule.steps as f64 / outcome.seconds } else { 0.0 },
         decisions_per_sec: cfg.final_eval_steps as f64 / final_s,
     };
-    if let Some(dir) = out {
-        if curve.is_empty() {
-            io::write_csv::<CurveRow>(&dir.join("curve.csv"), &[])?;
-        }
-        io::write_json(&dir.join("summary.json"), &summary)?;
+    if let Some(dir) = &dir {
+        dir.write_summary(&summary)?;
     }
-    Ok(TrainOutcome { agent, curve, summary })
+    Ok(TrainOutcome { agent, curve: outcome.curve, summary })
 }
 
 /// Rebuilds a run's agent from its directory (config and best checkpoint).
 pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
-    let path = dir.join("config.toml");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| crate::error::Error::Io { path: path.display().to_string(), err: e })?;
-    let cfg = TrainConfig::from_toml(&text, &path.display().to_string())?;
+    let cfg: TrainConfig = RunDir::open(dir).read_config()?;
     cfg.validate()?;
     let mut agent = Agent::new(cfg.task()?, cfg.agent_spec(), &mut seeded(cfg.seed, Stream::Init))?;
     agent.load(dir)?;
