@@ -161,13 +161,28 @@ fn claim(id: &str, source: &'static str, text: &str, (verdict, evidence): (Verdi
     Claim { id: id.into(), source, text: text.into(), verdict, evidence }
 }
 
-/// Every claim's verdict from the rows of a reproduction.
+/// Every claim's verdict from the rows of a reproduction, in report order.
 pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
     let data = Data { rows };
     let mut out = vec![];
-    let label = |r: f64, d: usize| format!("r={r} d={d}");
+    out.extend(stormy_road(&data));
+    out.extend(cartpole(&data));
+    out.extend(like_dq_above_amdp(&data, "frozen-lake", "Frozen Lake"));
+    out.extend(like_dq_above_amdp(&data, "puddle-world", "Puddle World"));
+    out.extend(degradation(&data));
+    out.push(q_robustness(rows));
+    out.extend(cliff(rows));
+    out.push(optimum_gap(rows));
+    out.extend(atari(rows));
+    out
+}
 
-    // Stormy Road.
+fn label(r: f64, d: usize) -> String {
+    format!("r={r} d={d}")
+}
+
+/// Stormy Road: SMBS and AMDP above Delayed-Q everywhere; SMBS above AMDP at d = 20, r = 0.15.
+fn stormy_road(data: &Data) -> Vec<Claim> {
     let sr = "stormy-road";
     let mut parts = vec![];
     for (r, d) in data.settings(sr) {
@@ -177,20 +192,28 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             parts.push((format!("{m}−dq {}", label(r, d)), v, e));
         }
     }
-    out.push(claim(
-        "sr-both-beat-dq",
-        "paper",
-        "Stormy Road: SMBS and AMDP both score above Delayed-Q in all settings",
-        all(&parts),
-    ));
-    out.push(claim(
-        "sr-smbs-beats-amdp",
-        "paper",
-        "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
-        above(&data.results(sr, 0.15, 20, "smbs"), &data.results(sr, 0.15, 20, "amdp")),
-    ));
+    vec![
+        claim(
+            "sr-both-beat-dq",
+            "paper",
+            "Stormy Road: SMBS and AMDP both score above Delayed-Q in all settings",
+            all(&parts),
+        ),
+        claim(
+            "sr-smbs-beats-amdp",
+            "paper",
+            "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
+            above(&data.results(sr, 0.15, 20, "smbs"), &data.results(sr, 0.15, 20, "amdp")),
+        ),
+    ]
+}
 
-    // CartPole: best overall, and least degradation with the delay.
+/// CartPole: SMBS best overall, and least degradation with the delay.
+fn cartpole(data: &Data) -> Vec<Claim> {
+    vec![cartpole_best(data), cartpole_degrades_least(data)]
+}
+
+fn cartpole_best(data: &Data) -> Claim {
     let cp = "cartpole";
     let settings = data.settings(cp);
     let mut parts = vec![];
@@ -202,12 +225,12 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         let (v, e) = above(&diffs, &[0.0]);
         parts.push((format!("mean over settings smbs−{other}"), v, e));
     }
-    out.push(claim(
-        "cp-smbs-best",
-        "paper",
-        "CartPole: SMBS has the best overall performance of the three methods",
-        all(&parts),
-    ));
+    claim("cp-smbs-best", "paper", "CartPole: SMBS has the best overall performance of the three methods", all(&parts))
+}
+
+fn cartpole_degrades_least(data: &Data) -> Claim {
+    let cp = "cartpole";
+    let settings = data.settings(cp);
     let rs: Vec<f64> = settings.iter().map(|s| s.0).fold(vec![], |mut v, r| {
         if !v.contains(&r) {
             v.push(r);
@@ -232,45 +255,45 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             }
         }
     }
-    out.push(claim(
-        "cp-smbs-degrades-least",
-        "paper",
-        "CartPole: SMBS's return degrades least as the delay grows",
-        all(&parts),
-    ));
+    claim("cp-smbs-degrades-least", "paper", "CartPole: SMBS's return degrades least as the delay grows", all(&parts))
+}
 
-    // Frozen Lake and Puddle World: SMBS ≈ Delayed-Q, both above AMDP.
-    for (env, name) in [("frozen-lake", "Frozen Lake"), ("puddle-world", "Puddle World")] {
-        let settings = data.settings(env);
-        let sim: Vec<_> = settings
-            .iter()
-            .map(|&(r, d)| {
-                let (v, e) = similar(&data.results(env, r, d, "smbs"), &data.results(env, r, d, "delayed-q"));
-                (label(r, d), v, e)
-            })
-            .collect();
-        out.push(claim(
+/// Frozen Lake and Puddle World (`env`, called `name` in the text): SMBS ≈ Delayed-Q, both
+/// above AMDP.
+fn like_dq_above_amdp(data: &Data, env: &str, name: &str) -> Vec<Claim> {
+    let settings = data.settings(env);
+    let sim: Vec<_> = settings
+        .iter()
+        .map(|&(r, d)| {
+            let (v, e) = similar(&data.results(env, r, d, "smbs"), &data.results(env, r, d, "delayed-q"));
+            (label(r, d), v, e)
+        })
+        .collect();
+    let mut parts = vec![];
+    for &(r, d) in &settings {
+        for m in ["smbs", "delayed-q"] {
+            let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, "amdp"));
+            parts.push((format!("{m}−amdp {}", label(r, d)), v, e));
+        }
+    }
+    vec![
+        claim(
             &format!("{env}-smbs-like-dq"),
             "paper",
             &format!("{name}: SMBS and Delayed-Q perform similarly"),
             all(&sim),
-        ));
-        let mut parts = vec![];
-        for &(r, d) in &settings {
-            for m in ["smbs", "delayed-q"] {
-                let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, "amdp"));
-                parts.push((format!("{m}−amdp {}", label(r, d)), v, e));
-            }
-        }
-        out.push(claim(
+        ),
+        claim(
             &format!("{env}-beat-amdp"),
             "paper",
             &format!("{name}: SMBS and Delayed-Q are consistently better than AMDP"),
             all(&parts),
-        ));
-    }
+        ),
+    ]
+}
 
-    // Degradation with delay and with randomness, over every task and method.
+/// Degradation with delay and with randomness, over every results task and method.
+fn degradation(data: &Data) -> Vec<Claim> {
     let (mut by_d, mut by_r) = (vec![], vec![]);
     for env in ["stormy-road", "cartpole", "frozen-lake", "puddle-world"] {
         let settings = data.settings(env);
@@ -290,20 +313,24 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             }
         }
     }
-    out.push(claim(
-        "degrades-with-delay",
-        "paper",
-        "Returns degrade as the delay grows (lowest r, shortest vs longest delay)",
-        all(&by_d),
-    ));
-    out.push(claim(
-        "degrades-with-randomness",
-        "paper",
-        "Returns degrade as randomness grows (shortest delay, lowest vs highest r)",
-        all(&by_r),
-    ));
+    vec![
+        claim(
+            "degrades-with-delay",
+            "paper",
+            "Returns degrade as the delay grows (lowest r, shortest vs longest delay)",
+            all(&by_d),
+        ),
+        claim(
+            "degrades-with-randomness",
+            "paper",
+            "Returns degrade as randomness grows (shortest delay, lowest vs highest r)",
+            all(&by_r),
+        ),
+    ]
+}
 
-    // Q-robustness: paired over seeds.
+/// Q-robustness: the change between Q1 and Q2, paired over seeds.
+fn q_robustness(rows: &[ReproRow]) -> Claim {
     let rob: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == "q-robustness").collect();
     let change = |m: &str, seed: u64| -> Option<f64> {
         let get =
@@ -317,90 +344,101 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         v
     });
     let paired: Vec<f64> = seeds.iter().filter_map(|&s| Some(change("delayed-q", s)? - change("smbs", s)?)).collect();
-    out.push(claim(
+    claim(
         "q-robust",
         "paper",
         "Q-robustness: between two consecutive Q snapshots, SMBS's return changes less than Delayed-Q's",
         above(&paired, &[0.0]),
-    ));
+    )
+}
 
-    // Cliff.
-    let cliff =
-        |slip: f64, alpha: f64| rows.iter().find(|x| x.experiment == "cliff" && x.r == slip && x.alpha == alpha);
+/// The Cliff row of one (slip, α) setting.
+fn cliff_row(rows: &[ReproRow], slip: f64, alpha: f64) -> Option<&ReproRow> {
+    rows.iter().find(|x| x.experiment == "cliff" && x.r == slip && x.alpha == alpha)
+}
+
+/// Cliff: α matters little at slip 0.05; at slip 0.2 a higher α keeps farther from the
+/// cliff and gives less variable returns.
+fn cliff(rows: &[ReproRow]) -> Vec<Claim> {
+    vec![cliff_alpha_irrelevant(rows), cliff_farther(rows), cliff_less_variable(rows)]
+}
+
+fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
     let sample = |x: &ReproRow| -> Vec<f64> {
         // The two points m ± se have mean m and standard error se, as the row's episodes do.
         let se = x.std_return / (x.episodes.max(1) as f64).sqrt();
         vec![x.mean_return - se, x.mean_return + se]
     };
-    out.push(claim(
+    claim(
         "cliff-low-slip-alpha-irrelevant",
         "paper",
         "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
-        match (cliff(0.05, 0.0), cliff(0.05, 1.0)) {
+        match (cliff_row(rows, 0.05, 0.0), cliff_row(rows, 0.05, 1.0)) {
             (Some(a), Some(b)) => similar(&sample(a), &sample(b)),
             _ => (Verdict::Inconclusive, "not run".into()),
         },
-    ));
+    )
+}
+
+fn cliff_farther(rows: &[ReproRow]) -> Claim {
     let alphas = [0.0, 0.25, 0.5, 0.75, 1.0];
-    let dist: Vec<f64> = alphas.iter().filter_map(|&a| cliff(0.2, a).map(|x| x.cliff_distance)).collect();
-    out.push(claim(
+    let dist: Vec<f64> = alphas.iter().filter_map(|&a| cliff_row(rows, 0.2, a).map(|x| x.cliff_distance)).collect();
+    let verdict = if dist.len() < 2 {
+        (Verdict::Inconclusive, "not run".into())
+    } else {
+        let rising = dist.windows(2).filter(|w| w[1] >= w[0] - 1e-9).count();
+        let gain = dist[dist.len() - 1] - dist[0];
+        let v = if gain > 0.05 && rising * 2 >= dist.len() - 1 {
+            Verdict::Holds
+        } else if gain < -0.05 {
+            Verdict::DoesNotHold
+        } else {
+            Verdict::Inconclusive
+        };
+        (
+            v,
+            format!(
+                "mean distance from the cliff row by α: {}; change {gain:+.3}",
+                dist.iter().map(|d| format!("{d:.3}")).collect::<Vec<_>>().join(", ")
+            ),
+        )
+    };
+    claim(
         "cliff-high-slip-farther",
         "paper",
         "Cliff, slip 0.2: a higher α keeps the path farther from the cliff",
-        {
-            if dist.len() < 2 {
-                (Verdict::Inconclusive, "not run".into())
-            } else {
-                let rising = dist.windows(2).filter(|w| w[1] >= w[0] - 1e-9).count();
-                let gain = dist[dist.len() - 1] - dist[0];
-                let v = if gain > 0.05 && rising * 2 >= dist.len() - 1 {
-                    Verdict::Holds
-                } else if gain < -0.05 {
-                    Verdict::DoesNotHold
-                } else {
-                    Verdict::Inconclusive
-                };
-                (
-                    v,
-                    format!(
-                        "mean distance from the cliff row by α: {}; change {gain:+.3}",
-                        dist.iter().map(|d| format!("{d:.3}")).collect::<Vec<_>>().join(", ")
-                    ),
-                )
-            }
-        },
-    ));
-    out.push(claim(
-        "cliff-high-slip-less-variable",
-        "paper",
-        "Cliff, slip 0.2: a higher α gives less variable returns",
-        {
-            match (cliff(0.2, 0.0), cliff(0.2, 1.0)) {
-                (Some(a), Some(b)) => {
-                    let rel = (b.std_return - a.std_return) / a.std_return.abs().max(1e-9);
-                    let v = if rel < -0.1 {
-                        Verdict::Holds
-                    } else if rel > 0.1 {
-                        Verdict::DoesNotHold
-                    } else {
-                        Verdict::Inconclusive
-                    };
-                    (
-                        v,
-                        format!(
-                            "std of the return {:.2} at α = 0, {:.2} at α = 1 ({:+.0}%)",
-                            a.std_return,
-                            b.std_return,
-                            100.0 * rel
-                        ),
-                    )
-                }
-                _ => (Verdict::Inconclusive, "not run".into()),
-            }
-        },
-    ));
+        verdict,
+    )
+}
 
-    // Optimum gap (ours): SMBS near its M → ∞ limit.
+fn cliff_less_variable(rows: &[ReproRow]) -> Claim {
+    let verdict = match (cliff_row(rows, 0.2, 0.0), cliff_row(rows, 0.2, 1.0)) {
+        (Some(a), Some(b)) => {
+            let rel = (b.std_return - a.std_return) / a.std_return.abs().max(1e-9);
+            let v = if rel < -0.1 {
+                Verdict::Holds
+            } else if rel > 0.1 {
+                Verdict::DoesNotHold
+            } else {
+                Verdict::Inconclusive
+            };
+            (
+                v,
+                format!(
+                    "std of the return {:.2} at α = 0, {:.2} at α = 1 ({:+.0}%)",
+                    a.std_return,
+                    b.std_return,
+                    100.0 * rel
+                ),
+            )
+        }
+        _ => (Verdict::Inconclusive, "not run".into()),
+    };
+    claim("cliff-high-slip-less-variable", "paper", "Cliff, slip 0.2: a higher α gives less variable returns", verdict)
+}
+
+/// Optimum gap (ours): SMBS near its M → ∞ limit, in normalised score.
+fn optimum_gap(rows: &[ReproRow]) -> Claim {
     let mut parts = vec![];
     for (env, d) in super::results::gap_settings(rows) {
         let pick = |m: &str| super::results::gap_values(rows, &env, d, m);
@@ -425,14 +463,16 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         };
         parts.push((format!("{env} d={d}"), v.0, v.1));
     }
-    out.push(claim(
+    claim(
         "gap-smbs-near-exact",
         "ours",
         "Optimum gap: SMBS is within 0.1 normalised score of the exact belief, its M → ∞ limit",
         all(&parts),
-    ));
+    )
+}
 
-    // Atari: one seed per setting, so these are counts over (game, d), not SE tests.
+/// Atari: one seed per setting, so these are counts over (game, d), not SE tests.
+fn atari(rows: &[ReproRow]) -> Vec<Claim> {
     let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
     let mut settings: Vec<(String, usize)> = vec![];
     for r in &atari {
@@ -460,19 +500,20 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             (v, format!("{k} of {n} (game, d) settings, one seed each"))
         }
     };
-    out.push(claim(
-        "atari-amdp-worst",
-        "paper",
-        "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings",
-        majority(amdp_worst),
-    ));
     let (verdict, evidence) = majority(smbs_ge);
     let evidence = if n > 0 { format!("{evidence}; {ties} of them ties") } else { evidence };
-    out.push(claim(
-        "atari-smbs-ge-dq",
-        "paper",
-        "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings",
-        (verdict, evidence),
-    ));
-    out
+    vec![
+        claim(
+            "atari-amdp-worst",
+            "paper",
+            "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings",
+            majority(amdp_worst),
+        ),
+        claim(
+            "atari-smbs-ge-dq",
+            "paper",
+            "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings",
+            (verdict, evidence),
+        ),
+    ]
 }
