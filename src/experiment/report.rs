@@ -18,7 +18,7 @@ fn pm(v: &[f64]) -> String {
     format!("{m:.3} ± {s:.3}")
 }
 
-/// Writes `out/report.md`.
+/// Writes `out/report.md`: a header, the claims, then one section per experiment that ran.
 pub fn write(
     out: &Path,
     params: &ScaleParams,
@@ -29,6 +29,24 @@ pub fn write(
 ) -> Result<()> {
     let mut md = String::new();
     let w = &mut md;
+    header(w, params, rows, timings, wall_s);
+    claims_section(w, rows, claims);
+    results_section(w, rows);
+    robustness_section(w, rows);
+    cliff_section(w, rows);
+    gap_section(w, rows);
+    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
+    #[cfg(feature = "atari")]
+    if !atari.is_empty() {
+        atari_section(w, params.scale, &atari);
+    }
+    #[cfg(not(feature = "atari"))]
+    let _ = atari;
+    io::write_atomic(&out.join("report.md"), md.as_bytes())
+}
+
+/// The title and what was run: scale, wall time, row count, the SMBS settings.
+fn header(w: &mut String, params: &ScaleParams, rows: &[ReproRow], timings: &[(String, f64)], wall_s: f64) {
     let _ = writeln!(w, "# delayrl reproduction of Yao, Florescu & Lee (ICAPS 2024)\n");
     let _ = writeln!(
         w,
@@ -47,7 +65,10 @@ pub fn write(
         "- SMBS uses M = {} and α = 0.01 in the results; the returns are mean undiscounted episode returns of the best checkpoint's final evaluation, and \"top-4\" is the paper's statistic (the mean of the best 4 seeds).\n",
         params.m
     );
+}
 
+/// The claims whose experiments ran, with their verdicts and a tally.
+fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
     let _ = writeln!(w, "## Claims and verdicts\n");
     let _ = writeln!(
         w,
@@ -75,7 +96,10 @@ pub fn write(
     if not_run > 0 {
         let _ = writeln!(w, "{not_run} further claims belong to experiments not run here.\n");
     }
+}
 
+/// The results tables: per task, the top-4 mean and the mean ± std of each method.
+fn results_section(w: &mut String, rows: &[ReproRow]) {
     let res: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "results").collect();
     if !res.is_empty() {
         let _ = writeln!(w, "## Results\n\n![results](figures/results.png)\n");
@@ -112,7 +136,10 @@ pub fn write(
             let _ = writeln!(w);
         }
     }
+}
 
+/// Q-robustness: the returns with Q1 and Q2 and their change, per method.
+fn robustness_section(w: &mut String, rows: &[ReproRow]) {
     let rob: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "q-robustness").collect();
     if !rob.is_empty() {
         let _ = writeln!(
@@ -130,7 +157,10 @@ pub fn write(
         }
         let _ = writeln!(w);
     }
+}
 
+/// Cliff: one line per (slip, α) setting.
+fn cliff_section(w: &mut String, rows: &[ReproRow]) {
     let cl: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "cliff").collect();
     if !cl.is_empty() {
         let _ = writeln!(
@@ -150,7 +180,10 @@ pub fn write(
         }
         let _ = writeln!(w);
     }
+}
 
+/// Optimum gap: discounted and normalised returns per (task, d, method).
+fn gap_section(w: &mut String, rows: &[ReproRow]) {
     let gap: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "optimum-gap").collect();
     if !gap.is_empty() {
         let _ = writeln!(w, "## Optimum gap (ours; r = 0.1)\n\n![gap](figures/optimum_gap.png)\n");
@@ -169,14 +202,6 @@ pub fn write(
             }
         }
     }
-    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
-    #[cfg(feature = "atari")]
-    if !atari.is_empty() {
-        atari_section(w, params.scale, &atari);
-    }
-    #[cfg(not(feature = "atari"))]
-    let _ = atari;
-    io::write_atomic(&out.join("report.md"), md.as_bytes())
 }
 
 #[cfg(feature = "atari")]
