@@ -98,24 +98,36 @@ fn run_setting(slip: f64, alpha: f64, m: usize, episodes: usize) -> Result<Setti
 pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let dir = out.join("cliff");
     io::create_dir(&dir)?;
-    let cache = dir.join(format!("settings-{}-m{}-fill-up.json", params.cliff_episodes, params.m));
-    let settings: Vec<Setting> = if cache.is_file() {
-        io::read_json(&cache)?
-    } else {
-        let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
-        let bar = progress(todo.len() as u64, "cliff");
-        let s = crate::par::map(
-            &todo,
-            jobs,
-            |&(slip, alpha)| run_setting(slip, alpha, params.m, params.cliff_episodes),
-            || bar.inc(1),
-        );
-        bar.finish_and_clear();
-        let s = s.into_iter().collect::<Result<Vec<_>>>()?;
-        io::write_json(&cache, &s)?;
-        s
-    };
+    let settings = run_settings(params, &dir, jobs)?;
+    write_episodes(&settings, &dir)?;
+    let figures = out.join("figures");
+    plot_paths(&settings, &figures)?;
+    plot_risk(&settings, &figures)?;
+    Ok(to_rows(&settings))
+}
 
+/// Every (slip, α) setting, from the cache in `dir` or run and cached there.
+fn run_settings(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<Setting>> {
+    let cache = dir.join(format!("settings-{}-m{}-fill-up.json", params.cliff_episodes, params.m));
+    if cache.is_file() {
+        return io::read_json(&cache);
+    }
+    let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
+    let bar = progress(todo.len() as u64, "cliff");
+    let s = crate::par::map(
+        &todo,
+        jobs,
+        |&(slip, alpha)| run_setting(slip, alpha, params.m, params.cliff_episodes),
+        || bar.inc(1),
+    );
+    bar.finish_and_clear();
+    let s = s.into_iter().collect::<Result<Vec<_>>>()?;
+    io::write_json(&cache, &s)?;
+    Ok(s)
+}
+
+/// `dir/episodes.csv`: every episode's return, undiscounted and discounted.
+fn write_episodes(settings: &[Setting], dir: &Path) -> Result<()> {
     #[derive(Serialize)]
     struct EpisodeRow {
         slip: f64,
@@ -136,9 +148,12 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
             })
         })
         .collect();
-    io::write_csv(&dir.join("episodes.csv"), &episodes)?;
+    io::write_csv(&dir.join("episodes.csv"), &episodes)
+}
 
-    let rows = settings
+/// One row per (slip, α) setting.
+fn to_rows(settings: &[Setting]) -> Vec<ReproRow> {
+    settings
         .iter()
         .map(|s| {
             let (mean, std) = mean_std(s.returns.iter().copied());
@@ -160,8 +175,11 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 cliff_distance: s.distance,
             }
         })
-        .collect();
+        .collect()
+}
 
+/// Heat maps of the cells each setting's episodes visit.
+fn plot_paths(settings: &[Setting], figures: &Path) -> Result<()> {
     let cliff_cells: Vec<usize> = (0..envs::cliff::ROWS * envs::cliff::COLS).filter(|&c| Cliff::is_cliff(c)).collect();
     save(
         &Heats {
@@ -180,8 +198,12 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 })
                 .collect(),
         },
-        &out.join("figures").join("cliff_paths"),
-    )?;
+        &figures.join("cliff_paths"),
+    )
+}
+
+/// Box plots of the episode returns against α, one panel per slip.
+fn plot_risk(settings: &[Setting], figures: &Path) -> Result<()> {
     save(
         &Boxes {
             title: "Cliff: episode return against α (box: quartiles; red dot: mean)".into(),
@@ -198,7 +220,6 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 })
                 .collect(),
         },
-        &out.join("figures").join("cliff_risk"),
-    )?;
-    Ok(rows)
+        &figures.join("cliff_risk"),
+    )
 }

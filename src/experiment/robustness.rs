@@ -105,6 +105,17 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
 pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let dir = out.join("q-robustness");
     io::create_dir(&dir)?;
+    let results = run_seeds(params, &dir, jobs)?;
+    let rows = to_rows(&results);
+    let figures = out.join("figures");
+    let first = results.first().ok_or_else(|| Error::Config("q-robustness needs at least one seed".into()))?;
+    plot_snapshots(first, &figures)?;
+    plot_returns(&rows, results.len(), &figures)?;
+    Ok(rows)
+}
+
+/// Every seed's result, each from its cache in `dir` or run and cached there.
+fn run_seeds(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<SeedResult>> {
     let seeds: Vec<u64> = (0..params.seeds).collect();
     let bar = progress(seeds.len() as u64, "q-robustness");
     let results = crate::par::map(
@@ -121,9 +132,12 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
         || bar.inc(1),
     );
     bar.finish_and_clear();
-    let results = results.into_iter().collect::<Result<Vec<_>>>()?;
+    results.into_iter().collect()
+}
 
-    let rows: Vec<ReproRow> = results
+/// One row per (seed, method, snapshot) evaluation.
+fn to_rows(results: &[SeedResult]) -> Vec<ReproRow> {
+    results
         .iter()
         .flat_map(|r| {
             r.evals.iter().map(move |(m, q, e)| ReproRow {
@@ -144,10 +158,11 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 cliff_distance: f64::NAN,
             })
         })
-        .collect();
+        .collect()
+}
 
-    // Panels a, b, d for the first seed; panel c over all seeds.
-    let first = &results[0];
+/// Panels (a) Q1, (b) Q2 and (d) Q1 − Q2 of one seed (the first).
+fn plot_snapshots(first: &SeedResult, figures: &Path) -> Result<()> {
     let names = ["hard-left", "mild-left", "mild-right", "hard-right"];
     let xs: Vec<f64> = (0..21).map(|s| StormyRoad::position(s) as f64).collect();
     let lines = |q: &[Vec<f32>], f: &dyn Fn(usize, usize) -> f64| -> Vec<Line> {
@@ -188,8 +203,12 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 ),
             ],
         },
-        &out.join("figures").join("q_robustness"),
-    )?;
+        &figures.join("q_robustness"),
+    )
+}
+
+/// Panel (c): the mean return with each snapshot over the `seeds` seeds, per method.
+fn plot_returns(rows: &[ReproRow], seeds: usize, figures: &Path) -> Result<()> {
     let series = ["smbs", "delayed-q"]
         .iter()
         .map(|&m| BarSeries {
@@ -205,14 +224,13 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
         &Bars {
             title: "(c) Q-robustness: the same model, two consecutive Q snapshots".into(),
             panels: vec![BarPanel {
-                title: format!("mean episode return over {} seeds (error bar: std)", results.len()),
+                title: format!("mean episode return over {seeds} seeds (error bar: std)"),
                 groups: vec!["Q1".into(), "Q2".into()],
                 x_label: "Q snapshot".into(),
                 y_label: "return".into(),
                 series,
             }],
         },
-        &out.join("figures").join("q_robustness_returns"),
-    )?;
-    Ok(rows)
+        &figures.join("q_robustness_returns"),
+    )
 }
