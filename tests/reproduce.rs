@@ -1,5 +1,6 @@
 //! `reproduce`: every file at tiny scale, and verdicts computed from the data.
 
+use delayrl::agent::Method;
 use delayrl::experiment::{ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
 
 #[test]
@@ -56,14 +57,14 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
-fn row(env: &str, r: f64, d: usize, method: &str, seed: u64, ret: f64) -> ReproRow {
+fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> ReproRow {
     ReproRow {
         experiment: "results".into(),
         id: format!("{env}-{r}-{d}-{method}-{seed}"),
         env: env.into(),
         r,
         delay: d,
-        method: method.into(),
+        method,
         alpha: 0.01,
         seed,
         variant: String::new(),
@@ -86,9 +87,9 @@ fn stormy(smbs: f64, amdp: f64, dq: f64, noise: f64) -> Vec<ReproRow> {
     for (r, d) in [(0.05, 5), (0.15, 20)] {
         for seed in 0..5 {
             let wiggle = noise * (seed as f64 - 2.0);
-            rows.push(row("stormy-road", r, d, "smbs", seed, smbs + wiggle));
-            rows.push(row("stormy-road", r, d, "amdp", seed, amdp + wiggle));
-            rows.push(row("stormy-road", r, d, "delayed-q", seed, dq + wiggle));
+            rows.push(row("stormy-road", r, d, Method::Smbs, seed, smbs + wiggle));
+            rows.push(row("stormy-road", r, d, Method::Amdp, seed, amdp + wiggle));
+            rows.push(row("stormy-road", r, d, Method::DelayedQ, seed, dq + wiggle));
         }
     }
     rows
@@ -115,13 +116,13 @@ fn verdicts_follow_the_numbers() {
     let mut fl = vec![];
     for seed in 0..5 {
         let w = 0.01 * (seed as f64 - 2.0);
-        fl.push(row("frozen-lake", 0.1, 5, "smbs", seed, 0.9 + w));
-        fl.push(row("frozen-lake", 0.1, 5, "delayed-q", seed, 0.9 - w));
-        fl.push(row("frozen-lake", 0.1, 5, "amdp", seed, 0.5 + w));
+        fl.push(row("frozen-lake", 0.1, 5, Method::Smbs, seed, 0.9 + w));
+        fl.push(row("frozen-lake", 0.1, 5, Method::DelayedQ, seed, 0.9 - w));
+        fl.push(row("frozen-lake", 0.1, 5, Method::Amdp, seed, 0.5 + w));
     }
     assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::Holds);
     assert_eq!(verdict(&fl, "frozen-lake-beat-amdp"), Verdict::Holds);
-    for r in fl.iter_mut().filter(|r| r.method == "delayed-q") {
+    for r in fl.iter_mut().filter(|r| r.method == Method::DelayedQ) {
         r.mean_return -= 0.6;
     }
     assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::DoesNotHold);
@@ -136,7 +137,7 @@ fn verdicts_follow_the_numbers() {
         std_return: std,
         cliff_distance: dist,
         episodes: 100,
-        ..row("cliff", 0.2, 5, "smbs", 0, -30.0)
+        ..row("cliff", 0.2, 5, Method::Smbs, 0, -30.0)
     };
     let rising: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
         .iter()

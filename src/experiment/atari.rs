@@ -13,6 +13,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
+use super::results::method_named;
 use super::{ReproRow, Scale, progress};
 use crate::atari::train::{AtariPolicy, AtariTrainConfig, evaluate, load_run, save_run, train};
 use crate::atari::{AtariConfig, AtariGame, EmulatorModel, PAPER_GAMES};
@@ -273,7 +274,7 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
                 env: g.into(),
                 r: game.config().repeat_action_probability,
                 delay: d,
-                method: method.into(),
+                method: method_named(method)?,
                 alpha: 0.0,
                 seed: 0,
                 variant: String::new(),
@@ -313,7 +314,7 @@ fn plot(sc: &AtariScale, rows: &[ReproRow], out: &Path) -> Result<()> {
                         .map(|&d| {
                             let v = rows
                                 .iter()
-                                .find(|x| x.env == g && x.delay == d && x.method == m)
+                                .find(|x| x.env == g && x.delay == d && x.method.name() == m)
                                 .map_or(f64::NAN, |x| x.mean_return);
                             (v, 0.0)
                         })

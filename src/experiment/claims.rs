@@ -10,6 +10,7 @@
 use serde::Serialize;
 
 use super::ReproRow;
+use crate::agent::Method;
 use crate::stats::mean_std;
 
 /// A verdict on a claim.
@@ -134,7 +135,7 @@ struct Data<'a> {
 }
 
 impl Data<'_> {
-    fn results(&self, env: &str, r: f64, d: usize, method: &str) -> Vec<f64> {
+    fn results(&self, env: &str, r: f64, d: usize, method: Method) -> Vec<f64> {
         self.rows
             .iter()
             .filter(|x| x.experiment == "results" && x.env == env && x.r == r && x.delay == d && x.method == method)
@@ -151,7 +152,7 @@ impl Data<'_> {
         s.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
         s
     }
-    fn setting_mean(&self, env: &str, r: f64, d: usize, m: &str) -> Option<f64> {
+    fn setting_mean(&self, env: &str, r: f64, d: usize, m: Method) -> Option<f64> {
         let v = self.results(env, r, d, m);
         (!v.is_empty()).then(|| mean_std(v).0)
     }
@@ -186,8 +187,8 @@ fn stormy_road(data: &Data) -> Vec<Claim> {
     let sr = "stormy-road";
     let mut parts = vec![];
     for (r, d) in data.settings(sr) {
-        let dq = data.results(sr, r, d, "delayed-q");
-        for m in ["smbs", "amdp"] {
+        let dq = data.results(sr, r, d, Method::DelayedQ);
+        for m in [Method::Smbs, Method::Amdp] {
             let (v, e) = above(&data.results(sr, r, d, m), &dq);
             parts.push((format!("{m}−dq {}", label(r, d)), v, e));
         }
@@ -203,7 +204,7 @@ fn stormy_road(data: &Data) -> Vec<Claim> {
             "sr-smbs-beats-amdp",
             "paper",
             "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
-            above(&data.results(sr, 0.15, 20, "smbs"), &data.results(sr, 0.15, 20, "amdp")),
+            above(&data.results(sr, 0.15, 20, Method::Smbs), &data.results(sr, 0.15, 20, Method::Amdp)),
         ),
     ]
 }
@@ -217,10 +218,12 @@ fn cartpole_best(data: &Data) -> Claim {
     let cp = "cartpole";
     let settings = data.settings(cp);
     let mut parts = vec![];
-    for other in ["delayed-q", "amdp"] {
+    for other in [Method::DelayedQ, Method::Amdp] {
         let diffs: Vec<f64> = settings
             .iter()
-            .filter_map(|&(r, d)| Some(data.setting_mean(cp, r, d, "smbs")? - data.setting_mean(cp, r, d, other)?))
+            .filter_map(|&(r, d)| {
+                Some(data.setting_mean(cp, r, d, Method::Smbs)? - data.setting_mean(cp, r, d, other)?)
+            })
             .collect();
         let (v, e) = above(&diffs, &[0.0]);
         parts.push((format!("mean over settings smbs−{other}"), v, e));
@@ -241,13 +244,13 @@ fn cartpole_degrades_least(data: &Data) -> Claim {
     let mut parts = vec![];
     if let (Some(dmin), Some(dmax)) = (dmin, dmax) {
         if dmax > dmin {
-            for other in ["delayed-q", "amdp"] {
+            for other in [Method::DelayedQ, Method::Amdp] {
                 let gaps: Vec<f64> = rs
                     .iter()
                     .filter_map(|&r| {
                         let drop =
-                            |m: &str| Some(data.setting_mean(cp, r, dmin, m)? - data.setting_mean(cp, r, dmax, m)?);
-                        Some(drop(other)? - drop("smbs")?)
+                            |m: Method| Some(data.setting_mean(cp, r, dmin, m)? - data.setting_mean(cp, r, dmax, m)?);
+                        Some(drop(other)? - drop(Method::Smbs)?)
                     })
                     .collect();
                 let (v, e) = above(&gaps, &[0.0]);
@@ -265,14 +268,14 @@ fn like_dq_above_amdp(data: &Data, env: &str, name: &str) -> Vec<Claim> {
     let sim: Vec<_> = settings
         .iter()
         .map(|&(r, d)| {
-            let (v, e) = similar(&data.results(env, r, d, "smbs"), &data.results(env, r, d, "delayed-q"));
+            let (v, e) = similar(&data.results(env, r, d, Method::Smbs), &data.results(env, r, d, Method::DelayedQ));
             (label(r, d), v, e)
         })
         .collect();
     let mut parts = vec![];
     for &(r, d) in &settings {
-        for m in ["smbs", "delayed-q"] {
-            let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, "amdp"));
+        for m in [Method::Smbs, Method::DelayedQ] {
+            let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, Method::Amdp));
             parts.push((format!("{m}−amdp {}", label(r, d)), v, e));
         }
     }
@@ -302,7 +305,7 @@ fn degradation(data: &Data) -> Vec<Claim> {
         let (Some(&d0), Some(&d1)) = (ds.iter().min(), ds.iter().max()) else { continue };
         let r0 = rs.iter().copied().fold(f64::MAX, f64::min);
         let r1 = rs.iter().copied().fold(f64::MIN, f64::max);
-        for m in ["smbs", "delayed-q", "amdp"] {
+        for m in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
             if d1 > d0 {
                 let (v, e) = above(&data.results(env, r0, d0, m), &data.results(env, r0, d1, m));
                 by_d.push((format!("{env} {m} r={r0} d{d0}−d{d1}"), v, e));
@@ -332,7 +335,7 @@ fn degradation(data: &Data) -> Vec<Claim> {
 /// Q-robustness: the change between Q1 and Q2, paired over seeds.
 fn q_robustness(rows: &[ReproRow]) -> Claim {
     let rob: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == "q-robustness").collect();
-    let change = |m: &str, seed: u64| -> Option<f64> {
+    let change = |m: Method, seed: u64| -> Option<f64> {
         let get =
             |q: &str| rob.iter().find(|x| x.method == m && x.seed == seed && x.variant == q).map(|x| x.mean_return);
         Some((get("Q1")? - get("Q2")?).abs())
@@ -343,7 +346,8 @@ fn q_robustness(rows: &[ReproRow]) -> Claim {
         }
         v
     });
-    let paired: Vec<f64> = seeds.iter().filter_map(|&s| Some(change("delayed-q", s)? - change("smbs", s)?)).collect();
+    let paired: Vec<f64> =
+        seeds.iter().filter_map(|&s| Some(change(Method::DelayedQ, s)? - change(Method::Smbs, s)?)).collect();
     claim(
         "q-robust",
         "paper",
@@ -441,13 +445,13 @@ fn cliff_less_variable(rows: &[ReproRow]) -> Claim {
 fn optimum_gap(rows: &[ReproRow]) -> Claim {
     let mut parts = vec![];
     for (env, d) in super::results::gap_settings(rows) {
-        let pick = |m: &str| super::results::gap_values(rows, &env, d, m);
-        let (lo, hi) = (mean_std(pick("random")).0, mean_std(pick("optimal-amdp")).0);
+        let pick = |m: Method| super::results::gap_values(rows, &env, d, m);
+        let (lo, hi) = (mean_std(pick(Method::Random)).0, mean_std(pick(Method::OptimalAmdp)).0);
         if !(hi > lo) {
             continue;
         }
-        let norm = |m: &str| -> Vec<f64> { pick(m).into_iter().map(|v| (v - lo) / (hi - lo)).collect() };
-        let (smbs, exact) = (norm("smbs"), norm("exact-belief"));
+        let norm = |m: Method| -> Vec<f64> { pick(m).into_iter().map(|v| (v - lo) / (hi - lo)).collect() };
+        let (smbs, exact) = (norm(Method::Smbs), norm(Method::ExactBelief));
         let v = match diff(&exact, &smbs) {
             None => (Verdict::Inconclusive, "not run".into()),
             Some((dd, se)) => (
@@ -480,12 +484,13 @@ fn atari(rows: &[ReproRow]) -> Vec<Claim> {
             settings.push((r.env.clone(), r.delay));
         }
     }
-    let score = |g: &str, d: usize, m: &str| {
+    let score = |g: &str, d: usize, m: Method| {
         atari.iter().find(|x| x.env == g && x.delay == d && x.method == m).map(|x| x.mean_return)
     };
     let (mut amdp_worst, mut smbs_ge, mut ties, mut n) = (0, 0, 0, 0);
     for (g, d) in &settings {
-        if let (Some(s), Some(q), Some(a)) = (score(g, *d, "smbs"), score(g, *d, "delayed-q"), score(g, *d, "amdp")) {
+        let (s, q, a) = (score(g, *d, Method::Smbs), score(g, *d, Method::DelayedQ), score(g, *d, Method::Amdp));
+        if let (Some(s), Some(q), Some(a)) = (s, q, a) {
             n += 1;
             amdp_worst += (a < s && a < q) as usize;
             smbs_ge += (s >= q) as usize;

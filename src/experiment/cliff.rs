@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::plot::{BoxStat, Boxes, Heat, Heats, save};
 use super::{ReproRow, ScaleParams, progress};
+use crate::agent::Method;
 use crate::env::{DelayConfig, Delayed, Env, QueueFill, Task};
 use crate::envs::{self, Cliff};
 use crate::error::Result;
@@ -163,7 +164,7 @@ fn to_rows(settings: &[Setting]) -> Vec<ReproRow> {
                 env: "cliff".into(),
                 r: s.slip,
                 delay: DELAY,
-                method: "smbs".into(),
+                method: Method::Smbs,
                 alpha: s.alpha,
                 seed: 0,
                 variant: String::new(),

@@ -25,6 +25,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::agent::Method;
 use crate::error::{Error, Result, config_err};
 use crate::io;
 
@@ -204,8 +205,8 @@ pub struct ReproRow {
     pub r: f64,
     /// Delay.
     pub delay: usize,
-    /// Method.
-    pub method: String,
+    /// Method (its kebab-case name in the CSV).
+    pub method: Method,
     /// SMBS α.
     pub alpha: f64,
     /// Seed.

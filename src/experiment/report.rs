@@ -6,6 +6,7 @@ use std::path::Path;
 
 use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised};
 use super::{Claim, ReproRow, ScaleParams};
+use crate::agent::Method;
 use crate::error::Result;
 use crate::io;
 use crate::stats::mean_std;
@@ -147,7 +148,7 @@ fn robustness_section(w: &mut String, rows: &[ReproRow]) {
             "## Q-robustness (Stormy Road, r = 0.15, d = 5)\n\n![q](figures/q_robustness.png)\n\n![returns](figures/q_robustness_returns.png)\n"
         );
         let _ = writeln!(w, "| method | return with Q1 | return with Q2 | mean abs change |\n|---|---|---|---|");
-        for m in ["smbs", "delayed-q"] {
+        for m in [Method::Smbs, Method::DelayedQ] {
             let get = |q: &str| -> Vec<f64> {
                 rob.iter().filter(|x| x.method == m && x.variant == q).map(|x| x.mean_return).collect()
             };
@@ -193,8 +194,8 @@ fn gap_section(w: &mut String, rows: &[ReproRow]) {
         );
         let _ = writeln!(w, "| task | d | method | discounted return | normalised |\n|---|---|---|---|---|");
         for (env, d) in gap_settings(rows) {
-            let pick = |m: &str| gap_values(rows, &env, d, m);
-            let (lo, hi) = (mean_std(pick("random")).0, mean_std(pick("optimal-amdp")).0);
+            let pick = |m: Method| gap_values(rows, &env, d, m);
+            let (lo, hi) = (mean_std(pick(Method::Random)).0, mean_std(pick(Method::OptimalAmdp)).0);
             for m in GAP_METHODS {
                 let v = pick(m);
                 let norm: Vec<f64> = v.iter().map(|&x| normalised(x, lo, hi)).collect();
@@ -224,7 +225,7 @@ fn atari_section(w: &mut String, scale: super::Scale, rows: &[&ReproRow]) {
     let (mut smbs_ge_dq, mut amdp_last, mut settings) = (0, 0, 0);
     for g in &sc.games {
         for &d in &sc.delays {
-            let get = |m: &str| rows.iter().find(|x| x.env == *g && x.delay == d && x.method == m);
+            let get = |m: &str| rows.iter().find(|x| x.env == *g && x.delay == d && x.method.name() == m);
             let found: Vec<&&ReproRow> = ATARI_METHODS.iter().filter_map(|m| get(m)).collect();
             if found.len() < ATARI_METHODS.len() {
                 continue;

@@ -4,8 +4,9 @@ use std::path::Path;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{ReproRow, ScaleParams, progress};
+use crate::agent::Method;
 use crate::envs;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::stats::mean_std;
 use crate::stats::top_k_mean;
 use crate::sweep::{GridFile, Run, RunRow, run_sweep};
@@ -13,9 +14,10 @@ use crate::sweep::{GridFile, Run, RunRow, run_sweep};
 /// The results tasks, in the paper's figure order.
 pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "puddle-world"];
 /// The three compared methods.
-pub const METHODS: [&str; 3] = ["smbs", "delayed-q", "amdp"];
+pub const METHODS: [Method; 3] = [Method::Smbs, Method::DelayedQ, Method::Amdp];
 /// Methods of the optimum-gap experiment.
-pub const GAP_METHODS: [&str; 6] = ["smbs", "delayed-q", "amdp", "exact-belief", "optimal-amdp", "random"];
+pub const GAP_METHODS: [Method; 6] =
+    [Method::Smbs, Method::DelayedQ, Method::Amdp, Method::ExactBelief, Method::OptimalAmdp, Method::Random];
 /// Tasks of the optimum-gap experiment, each at r = 0.1 (ours).
 pub const GAP_TASKS: [&str; 2] = ["frozen-lake", "stormy-road"];
 
@@ -23,37 +25,48 @@ fn values<T: Into<toml::Value> + Clone>(xs: &[T]) -> Vec<toml::Value> {
     xs.iter().cloned().map(Into::into).collect()
 }
 
-fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], methods: &[&str]) -> Result<Vec<Run>> {
+fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], methods: &[Method]) -> Result<Vec<Run>> {
     let mut base = params.base();
     base.insert("env".into(), env.into());
     let mut grid = std::collections::BTreeMap::new();
     // BTreeMap orders keys; prefix them so the id reads env, r, d, method, seed.
     grid.insert("delay".to_string(), values(&delays.iter().map(|&d| d as i64).collect::<Vec<_>>()));
-    grid.insert("method".to_string(), values(methods));
+    grid.insert("method".to_string(), values(&methods.iter().map(Method::name).collect::<Vec<_>>()));
     grid.insert("r".to_string(), values(rs));
     grid.insert("seed".to_string(), values(&(0..params.seeds as i64).collect::<Vec<_>>()));
     let runs = GridFile { base, grid }.expand()?;
     Ok(runs.into_iter().map(|r| Run { id: format!("env={env},{}", r.id), config: r.config }).collect())
 }
 
-fn to_rows(experiment: &str, rows: Vec<RunRow>) -> Vec<ReproRow> {
+/// The method whose name is `name`. A sweep's [`RunRow`] and the Atari stage keep the method
+/// as text; a [`ReproRow`] holds the enum, so they meet here.
+pub(super) fn method_named(name: &str) -> Result<Method> {
+    Method::ALL
+        .into_iter()
+        .find(|m| m.name() == name)
+        .ok_or_else(|| Error::Config(format!("a run row names the unknown method '{name}'")))
+}
+
+fn to_rows(experiment: &str, rows: Vec<RunRow>) -> Result<Vec<ReproRow>> {
     rows.into_iter()
-        .map(|r| ReproRow {
-            experiment: experiment.into(),
-            id: r.id,
-            env: r.env,
-            r: r.r,
-            delay: r.delay,
-            method: r.method,
-            alpha: r.alpha,
-            seed: r.seed,
-            variant: String::new(),
-            mean_return: r.mean_return,
-            std_return: f64::NAN,
-            mean_discounted: r.mean_discounted,
-            reward_per_step: r.reward_per_step,
-            episodes: r.episodes,
-            cliff_distance: f64::NAN,
+        .map(|r| {
+            Ok(ReproRow {
+                experiment: experiment.into(),
+                id: r.id,
+                env: r.env,
+                r: r.r,
+                delay: r.delay,
+                method: method_named(&r.method)?,
+                alpha: r.alpha,
+                seed: r.seed,
+                variant: String::new(),
+                mean_return: r.mean_return,
+                std_return: f64::NAN,
+                mean_discounted: r.mean_discounted,
+                reward_per_step: r.reward_per_step,
+                episodes: r.episodes,
+                cliff_distance: f64::NAN,
+            })
         })
         .collect()
 }
@@ -72,7 +85,7 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[
         runs.extend(grid_runs(params, task, &task_rs(params, task)?, &params.delays, &METHODS)?);
     }
     let bar = progress(runs.len() as u64, "results");
-    let rows = to_rows("results", run_sweep(&runs, &out.join("results"), jobs, &bar)?);
+    let rows = to_rows("results", run_sweep(&runs, &out.join("results"), jobs, &bar)?)?;
     bar.finish_and_clear();
     let mut panels = vec![];
     for &task in &tasks {
@@ -81,8 +94,8 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[
         let series = METHODS
             .iter()
             .map(|&m| BarSeries {
-                label: m.into(),
-                color: method_color(m),
+                label: m.name().into(),
+                color: method_color(m.name()),
                 values: settings
                     .iter()
                     .map(|&(r, d)| {
@@ -120,7 +133,7 @@ pub fn gap_settings(rows: &[ReproRow]) -> Vec<(String, usize)> {
 }
 
 /// Per-seed mean discounted returns of one optimum-gap setting and method.
-pub fn gap_values(rows: &[ReproRow], env: &str, d: usize, method: &str) -> Vec<f64> {
+pub fn gap_values(rows: &[ReproRow], env: &str, d: usize, method: Method) -> Vec<f64> {
     rows.iter()
         .filter(|x| x.experiment == "optimum-gap" && x.env == env && x.delay == d && x.method == method)
         .map(|x| x.mean_discounted)
@@ -139,24 +152,24 @@ pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<Repr
         runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_METHODS)?);
     }
     let bar = progress(runs.len() as u64, "optimum-gap");
-    let rows = to_rows("optimum-gap", run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?);
+    let rows = to_rows("optimum-gap", run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?)?;
     bar.finish_and_clear();
     let mut panels = vec![];
     for task in GAP_TASKS {
-        let pick = |m: &str, d: usize| -> Vec<f64> {
+        let pick = |m: Method, d: usize| -> Vec<f64> {
             rows.iter().filter(|x| x.env == task && x.delay == d && x.method == m).map(|x| x.mean_discounted).collect()
         };
         let series = GAP_METHODS
             .iter()
-            .filter(|m| !matches!(**m, "random" | "optimal-amdp"))
+            .filter(|m| !matches!(m, Method::Random | Method::OptimalAmdp))
             .map(|&m| BarSeries {
-                label: m.into(),
-                color: method_color(m),
+                label: m.name().into(),
+                color: method_color(m.name()),
                 values: params
                     .gap_delays
                     .iter()
                     .map(|&d| {
-                        let (lo, hi) = (mean_std(pick("random", d)).0, mean_std(pick("optimal-amdp", d)).0);
+                        let (lo, hi) = (mean_std(pick(Method::Random, d)).0, mean_std(pick(Method::OptimalAmdp, d)).0);
                         let scores: Vec<f64> = pick(m, d).into_iter().map(|v| normalised(v, lo, hi)).collect();
                         mean_std(scores)
                     })

@@ -36,7 +36,7 @@ struct SeedResult {
     q2: Vec<Vec<f32>>,
     disagreements: usize,
     /// `(method, "Q1"|"Q2", result)`.
-    evals: Vec<(String, String, EvalResult)>,
+    evals: Vec<(Method, String, EvalResult)>,
 }
 
 fn greedy(q: &[f32]) -> usize {
@@ -87,7 +87,7 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
             agent.restore(last)?;
             agent.restore_q(&snaps[idx].1)?;
             let e = evaluate(&mut agent, &task, cfg.delay_config(), cfg.final_eval_steps, seed.wrapping_add(77))?;
-            evals.push((method.name().to_string(), label.to_string(), e));
+            evals.push((method, label.to_string(), e));
         }
     }
     Ok(SeedResult {
@@ -146,8 +146,8 @@ fn to_rows(results: &[SeedResult]) -> Vec<ReproRow> {
                 env: "stormy-road".into(),
                 r: R,
                 delay: DELAY,
-                method: m.clone(),
-                alpha: if m == "smbs" { 0.01 } else { 0.0 },
+                method: *m,
+                alpha: if *m == Method::Smbs { 0.01 } else { 0.0 },
                 seed: r.seed,
                 variant: q.clone(),
                 mean_return: e.mean_return,
@@ -209,11 +209,11 @@ fn plot_snapshots(first: &SeedResult, figures: &Path) -> Result<()> {
 
 /// Panel (c): the mean return with each snapshot over the `seeds` seeds, per method.
 fn plot_returns(rows: &[ReproRow], seeds: usize, figures: &Path) -> Result<()> {
-    let series = ["smbs", "delayed-q"]
+    let series = [Method::Smbs, Method::DelayedQ]
         .iter()
         .map(|&m| BarSeries {
-            label: m.into(),
-            color: method_color(m),
+            label: m.name().into(),
+            color: method_color(m.name()),
             values: ["Q1", "Q2"]
                 .iter()
                 .map(|&q| mean_std(rows.iter().filter(|r| r.method == m && r.variant == q).map(|r| r.mean_return)))
