@@ -205,7 +205,7 @@ fn delay_wrapper_on_an_atari_game_shows_the_state_d_steps_late() {
 
 #[test]
 fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
-    use delayrl::experiment::{ReproOptions, Scale, read_rows, reproduce};
+    use delayrl::experiment::{Experiment, ReproOptions, Scale, read_rows, reproduce};
     let out = std::env::temp_dir().join(format!("delayrl-atari-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let opts =
@@ -213,7 +213,7 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
     let found = reproduce(&opts).unwrap();
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     assert_eq!(rows.len(), 6, "1 game x 2 delays x 3 methods");
-    assert!(rows.iter().all(|r| r.experiment == "atari" && r.r == 0.2 && r.episodes >= 1));
+    assert!(rows.iter().all(|r| r.experiment == Experiment::Atari && r.r == 0.2 && r.episodes >= 1));
     use delayrl::agent::Method;
     for m in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
         for d in [5, 25] {

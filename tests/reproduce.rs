@@ -1,7 +1,7 @@
 //! `reproduce`: every file at tiny scale, and verdicts computed from the data.
 
 use delayrl::agent::Method;
-use delayrl::experiment::{ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
+use delayrl::experiment::{Experiment, ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
 
 #[test]
 fn tiny_reproduce_writes_every_file_well_formed() {
@@ -11,11 +11,11 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         .unwrap();
     assert_eq!(found.len(), 15);
     let rows = read_rows(&out.join("runs.csv")).unwrap();
-    for exp in ["results", "q-robustness", "cliff", "optimum-gap"] {
+    for exp in [Experiment::Results, Experiment::QRobustness, Experiment::Cliff, Experiment::OptimumGap] {
         assert!(rows.iter().any(|r| r.experiment == exp), "no {exp} rows");
     }
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
-    assert_eq!(rows.iter().filter(|r| r.experiment == "results").count(), 24);
+    assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
     assert!(rows.iter().all(|r| r.mean_return.is_finite() && r.episodes >= 1));
     for fig in ["results", "q_robustness", "q_robustness_returns", "cliff_paths", "cliff_risk", "optimum_gap"] {
         let png = std::fs::read(out.join("figures").join(format!("{fig}.png"))).unwrap();
@@ -59,7 +59,7 @@ fn tiny_reproduce_writes_every_file_well_formed() {
 
 fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> ReproRow {
     ReproRow {
-        experiment: "results".into(),
+        experiment: Experiment::Results,
         id: format!("{env}-{r}-{d}-{method}-{seed}"),
         env: env.into(),
         r,
@@ -130,7 +130,7 @@ fn verdicts_follow_the_numbers() {
 
     // Cliff: the distance from the cliff rises with α, the spread falls.
     let cliff = |alpha: f64, dist: f64, std: f64| ReproRow {
-        experiment: "cliff".into(),
+        experiment: Experiment::Cliff,
         env: "cliff".into(),
         r: 0.2,
         alpha,

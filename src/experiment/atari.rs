@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::results::method_named;
-use super::{ReproRow, Scale, progress};
+use super::{Experiment, ReproRow, Scale, progress};
 use crate::atari::train::{AtariPolicy, AtariTrainConfig, evaluate, load_run, save_run, train};
 use crate::atari::{AtariConfig, AtariGame, EmulatorModel, PAPER_GAMES};
 use crate::env::Task;
@@ -269,7 +269,7 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
                 res
             };
             Ok(ReproRow {
-                experiment: "atari".into(),
+                experiment: Experiment::Atari,
                 id: format!("game={g},delay={d},method={method}"),
                 env: g.into(),
                 r: game.config().repeat_action_probability,

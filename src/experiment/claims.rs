@@ -9,7 +9,7 @@
 
 use serde::Serialize;
 
-use super::ReproRow;
+use super::{Experiment, ReproRow};
 use crate::agent::Method;
 use crate::stats::mean_std;
 
@@ -37,6 +37,8 @@ impl std::fmt::Display for Verdict {
 /// One claim with its verdict.
 #[derive(Clone, Debug, Serialize)]
 pub struct Claim {
+    /// The experiment whose rows decide the claim.
+    pub experiment: Experiment,
     /// Short id.
     pub id: String,
     /// Where it comes from: "paper" or "ours".
@@ -51,14 +53,8 @@ pub struct Claim {
 
 impl Claim {
     /// The experiment whose rows decide the claim.
-    pub fn experiment(&self) -> &'static str {
-        match self.id.split('-').next().unwrap_or("") {
-            "q" => "q-robustness",
-            "cliff" => "cliff",
-            "gap" => "optimum-gap",
-            "atari" => "atari",
-            _ => "results",
-        }
+    pub fn experiment(&self) -> Experiment {
+        self.experiment
     }
     /// Whether `rows` hold any row of the claim's experiment.
     pub fn was_run(&self, rows: &[ReproRow]) -> bool {
@@ -138,13 +134,15 @@ impl Data<'_> {
     fn results(&self, env: &str, r: f64, d: usize, method: Method) -> Vec<f64> {
         self.rows
             .iter()
-            .filter(|x| x.experiment == "results" && x.env == env && x.r == r && x.delay == d && x.method == method)
+            .filter(|x| {
+                x.experiment == Experiment::Results && x.env == env && x.r == r && x.delay == d && x.method == method
+            })
             .map(|x| x.mean_return)
             .collect()
     }
     fn settings(&self, env: &str) -> Vec<(f64, usize)> {
         let mut s: Vec<(f64, usize)> = vec![];
-        for x in self.rows.iter().filter(|x| x.experiment == "results" && x.env == env) {
+        for x in self.rows.iter().filter(|x| x.experiment == Experiment::Results && x.env == env) {
             if !s.contains(&(x.r, x.delay)) {
                 s.push((x.r, x.delay));
             }
@@ -158,8 +156,14 @@ impl Data<'_> {
     }
 }
 
-fn claim(id: &str, source: &'static str, text: &str, (verdict, evidence): (Verdict, String)) -> Claim {
-    Claim { id: id.into(), source, text: text.into(), verdict, evidence }
+fn claim(
+    experiment: Experiment,
+    id: &str,
+    source: &'static str,
+    text: &str,
+    (verdict, evidence): (Verdict, String),
+) -> Claim {
+    Claim { experiment, id: id.into(), source, text: text.into(), verdict, evidence }
 }
 
 /// Every claim's verdict from the rows of a reproduction, in report order.
@@ -195,12 +199,14 @@ fn stormy_road(data: &Data) -> Vec<Claim> {
     }
     vec![
         claim(
+            Experiment::Results,
             "sr-both-beat-dq",
             "paper",
             "Stormy Road: SMBS and AMDP both score above Delayed-Q in all settings",
             all(&parts),
         ),
         claim(
+            Experiment::Results,
             "sr-smbs-beats-amdp",
             "paper",
             "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
@@ -228,7 +234,13 @@ fn cartpole_best(data: &Data) -> Claim {
         let (v, e) = above(&diffs, &[0.0]);
         parts.push((format!("mean over settings smbs−{other}"), v, e));
     }
-    claim("cp-smbs-best", "paper", "CartPole: SMBS has the best overall performance of the three methods", all(&parts))
+    claim(
+        Experiment::Results,
+        "cp-smbs-best",
+        "paper",
+        "CartPole: SMBS has the best overall performance of the three methods",
+        all(&parts),
+    )
 }
 
 fn cartpole_degrades_least(data: &Data) -> Claim {
@@ -258,7 +270,13 @@ fn cartpole_degrades_least(data: &Data) -> Claim {
             }
         }
     }
-    claim("cp-smbs-degrades-least", "paper", "CartPole: SMBS's return degrades least as the delay grows", all(&parts))
+    claim(
+        Experiment::Results,
+        "cp-smbs-degrades-least",
+        "paper",
+        "CartPole: SMBS's return degrades least as the delay grows",
+        all(&parts),
+    )
 }
 
 /// Frozen Lake and Puddle World (`env`, called `name` in the text): SMBS ≈ Delayed-Q, both
@@ -281,12 +299,14 @@ fn like_dq_above_amdp(data: &Data, env: &str, name: &str) -> Vec<Claim> {
     }
     vec![
         claim(
+            Experiment::Results,
             &format!("{env}-smbs-like-dq"),
             "paper",
             &format!("{name}: SMBS and Delayed-Q perform similarly"),
             all(&sim),
         ),
         claim(
+            Experiment::Results,
             &format!("{env}-beat-amdp"),
             "paper",
             &format!("{name}: SMBS and Delayed-Q are consistently better than AMDP"),
@@ -318,12 +338,14 @@ fn degradation(data: &Data) -> Vec<Claim> {
     }
     vec![
         claim(
+            Experiment::Results,
             "degrades-with-delay",
             "paper",
             "Returns degrade as the delay grows (lowest r, shortest vs longest delay)",
             all(&by_d),
         ),
         claim(
+            Experiment::Results,
             "degrades-with-randomness",
             "paper",
             "Returns degrade as randomness grows (shortest delay, lowest vs highest r)",
@@ -334,7 +356,7 @@ fn degradation(data: &Data) -> Vec<Claim> {
 
 /// Q-robustness: the change between Q1 and Q2, paired over seeds.
 fn q_robustness(rows: &[ReproRow]) -> Claim {
-    let rob: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == "q-robustness").collect();
+    let rob: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == Experiment::QRobustness).collect();
     let change = |m: Method, seed: u64| -> Option<f64> {
         let get =
             |q: &str| rob.iter().find(|x| x.method == m && x.seed == seed && x.variant == q).map(|x| x.mean_return);
@@ -349,6 +371,7 @@ fn q_robustness(rows: &[ReproRow]) -> Claim {
     let paired: Vec<f64> =
         seeds.iter().filter_map(|&s| Some(change(Method::DelayedQ, s)? - change(Method::Smbs, s)?)).collect();
     claim(
+        Experiment::QRobustness,
         "q-robust",
         "paper",
         "Q-robustness: between two consecutive Q snapshots, SMBS's return changes less than Delayed-Q's",
@@ -358,7 +381,7 @@ fn q_robustness(rows: &[ReproRow]) -> Claim {
 
 /// The Cliff row of one (slip, α) setting.
 fn cliff_row(rows: &[ReproRow], slip: f64, alpha: f64) -> Option<&ReproRow> {
-    rows.iter().find(|x| x.experiment == "cliff" && x.r == slip && x.alpha == alpha)
+    rows.iter().find(|x| x.experiment == Experiment::Cliff && x.r == slip && x.alpha == alpha)
 }
 
 /// Cliff: α matters little at slip 0.05; at slip 0.2 a higher α keeps farther from the
@@ -374,6 +397,7 @@ fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
         vec![x.mean_return - se, x.mean_return + se]
     };
     claim(
+        Experiment::Cliff,
         "cliff-low-slip-alpha-irrelevant",
         "paper",
         "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
@@ -408,6 +432,7 @@ fn cliff_farther(rows: &[ReproRow]) -> Claim {
         )
     };
     claim(
+        Experiment::Cliff,
         "cliff-high-slip-farther",
         "paper",
         "Cliff, slip 0.2: a higher α keeps the path farther from the cliff",
@@ -438,7 +463,13 @@ fn cliff_less_variable(rows: &[ReproRow]) -> Claim {
         }
         _ => (Verdict::Inconclusive, "not run".into()),
     };
-    claim("cliff-high-slip-less-variable", "paper", "Cliff, slip 0.2: a higher α gives less variable returns", verdict)
+    claim(
+        Experiment::Cliff,
+        "cliff-high-slip-less-variable",
+        "paper",
+        "Cliff, slip 0.2: a higher α gives less variable returns",
+        verdict,
+    )
 }
 
 /// Optimum gap (ours): SMBS near its M → ∞ limit, in normalised score.
@@ -468,6 +499,7 @@ fn optimum_gap(rows: &[ReproRow]) -> Claim {
         parts.push((format!("{env} d={d}"), v.0, v.1));
     }
     claim(
+        Experiment::OptimumGap,
         "gap-smbs-near-exact",
         "ours",
         "Optimum gap: SMBS is within 0.1 normalised score of the exact belief, its M → ∞ limit",
@@ -477,7 +509,7 @@ fn optimum_gap(rows: &[ReproRow]) -> Claim {
 
 /// Atari: one seed per setting, so these are counts over (game, d), not SE tests.
 fn atari(rows: &[ReproRow]) -> Vec<Claim> {
-    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
+    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Atari).collect();
     let mut settings: Vec<(String, usize)> = vec![];
     for r in &atari {
         if !settings.contains(&(r.env.clone(), r.delay)) {
@@ -509,12 +541,14 @@ fn atari(rows: &[ReproRow]) -> Vec<Claim> {
     let evidence = if n > 0 { format!("{evidence}; {ties} of them ties") } else { evidence };
     vec![
         claim(
+            Experiment::Atari,
             "atari-amdp-worst",
             "paper",
             "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings",
             majority(amdp_worst),
         ),
         claim(
+            Experiment::Atari,
             "atari-smbs-ge-dq",
             "paper",
             "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings",

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::plot::{BoxStat, Boxes, Heat, Heats, save};
-use super::{ReproRow, ScaleParams, progress};
+use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::agent::Method;
 use crate::env::{DelayConfig, Delayed, Env, QueueFill, Task};
 use crate::envs::{self, Cliff};
@@ -159,7 +159,7 @@ fn to_rows(settings: &[Setting]) -> Vec<ReproRow> {
         .map(|s| {
             let (mean, std) = mean_std(s.returns.iter().copied());
             ReproRow {
-                experiment: "cliff".into(),
+                experiment: Experiment::Cliff,
                 id: format!("slip={},alpha={}", s.slip, s.alpha),
                 env: "cliff".into(),
                 r: s.slip,

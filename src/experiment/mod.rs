@@ -188,15 +188,75 @@ impl ScaleParams {
     }
 }
 
-/// The experiments, in report order.
-pub const EXPERIMENTS: [&str; 6] = ["results", "q-robustness", "cliff-paths", "cliff-risk", "optimum-gap", "atari"];
+/// An experiment of `reproduce`: what `--only` names and the `experiment` column of
+/// `runs.csv` holds (kebab-case, as [`Experiment::name`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Experiment {
+    /// The results grid: 4 tasks × `r` × d × {SMBS, Delayed-Q, AMDP} × seeds.
+    Results,
+    /// Two consecutive Q snapshots on Stormy Road, SMBS vs Delayed-Q.
+    QRobustness,
+    /// Cliff: the paths SMBS takes for each α.
+    CliffPaths,
+    /// Cliff: the returns, and their spread, for each α.
+    CliffRisk,
+    /// Normalised scores against the optimal AMDP (ours).
+    OptimumGap,
+    /// The Atari games (feature `atari`, only when named).
+    Atari,
+    /// The rows of both Cliff experiments, which one run makes: a row name only, not one
+    /// `--only` takes, and not in [`Experiment::ALL`].
+    Cliff,
+}
+
+impl Experiment {
+    /// The experiments `--only` takes, in report order.
+    pub const ALL: [Experiment; 6] = [
+        Experiment::Results,
+        Experiment::QRobustness,
+        Experiment::CliffPaths,
+        Experiment::CliffRisk,
+        Experiment::OptimumGap,
+        Experiment::Atari,
+    ];
+    /// The name used by `--only` and in `runs.csv`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Experiment::Results => "results",
+            Experiment::QRobustness => "q-robustness",
+            Experiment::CliffPaths => "cliff-paths",
+            Experiment::CliffRisk => "cliff-risk",
+            Experiment::OptimumGap => "optimum-gap",
+            Experiment::Atari => "atari",
+            Experiment::Cliff => "cliff",
+        }
+    }
+}
+
+impl std::fmt::Display for Experiment {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Experiment {
+    type Err = String;
+    /// One of [`Experiment::ALL`] by name; the error lists the known names.
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Experiment::ALL.into_iter().find(|e| e.name() == s).ok_or_else(|| {
+            let known: Vec<&str> = Experiment::ALL.iter().map(Experiment::name).collect();
+            format!("unknown experiment '{s}'; known: {}", known.join(", "))
+        })
+    }
+}
 
 /// One row of the reproduction's `runs.csv`: one training run, or one evaluated setting
 /// of an experiment that does not train.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ReproRow {
-    /// Experiment name.
-    pub experiment: String,
+    /// Experiment.
+    pub experiment: Experiment,
     /// Run id within the experiment.
     pub id: String,
     /// Task.
@@ -278,13 +338,8 @@ pub fn check_options(opts: &ReproOptions) -> Result<()> {
         }
     }
     for name in &opts.only {
-        if !EXPERIMENTS.contains(&name.as_str()) {
-            return Err(config_err(
-                "--only",
-                format!("unknown experiment '{name}'; known: {}", EXPERIMENTS.join(", ")),
-            ));
-        }
-        if name == "atari" && !cfg!(feature = "atari") {
+        let experiment: Experiment = name.parse().map_err(|e| config_err("--only", e))?;
+        if experiment == Experiment::Atari && !cfg!(feature = "atari") {
             return Err(config_err(
                 "--only",
                 "this binary was built without Atari: run `bash scripts/atari.sh reproduce --only atari` \
@@ -296,8 +351,14 @@ pub fn check_options(opts: &ReproOptions) -> Result<()> {
 }
 
 fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
+    let only: Vec<Experiment> = opts
+        .only
+        .iter()
+        .map(|o| o.parse())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| config_err("--only", e))?;
     // Atari takes hours at paper scale and needs the feature, so it runs only when named.
-    let wanted = |name: &str| (opts.only.is_empty() && name != "atari") || opts.only.iter().any(|o| o == name);
+    let wanted = |e: Experiment| (only.is_empty() && e != Experiment::Atari) || only.contains(&e);
     let params = ScaleParams::of(opts.scale);
     let start = Instant::now();
     io::create_dir(&opts.out)?;
@@ -310,20 +371,21 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
         timings.push((name.to_string(), t.elapsed().as_secs_f64()));
         Ok(())
     };
-    if wanted("results") {
+    if wanted(Experiment::Results) {
         timed("results", &mut || results::run_results(&params, &opts.out, opts.jobs, &opts.tasks))?;
     }
-    if wanted("q-robustness") {
+    if wanted(Experiment::QRobustness) {
         timed("q-robustness", &mut || robustness::run(&params, &opts.out, opts.jobs))?;
     }
-    if wanted("cliff-paths") || wanted("cliff-risk") {
+    // One run makes the rows and figures of both Cliff experiments.
+    if wanted(Experiment::CliffPaths) || wanted(Experiment::CliffRisk) {
         timed("cliff", &mut || cliff::run(&params, &opts.out, opts.jobs))?;
     }
-    if wanted("optimum-gap") {
+    if wanted(Experiment::OptimumGap) {
         timed("optimum-gap", &mut || results::run_gap(&params, &opts.out, opts.jobs))?;
     }
     #[cfg(feature = "atari")]
-    if wanted("atari") {
+    if wanted(Experiment::Atari) {
         timed("atari", &mut || atari::run(opts.scale, &opts.out, opts.jobs))?;
     }
     io::write_csv(&opts.out.join("runs.csv"), &rows)?;

@@ -5,7 +5,7 @@ use std::fmt::Write;
 use std::path::Path;
 
 use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised};
-use super::{Claim, ReproRow, ScaleParams};
+use super::{Claim, Experiment, ReproRow, ScaleParams};
 use crate::agent::Method;
 use crate::error::Result;
 use crate::io;
@@ -36,7 +36,7 @@ pub fn write(
     robustness_section(w, rows);
     cliff_section(w, rows);
     gap_section(w, rows);
-    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
+    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Atari).collect();
     #[cfg(feature = "atari")]
     if !atari.is_empty() {
         atari_section(w, params.scale, &atari);
@@ -101,7 +101,7 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
 
 /// The results tables: per task, the top-4 mean and the mean ± std of each method.
 fn results_section(w: &mut String, rows: &[ReproRow]) {
-    let res: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "results").collect();
+    let res: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Results).collect();
     if !res.is_empty() {
         let _ = writeln!(w, "## Results\n\n![results](figures/results.png)\n");
         for task in RESULT_TASKS {
@@ -141,7 +141,7 @@ fn results_section(w: &mut String, rows: &[ReproRow]) {
 
 /// Q-robustness: the returns with Q1 and Q2 and their change, per method.
 fn robustness_section(w: &mut String, rows: &[ReproRow]) {
-    let rob: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "q-robustness").collect();
+    let rob: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::QRobustness).collect();
     if !rob.is_empty() {
         let _ = writeln!(
             w,
@@ -162,7 +162,7 @@ fn robustness_section(w: &mut String, rows: &[ReproRow]) {
 
 /// Cliff: one line per (slip, α) setting.
 fn cliff_section(w: &mut String, rows: &[ReproRow]) {
-    let cl: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "cliff").collect();
+    let cl: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Cliff).collect();
     if !cl.is_empty() {
         let _ = writeln!(
             w,
@@ -185,7 +185,7 @@ fn cliff_section(w: &mut String, rows: &[ReproRow]) {
 
 /// Optimum gap: discounted and normalised returns per (task, d, method).
 fn gap_section(w: &mut String, rows: &[ReproRow]) {
-    let gap: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "optimum-gap").collect();
+    let gap: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::OptimumGap).collect();
     if !gap.is_empty() {
         let _ = writeln!(w, "## Optimum gap (ours; r = 0.1)\n\n![gap](figures/optimum_gap.png)\n");
         let _ = writeln!(

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
-use super::{ReproRow, ScaleParams, progress};
+use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::agent::Method;
 use crate::envs;
 use crate::error::{Error, Result};
@@ -47,11 +47,11 @@ pub(super) fn method_named(name: &str) -> Result<Method> {
         .ok_or_else(|| Error::Config(format!("a run row names the unknown method '{name}'")))
 }
 
-fn to_rows(experiment: &str, rows: Vec<RunRow>) -> Result<Vec<ReproRow>> {
+fn to_rows(experiment: Experiment, rows: Vec<RunRow>) -> Result<Vec<ReproRow>> {
     rows.into_iter()
         .map(|r| {
             Ok(ReproRow {
-                experiment: experiment.into(),
+                experiment,
                 id: r.id,
                 env: r.env,
                 r: r.r,
@@ -85,7 +85,7 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[
         runs.extend(grid_runs(params, task, &task_rs(params, task)?, &params.delays, &METHODS)?);
     }
     let bar = progress(runs.len() as u64, "results");
-    let rows = to_rows("results", run_sweep(&runs, &out.join("results"), jobs, &bar)?)?;
+    let rows = to_rows(Experiment::Results, run_sweep(&runs, &out.join("results"), jobs, &bar)?)?;
     bar.finish_and_clear();
     let mut panels = vec![];
     for &task in &tasks {
@@ -124,7 +124,7 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[
 /// The (task, delay) settings of the optimum-gap rows, in first-appearance order.
 pub fn gap_settings(rows: &[ReproRow]) -> Vec<(String, usize)> {
     let mut keys: Vec<(String, usize)> = vec![];
-    for x in rows.iter().filter(|x| x.experiment == "optimum-gap") {
+    for x in rows.iter().filter(|x| x.experiment == Experiment::OptimumGap) {
         if !keys.contains(&(x.env.clone(), x.delay)) {
             keys.push((x.env.clone(), x.delay));
         }
@@ -135,7 +135,7 @@ pub fn gap_settings(rows: &[ReproRow]) -> Vec<(String, usize)> {
 /// Per-seed mean discounted returns of one optimum-gap setting and method.
 pub fn gap_values(rows: &[ReproRow], env: &str, d: usize, method: Method) -> Vec<f64> {
     rows.iter()
-        .filter(|x| x.experiment == "optimum-gap" && x.env == env && x.delay == d && x.method == method)
+        .filter(|x| x.experiment == Experiment::OptimumGap && x.env == env && x.delay == d && x.method == method)
         .map(|x| x.mean_discounted)
         .collect()
 }
@@ -152,7 +152,7 @@ pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<Repr
         runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_METHODS)?);
     }
     let bar = progress(runs.len() as u64, "optimum-gap");
-    let rows = to_rows("optimum-gap", run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?)?;
+    let rows = to_rows(Experiment::OptimumGap, run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?)?;
     bar.finish_and_clear();
     let mut panels = vec![];
     for task in GAP_TASKS {

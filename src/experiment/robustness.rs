@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::plot::{BarPanel, BarSeries, Bars, Line, LinePanel, Lines, method_color, save, series_color};
-use super::{ReproRow, ScaleParams, progress};
+use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::agent::{Agent, Method, Snapshot};
 use crate::envs::StormyRoad;
 use crate::error::{Error, Result};
@@ -141,7 +141,7 @@ fn to_rows(results: &[SeedResult]) -> Vec<ReproRow> {
         .iter()
         .flat_map(|r| {
             r.evals.iter().map(move |(m, q, e)| ReproRow {
-                experiment: "q-robustness".into(),
+                experiment: Experiment::QRobustness,
                 id: format!("seed={},method={m},q={q}", r.seed),
                 env: "stormy-road".into(),
                 r: R,
