@@ -11,9 +11,18 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         .unwrap();
     assert_eq!(found.len(), 15);
     let rows = read_rows(&out.join("runs.csv")).unwrap();
-    for exp in [Experiment::Results, Experiment::QRobustness, Experiment::Cliff, Experiment::OptimumGap] {
+    for exp in [
+        Experiment::Results,
+        Experiment::QRobustness,
+        Experiment::CliffPaths,
+        Experiment::CliffRisk,
+        Experiment::OptimumGap,
+    ] {
         assert!(rows.iter().any(|r| r.experiment == exp), "no {exp} rows");
     }
+    // Each Cliff setting's row is in one experiment, by its slip (see src/experiment/cliff.rs).
+    let cliff_of = |slip: f64| if slip == 0.05 { Experiment::CliffRisk } else { Experiment::CliffPaths };
+    assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
     assert!(rows.iter().all(|r| r.mean_return.is_finite() && r.episodes >= 1));
@@ -130,7 +139,7 @@ fn verdicts_follow_the_numbers() {
 
     // Cliff: the distance from the cliff rises with α, the spread falls.
     let cliff = |alpha: f64, dist: f64, std: f64| ReproRow {
-        experiment: Experiment::Cliff,
+        experiment: Experiment::CliffPaths,
         env: "cliff".into(),
         r: 0.2,
         alpha,

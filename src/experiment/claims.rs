@@ -379,13 +379,14 @@ fn q_robustness(rows: &[ReproRow]) -> Claim {
     )
 }
 
-/// The Cliff row of one (slip, α) setting.
-fn cliff_row(rows: &[ReproRow], slip: f64, alpha: f64) -> Option<&ReproRow> {
-    rows.iter().find(|x| x.experiment == Experiment::Cliff && x.r == slip && x.alpha == alpha)
+/// The row of one (slip, α) setting of a Cliff experiment.
+fn cliff_row(rows: &[ReproRow], experiment: Experiment, slip: f64, alpha: f64) -> Option<&ReproRow> {
+    rows.iter().find(|x| x.experiment == experiment && x.r == slip && x.alpha == alpha)
 }
 
-/// Cliff: α matters little at slip 0.05; at slip 0.2 a higher α keeps farther from the
-/// cliff and gives less variable returns.
+/// Cliff: α matters little at slip 0.05 (`cliff-risk`); at slip 0.2 (`cliff-paths`) a
+/// higher α keeps farther from the cliff and gives less variable returns. Each claim reads
+/// the rows of its own experiment (see `cliff.rs` for which rows those are).
 fn cliff(rows: &[ReproRow]) -> Vec<Claim> {
     vec![cliff_alpha_irrelevant(rows), cliff_farther(rows), cliff_less_variable(rows)]
 }
@@ -397,11 +398,11 @@ fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
         vec![x.mean_return - se, x.mean_return + se]
     };
     claim(
-        Experiment::Cliff,
+        Experiment::CliffRisk,
         "cliff-low-slip-alpha-irrelevant",
         "paper",
         "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
-        match (cliff_row(rows, 0.05, 0.0), cliff_row(rows, 0.05, 1.0)) {
+        match (cliff_row(rows, Experiment::CliffRisk, 0.05, 0.0), cliff_row(rows, Experiment::CliffRisk, 0.05, 1.0)) {
             (Some(a), Some(b)) => similar(&sample(a), &sample(b)),
             _ => (Verdict::Inconclusive, "not run".into()),
         },
@@ -410,7 +411,10 @@ fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
 
 fn cliff_farther(rows: &[ReproRow]) -> Claim {
     let alphas = [0.0, 0.25, 0.5, 0.75, 1.0];
-    let dist: Vec<f64> = alphas.iter().filter_map(|&a| cliff_row(rows, 0.2, a).map(|x| x.cliff_distance)).collect();
+    let dist: Vec<f64> = alphas
+        .iter()
+        .filter_map(|&a| cliff_row(rows, Experiment::CliffPaths, 0.2, a).map(|x| x.cliff_distance))
+        .collect();
     let verdict = if dist.len() < 2 {
         (Verdict::Inconclusive, "not run".into())
     } else {
@@ -432,7 +436,7 @@ fn cliff_farther(rows: &[ReproRow]) -> Claim {
         )
     };
     claim(
-        Experiment::Cliff,
+        Experiment::CliffPaths,
         "cliff-high-slip-farther",
         "paper",
         "Cliff, slip 0.2: a higher α keeps the path farther from the cliff",
@@ -441,30 +445,31 @@ fn cliff_farther(rows: &[ReproRow]) -> Claim {
 }
 
 fn cliff_less_variable(rows: &[ReproRow]) -> Claim {
-    let verdict = match (cliff_row(rows, 0.2, 0.0), cliff_row(rows, 0.2, 1.0)) {
-        (Some(a), Some(b)) => {
-            let rel = (b.std_return - a.std_return) / a.std_return.abs().max(1e-9);
-            let v = if rel < -0.1 {
-                Verdict::Holds
-            } else if rel > 0.1 {
-                Verdict::DoesNotHold
-            } else {
-                Verdict::Inconclusive
-            };
-            (
-                v,
-                format!(
-                    "std of the return {:.2} at α = 0, {:.2} at α = 1 ({:+.0}%)",
-                    a.std_return,
-                    b.std_return,
-                    100.0 * rel
-                ),
-            )
-        }
-        _ => (Verdict::Inconclusive, "not run".into()),
-    };
+    let verdict =
+        match (cliff_row(rows, Experiment::CliffPaths, 0.2, 0.0), cliff_row(rows, Experiment::CliffPaths, 0.2, 1.0)) {
+            (Some(a), Some(b)) => {
+                let rel = (b.std_return - a.std_return) / a.std_return.abs().max(1e-9);
+                let v = if rel < -0.1 {
+                    Verdict::Holds
+                } else if rel > 0.1 {
+                    Verdict::DoesNotHold
+                } else {
+                    Verdict::Inconclusive
+                };
+                (
+                    v,
+                    format!(
+                        "std of the return {:.2} at α = 0, {:.2} at α = 1 ({:+.0}%)",
+                        a.std_return,
+                        b.std_return,
+                        100.0 * rel
+                    ),
+                )
+            }
+            _ => (Verdict::Inconclusive, "not run".into()),
+        };
     claim(
-        Experiment::Cliff,
+        Experiment::CliffPaths,
         "cliff-high-slip-less-variable",
         "paper",
         "Cliff, slip 0.2: a higher α gives less variable returns",

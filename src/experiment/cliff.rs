@@ -2,6 +2,18 @@
 //! Cliff, for α ∈ {0, 0.25, 0.5, 0.75, 1} at slip 0.05 and 0.2, delay 5 (ours), the pending
 //! actions filled with "up" at reset (ours). Records each episode's return and which cells
 //! it visits.
+//!
+//! One run makes both experiments, whichever of the two `--only` names: the heat maps of
+//! `cliff_paths` and the box plots of `cliff_risk` each draw all ten (slip, α) settings.
+//! In `runs.csv`, though, each setting's row belongs to exactly one experiment, the one
+//! whose claims read it, so that a claim and its rows name the same experiment:
+//!
+//! - slip 0.05 → `cliff-risk`. Its only claim, that α has little effect on the return,
+//!   reads the return distributions, the risk figure's quantity.
+//! - slip 0.2 → `cliff-paths`. It feeds both kinds of claim: that a higher α keeps the path
+//!   farther from the cliff (the distances in the paths figure's titles) and that it gives
+//!   less variable returns (the risk figure). We give it to the paths, the effect α acts
+//!   through, so the spread claim, which reads the same rows, is a `cliff-paths` claim too.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -13,7 +25,7 @@ use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::agent::Method;
 use crate::env::{DelayConfig, Delayed, Env, QueueFill, Task};
 use crate::envs::{self, Cliff};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::io;
 use crate::model::TrueModel;
 use crate::policy::{Smbs, SmbsConfig, value_iteration};
@@ -22,6 +34,8 @@ use crate::stats::mean_std;
 
 /// The slips of the study.
 pub const SLIPS: [f64; 2] = [0.05, 0.2];
+/// The experiment the rows of each of [`SLIPS`] belong to (see the module doc).
+pub const SLIP_EXPERIMENTS: [Experiment; 2] = [Experiment::CliffRisk, Experiment::CliffPaths];
 /// The α values of the study.
 pub const ALPHAS: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
 /// The delay (ours).
@@ -104,7 +118,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     let figures = out.join("figures");
     plot_paths(&settings, &figures)?;
     plot_risk(&settings, &figures)?;
-    Ok(to_rows(&settings))
+    to_rows(&settings)
 }
 
 /// Every (slip, α) setting, from the cache in `dir` or run and cached there.
@@ -152,14 +166,20 @@ fn write_episodes(settings: &[Setting], dir: &Path) -> Result<()> {
     io::write_csv(&dir.join("episodes.csv"), &episodes)
 }
 
-/// One row per (slip, α) setting.
-fn to_rows(settings: &[Setting]) -> Vec<ReproRow> {
+/// The experiment a slip's rows belong to (see the module doc).
+fn experiment_of(slip: f64) -> Result<Experiment> {
+    let k = SLIPS.iter().position(|&s| s == slip);
+    k.map(|k| SLIP_EXPERIMENTS[k]).ok_or_else(|| Error::Config(format!("cliff: slip {slip} is not one of {SLIPS:?}")))
+}
+
+/// One row per (slip, α) setting, each in the experiment of its slip.
+fn to_rows(settings: &[Setting]) -> Result<Vec<ReproRow>> {
     settings
         .iter()
         .map(|s| {
             let (mean, std) = mean_std(s.returns.iter().copied());
-            ReproRow {
-                experiment: Experiment::Cliff,
+            Ok(ReproRow {
+                experiment: experiment_of(s.slip)?,
                 id: format!("slip={},alpha={}", s.slip, s.alpha),
                 env: "cliff".into(),
                 r: s.slip,
@@ -174,7 +194,7 @@ fn to_rows(settings: &[Setting]) -> Vec<ReproRow> {
                 reward_per_step: s.total_reward / s.steps.max(1) as f64,
                 episodes: s.returns.len(),
                 cliff_distance: s.distance,
-            }
+            })
         })
         .collect()
 }

@@ -197,21 +197,18 @@ pub enum Experiment {
     Results,
     /// Two consecutive Q snapshots on Stormy Road, SMBS vs Delayed-Q.
     QRobustness,
-    /// Cliff: the paths SMBS takes for each α.
+    /// Cliff: the paths SMBS takes for each α (the rows at slip 0.2; see `cliff.rs`).
     CliffPaths,
-    /// Cliff: the returns, and their spread, for each α.
+    /// Cliff: the returns, and their spread, for each α (the rows at slip 0.05).
     CliffRisk,
     /// Normalised scores against the optimal AMDP (ours).
     OptimumGap,
     /// The Atari games (feature `atari`, only when named).
     Atari,
-    /// The rows of both Cliff experiments, which one run makes: a row name only, not one
-    /// `--only` takes, and not in [`Experiment::ALL`].
-    Cliff,
 }
 
 impl Experiment {
-    /// The experiments `--only` takes, in report order.
+    /// Every experiment, in report order.
     pub const ALL: [Experiment; 6] = [
         Experiment::Results,
         Experiment::QRobustness,
@@ -229,7 +226,6 @@ impl Experiment {
             Experiment::CliffRisk => "cliff-risk",
             Experiment::OptimumGap => "optimum-gap",
             Experiment::Atari => "atari",
-            Experiment::Cliff => "cliff",
         }
     }
 }

@@ -162,7 +162,9 @@ fn robustness_section(w: &mut String, rows: &[ReproRow]) {
 
 /// Cliff: one line per (slip, α) setting.
 fn cliff_section(w: &mut String, rows: &[ReproRow]) {
-    let cl: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Cliff).collect();
+    // Both Cliff experiments in one table, in the run's (slip, α) order.
+    let cl: Vec<&ReproRow> =
+        rows.iter().filter(|r| matches!(r.experiment, Experiment::CliffPaths | Experiment::CliffRisk)).collect();
     if !cl.is_empty() {
         let _ = writeln!(
             w,
