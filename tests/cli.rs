@@ -118,8 +118,11 @@ fn train_q_writes_its_files_and_eval_q_reads_them() {
     // A checkpoint of another shape is an error naming the tensor.
     let cfg = std::fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(cfg.contains("env = \"cartpole\"") && cfg.contains("r = 0.0"), "{cfg}");
-    std::fs::write(out.join("config.toml"), cfg.replace("\"cartpole\"", "\"frozen-lake\"").replace("r = 0.0", "r = 0.1"))
-        .unwrap();
+    std::fs::write(
+        out.join("config.toml"),
+        cfg.replace("\"cartpole\"", "\"frozen-lake\"").replace("r = 0.0", "r = 0.1"),
+    )
+    .unwrap();
     let (code, _, err) = delayrl(&["eval-q", out_s]);
     assert_eq!(code, 2);
     assert!(err.contains("unreadable") || err.contains("l0.weight"), "{err}");

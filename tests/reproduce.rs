@@ -1,6 +1,7 @@
 //! `reproduce`: every file at tiny scale, and verdicts computed from the data.
 
-use delayrl::experiment::{ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
+use delayrl::agent::Method;
+use delayrl::experiment::{Experiment, ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
 
 #[test]
 fn tiny_reproduce_writes_every_file_well_formed() {
@@ -10,11 +11,20 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         .unwrap();
     assert_eq!(found.len(), 15);
     let rows = read_rows(&out.join("runs.csv")).unwrap();
-    for exp in ["results", "q-robustness", "cliff", "optimum-gap"] {
+    for exp in [
+        Experiment::Results,
+        Experiment::QRobustness,
+        Experiment::CliffPaths,
+        Experiment::CliffRisk,
+        Experiment::OptimumGap,
+    ] {
         assert!(rows.iter().any(|r| r.experiment == exp), "no {exp} rows");
     }
+    // Each Cliff setting's row is in one experiment, by its slip (see src/experiment/cliff.rs).
+    let cliff_of = |slip: f64| if slip == 0.05 { Experiment::CliffRisk } else { Experiment::CliffPaths };
+    assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
-    assert_eq!(rows.iter().filter(|r| r.experiment == "results").count(), 24);
+    assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
     assert!(rows.iter().all(|r| r.mean_return.is_finite() && r.episodes >= 1));
     for fig in ["results", "q_robustness", "q_robustness_returns", "cliff_paths", "cliff_risk", "optimum_gap"] {
         let png = std::fs::read(out.join("figures").join(format!("{fig}.png"))).unwrap();
@@ -56,14 +66,14 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
-fn row(env: &str, r: f64, d: usize, method: &str, seed: u64, ret: f64) -> ReproRow {
+fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> ReproRow {
     ReproRow {
-        experiment: "results".into(),
+        experiment: Experiment::Results,
         id: format!("{env}-{r}-{d}-{method}-{seed}"),
         env: env.into(),
         r,
         delay: d,
-        method: method.into(),
+        method,
         alpha: 0.01,
         seed,
         variant: String::new(),
@@ -86,9 +96,9 @@ fn stormy(smbs: f64, amdp: f64, dq: f64, noise: f64) -> Vec<ReproRow> {
     for (r, d) in [(0.05, 5), (0.15, 20)] {
         for seed in 0..5 {
             let wiggle = noise * (seed as f64 - 2.0);
-            rows.push(row("stormy-road", r, d, "smbs", seed, smbs + wiggle));
-            rows.push(row("stormy-road", r, d, "amdp", seed, amdp + wiggle));
-            rows.push(row("stormy-road", r, d, "delayed-q", seed, dq + wiggle));
+            rows.push(row("stormy-road", r, d, Method::Smbs, seed, smbs + wiggle));
+            rows.push(row("stormy-road", r, d, Method::Amdp, seed, amdp + wiggle));
+            rows.push(row("stormy-road", r, d, Method::DelayedQ, seed, dq + wiggle));
         }
     }
     rows
@@ -115,13 +125,13 @@ fn verdicts_follow_the_numbers() {
     let mut fl = vec![];
     for seed in 0..5 {
         let w = 0.01 * (seed as f64 - 2.0);
-        fl.push(row("frozen-lake", 0.1, 5, "smbs", seed, 0.9 + w));
-        fl.push(row("frozen-lake", 0.1, 5, "delayed-q", seed, 0.9 - w));
-        fl.push(row("frozen-lake", 0.1, 5, "amdp", seed, 0.5 + w));
+        fl.push(row("frozen-lake", 0.1, 5, Method::Smbs, seed, 0.9 + w));
+        fl.push(row("frozen-lake", 0.1, 5, Method::DelayedQ, seed, 0.9 - w));
+        fl.push(row("frozen-lake", 0.1, 5, Method::Amdp, seed, 0.5 + w));
     }
     assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::Holds);
     assert_eq!(verdict(&fl, "frozen-lake-beat-amdp"), Verdict::Holds);
-    for r in fl.iter_mut().filter(|r| r.method == "delayed-q") {
+    for r in fl.iter_mut().filter(|r| r.method == Method::DelayedQ) {
         r.mean_return -= 0.6;
     }
     assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::DoesNotHold);
@@ -129,14 +139,14 @@ fn verdicts_follow_the_numbers() {
 
     // Cliff: the distance from the cliff rises with α, the spread falls.
     let cliff = |alpha: f64, dist: f64, std: f64| ReproRow {
-        experiment: "cliff".into(),
+        experiment: Experiment::CliffPaths,
         env: "cliff".into(),
         r: 0.2,
         alpha,
         std_return: std,
         cliff_distance: dist,
         episodes: 100,
-        ..row("cliff", 0.2, 5, "smbs", 0, -30.0)
+        ..row("cliff", 0.2, 5, Method::Smbs, 0, -30.0)
     };
     let rising: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
         .iter()

@@ -9,7 +9,8 @@
 
 use serde::Serialize;
 
-use super::ReproRow;
+use super::{Experiment, ReproRow};
+use crate::agent::Method;
 use crate::stats::mean_std;
 
 /// A verdict on a claim.
@@ -36,6 +37,8 @@ impl std::fmt::Display for Verdict {
 /// One claim with its verdict.
 #[derive(Clone, Debug, Serialize)]
 pub struct Claim {
+    /// The experiment whose rows decide the claim.
+    pub experiment: Experiment,
     /// Short id.
     pub id: String,
     /// Where it comes from: "paper" or "ours".
@@ -50,14 +53,8 @@ pub struct Claim {
 
 impl Claim {
     /// The experiment whose rows decide the claim.
-    pub fn experiment(&self) -> &'static str {
-        match self.id.split('-').next().unwrap_or("") {
-            "q" => "q-robustness",
-            "cliff" => "cliff",
-            "gap" => "optimum-gap",
-            "atari" => "atari",
-            _ => "results",
-        }
+    pub fn experiment(&self) -> Experiment {
+        self.experiment
     }
     /// Whether `rows` hold any row of the claim's experiment.
     pub fn was_run(&self, rows: &[ReproRow]) -> bool {
@@ -134,16 +131,18 @@ struct Data<'a> {
 }
 
 impl Data<'_> {
-    fn results(&self, env: &str, r: f64, d: usize, method: &str) -> Vec<f64> {
+    fn results(&self, env: &str, r: f64, d: usize, method: Method) -> Vec<f64> {
         self.rows
             .iter()
-            .filter(|x| x.experiment == "results" && x.env == env && x.r == r && x.delay == d && x.method == method)
+            .filter(|x| {
+                x.experiment == Experiment::Results && x.env == env && x.r == r && x.delay == d && x.method == method
+            })
             .map(|x| x.mean_return)
             .collect()
     }
     fn settings(&self, env: &str) -> Vec<(f64, usize)> {
         let mut s: Vec<(f64, usize)> = vec![];
-        for x in self.rows.iter().filter(|x| x.experiment == "results" && x.env == env) {
+        for x in self.rows.iter().filter(|x| x.experiment == Experiment::Results && x.env == env) {
             if !s.contains(&(x.r, x.delay)) {
                 s.push((x.r, x.delay));
             }
@@ -151,63 +150,102 @@ impl Data<'_> {
         s.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
         s
     }
-    fn setting_mean(&self, env: &str, r: f64, d: usize, m: &str) -> Option<f64> {
+    fn setting_mean(&self, env: &str, r: f64, d: usize, m: Method) -> Option<f64> {
         let v = self.results(env, r, d, m);
         (!v.is_empty()).then(|| mean_std(v).0)
     }
 }
 
-fn claim(id: &str, source: &'static str, text: &str, (verdict, evidence): (Verdict, String)) -> Claim {
-    Claim { id: id.into(), source, text: text.into(), verdict, evidence }
+fn claim(
+    experiment: Experiment,
+    id: &str,
+    source: &'static str,
+    text: &str,
+    (verdict, evidence): (Verdict, String),
+) -> Claim {
+    Claim { experiment, id: id.into(), source, text: text.into(), verdict, evidence }
 }
 
-/// Every claim's verdict from the rows of a reproduction.
+/// Every claim's verdict from the rows of a reproduction, in report order.
 pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
     let data = Data { rows };
     let mut out = vec![];
-    let label = |r: f64, d: usize| format!("r={r} d={d}");
+    out.extend(stormy_road(&data));
+    out.extend(cartpole(&data));
+    out.extend(like_dq_above_amdp(&data, "frozen-lake", "Frozen Lake"));
+    out.extend(like_dq_above_amdp(&data, "puddle-world", "Puddle World"));
+    out.extend(degradation(&data));
+    out.push(q_robustness(rows));
+    out.extend(cliff(rows));
+    out.push(optimum_gap(rows));
+    out.extend(atari(rows));
+    out
+}
 
-    // Stormy Road.
+fn label(r: f64, d: usize) -> String {
+    format!("r={r} d={d}")
+}
+
+/// Stormy Road: SMBS and AMDP above Delayed-Q everywhere; SMBS above AMDP at d = 20, r = 0.15.
+fn stormy_road(data: &Data) -> Vec<Claim> {
     let sr = "stormy-road";
     let mut parts = vec![];
     for (r, d) in data.settings(sr) {
-        let dq = data.results(sr, r, d, "delayed-q");
-        for m in ["smbs", "amdp"] {
+        let dq = data.results(sr, r, d, Method::DelayedQ);
+        for m in [Method::Smbs, Method::Amdp] {
             let (v, e) = above(&data.results(sr, r, d, m), &dq);
             parts.push((format!("{m}−dq {}", label(r, d)), v, e));
         }
     }
-    out.push(claim(
-        "sr-both-beat-dq",
-        "paper",
-        "Stormy Road: SMBS and AMDP both score above Delayed-Q in all settings",
-        all(&parts),
-    ));
-    out.push(claim(
-        "sr-smbs-beats-amdp",
-        "paper",
-        "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
-        above(&data.results(sr, 0.15, 20, "smbs"), &data.results(sr, 0.15, 20, "amdp")),
-    ));
+    vec![
+        claim(
+            Experiment::Results,
+            "sr-both-beat-dq",
+            "paper",
+            "Stormy Road: SMBS and AMDP both score above Delayed-Q in all settings",
+            all(&parts),
+        ),
+        claim(
+            Experiment::Results,
+            "sr-smbs-beats-amdp",
+            "paper",
+            "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
+            above(&data.results(sr, 0.15, 20, Method::Smbs), &data.results(sr, 0.15, 20, Method::Amdp)),
+        ),
+    ]
+}
 
-    // CartPole: best overall, and least degradation with the delay.
+/// CartPole: SMBS best overall, and least degradation with the delay.
+fn cartpole(data: &Data) -> Vec<Claim> {
+    vec![cartpole_best(data), cartpole_degrades_least(data)]
+}
+
+fn cartpole_best(data: &Data) -> Claim {
     let cp = "cartpole";
     let settings = data.settings(cp);
     let mut parts = vec![];
-    for other in ["delayed-q", "amdp"] {
+    for other in [Method::DelayedQ, Method::Amdp] {
         let diffs: Vec<f64> = settings
             .iter()
-            .filter_map(|&(r, d)| Some(data.setting_mean(cp, r, d, "smbs")? - data.setting_mean(cp, r, d, other)?))
+            .filter_map(|&(r, d)| {
+                Some(data.setting_mean(cp, r, d, Method::Smbs)? - data.setting_mean(cp, r, d, other)?)
+            })
             .collect();
         let (v, e) = above(&diffs, &[0.0]);
         parts.push((format!("mean over settings smbs−{other}"), v, e));
     }
-    out.push(claim(
+    claim(
+        Experiment::Results,
         "cp-smbs-best",
         "paper",
         "CartPole: SMBS has the best overall performance of the three methods",
         all(&parts),
-    ));
+    )
+}
+
+fn cartpole_degrades_least(data: &Data) -> Claim {
+    let cp = "cartpole";
+    let settings = data.settings(cp);
     let rs: Vec<f64> = settings.iter().map(|s| s.0).fold(vec![], |mut v, r| {
         if !v.contains(&r) {
             v.push(r);
@@ -218,13 +256,13 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
     let mut parts = vec![];
     if let (Some(dmin), Some(dmax)) = (dmin, dmax) {
         if dmax > dmin {
-            for other in ["delayed-q", "amdp"] {
+            for other in [Method::DelayedQ, Method::Amdp] {
                 let gaps: Vec<f64> = rs
                     .iter()
                     .filter_map(|&r| {
                         let drop =
-                            |m: &str| Some(data.setting_mean(cp, r, dmin, m)? - data.setting_mean(cp, r, dmax, m)?);
-                        Some(drop(other)? - drop("smbs")?)
+                            |m: Method| Some(data.setting_mean(cp, r, dmin, m)? - data.setting_mean(cp, r, dmax, m)?);
+                        Some(drop(other)? - drop(Method::Smbs)?)
                     })
                     .collect();
                 let (v, e) = above(&gaps, &[0.0]);
@@ -232,45 +270,53 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             }
         }
     }
-    out.push(claim(
+    claim(
+        Experiment::Results,
         "cp-smbs-degrades-least",
         "paper",
         "CartPole: SMBS's return degrades least as the delay grows",
         all(&parts),
-    ));
+    )
+}
 
-    // Frozen Lake and Puddle World: SMBS ≈ Delayed-Q, both above AMDP.
-    for (env, name) in [("frozen-lake", "Frozen Lake"), ("puddle-world", "Puddle World")] {
-        let settings = data.settings(env);
-        let sim: Vec<_> = settings
-            .iter()
-            .map(|&(r, d)| {
-                let (v, e) = similar(&data.results(env, r, d, "smbs"), &data.results(env, r, d, "delayed-q"));
-                (label(r, d), v, e)
-            })
-            .collect();
-        out.push(claim(
+/// Frozen Lake and Puddle World (`env`, called `name` in the text): SMBS ≈ Delayed-Q, both
+/// above AMDP.
+fn like_dq_above_amdp(data: &Data, env: &str, name: &str) -> Vec<Claim> {
+    let settings = data.settings(env);
+    let sim: Vec<_> = settings
+        .iter()
+        .map(|&(r, d)| {
+            let (v, e) = similar(&data.results(env, r, d, Method::Smbs), &data.results(env, r, d, Method::DelayedQ));
+            (label(r, d), v, e)
+        })
+        .collect();
+    let mut parts = vec![];
+    for &(r, d) in &settings {
+        for m in [Method::Smbs, Method::DelayedQ] {
+            let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, Method::Amdp));
+            parts.push((format!("{m}−amdp {}", label(r, d)), v, e));
+        }
+    }
+    vec![
+        claim(
+            Experiment::Results,
             &format!("{env}-smbs-like-dq"),
             "paper",
             &format!("{name}: SMBS and Delayed-Q perform similarly"),
             all(&sim),
-        ));
-        let mut parts = vec![];
-        for &(r, d) in &settings {
-            for m in ["smbs", "delayed-q"] {
-                let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, "amdp"));
-                parts.push((format!("{m}−amdp {}", label(r, d)), v, e));
-            }
-        }
-        out.push(claim(
+        ),
+        claim(
+            Experiment::Results,
             &format!("{env}-beat-amdp"),
             "paper",
             &format!("{name}: SMBS and Delayed-Q are consistently better than AMDP"),
             all(&parts),
-        ));
-    }
+        ),
+    ]
+}
 
-    // Degradation with delay and with randomness, over every task and method.
+/// Degradation with delay and with randomness, over every results task and method.
+fn degradation(data: &Data) -> Vec<Claim> {
     let (mut by_d, mut by_r) = (vec![], vec![]);
     for env in ["stormy-road", "cartpole", "frozen-lake", "puddle-world"] {
         let settings = data.settings(env);
@@ -279,7 +325,7 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         let (Some(&d0), Some(&d1)) = (ds.iter().min(), ds.iter().max()) else { continue };
         let r0 = rs.iter().copied().fold(f64::MAX, f64::min);
         let r1 = rs.iter().copied().fold(f64::MIN, f64::max);
-        for m in ["smbs", "delayed-q", "amdp"] {
+        for m in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
             if d1 > d0 {
                 let (v, e) = above(&data.results(env, r0, d0, m), &data.results(env, r0, d1, m));
                 by_d.push((format!("{env} {m} r={r0} d{d0}−d{d1}"), v, e));
@@ -290,22 +336,28 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             }
         }
     }
-    out.push(claim(
-        "degrades-with-delay",
-        "paper",
-        "Returns degrade as the delay grows (lowest r, shortest vs longest delay)",
-        all(&by_d),
-    ));
-    out.push(claim(
-        "degrades-with-randomness",
-        "paper",
-        "Returns degrade as randomness grows (shortest delay, lowest vs highest r)",
-        all(&by_r),
-    ));
+    vec![
+        claim(
+            Experiment::Results,
+            "degrades-with-delay",
+            "paper",
+            "Returns degrade as the delay grows (lowest r, shortest vs longest delay)",
+            all(&by_d),
+        ),
+        claim(
+            Experiment::Results,
+            "degrades-with-randomness",
+            "paper",
+            "Returns degrade as randomness grows (shortest delay, lowest vs highest r)",
+            all(&by_r),
+        ),
+    ]
+}
 
-    // Q-robustness: paired over seeds.
-    let rob: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == "q-robustness").collect();
-    let change = |m: &str, seed: u64| -> Option<f64> {
+/// Q-robustness: the change between Q1 and Q2, paired over seeds.
+fn q_robustness(rows: &[ReproRow]) -> Claim {
+    let rob: Vec<&ReproRow> = rows.iter().filter(|x| x.experiment == Experiment::QRobustness).collect();
+    let change = |m: Method, seed: u64| -> Option<f64> {
         let get =
             |q: &str| rob.iter().find(|x| x.method == m && x.seed == seed && x.variant == q).map(|x| x.mean_return);
         Some((get("Q1")? - get("Q2")?).abs())
@@ -316,46 +368,90 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         }
         v
     });
-    let paired: Vec<f64> = seeds.iter().filter_map(|&s| Some(change("delayed-q", s)? - change("smbs", s)?)).collect();
-    out.push(claim(
+    let paired: Vec<f64> =
+        seeds.iter().filter_map(|&s| Some(change(Method::DelayedQ, s)? - change(Method::Smbs, s)?)).collect();
+    claim(
+        Experiment::QRobustness,
         "q-robust",
         "paper",
         "Q-robustness: between two consecutive Q snapshots, SMBS's return changes less than Delayed-Q's",
         above(&paired, &[0.0]),
-    ));
+    )
+}
 
-    // Cliff.
-    let cliff =
-        |slip: f64, alpha: f64| rows.iter().find(|x| x.experiment == "cliff" && x.r == slip && x.alpha == alpha);
+/// The row of one (slip, α) setting of a Cliff experiment.
+fn cliff_row(rows: &[ReproRow], experiment: Experiment, slip: f64, alpha: f64) -> Option<&ReproRow> {
+    rows.iter().find(|x| x.experiment == experiment && x.r == slip && x.alpha == alpha)
+}
+
+/// Cliff: α matters little at slip 0.05 (`cliff-risk`); at slip 0.2 (`cliff-paths`) a
+/// higher α keeps farther from the cliff and gives less variable returns. Each claim reads
+/// the rows of its own experiment (see `cliff.rs` for which rows those are).
+fn cliff(rows: &[ReproRow]) -> Vec<Claim> {
+    vec![cliff_alpha_irrelevant(rows), cliff_farther(rows), cliff_less_variable(rows)]
+}
+
+fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
     let sample = |x: &ReproRow| -> Vec<f64> {
         // The two points m ± se have mean m and standard error se, as the row's episodes do.
         let se = x.std_return / (x.episodes.max(1) as f64).sqrt();
         vec![x.mean_return - se, x.mean_return + se]
     };
-    out.push(claim(
+    claim(
+        Experiment::CliffRisk,
         "cliff-low-slip-alpha-irrelevant",
         "paper",
         "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
-        match (cliff(0.05, 0.0), cliff(0.05, 1.0)) {
+        match (cliff_row(rows, Experiment::CliffRisk, 0.05, 0.0), cliff_row(rows, Experiment::CliffRisk, 0.05, 1.0)) {
             (Some(a), Some(b)) => similar(&sample(a), &sample(b)),
             _ => (Verdict::Inconclusive, "not run".into()),
         },
-    ));
+    )
+}
+
+fn cliff_farther(rows: &[ReproRow]) -> Claim {
     let alphas = [0.0, 0.25, 0.5, 0.75, 1.0];
-    let dist: Vec<f64> = alphas.iter().filter_map(|&a| cliff(0.2, a).map(|x| x.cliff_distance)).collect();
-    out.push(claim(
+    let dist: Vec<f64> = alphas
+        .iter()
+        .filter_map(|&a| cliff_row(rows, Experiment::CliffPaths, 0.2, a).map(|x| x.cliff_distance))
+        .collect();
+    let verdict = if dist.len() < 2 {
+        (Verdict::Inconclusive, "not run".into())
+    } else {
+        let rising = dist.windows(2).filter(|w| w[1] >= w[0] - 1e-9).count();
+        let gain = dist[dist.len() - 1] - dist[0];
+        let v = if gain > 0.05 && rising * 2 >= dist.len() - 1 {
+            Verdict::Holds
+        } else if gain < -0.05 {
+            Verdict::DoesNotHold
+        } else {
+            Verdict::Inconclusive
+        };
+        (
+            v,
+            format!(
+                "mean distance from the cliff row by α: {}; change {gain:+.3}",
+                dist.iter().map(|d| format!("{d:.3}")).collect::<Vec<_>>().join(", ")
+            ),
+        )
+    };
+    claim(
+        Experiment::CliffPaths,
         "cliff-high-slip-farther",
         "paper",
         "Cliff, slip 0.2: a higher α keeps the path farther from the cliff",
-        {
-            if dist.len() < 2 {
-                (Verdict::Inconclusive, "not run".into())
-            } else {
-                let rising = dist.windows(2).filter(|w| w[1] >= w[0] - 1e-9).count();
-                let gain = dist[dist.len() - 1] - dist[0];
-                let v = if gain > 0.05 && rising * 2 >= dist.len() - 1 {
+        verdict,
+    )
+}
+
+fn cliff_less_variable(rows: &[ReproRow]) -> Claim {
+    let verdict =
+        match (cliff_row(rows, Experiment::CliffPaths, 0.2, 0.0), cliff_row(rows, Experiment::CliffPaths, 0.2, 1.0)) {
+            (Some(a), Some(b)) => {
+                let rel = (b.std_return - a.std_return) / a.std_return.abs().max(1e-9);
+                let v = if rel < -0.1 {
                     Verdict::Holds
-                } else if gain < -0.05 {
+                } else if rel > 0.1 {
                     Verdict::DoesNotHold
                 } else {
                     Verdict::Inconclusive
@@ -363,53 +459,35 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
                 (
                     v,
                     format!(
-                        "mean distance from the cliff row by α: {}; change {gain:+.3}",
-                        dist.iter().map(|d| format!("{d:.3}")).collect::<Vec<_>>().join(", ")
+                        "std of the return {:.2} at α = 0, {:.2} at α = 1 ({:+.0}%)",
+                        a.std_return,
+                        b.std_return,
+                        100.0 * rel
                     ),
                 )
             }
-        },
-    ));
-    out.push(claim(
+            _ => (Verdict::Inconclusive, "not run".into()),
+        };
+    claim(
+        Experiment::CliffPaths,
         "cliff-high-slip-less-variable",
         "paper",
         "Cliff, slip 0.2: a higher α gives less variable returns",
-        {
-            match (cliff(0.2, 0.0), cliff(0.2, 1.0)) {
-                (Some(a), Some(b)) => {
-                    let rel = (b.std_return - a.std_return) / a.std_return.abs().max(1e-9);
-                    let v = if rel < -0.1 {
-                        Verdict::Holds
-                    } else if rel > 0.1 {
-                        Verdict::DoesNotHold
-                    } else {
-                        Verdict::Inconclusive
-                    };
-                    (
-                        v,
-                        format!(
-                            "std of the return {:.2} at α = 0, {:.2} at α = 1 ({:+.0}%)",
-                            a.std_return,
-                            b.std_return,
-                            100.0 * rel
-                        ),
-                    )
-                }
-                _ => (Verdict::Inconclusive, "not run".into()),
-            }
-        },
-    ));
+        verdict,
+    )
+}
 
-    // Optimum gap (ours): SMBS near its M → ∞ limit.
+/// Optimum gap (ours): SMBS near its M → ∞ limit, in normalised score.
+fn optimum_gap(rows: &[ReproRow]) -> Claim {
     let mut parts = vec![];
     for (env, d) in super::results::gap_settings(rows) {
-        let pick = |m: &str| super::results::gap_values(rows, &env, d, m);
-        let (lo, hi) = (mean_std(pick("random")).0, mean_std(pick("optimal-amdp")).0);
+        let pick = |m: Method| super::results::gap_values(rows, &env, d, m);
+        let (lo, hi) = (mean_std(pick(Method::Random)).0, mean_std(pick(Method::OptimalAmdp)).0);
         if !(hi > lo) {
             continue;
         }
-        let norm = |m: &str| -> Vec<f64> { pick(m).into_iter().map(|v| (v - lo) / (hi - lo)).collect() };
-        let (smbs, exact) = (norm("smbs"), norm("exact-belief"));
+        let norm = |m: Method| -> Vec<f64> { pick(m).into_iter().map(|v| (v - lo) / (hi - lo)).collect() };
+        let (smbs, exact) = (norm(Method::Smbs), norm(Method::ExactBelief));
         let v = match diff(&exact, &smbs) {
             None => (Verdict::Inconclusive, "not run".into()),
             Some((dd, se)) => (
@@ -425,27 +503,31 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
         };
         parts.push((format!("{env} d={d}"), v.0, v.1));
     }
-    out.push(claim(
+    claim(
+        Experiment::OptimumGap,
         "gap-smbs-near-exact",
         "ours",
         "Optimum gap: SMBS is within 0.1 normalised score of the exact belief, its M → ∞ limit",
         all(&parts),
-    ));
+    )
+}
 
-    // Atari: one seed per setting, so these are counts over (game, d), not SE tests.
-    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
+/// Atari: one seed per setting, so these are counts over (game, d), not SE tests.
+fn atari(rows: &[ReproRow]) -> Vec<Claim> {
+    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Atari).collect();
     let mut settings: Vec<(String, usize)> = vec![];
     for r in &atari {
         if !settings.contains(&(r.env.clone(), r.delay)) {
             settings.push((r.env.clone(), r.delay));
         }
     }
-    let score = |g: &str, d: usize, m: &str| {
+    let score = |g: &str, d: usize, m: Method| {
         atari.iter().find(|x| x.env == g && x.delay == d && x.method == m).map(|x| x.mean_return)
     };
     let (mut amdp_worst, mut smbs_ge, mut ties, mut n) = (0, 0, 0, 0);
     for (g, d) in &settings {
-        if let (Some(s), Some(q), Some(a)) = (score(g, *d, "smbs"), score(g, *d, "delayed-q"), score(g, *d, "amdp")) {
+        let (s, q, a) = (score(g, *d, Method::Smbs), score(g, *d, Method::DelayedQ), score(g, *d, Method::Amdp));
+        if let (Some(s), Some(q), Some(a)) = (s, q, a) {
             n += 1;
             amdp_worst += (a < s && a < q) as usize;
             smbs_ge += (s >= q) as usize;
@@ -460,19 +542,22 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
             (v, format!("{k} of {n} (game, d) settings, one seed each"))
         }
     };
-    out.push(claim(
-        "atari-amdp-worst",
-        "paper",
-        "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings",
-        majority(amdp_worst),
-    ));
     let (verdict, evidence) = majority(smbs_ge);
     let evidence = if n > 0 { format!("{evidence}; {ties} of them ties") } else { evidence };
-    out.push(claim(
-        "atari-smbs-ge-dq",
-        "paper",
-        "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings",
-        (verdict, evidence),
-    ));
-    out
+    vec![
+        claim(
+            Experiment::Atari,
+            "atari-amdp-worst",
+            "paper",
+            "Atari: AMDP scores below SMBS and Delayed-Q in most (game, d) settings",
+            majority(amdp_worst),
+        ),
+        claim(
+            Experiment::Atari,
+            "atari-smbs-ge-dq",
+            "paper",
+            "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings",
+            (verdict, evidence),
+        ),
+    ]
 }

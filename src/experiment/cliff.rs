@@ -2,6 +2,18 @@
 //! Cliff, for α ∈ {0, 0.25, 0.5, 0.75, 1} at slip 0.05 and 0.2, delay 5 (ours), the pending
 //! actions filled with "up" at reset (ours). Records each episode's return and which cells
 //! it visits.
+//!
+//! One run makes both experiments, whichever of the two `--only` names: the heat maps of
+//! `cliff_paths` and the box plots of `cliff_risk` each draw all ten (slip, α) settings.
+//! In `runs.csv`, though, each setting's row belongs to exactly one experiment, the one
+//! whose claims read it, so that a claim and its rows name the same experiment:
+//!
+//! - slip 0.05 → `cliff-risk`. Its only claim, that α has little effect on the return,
+//!   reads the return distributions, the risk figure's quantity.
+//! - slip 0.2 → `cliff-paths`. It feeds both kinds of claim: that a higher α keeps the path
+//!   farther from the cliff (the distances in the paths figure's titles) and that it gives
+//!   less variable returns (the risk figure). We give it to the paths, the effect α acts
+//!   through, so the spread claim, which reads the same rows, is a `cliff-paths` claim too.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -9,10 +21,11 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::plot::{BoxStat, Boxes, Heat, Heats, save};
-use super::{ReproRow, ScaleParams, progress};
+use super::{Experiment, ReproRow, ScaleParams, progress};
+use crate::agent::Method;
 use crate::env::{DelayConfig, Delayed, Env, QueueFill, Task};
 use crate::envs::{self, Cliff};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::io;
 use crate::model::TrueModel;
 use crate::policy::{Smbs, SmbsConfig, value_iteration};
@@ -21,6 +34,8 @@ use crate::stats::mean_std;
 
 /// The slips of the study.
 pub const SLIPS: [f64; 2] = [0.05, 0.2];
+/// The experiment the rows of each of [`SLIPS`] belong to (see the module doc).
+pub const SLIP_EXPERIMENTS: [Experiment; 2] = [Experiment::CliffRisk, Experiment::CliffPaths];
 /// The α values of the study.
 pub const ALPHAS: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
 /// The delay (ours).
@@ -98,24 +113,36 @@ fn run_setting(slip: f64, alpha: f64, m: usize, episodes: usize) -> Result<Setti
 pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let dir = out.join("cliff");
     io::create_dir(&dir)?;
-    let cache = dir.join(format!("settings-{}-m{}-fill-up.json", params.cliff_episodes, params.m));
-    let settings: Vec<Setting> = if cache.is_file() {
-        io::read_json(&cache)?
-    } else {
-        let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
-        let bar = progress(todo.len() as u64, "cliff");
-        let s = crate::par::map(
-            &todo,
-            jobs,
-            |&(slip, alpha)| run_setting(slip, alpha, params.m, params.cliff_episodes),
-            || bar.inc(1),
-        );
-        bar.finish_and_clear();
-        let s = s.into_iter().collect::<Result<Vec<_>>>()?;
-        io::write_json(&cache, &s)?;
-        s
-    };
+    let settings = run_settings(params, &dir, jobs)?;
+    write_episodes(&settings, &dir)?;
+    let figures = out.join("figures");
+    plot_paths(&settings, &figures)?;
+    plot_risk(&settings, &figures)?;
+    to_rows(&settings)
+}
 
+/// Every (slip, α) setting, from the cache in `dir` or run and cached there.
+fn run_settings(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<Setting>> {
+    let cache = dir.join(format!("settings-{}-m{}-fill-up.json", params.cliff_episodes, params.m));
+    if cache.is_file() {
+        return io::read_json(&cache);
+    }
+    let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
+    let bar = progress(todo.len() as u64, "cliff");
+    let s = crate::par::map(
+        &todo,
+        jobs,
+        |&(slip, alpha)| run_setting(slip, alpha, params.m, params.cliff_episodes),
+        || bar.inc(1),
+    );
+    bar.finish_and_clear();
+    let s = s.into_iter().collect::<Result<Vec<_>>>()?;
+    io::write_json(&cache, &s)?;
+    Ok(s)
+}
+
+/// `dir/episodes.csv`: every episode's return, undiscounted and discounted.
+fn write_episodes(settings: &[Setting], dir: &Path) -> Result<()> {
     #[derive(Serialize)]
     struct EpisodeRow {
         slip: f64,
@@ -136,19 +163,28 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
             })
         })
         .collect();
-    io::write_csv(&dir.join("episodes.csv"), &episodes)?;
+    io::write_csv(&dir.join("episodes.csv"), &episodes)
+}
 
-    let rows = settings
+/// The experiment a slip's rows belong to (see the module doc).
+fn experiment_of(slip: f64) -> Result<Experiment> {
+    let k = SLIPS.iter().position(|&s| s == slip);
+    k.map(|k| SLIP_EXPERIMENTS[k]).ok_or_else(|| Error::Config(format!("cliff: slip {slip} is not one of {SLIPS:?}")))
+}
+
+/// One row per (slip, α) setting, each in the experiment of its slip.
+fn to_rows(settings: &[Setting]) -> Result<Vec<ReproRow>> {
+    settings
         .iter()
         .map(|s| {
             let (mean, std) = mean_std(s.returns.iter().copied());
-            ReproRow {
-                experiment: "cliff".into(),
+            Ok(ReproRow {
+                experiment: experiment_of(s.slip)?,
                 id: format!("slip={},alpha={}", s.slip, s.alpha),
                 env: "cliff".into(),
                 r: s.slip,
                 delay: DELAY,
-                method: "smbs".into(),
+                method: Method::Smbs,
                 alpha: s.alpha,
                 seed: 0,
                 variant: String::new(),
@@ -158,10 +194,13 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 reward_per_step: s.total_reward / s.steps.max(1) as f64,
                 episodes: s.returns.len(),
                 cliff_distance: s.distance,
-            }
+            })
         })
-        .collect();
+        .collect()
+}
 
+/// Heat maps of the cells each setting's episodes visit.
+fn plot_paths(settings: &[Setting], figures: &Path) -> Result<()> {
     let cliff_cells: Vec<usize> = (0..envs::cliff::ROWS * envs::cliff::COLS).filter(|&c| Cliff::is_cliff(c)).collect();
     save(
         &Heats {
@@ -180,8 +219,12 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 })
                 .collect(),
         },
-        &out.join("figures").join("cliff_paths"),
-    )?;
+        &figures.join("cliff_paths"),
+    )
+}
+
+/// Box plots of the episode returns against α, one panel per slip.
+fn plot_risk(settings: &[Setting], figures: &Path) -> Result<()> {
     save(
         &Boxes {
             title: "Cliff: episode return against α (box: quartiles; red dot: mean)".into(),
@@ -198,7 +241,6 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 })
                 .collect(),
         },
-        &out.join("figures").join("cliff_risk"),
-    )?;
-    Ok(rows)
+        &figures.join("cliff_risk"),
+    )
 }

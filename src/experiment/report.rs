@@ -5,7 +5,8 @@ use std::fmt::Write;
 use std::path::Path;
 
 use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised};
-use super::{Claim, ReproRow, ScaleParams};
+use super::{Claim, Experiment, ReproRow, ScaleParams};
+use crate::agent::Method;
 use crate::error::Result;
 use crate::io;
 use crate::stats::mean_std;
@@ -18,7 +19,7 @@ fn pm(v: &[f64]) -> String {
     format!("{m:.3} ± {s:.3}")
 }
 
-/// Writes `out/report.md`.
+/// Writes `out/report.md`: a header, the claims, then one section per experiment that ran.
 pub fn write(
     out: &Path,
     params: &ScaleParams,
@@ -29,6 +30,24 @@ pub fn write(
 ) -> Result<()> {
     let mut md = String::new();
     let w = &mut md;
+    header(w, params, rows, timings, wall_s);
+    claims_section(w, rows, claims);
+    results_section(w, rows);
+    robustness_section(w, rows);
+    cliff_section(w, rows);
+    gap_section(w, rows);
+    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Atari).collect();
+    #[cfg(feature = "atari")]
+    if !atari.is_empty() {
+        atari_section(w, params.scale, &atari);
+    }
+    #[cfg(not(feature = "atari"))]
+    let _ = atari;
+    io::write_atomic(&out.join("report.md"), md.as_bytes())
+}
+
+/// The title and what was run: scale, wall time, row count, the SMBS settings.
+fn header(w: &mut String, params: &ScaleParams, rows: &[ReproRow], timings: &[(String, f64)], wall_s: f64) {
     let _ = writeln!(w, "# delayrl reproduction of Yao, Florescu & Lee (ICAPS 2024)\n");
     let _ = writeln!(
         w,
@@ -47,7 +66,10 @@ pub fn write(
         "- SMBS uses M = {} and α = 0.01 in the results; the returns are mean undiscounted episode returns of the best checkpoint's final evaluation, and \"top-4\" is the paper's statistic (the mean of the best 4 seeds).\n",
         params.m
     );
+}
 
+/// The claims whose experiments ran, with their verdicts and a tally.
+fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
     let _ = writeln!(w, "## Claims and verdicts\n");
     let _ = writeln!(
         w,
@@ -75,8 +97,11 @@ pub fn write(
     if not_run > 0 {
         let _ = writeln!(w, "{not_run} further claims belong to experiments not run here.\n");
     }
+}
 
-    let res: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "results").collect();
+/// The results tables: per task, the top-4 mean and the mean ± std of each method.
+fn results_section(w: &mut String, rows: &[ReproRow]) {
+    let res: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Results).collect();
     if !res.is_empty() {
         let _ = writeln!(w, "## Results\n\n![results](figures/results.png)\n");
         for task in RESULT_TASKS {
@@ -112,15 +137,18 @@ pub fn write(
             let _ = writeln!(w);
         }
     }
+}
 
-    let rob: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "q-robustness").collect();
+/// Q-robustness: the returns with Q1 and Q2 and their change, per method.
+fn robustness_section(w: &mut String, rows: &[ReproRow]) {
+    let rob: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::QRobustness).collect();
     if !rob.is_empty() {
         let _ = writeln!(
             w,
             "## Q-robustness (Stormy Road, r = 0.15, d = 5)\n\n![q](figures/q_robustness.png)\n\n![returns](figures/q_robustness_returns.png)\n"
         );
         let _ = writeln!(w, "| method | return with Q1 | return with Q2 | mean abs change |\n|---|---|---|---|");
-        for m in ["smbs", "delayed-q"] {
+        for m in [Method::Smbs, Method::DelayedQ] {
             let get = |q: &str| -> Vec<f64> {
                 rob.iter().filter(|x| x.method == m && x.variant == q).map(|x| x.mean_return).collect()
             };
@@ -130,8 +158,13 @@ pub fn write(
         }
         let _ = writeln!(w);
     }
+}
 
-    let cl: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "cliff").collect();
+/// Cliff: one line per (slip, α) setting.
+fn cliff_section(w: &mut String, rows: &[ReproRow]) {
+    // Both Cliff experiments in one table, in the run's (slip, α) order.
+    let cl: Vec<&ReproRow> =
+        rows.iter().filter(|r| matches!(r.experiment, Experiment::CliffPaths | Experiment::CliffRisk)).collect();
     if !cl.is_empty() {
         let _ = writeln!(
             w,
@@ -150,8 +183,11 @@ pub fn write(
         }
         let _ = writeln!(w);
     }
+}
 
-    let gap: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "optimum-gap").collect();
+/// Optimum gap: discounted and normalised returns per (task, d, method).
+fn gap_section(w: &mut String, rows: &[ReproRow]) {
+    let gap: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::OptimumGap).collect();
     if !gap.is_empty() {
         let _ = writeln!(w, "## Optimum gap (ours; r = 0.1)\n\n![gap](figures/optimum_gap.png)\n");
         let _ = writeln!(
@@ -160,8 +196,8 @@ pub fn write(
         );
         let _ = writeln!(w, "| task | d | method | discounted return | normalised |\n|---|---|---|---|---|");
         for (env, d) in gap_settings(rows) {
-            let pick = |m: &str| gap_values(rows, &env, d, m);
-            let (lo, hi) = (mean_std(pick("random")).0, mean_std(pick("optimal-amdp")).0);
+            let pick = |m: Method| gap_values(rows, &env, d, m);
+            let (lo, hi) = (mean_std(pick(Method::Random)).0, mean_std(pick(Method::OptimalAmdp)).0);
             for m in GAP_METHODS {
                 let v = pick(m);
                 let norm: Vec<f64> = v.iter().map(|&x| normalised(x, lo, hi)).collect();
@@ -169,14 +205,6 @@ pub fn write(
             }
         }
     }
-    let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == "atari").collect();
-    #[cfg(feature = "atari")]
-    if !atari.is_empty() {
-        atari_section(w, params.scale, &atari);
-    }
-    #[cfg(not(feature = "atari"))]
-    let _ = atari;
-    io::write_atomic(&out.join("report.md"), md.as_bytes())
 }
 
 #[cfg(feature = "atari")]
@@ -199,7 +227,7 @@ fn atari_section(w: &mut String, scale: super::Scale, rows: &[&ReproRow]) {
     let (mut smbs_ge_dq, mut amdp_last, mut settings) = (0, 0, 0);
     for g in &sc.games {
         for &d in &sc.delays {
-            let get = |m: &str| rows.iter().find(|x| x.env == *g && x.delay == d && x.method == m);
+            let get = |m: &str| rows.iter().find(|x| x.env == *g && x.delay == d && x.method.name() == m);
             let found: Vec<&&ReproRow> = ATARI_METHODS.iter().filter_map(|m| get(m)).collect();
             if found.len() < ATARI_METHODS.len() {
                 continue;
