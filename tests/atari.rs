@@ -214,7 +214,7 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     assert_eq!(rows.len(), 6, "1 game x 2 delays x 3 methods");
     assert!(rows.iter().all(|r| r.experiment == Experiment::Atari && r.r == 0.2 && r.episodes >= 1));
-    use delayrl::agent::Method;
+    use delayrl::policy::Method;
     for m in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
         for d in [5, 25] {
             assert!(rows.iter().any(|r| r.method == m && r.delay == d), "{m} d={d}");

@@ -1,7 +1,7 @@
 //! `reproduce`: every file at tiny scale, and verdicts computed from the data.
 
-use delayrl::agent::Method;
 use delayrl::experiment::{Experiment, ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
+use delayrl::policy::Method;
 
 #[test]
 fn tiny_reproduce_writes_every_file_well_formed() {

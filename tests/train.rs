@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use delayrl::agent::Method;
+use delayrl::policy::Method;
 use delayrl::sweep::{GridFile, RunRow, setting_stats};
 use delayrl::train::{TrainConfig, train};
 

@@ -10,7 +10,7 @@
 use serde::Serialize;
 
 use super::{Experiment, ReproRow};
-use crate::agent::Method;
+use crate::policy::Method;
 use crate::stats::mean_std;
 
 /// A verdict on a claim.

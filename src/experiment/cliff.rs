@@ -22,12 +22,12 @@ use serde::{Deserialize, Serialize};
 
 use super::plot::{BoxStat, Boxes, Heat, Heats, save};
 use super::{Experiment, ReproRow, ScaleParams, progress};
-use crate::agent::Method;
 use crate::env::{DelayConfig, Delayed, Env, QueueFill, Task};
 use crate::envs::{self, Cliff};
 use crate::error::{Error, Result};
 use crate::io;
 use crate::model::TrueModel;
+use crate::policy::Method;
 use crate::policy::{Smbs, SmbsConfig, value_iteration};
 use crate::rng::{RngExt, Stream, seeded};
 use crate::stats::mean_std;

@@ -25,9 +25,10 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::Method;
 use crate::error::{Error, Result, config_err};
 use crate::io;
+use crate::policy::{Method, SmbsConfig};
+use crate::train::TrainConfig;
 
 pub use claims::{Claim, Verdict, claims};
 
@@ -167,24 +168,20 @@ impl ScaleParams {
         )
     }
 
-    /// The run keys every training run of this scale shares.
-    pub fn base(&self) -> toml::Table {
-        let mut t = toml::Table::new();
-        let int = |v: usize| toml::Value::Integer(v as i64);
-        t.insert("steps".into(), int(self.steps));
-        t.insert("eval_every".into(), int(self.eval_every));
-        t.insert("eval_steps".into(), int(self.eval_steps));
-        t.insert("final_eval_steps".into(), int(self.final_eval_steps));
-        t.insert("model_train_freq".into(), int(self.train_freq));
-        let mut ddqn = toml::Table::new();
-        ddqn.insert("learning_starts".into(), int(self.learning_starts));
-        ddqn.insert("train_freq".into(), int(self.train_freq));
-        t.insert("ddqn".into(), toml::Value::Table(ddqn));
-        let mut smbs = toml::Table::new();
-        smbs.insert("m".into(), int(self.m));
-        smbs.insert("alpha".into(), toml::Value::Float(0.01));
-        t.insert("smbs".into(), toml::Value::Table(smbs));
-        t
+    /// The run settings every training run of this scale shares.
+    pub fn base(&self) -> TrainConfig {
+        let mut cfg = TrainConfig {
+            steps: self.steps,
+            eval_every: self.eval_every,
+            eval_steps: self.eval_steps,
+            final_eval_steps: self.final_eval_steps,
+            model_train_freq: self.train_freq,
+            smbs: SmbsConfig { m: self.m, alpha: 0.01 },
+            ..TrainConfig::default()
+        };
+        cfg.ddqn.learning_starts = self.learning_starts;
+        cfg.ddqn.train_freq = self.train_freq;
+        cfg
     }
 }
 

@@ -6,9 +6,9 @@ use std::path::Path;
 
 use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised};
 use super::{Claim, Experiment, ReproRow, ScaleParams};
-use crate::agent::Method;
 use crate::error::Result;
 use crate::io;
+use crate::policy::Method;
 use crate::stats::mean_std;
 
 fn pm(v: &[f64]) -> String {

@@ -4,12 +4,12 @@ use std::path::Path;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{Experiment, ReproRow, ScaleParams, progress};
-use crate::agent::Method;
 use crate::envs;
 use crate::error::{Error, Result};
-use crate::stats::mean_std;
-use crate::stats::top_k_mean;
-use crate::sweep::{GridFile, Run, RunRow, run_sweep};
+use crate::policy::Method;
+use crate::stats::{mean_std, top_k_mean};
+use crate::sweep::{Run, RunRow, run_sweep};
+use crate::train::TrainConfig;
 
 /// The results tasks, in the paper's figure order.
 pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "puddle-world"];
@@ -21,21 +21,22 @@ pub const GAP_METHODS: [Method; 6] =
 /// Tasks of the optimum-gap experiment, each at r = 0.1 (ours).
 pub const GAP_TASKS: [&str; 2] = ["frozen-lake", "stormy-road"];
 
-fn values<T: Into<toml::Value> + Clone>(xs: &[T]) -> Vec<toml::Value> {
-    xs.iter().cloned().map(Into::into).collect()
-}
-
 fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], methods: &[Method]) -> Result<Vec<Run>> {
-    let mut base = params.base();
-    base.insert("env".into(), env.into());
-    let mut grid = std::collections::BTreeMap::new();
-    // BTreeMap orders keys; prefix them so the id reads env, r, d, method, seed.
-    grid.insert("delay".to_string(), values(&delays.iter().map(|&d| d as i64).collect::<Vec<_>>()));
-    grid.insert("method".to_string(), values(&methods.iter().map(Method::name).collect::<Vec<_>>()));
-    grid.insert("r".to_string(), values(rs));
-    grid.insert("seed".to_string(), values(&(0..params.seeds as i64).collect::<Vec<_>>()));
-    let runs = GridFile { base, grid }.expand()?;
-    Ok(runs.into_iter().map(|r| Run { id: format!("env={env},{}", r.id), config: r.config }).collect())
+    // In grid order, the seed varying fastest; ids read env, d, method, r, seed.
+    let mut runs = vec![];
+    for &delay in delays {
+        for &method in methods {
+            for &r in rs {
+                for seed in 0..params.seeds {
+                    let id = format!("env={env},delay={delay},method={method},r={},seed={seed}", toml::Value::Float(r));
+                    let config = TrainConfig { env: env.into(), r: Some(r), delay, method, seed, ..params.base() };
+                    config.validate().map_err(|e| Error::Config(format!("run {id}: {e}")))?;
+                    runs.push(Run { id, config });
+                }
+            }
+        }
+    }
+    Ok(runs)
 }
 
 /// The method whose name is `name`. A sweep's [`RunRow`] and the Atari stage keep the method

@@ -11,15 +11,16 @@ use serde::{Deserialize, Serialize};
 
 use super::plot::{BarPanel, BarSeries, Bars, Line, LinePanel, Lines, method_color, save, series_color};
 use super::{Experiment, ReproRow, ScaleParams, progress};
-use crate::agent::{Agent, Method, Snapshot};
-use crate::config::config_from_table;
+use crate::agent::{Agent, Snapshot};
 use crate::envs::StormyRoad;
 use crate::error::{Error, Result};
 use crate::eval::EvalResult;
 use crate::io;
+use crate::policy::Method;
 use crate::policy::value_iteration;
 use crate::rng::{Stream, seeded};
 use crate::stats::mean_std;
+use crate::train::TrainConfig;
 
 /// Storm strength of the experiment (ours).
 pub const R: f64 = 0.15;
@@ -44,17 +45,15 @@ fn greedy(q: &[f32]) -> usize {
 }
 
 fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
-    let mut table = params.base();
-    for (k, v) in [
-        ("env", toml::Value::from("stormy-road")),
-        ("method", "smbs".into()),
-        ("r", R.into()),
-        ("delay", (DELAY as i64).into()),
-        ("seed", (seed as i64).into()),
-    ] {
-        table.insert(k.into(), v);
-    }
-    let cfg = config_from_table(table, "q-robustness")?;
+    let cfg = TrainConfig {
+        env: "stormy-road".into(),
+        method: Method::Smbs,
+        r: Some(R),
+        delay: DELAY,
+        seed,
+        ..params.base()
+    };
+    cfg.validate()?;
     let mut snaps: Vec<(usize, Snapshot, Vec<Vec<f32>>)> = vec![];
     crate::train::train_with(&cfg, None, &indicatif::ProgressBar::hidden(), &mut |step, agent| {
         snaps.push((step, agent.snapshot()?, agent.q_table().expect("Stormy Road is tabular")));
