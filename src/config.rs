@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::error::{Error, Result, config_err};
+use crate::error::{Error, Result, config_err, format_err};
 use crate::train::TrainConfig;
 
 /// Sets `key` (dotted) in a TOML table, creating tables on the way.
@@ -32,16 +32,16 @@ pub fn parse_value(text: &str) -> toml::Value {
 
 /// Builds a config from a base table, validating every key.
 pub fn config_from_table(table: toml::Table, origin: &str) -> Result<TrainConfig> {
-    let text = toml::to_string(&table).map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+    let text = toml::to_string(&table).map_err(|e| config_err(origin, e))?;
     let cfg = TrainConfig::from_toml(&text, origin)?;
-    cfg.validate().map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+    cfg.validate().map_err(|e| config_err(origin, e))?;
     Ok(cfg)
 }
 
 /// Splits `KEY=VALUE` (a `--set` argument) into the key and its value parsed by
 /// [`parse_value`].
 pub fn parse_set(kv: &str) -> Result<(String, toml::Value)> {
-    let (k, v) = kv.split_once('=').ok_or_else(|| Error::Config(format!("--set {kv}: expected KEY=VALUE")))?;
+    let (k, v) = kv.split_once('=').ok_or_else(|| config_err(&format!("--set {kv}"), "expected KEY=VALUE"))?;
     Ok((k.trim().to_string(), parse_value(v.trim())))
 }
 
@@ -57,8 +57,7 @@ pub fn apply_sets(table: &mut toml::Table, sets: &[String]) -> Result<()> {
 /// Reads a TOML file as a table, naming the file in any error.
 pub fn read_table(path: &Path) -> Result<toml::Table> {
     let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.display().to_string(), err })?;
-    text.parse::<toml::Table>()
-        .map_err(|e| Error::Config(format!("{}: {}", path.display(), e.message().replace('\n', " "))))
+    text.parse::<toml::Table>().map_err(|e| format_err(path, e.message()))
 }
 
 /// A run's config from an optional TOML file, then `overrides` (flags, in order), then the

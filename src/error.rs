@@ -1,4 +1,5 @@
-//! The crate's error type for everything above the environment core.
+//! The crate's error type for everything above the environment core. Every variant names
+//! the input at fault (a key, a file, a run) so the command line can print one line.
 
 use crate::env::EnvError;
 use crate::nn::NnError;
@@ -13,9 +14,14 @@ pub enum Error {
     /// A network operation or checkpoint failed.
     #[error(transparent)]
     Nn(#[from] NnError),
-    /// A configuration value is invalid; the message names the key and the allowed range.
-    #[error("{0}")]
-    Config(String),
+    /// A configuration value is invalid.
+    #[error("{key}: {why}")]
+    Config {
+        /// The key or flag (`ddqn.learning_rate`, `--out`, …).
+        key: String,
+        /// What is wrong and what is allowed.
+        why: String,
+    },
     /// A file could not be read or written.
     #[error("{path}: {err}")]
     Io {
@@ -23,6 +29,42 @@ pub enum Error {
         path: String,
         /// The underlying error.
         err: std::io::Error,
+    },
+    /// A data file (JSON, CSV, TOML) does not parse or does not serialise.
+    #[error("{path}: {why}")]
+    Format {
+        /// The file.
+        path: String,
+        /// The parser's message.
+        why: String,
+    },
+    /// A figure could not be drawn.
+    #[error("plot {path}: {why}")]
+    Plot {
+        /// The figure's path without extension.
+        path: String,
+        /// The backend's message.
+        why: String,
+    },
+    /// A state, batch of paths or input has the wrong kind or shape for what receives it.
+    #[error("{0}")]
+    Mismatch(String),
+    /// The emulator failed (feature `atari`).
+    #[error("{0}")]
+    Emulator(String),
+    /// Runs of a sweep or experiment failed; the others finished.
+    #[error("{} run(s) failed: {}", .failures.len(), .failures.join("; "))]
+    RunsFailed {
+        /// `id: error` of each failed run.
+        failures: Vec<String>,
+    },
+    /// Something an experiment needs is missing from its output directory.
+    #[error("{what} is missing from {dir}")]
+    Missing {
+        /// What is missing.
+        what: String,
+        /// The directory.
+        dir: String,
     },
 }
 
@@ -35,7 +77,17 @@ impl From<candle_core::Error> for Error {
 /// Shorthand for results with [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
-/// A config error, `key = value: why`.
+/// A config error, `key: why`.
 pub fn config_err(key: &str, why: impl std::fmt::Display) -> Error {
-    Error::Config(format!("{key}: {why}"))
+    Error::Config { key: key.to_string(), why: why.to_string() }
+}
+
+/// A data-file error, `path: why`.
+pub fn format_err(path: &std::path::Path, why: impl std::fmt::Display) -> Error {
+    Error::Format { path: path.display().to_string(), why: why.to_string().replace('\n', " ") }
+}
+
+/// A kind or shape mismatch, in words.
+pub fn mismatch(why: impl std::fmt::Display) -> Error {
+    Error::Mismatch(why.to_string())
 }

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, format_err};
 
 fn io_err(path: &Path, source: std::io::Error) -> Error {
     Error::Io { path: path.display().to_string(), err: source }
@@ -25,16 +25,16 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 /// Reads a JSON file into `T`, naming the file in any error.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::Config(format!("{}: {e}", path.display())))
+    serde_json::from_str(&text).map_err(|e| format_err(path, e))
 }
 
 /// Writes rows as CSV with a header, atomically.
 pub fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
     let mut w = csv::Writer::from_writer(vec![]);
     for row in rows {
-        w.serialize(row).map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        w.serialize(row).map_err(|e| format_err(path, e))?;
     }
-    let bytes = w.into_inner().map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+    let bytes = w.into_inner().map_err(|e| format_err(path, e))?;
     write_atomic(path, &bytes)
 }
 

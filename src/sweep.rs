@@ -27,7 +27,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{config_from_table, set_key};
-use crate::error::{Error, Result, config_err};
+use crate::error::{Error, Result, config_err, format_err};
 use crate::io;
 use crate::train::{RunDir, RunSummary, TrainConfig, train};
 
@@ -63,8 +63,7 @@ impl GridFile {
     /// Reads a grid file.
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.display().to_string(), err: e })?;
-        toml::from_str(&text)
-            .map_err(|e| Error::Config(format!("{}: {}", path.display(), e.message().replace('\n', " "))))
+        toml::from_str(&text).map_err(|e| format_err(path, e.message()))
     }
 
     /// Every run of the grid, in order (the last key varies fastest), each config
@@ -188,7 +187,7 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
         pending.iter().zip(outcomes).filter_map(|(run, r)| r.err().map(|e| format!("{}: {e}", run.id))).collect();
     let rows = collect_rows(runs, out)?;
     if !failures.is_empty() {
-        return Err(Error::Config(format!("{} run(s) failed: {}", failures.len(), failures.join("; "))));
+        return Err(Error::RunsFailed { failures });
     }
     Ok(rows)
 }

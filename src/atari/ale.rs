@@ -7,7 +7,7 @@
 use std::ffi::{CString, c_char, c_void};
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, config_err};
 
 unsafe extern "C" {
     fn drl_ale_supported(rom: *const c_char, err: *mut c_char, cap: usize) -> i32;
@@ -66,21 +66,21 @@ impl Emulator {
     /// it is fixed so that nothing varies between runs.
     pub fn load(rom: &Path) -> Result<Self> {
         let path = CString::new(rom.as_os_str().as_encoded_bytes())
-            .map_err(|_| Error::Config(format!("ROM path {} contains a NUL byte", rom.display())))?;
+            .map_err(|_| config_err("rom", format!("ROM path {} contains a NUL byte", rom.display())))?;
         let mut err = [0u8; 512];
         match unsafe { drl_ale_supported(path.as_ptr(), err.as_mut_ptr().cast(), err.len()) } {
             1 => {}
             0 => {
-                return Err(Error::Config(format!(
+                return Err(Error::Emulator(format!(
                     "{} is not a ROM ALE supports (unknown MD5): reinstall the ROMs with `bash scripts/setup-ale.sh`",
                     rom.display()
                 )));
             }
-            _ => return Err(Error::Config(format!("ALE could not read {}: {}", rom.display(), message(&err)))),
+            _ => return Err(Error::Emulator(format!("ALE could not read {}: {}", rom.display(), message(&err)))),
         }
         let handle = unsafe { drl_ale_new(path.as_ptr(), 0, err.as_mut_ptr().cast(), err.len()) };
         if handle.is_null() {
-            return Err(Error::Config(format!("ALE could not load {}: {}", rom.display(), message(&err))));
+            return Err(Error::Emulator(format!("ALE could not load {}: {}", rom.display(), message(&err))));
         }
         let (mut height, mut width) = (0, 0);
         unsafe { drl_ale_screen_size(handle, &mut height, &mut width) };
@@ -130,7 +130,7 @@ impl Emulator {
         let mut err = [0u8; 512];
         let rc =
             unsafe { drl_ale_restore(self.handle, state.as_ptr(), state.len(), err.as_mut_ptr().cast(), err.len()) };
-        if rc == 0 { Ok(()) } else { Err(Error::Config(format!("ALE could not restore a state: {}", message(&err)))) }
+        if rc == 0 { Ok(()) } else { Err(Error::Emulator(format!("ALE could not restore a state: {}", message(&err)))) }
     }
 }
 

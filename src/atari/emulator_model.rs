@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use super::AtariGame;
 use crate::env::Task;
-use crate::error::{Error, Result};
+use crate::error::{Result, mismatch};
 use crate::model::{Model, ModelStep, PathStates, Paths};
 use crate::rng::{Rng, RngExt, SeedableRng};
 
@@ -48,7 +48,7 @@ impl Model for EmulatorModel {
     }
     fn sample_batch(&self, paths: &mut Paths, actions: &[usize], rng: &mut Rng) -> Result<()> {
         let PathStates::Images(states) = &mut paths.states else {
-            return Err(Error::Config("the emulator model steps Atari states only".into()));
+            return Err(mismatch("the emulator model steps Atari states only"));
         };
         let seeds: Vec<u64> = (0..states.len()).map(|_| rng.random()).collect();
         let live: Vec<usize> = (0..states.len()).filter(|&i| !paths.terminated[i]).collect();

@@ -92,7 +92,7 @@ pub fn rom_path(game: &str) -> Result<PathBuf> {
     } else {
         format!("{} does not exist: run `bash scripts/setup-ale.sh`", dir.display())
     };
-    Err(Error::Config(format!("unknown Atari game {game:?}: {hint}")))
+    Err(config_err("env", format!("unknown Atari game {game:?}: {hint}")))
 }
 
 /// A game's task name and action names.
@@ -166,7 +166,7 @@ impl AtariGame {
         let emu = Emulator::load(&rom)?;
         let actions = emu.minimal_actions();
         if actions.is_empty() {
-            return Err(Error::Config(format!("{}: ALE reports no actions", rom.display())));
+            return Err(Error::Emulator(format!("{}: ALE reports no actions", rom.display())));
         }
         let (name, action_names) = static_names(game, &actions);
         let noop = actions.iter().position(|&a| a == 0).unwrap_or(0);
@@ -252,9 +252,9 @@ impl AtariGame {
         let frames = self.frames_of(state)?;
         let (emu_state, previous) = frames.snapshot.split_at(frames.snapshot.len() - 1);
         let mut previous = (previous[0] as usize).min(self.actions.len() - 1);
-        let mut lease = self.lease().map_err(|e| EnvError::BadConfig(e.to_string()))?;
+        let mut lease = self.lease().map_err(|e| EnvError::Emulator(e.to_string()))?;
         let emu = lease.emu();
-        emu.restore(emu_state).map_err(|e| EnvError::BadConfig(e.to_string()))?;
+        emu.restore(emu_state).map_err(|e| EnvError::Emulator(e.to_string()))?;
         let mut trace = trace;
         if let Some(t) = trace.as_deref_mut() {
             t.executed.clear();

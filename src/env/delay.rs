@@ -124,11 +124,7 @@ impl<E: Env> Delayed<E> {
     pub fn new(env: E, cfg: DelayConfig) -> Result<Self, EnvError> {
         if let QueueFill::Fixed(k) = cfg.fill {
             if k >= env.num_actions() {
-                return Err(EnvError::BadConfig(format!(
-                    "queue fill action {k} is out of range: the task has {} actions (0..={})",
-                    env.num_actions(),
-                    env.num_actions() - 1
-                )));
+                return Err(EnvError::FillOutOfRange { action: k, n: env.num_actions() });
             }
         }
         let observed = env.obs().clone();

@@ -61,9 +61,43 @@ pub enum EnvError {
         /// The allowed range, in words.
         allowed: &'static str,
     },
-    /// A wrapper was configured inconsistently with its environment.
+    /// The pending-action fill names an action the task does not have.
+    #[error("queue fill action {action} is out of range: the task has {n} actions (0..={max})", max = n.saturating_sub(1))]
+    FillOutOfRange {
+        /// The fill action.
+        action: usize,
+        /// Number of actions.
+        n: usize,
+    },
+    /// No task has this name.
+    #[error("unknown env '{name}'; known: {known}")]
+    UnknownEnv {
+        /// The name asked for.
+        name: String,
+        /// The registry's names, comma-separated.
+        known: String,
+    },
+    /// The task needs a feature this binary was built without.
+    #[error("env '{name}' needs {feature}, and this binary was built without it: {fix}")]
+    NotInBuild {
+        /// The env asked for.
+        name: String,
+        /// The missing feature.
+        feature: &'static str,
+        /// The command that builds it.
+        fix: &'static str,
+    },
+    /// The task has no transition table (a continuous task) but one was needed.
+    #[error("{task} has no transition table: {needed}")]
+    NoTable {
+        /// The task.
+        task: &'static str,
+        /// What needed it.
+        needed: &'static str,
+    },
+    /// The emulator behind a task failed (feature `atari`).
     #[error("{0}")]
-    BadConfig(String),
+    Emulator(String),
 }
 
 /// The result of one transition of a task's dynamics.
@@ -110,8 +144,7 @@ pub trait Task: Send + Sync {
     /// table row (summing duplicate entries, lowest state index on ties); continuous tasks
     /// override it with their noise-free step.
     fn most_likely(&self, state: &Obs, action: usize) -> Result<Outcome, EnvError> {
-        let table =
-            self.table().ok_or_else(|| EnvError::BadConfig(format!("{} has no most-likely step", self.name())))?;
+        let table = self.table().ok_or(EnvError::NoTable { task: self.name(), needed: "its most-likely step" })?;
         let s = self.state_index(state)?;
         self.check_action(action)?;
         let row = table.row(s, action);

@@ -96,7 +96,7 @@ pub const TASKS: &[TaskInfo] = &[
 pub fn info(name: &str) -> Result<&'static TaskInfo, EnvError> {
     TASKS.iter().find(|t| t.name == name).ok_or_else(|| {
         let names: Vec<_> = TASKS.iter().map(|t| t.name).collect();
-        EnvError::BadConfig(format!("unknown env '{name}'; known: {}", names.join(", ")))
+        EnvError::UnknownEnv { name: name.to_string(), known: names.join(", ") }
     })
 }
 
@@ -137,14 +137,16 @@ fn atari_task(game: &str, r: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
         repeat_action_probability: r.unwrap_or(crate::atari::game::DEFAULT_STICKY),
         ..AtariConfig::default()
     };
-    Ok(Arc::new(AtariGame::new(game, cfg).map_err(|e| EnvError::BadConfig(e.to_string()))?))
+    Ok(Arc::new(AtariGame::new(game, cfg).map_err(|e| EnvError::Emulator(e.to_string()))?))
 }
 
 #[cfg(not(feature = "atari"))]
 fn atari_task(game: &str, _: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
-    Err(EnvError::BadConfig(format!(
-        "env '{ATARI_PREFIX}{game}' needs Atari, and this binary was built without it: use `bash scripts/atari.sh ARGS`"
-    )))
+    Err(EnvError::NotInBuild {
+        name: format!("{ATARI_PREFIX}{game}"),
+        feature: "Atari",
+        fix: "use `bash scripts/atari.sh ARGS`",
+    })
 }
 
 /// A ready environment: the task with its time limit, as `gym.make` gives it.

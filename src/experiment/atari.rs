@@ -253,7 +253,8 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
                 crate::io::read_json(&path)?
             } else {
                 let n = game.num_actions();
-                let missing = || Error::Config(format!("{g}: a trained network is missing from {}", out.display()));
+                let missing =
+                    || Error::Missing { what: format!("{g}: a trained network"), dir: out.display().to_string() };
                 let smbs = SmbsConfig { m: sc.m, alpha: 0.0 };
                 let res = if method == "amdp" {
                     let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?

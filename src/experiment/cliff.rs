@@ -24,7 +24,7 @@ use super::plot::{BoxStat, Boxes, Heat, Heats, save};
 use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::env::{DelayConfig, Delayed, Env, QueueFill, Task};
 use crate::envs::{self, Cliff};
-use crate::error::{Error, Result};
+use crate::error::{Result, config_err};
 use crate::io;
 use crate::model::TrueModel;
 use crate::policy::Method;
@@ -169,7 +169,7 @@ fn write_episodes(settings: &[Setting], dir: &Path) -> Result<()> {
 /// The experiment a slip's rows belong to (see the module doc).
 fn experiment_of(slip: f64) -> Result<Experiment> {
     let k = SLIPS.iter().position(|&s| s == slip);
-    k.map(|k| SLIP_EXPERIMENTS[k]).ok_or_else(|| Error::Config(format!("cliff: slip {slip} is not one of {SLIPS:?}")))
+    k.map(|k| SLIP_EXPERIMENTS[k]).ok_or_else(|| config_err("cliff", format!("slip {slip} is not one of {SLIPS:?}")))
 }
 
 /// One row per (slip, α) setting, each in the experiment of its slip.

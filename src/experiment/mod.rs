@@ -25,7 +25,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result, config_err};
+use crate::error::{Result, config_err, format_err};
 use crate::io;
 use crate::policy::{Method, SmbsConfig};
 use crate::train::TrainConfig;
@@ -297,8 +297,8 @@ pub struct ReproOptions {
 
 /// Reads a reproduction's `runs.csv`.
 pub fn read_rows(path: &Path) -> Result<Vec<ReproRow>> {
-    let mut r = csv::Reader::from_path(path).map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
-    r.deserialize().map(|row| row.map_err(|e| Error::Config(format!("{}: {e}", path.display())))).collect()
+    let mut r = csv::Reader::from_path(path).map_err(|e| format_err(path, e))?;
+    r.deserialize().map(|row| row.map_err(|e| format_err(path, e))).collect()
 }
 
 fn progress(total: u64, name: &str) -> indicatif::ProgressBar {

@@ -59,7 +59,7 @@ pub trait Figure {
 /// Writes `fig` to `stem.png` and `stem.svg`.
 pub fn save<F: Figure>(fig: &F, stem: &Path) -> Result<()> {
     register_font();
-    let err = |e: Box<dyn std::error::Error>| Error::Config(format!("plot {}: {e}", stem.display()));
+    let err = |e: Box<dyn std::error::Error>| Error::Plot { path: stem.display().to_string(), why: e.to_string() };
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     {

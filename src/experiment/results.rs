@@ -5,7 +5,7 @@ use std::path::Path;
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::envs;
-use crate::error::{Error, Result};
+use crate::error::{Result, config_err};
 use crate::policy::Method;
 use crate::stats::{mean_std, top_k_mean};
 use crate::sweep::{Run, RunRow, run_sweep};
@@ -30,7 +30,7 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
                 for seed in 0..params.seeds {
                     let id = format!("env={env},delay={delay},method={method},r={},seed={seed}", toml::Value::Float(r));
                     let config = TrainConfig { env: env.into(), r: Some(r), delay, method, seed, ..params.base() };
-                    config.validate().map_err(|e| Error::Config(format!("run {id}: {e}")))?;
+                    config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
                     runs.push(Run { id, config });
                 }
             }
@@ -45,7 +45,7 @@ pub(super) fn method_named(name: &str) -> Result<Method> {
     Method::ALL
         .into_iter()
         .find(|m| m.name() == name)
-        .ok_or_else(|| Error::Config(format!("a run row names the unknown method '{name}'")))
+        .ok_or_else(|| config_err("method", format!("a run row names the unknown method '{name}'")))
 }
 
 fn to_rows(experiment: Experiment, rows: Vec<RunRow>) -> Result<Vec<ReproRow>> {

@@ -13,7 +13,7 @@ use super::plot::{BarPanel, BarSeries, Bars, Line, LinePanel, Lines, method_colo
 use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::agent::{Agent, Snapshot};
 use crate::envs::StormyRoad;
-use crate::error::{Error, Result};
+use crate::error::{Result, config_err};
 use crate::eval::EvalResult;
 use crate::io;
 use crate::policy::Method;
@@ -60,7 +60,7 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         Ok(())
     })?;
     if snaps.len() < 2 {
-        return Err(Error::Config("q-robustness needs at least two evaluations (steps >= 2 × eval_every)".into()));
+        return Err(config_err("steps", "q-robustness needs at least two evaluations (steps >= 2 × eval_every)"));
     }
     let task = cfg.task()?;
     let exact = value_iteration(&task.table().expect("tabular"), task.gamma(), 1e-10);
@@ -107,7 +107,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     let results = run_seeds(params, &dir, jobs)?;
     let rows = to_rows(&results);
     let figures = out.join("figures");
-    let first = results.first().ok_or_else(|| Error::Config("q-robustness needs at least one seed".into()))?;
+    let first = results.first().ok_or_else(|| config_err("seeds", "q-robustness needs at least one seed"))?;
     plot_snapshots(first, &figures)?;
     plot_returns(&rows, results.len(), &figures)?;
     Ok(rows)

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{Model, ModelStep, PathStates, Paths};
 use crate::env::{EnvError, Obs, Space};
-use crate::error::{Result, config_err};
+use crate::error::{Result, config_err, mismatch};
 use crate::nn::{Mlp, Network, NnError, Trainable, Workspace};
 use crate::q::Batch;
 use crate::rng::{Rng, RngExt};
@@ -146,7 +146,7 @@ impl GaussianModel {
     pub fn new(space: &Space, n_actions: usize, cfg: GaussianConfig, rng: &mut Rng) -> Result<Self> {
         cfg.validate()?;
         let Space::Box { low, high, .. } = space else {
-            return Err(EnvError::BadConfig("the Gaussian model needs a continuous (box) state space".into()).into());
+            return Err(mismatch("the Gaussian model needs a continuous (box) state space"));
         };
         let dim = low.len();
         let net = Mlp::new(dim + n_actions, &cfg.hidden, 2 * dim + 1, rng)?;
@@ -358,10 +358,10 @@ impl Model for GaussianModel {
     }
     fn sample_batch(&self, paths: &mut Paths, actions: &[usize], rng: &mut Rng) -> Result<()> {
         let PathStates::Vector { dim, data } = &mut paths.states else {
-            return Err(EnvError::BadConfig("the Gaussian model needs vector paths".into()).into());
+            return Err(mismatch("the Gaussian model needs vector paths"));
         };
         if *dim != self.dim {
-            return Err(EnvError::BadConfig(format!("paths have {dim} coordinates, the model {}", self.dim)).into());
+            return Err(mismatch(format!("paths have {dim} coordinates, the model {}", self.dim)));
         }
         if let Some(&a) = actions.iter().find(|&&a| a >= self.n_actions) {
             return Err(EnvError::ActionOutOfRange { task: "gaussian model", action: a, n: self.n_actions }.into());

@@ -6,7 +6,7 @@
 
 use super::{Model, ModelStep, PathStates, Paths};
 use crate::env::{EnvError, Obs, TableEntry, TransitionTable};
-use crate::error::Result;
+use crate::error::{Result, mismatch};
 use crate::rng::{Rng, RngExt};
 
 /// Transition counts for `n_states × n_actions`.
@@ -174,7 +174,7 @@ impl Model for TabularModel {
     }
     fn sample_batch(&self, paths: &mut Paths, actions: &[usize], rng: &mut Rng) -> Result<()> {
         let PathStates::Discrete(states) = &mut paths.states else {
-            return Err(EnvError::BadConfig("the tabular model needs discrete paths".into()).into());
+            return Err(mismatch("the tabular model needs discrete paths"));
         };
         for (i, s) in states.iter_mut().enumerate() {
             if !paths.terminated[i] {

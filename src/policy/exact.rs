@@ -9,8 +9,8 @@
 //!   exact optimum any delayed policy can reach (Katsikopoulos & Engelbrecht 2003).
 
 use super::{DelayedPolicy, Learned, Method, QFunction, Scratch};
-use crate::env::{AugmentedState, EnvError, TransitionTable};
-use crate::error::Result;
+use crate::env::{AugmentedState, TransitionTable};
+use crate::error::{Result, config_err, mismatch};
 use crate::model::PathStates;
 use crate::rng::Rng;
 use crate::stats::argmax;
@@ -37,12 +37,12 @@ impl QFunction for TableQ {
     }
     fn q_batch(&self, states: &PathStates, out: &mut Vec<f32>, _: &mut Scratch) -> Result<()> {
         let PathStates::Discrete(states) = states else {
-            return Err(EnvError::BadConfig("a tabular Q-function needs discrete states".into()).into());
+            return Err(mismatch("a tabular Q-function needs discrete states"));
         };
         out.clear();
         for &s in states {
             if s * self.n_actions >= self.q.len() {
-                return Err(EnvError::BadConfig(format!("state {s} is outside the Q table")).into());
+                return Err(mismatch(format!("state {s} is outside the Q table")));
             }
             out.extend(self.row(s).iter().map(|&v| v as f32));
         }
@@ -101,9 +101,11 @@ impl ExactBelief {
     /// Propagates `I_t`'s observed state through its pending actions.
     pub fn belief(&self, info: &AugmentedState) -> Result<Belief> {
         let n = self.table.n_states();
-        let s0 = info.state.index().filter(|&s| s < n).ok_or_else(|| {
-            EnvError::BadConfig(format!("state {} is not a state of this {n}-state table", info.state))
-        })?;
+        let s0 = info
+            .state
+            .index()
+            .filter(|&s| s < n)
+            .ok_or_else(|| mismatch(format!("state {} is not a state of this {n}-state table", info.state)))?;
         let mut probs = vec![0.0; n];
         probs[s0] = 1.0;
         let mut ended = 0.0;
@@ -234,9 +236,9 @@ impl AmdpSolution {
             .state
             .index()
             .filter(|&s| s < ns)
-            .ok_or_else(|| EnvError::BadConfig(format!("state {} is not in the table", info.state)))?;
+            .ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))?;
         if info.pending_actions.len() != self.delay || info.pending_actions.iter().any(|&a| a >= na) {
-            return Err(EnvError::BadConfig(format!(
+            return Err(mismatch(format!(
                 "pending actions {:?} do not fit delay {}",
                 info.pending_actions, self.delay
             ))
@@ -268,13 +270,15 @@ pub fn solve_amdp(
     let queues = (0..delay).try_fold(1usize, |acc, _| acc.checked_mul(na));
     let total = queues.and_then(|q| q.checked_mul(ns));
     let (Some(queues), Some(total)) = (queues, total) else {
-        return Err(EnvError::BadConfig(format!("the AMDP with d = {delay} is too large to count")).into());
+        return Err(config_err("delay", format!("the AMDP with d = {delay} is too large to count")));
     };
     if total > max_states {
-        return Err(EnvError::BadConfig(format!(
-            "the optimal AMDP needs {total} augmented states (|S| = {ns}, |A|^d = {na}^{delay}), above the limit of {max_states}; raise max_states or lower the delay"
-        ))
-        .into());
+        return Err(config_err(
+            "max_amdp_states",
+            format!(
+                "the optimal AMDP needs {total} augmented states (|S| = {ns}, |A|^d = {na}^{delay}), above the limit of {max_states}; raise max_amdp_states or lower the delay"
+            ),
+        ));
     }
     let mut sol = AmdpSolution { table: table.clone(), gamma, delay, queues, v: vec![0.0; total] };
     loop {

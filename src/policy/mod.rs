@@ -23,7 +23,7 @@ pub mod smbs;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{AugmentedState, Space, Task};
-use crate::error::{Result, config_err};
+use crate::error::{Result, config_err, mismatch};
 use crate::model::{Model, PathStates};
 use crate::nn::cnn::PIXELS;
 use crate::nn::{Mlp, NatureCnn, Network, Workspace};
@@ -240,19 +240,13 @@ impl QFunction for MlpQ<'_> {
             }
             PathStates::Vector { dim: d, data } => {
                 if *d != dim {
-                    return Err(crate::env::EnvError::BadConfig(format!(
-                        "states have {d} coordinates, the network takes {dim}"
-                    ))
-                    .into());
+                    return Err(mismatch(format!("states have {d} coordinates, the network takes {dim}")).into());
                 }
                 x.extend_from_slice(data);
                 data.len() / d
             }
             PathStates::Images(_) => {
-                return Err(crate::env::EnvError::BadConfig(
-                    "image states need a convolutional Q-network, not an MLP".into(),
-                )
-                .into());
+                return Err(mismatch("image states need a convolutional Q-network, not an MLP"));
             }
         };
         self.net.predict(x, rows, out, &mut scratch.ws);
@@ -277,15 +271,13 @@ impl QFunction for CnnQ<'_> {
         scratch: &mut Scratch,
     ) -> crate::error::Result<()> {
         let crate::model::PathStates::Images(frames) = states else {
-            return Err(crate::error::Error::Config("the Nature CNN takes image states only".into()));
+            return Err(mismatch("the Nature CNN takes image states only"));
         };
         if self.net.extra() > 0 {
-            return Err(crate::error::Error::Config(
-                "an AMDP network needs pending actions, not image paths alone".into(),
-            ));
+            return Err(mismatch("an AMDP network needs pending actions, not image paths alone"));
         }
         if let Some(f) = frames.iter().find(|f| f.pixels.len() != PIXELS) {
-            return Err(crate::error::Error::Config(format!("the Nature CNN takes 4x84x84 stacks, not {:?}", f.shape)));
+            return Err(mismatch(format!("the Nature CNN takes 4x84x84 stacks, not {:?}", f.shape)));
         }
         let x = &mut scratch.x;
         x.clear();

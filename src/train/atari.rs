@@ -24,7 +24,7 @@ use super::{Learner, RunDir, RunSummary, Schedule, SelectBy, training_loop};
 use crate::atari::preprocess::FRAME_LEN;
 use crate::atari::{AtariGame, EmulatorModel};
 use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Task};
-use crate::error::{Error, Result};
+use crate::error::{Result, config_err, mismatch};
 use crate::eval::EvalResult;
 use crate::model::Model;
 use crate::nn::cnn::PIXELS;
@@ -82,7 +82,7 @@ impl AtariLearner {
     pub fn new(game: &Arc<AtariGame>, cfg: &AtariTrainConfig) -> Result<Self> {
         cfg.ddqn.validate()?;
         if !cfg.amdp && cfg.delay != 0 {
-            return Err(Error::Config("q* is trained without delay: set delay = 0 or amdp = true".into()));
+            return Err(config_err("delay", "q* is trained without delay: set delay = 0 or amdp = true"));
         }
         let (n, d) = (game.num_actions(), if cfg.amdp { cfg.delay } else { 0 });
         let mut init = seeded(cfg.seed, Stream::Init);
@@ -117,7 +117,7 @@ impl Learner for AtariLearner {
     /// pending actions; the reward clipped to its sign when the config says so.
     fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()> {
         let (Obs::Image(s), Obs::Image(next)) = (&info.state, &step.state.state) else {
-            return Err(Error::Config("Atari agents need image states".into()));
+            return Err(mismatch("Atari agents need image states"));
         };
         let reward = if self.dqn.config().clip_rewards { step.reward.signum() } else { step.reward };
         let (pending, next_pending): (&[usize], &[usize]) =

@@ -104,8 +104,7 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Parses a TOML config; unknown keys are errors naming the key.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        toml::from_str(text)
-            .map_err(|e| crate::error::Error::Config(format!("{origin}: {}", e.message().replace('\n', " "))))
+        toml::from_str(text).map_err(|e| config_err(origin, e.message().replace('\n', " ")))
     }
 
     /// The task, with `r` resolved.

@@ -18,7 +18,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use super::{CurveRow, RunSummary};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, config_err, format_err};
 use crate::io;
 
 /// A run directory. See the module docs.
@@ -38,10 +38,10 @@ impl RunDir {
     /// A new run directory at `path`; refuses one that exists and is not empty.
     pub fn create(path: &Path) -> Result<Self> {
         if path.exists() && path.read_dir().map(|mut d| d.next().is_some()).unwrap_or(true) {
-            return Err(Error::Config(format!(
-                "--out {} already exists and is not empty; choose a new directory",
-                path.display()
-            )));
+            return Err(config_err(
+                "--out",
+                format!("{} already exists and is not empty; choose a new directory", path.display()),
+            ));
         }
         io::create_dir(path)?;
         Ok(Self { path: path.to_path_buf() })
@@ -80,7 +80,7 @@ impl RunDir {
     /// Writes the resolved config as TOML.
     pub fn write_config<T: Serialize>(&self, cfg: &T) -> Result<()> {
         let path = self.file(Self::CONFIG);
-        let text = toml::to_string(cfg).map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        let text = toml::to_string(cfg).map_err(|e| format_err(&path, e))?;
         io::write_atomic(&path, text.as_bytes())
     }
 
@@ -88,8 +88,7 @@ impl RunDir {
     pub fn read_config<T: DeserializeOwned>(&self) -> Result<T> {
         let path = self.file(Self::CONFIG);
         let text = std::fs::read_to_string(&path).map_err(|err| Error::Io { path: path.display().to_string(), err })?;
-        toml::from_str(&text)
-            .map_err(|e| Error::Config(format!("{}: {}", path.display(), e.message().replace('\n', " "))))
+        toml::from_str(&text).map_err(|e| format_err(&path, e.message()))
     }
 
     /// Writes the evaluations so far.
