@@ -1,54 +1,9 @@
 //! Running fixed, non-learning policies through a delayed environment: the `rollout`
 //! command, the demo table, and the environment benchmark.
 
-use std::str::FromStr;
-
-use rand::RngExt;
-
-use crate::env::{DelayConfig, Delayed, Env, EnvError};
+use crate::env::{DelayConfig, Delayed, Env, EnvError, QueueFill};
 use crate::envs;
-use crate::rng::{Rng, Stream, seeded};
-
-/// A policy that ignores what it sees.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BlindPolicy {
-    /// Uniformly random actions.
-    Random,
-    /// Always the same action.
-    Fixed(usize),
-}
-
-impl FromStr for BlindPolicy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.split_once(':') {
-            None if s == "random" => Ok(Self::Random),
-            Some(("fixed", k)) => {
-                k.parse().map(Self::Fixed).map_err(|_| format!("'{k}' in '{s}' is not an action index"))
-            }
-            _ => Err(format!("'{s}' is not a policy; use 'random' or 'fixed:K'")),
-        }
-    }
-}
-
-impl std::fmt::Display for BlindPolicy {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Self::Random => write!(f, "random"),
-            Self::Fixed(k) => write!(f, "fixed:{k}"),
-        }
-    }
-}
-
-impl BlindPolicy {
-    /// The next action.
-    pub fn act(&self, n_actions: usize, rng: &mut Rng) -> usize {
-        match self {
-            Self::Random => rng.random_range(0..n_actions),
-            Self::Fixed(k) => *k,
-        }
-    }
-}
+use crate::rng::{Stream, seeded};
 
 /// What one episode gave the agent.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -69,14 +24,14 @@ pub fn rollout(
     name: &str,
     r: Option<f64>,
     delay: DelayConfig,
-    policy: BlindPolicy,
+    policy: QueueFill,
     episodes: usize,
     seed: u64,
 ) -> Result<Vec<EpisodeStats>, EnvError> {
     let env = envs::make(name, r)?;
     let gamma = env.task().gamma();
     let n = env.num_actions();
-    if let BlindPolicy::Fixed(k) = policy {
+    if let QueueFill::Fixed(k) = policy {
         env.task().check_action(k)?;
     }
     let mut env = Delayed::new(env, delay)?;

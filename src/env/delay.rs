@@ -25,7 +25,9 @@ use rand::RngExt;
 use super::{Env, EnvError, Obs};
 use crate::rng::{Rng, Stream, seeded};
 
-/// How the action queue is filled at reset, before the agent has chosen anything.
+/// How the action queue is filled at reset, before the agent has chosen anything; also a
+/// blind policy (`delayrl rollout --policy`), which chooses the same way at every step.
+/// Written `random` or `fixed:K` on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum QueueFill {
@@ -33,6 +35,38 @@ pub enum QueueFill {
     Random,
     /// One fixed action.
     Fixed(usize),
+}
+
+impl QueueFill {
+    /// The next action among `n_actions`.
+    pub fn act(&self, n_actions: usize, rng: &mut Rng) -> usize {
+        match self {
+            Self::Random => rng.random_range(0..n_actions),
+            Self::Fixed(k) => *k,
+        }
+    }
+}
+
+impl std::str::FromStr for QueueFill {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.split_once(':') {
+            None if s == "random" => Ok(Self::Random),
+            Some(("fixed", k)) => {
+                k.parse().map(Self::Fixed).map_err(|_| format!("'{k}' in '{s}' is not an action index"))
+            }
+            _ => Err(format!("'{s}' is not a policy; use 'random' or 'fixed:K'")),
+        }
+    }
+}
+
+impl std::fmt::Display for QueueFill {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Random => write!(f, "random"),
+            Self::Fixed(k) => write!(f, "fixed:{k}"),
+        }
+    }
 }
 
 /// Delay settings. The agent-visible delay is `action_delay + observation_delay`.
@@ -168,12 +202,7 @@ impl<E: Env> Delayed<E> {
         self.observed = self.env.reset(seed);
         let n = self.env.num_actions();
         let d = self.cfg.total();
-        let fill: Vec<usize> = (0..d)
-            .map(|_| match self.cfg.fill {
-                QueueFill::Random => self.fill_rng.random_range(0..n),
-                QueueFill::Fixed(k) => k,
-            })
-            .collect();
+        let fill: Vec<usize> = (0..d).map(|_| self.cfg.fill.act(n, &mut self.fill_rng)).collect();
         self.pending = fill.iter().copied().collect();
         self.arrivals.clear();
         self.env_done = false;

@@ -149,6 +149,16 @@ fn atari_task(game: &str, _: Option<f64>) -> Result<Arc<dyn Task>, EnvError> {
     })
 }
 
+/// The Atari entry of `delayrl envs`: what the games are and whether this build has them.
+pub fn atari_summary() -> String {
+    format!(
+        "{ATARI_PREFIX}GAME    Atari through ALE (feature `atari`{}): param sticky, default 0.2, [0, 1]; obs Image(4x84x84, U8); \
+         minimal action set; γ 0.99; 27000 steps. The paper's games: freeway, ms-pacman, name-this-game, qbert, \
+         road-runner, star-gunner, time-pilot.",
+        if cfg!(feature = "atari") { ", built in" } else { ", not in this build: bash scripts/atari.sh envs" }
+    )
+}
+
 /// A ready environment: the task with its time limit, as `gym.make` gives it.
 pub fn make(name: &str, r: Option<f64>) -> Result<Box<dyn Env>, EnvError> {
     Ok(crate::env::wrap(make_task(name, r)?))

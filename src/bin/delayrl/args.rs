@@ -1,0 +1,291 @@
+//! The command line's arguments: one struct per command, with clap.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use delayrl::env::QueueFill;
+
+/// Control under delayed feedback: SMBS, Delayed-Q and AMDP on delayed tasks.
+#[derive(Parser)]
+#[command(name = "delayrl", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The commands.
+#[derive(Subcommand)]
+pub enum Command {
+    /// List the tasks with their parameters and defaults.
+    Envs,
+    /// Run a blind policy (random or fixed) on a delayed task and print each episode.
+    Rollout(RolloutArgs),
+    /// The built-in demo: every delayed task under random and fixed-action policies.
+    Demo(DemoArgs),
+    /// Train an undelayed Double DQN q* on a task, with a progress bar.
+    ///
+    /// Writes DIR/config.json, DIR/q.safetensors (the best evaluated weights), DIR/curve.csv
+    /// (step, mean eval return, ...) and DIR/summary.json.
+    TrainQ(TrainQArgs),
+    /// Evaluate a `train-q` checkpoint greedily on its task.
+    EvalQ(EvalQArgs),
+    /// Train one delayed agent (Algorithm 2) into a run directory.
+    ///
+    /// Writes DIR/config.toml (resolved), the best checkpoint (q.safetensors,
+    /// model.safetensors), DIR/curve.csv and, last, DIR/summary.json.
+    Train(TrainArgs),
+    /// Evaluate a run directory's best policy by the protocol.
+    Eval(EvalArgs),
+    /// Run a grid of runs, N at a time, resumably.
+    ///
+    /// The grid file is TOML: `[base]` holds any `train` keys shared by every run, `[grid]`
+    /// maps keys (quoted and dotted for nested ones) to lists of values, e.g.
+    ///
+    ///     [base]
+    ///     env = "frozen-lake"
+    ///     steps = 100000
+    ///     [grid]
+    ///     method = ["smbs", "delayed-q", "amdp"]
+    ///     "smbs.alpha" = [0.0, 0.5]
+    ///     seed = [0, 1, 2, 3, 4]
+    ///
+    /// Each run goes to OUT/runs/<id>/; finished runs (with a summary.json) are skipped on a
+    /// rerun and unfinished ones redone. OUT/runs.csv (one row per finished run, grid order)
+    /// and OUT/settings.csv (top-4 mean and mean ± std over seeds per setting) are written
+    /// at the end.
+    #[command(verbatim_doc_comment)]
+    Sweep(SweepArgs),
+    /// Reproduce the paper: every experiment as data (runs.csv), figures (PNG and SVG) and
+    /// report.md, resumably.
+    Reproduce(ReproduceArgs),
+    /// Costs of the learning core: DDQN and Gaussian-model updates, and the batched forward
+    /// of 50 rows against candle's in the same process.
+    BenchLearn(BenchLearnArgs),
+    /// SMBS decisions per second with the Gaussian model on CartPole-shaped networks.
+    BenchSmbs(BenchSmbsArgs),
+    /// Raw environment throughput (steps/s, one thread), bare and through the delay wrapper.
+    BenchEnvs(BenchEnvsArgs),
+    /// Atari throughput (feature `atari`): emulator frames/s raw and through our env, SMBS
+    /// decisions/s with 1 and 2 workers, and one Nature-CNN update.
+    BenchAtari(BenchAtariArgs),
+}
+
+/// The arguments of `delayrl rollout`.
+#[derive(Args)]
+pub struct RolloutArgs {
+    /// Task name (see `delayrl envs`).
+    #[arg(long)]
+    pub env: String,
+    /// The task's randomness parameter (its default when omitted).
+    #[arg(long)]
+    pub r: Option<f64>,
+    /// Delay d in steps.
+    #[arg(long, default_value_t = 5)]
+    pub delay: usize,
+    /// `random` or `fixed:K`.
+    #[arg(long, default_value = "random")]
+    pub policy: QueueFill,
+    /// How the d pending actions are filled at reset: `random` or `fixed:K`.
+    #[arg(long, default_value = "random")]
+    pub fill: QueueFill,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub episodes: u64,
+    /// Seed; episode i is reset with seed + i.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// The arguments of `delayrl demo`.
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Delay d in steps.
+    #[arg(long, default_value_t = 5)]
+    pub delay: usize,
+    /// Episodes per row.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub episodes: u64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// The arguments of `delayrl train-q`.
+#[derive(Args)]
+pub struct TrainQArgs {
+    /// Task name (see `delayrl envs`).
+    #[arg(long)]
+    pub env: String,
+    /// The task's randomness parameter (its default when omitted).
+    #[arg(long)]
+    pub r: Option<f64>,
+    /// Environment steps.
+    #[arg(long, default_value_t = 100_000)]
+    pub steps: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory; must not exist yet or be empty.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Environment steps between evaluations.
+    #[arg(long, default_value_t = 5_000)]
+    pub eval_every: usize,
+    /// Greedy episodes per evaluation.
+    #[arg(long, default_value_t = 20)]
+    pub eval_episodes: usize,
+    /// A TOML file of Double DQN hyperparameters (keys of `DdqnConfig`).
+    #[arg(long)]
+    pub ddqn: Option<PathBuf>,
+}
+
+/// The arguments of `delayrl eval-q`.
+#[derive(Args)]
+pub struct EvalQArgs {
+    /// A directory written by `train-q`.
+    pub dir: PathBuf,
+    /// Episodes.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Seed of the evaluation episodes.
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+}
+
+/// The arguments of `delayrl train`.
+#[derive(Args)]
+pub struct TrainArgs {
+    /// A TOML file of run keys (see `TrainConfig`); flags override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Task.
+    #[arg(long)]
+    pub env: Option<String>,
+    /// The task's randomness parameter.
+    #[arg(long)]
+    pub r: Option<f64>,
+    /// Delay d.
+    #[arg(long)]
+    pub delay: Option<usize>,
+    /// smbs, delayed-q, amdp, exact-belief, oblivious, optimal-amdp or random.
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Training steps.
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Any key, dotted for nested ones: `--set smbs.alpha=0.5 --set ddqn.hidden=[32,32]`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Output directory; must not exist yet or be empty.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// The arguments of `delayrl eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    /// A directory written by `train` or `sweep`.
+    pub dir: PathBuf,
+    /// Agent steps (default: the run's final_eval_steps).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Evaluation seed.
+    #[arg(long, default_value_t = 777)]
+    pub seed: u64,
+}
+
+/// The arguments of `delayrl sweep`.
+#[derive(Args)]
+pub struct SweepArgs {
+    /// The grid file.
+    pub grid: PathBuf,
+    /// Output directory (runs/, runs.csv, settings.csv).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Runs at a time, each on one thread.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub jobs: u64,
+    /// Override a base key for every run: `--set steps=20000`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// The arguments of `delayrl reproduce`.
+#[derive(Args)]
+pub struct ReproduceArgs {
+    /// quick (about 10 minutes on 2 cores), paper (the full protocol) or tiny (seconds).
+    #[arg(long, default_value = "quick")]
+    pub scale: delayrl::experiment::Scale,
+    /// Only these experiments: results, q-robustness, cliff-paths, cliff-risk, optimum-gap.
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Runs at a time, each on one thread.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub jobs: u64,
+    /// Restrict the results experiment to these tasks (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<String>,
+}
+
+/// The arguments of `delayrl bench-learn`.
+#[derive(Args)]
+pub struct BenchLearnArgs {
+    /// Iterations per measurement.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub iters: u64,
+}
+
+/// The arguments of `delayrl bench-smbs`.
+#[derive(Args)]
+pub struct BenchSmbsArgs {
+    /// Paths M.
+    #[arg(long, default_value_t = 50)]
+    pub m: usize,
+    /// Risk aversion α (the peers' benchmark uses 1.0).
+    #[arg(long, default_value_t = 1.0)]
+    pub alpha: f64,
+    /// Delays, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "5,20,25")]
+    pub delays: Vec<usize>,
+    /// Decisions per timed block (5 blocks; the median is printed).
+    #[arg(long, default_value_t = 2000)]
+    pub decisions: usize,
+}
+
+/// The arguments of `delayrl bench-envs`.
+#[derive(Args)]
+pub struct BenchEnvsArgs {
+    /// Steps per task.
+    #[arg(long, default_value_t = 2_000_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps: u64,
+    /// Delay of the wrapped run.
+    #[arg(long, default_value_t = 5)]
+    pub delay: usize,
+}
+
+/// The arguments of `delayrl bench-atari`.
+#[derive(Args)]
+pub struct BenchAtariArgs {
+    /// Game.
+    #[arg(long, default_value = "ms-pacman")]
+    pub game: String,
+    /// Emulator frames per throughput run.
+    #[arg(long, default_value_t = 40_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub frames: u64,
+    /// SMBS paths M.
+    #[arg(long, default_value_t = 20)]
+    pub m: usize,
+    /// Decisions per SMBS measurement.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+    pub decisions: u64,
+    /// Measure the emulator throughput only (what `scripts/bench-peers.sh ale` compares).
+    #[arg(long)]
+    pub frames_only: bool,
+}

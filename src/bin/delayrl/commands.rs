@@ -1,0 +1,360 @@
+//! One function per command: each turns its arguments into library calls and prints the
+//! result.
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use delayrl::config::{apply_sets, int_value, train_config};
+use delayrl::io;
+use delayrl::q::DdqnConfig;
+use delayrl::sweep;
+use delayrl::train::q_star::{TrainQConfig, evaluate_greedy, load_q};
+use delayrl::train::{RunDir, load_run};
+
+use delayrl::env::{DelayConfig, QueueFill};
+use delayrl::envs::{self, TASKS};
+use delayrl::rollout;
+use delayrl::stats::mean_std;
+
+use crate::args::*;
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Envs => envs(),
+        Command::Rollout(a) => rollout(a),
+        Command::Demo(a) => demo(a),
+        Command::TrainQ(a) => train_q(a),
+        Command::EvalQ(a) => eval_q(a),
+        Command::Train(a) => train(a),
+        Command::Eval(a) => eval(a),
+        Command::Sweep(a) => sweep(a),
+        Command::Reproduce(a) => reproduce(a),
+        Command::BenchLearn(a) => bench_learn(a),
+        Command::BenchSmbs(a) => bench_smbs(a),
+        Command::BenchEnvs(a) => bench_envs(a),
+        Command::BenchAtari(a) => bench_atari(a),
+    }
+}
+
+fn envs() -> Result<()> {
+    println!(
+        "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<10} {:>4} {:>5}  {}",
+        "name", "param", "default", "grid", "range", "obs", "acts", "γ", "steps"
+    );
+    for t in TASKS {
+        let task = envs::make_task(t.name, None)?;
+        let grid: Vec<String> = t.grid.iter().map(|g| g.to_string()).collect();
+        println!(
+            "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<10} {:>4} {:>5}  {}",
+            t.name,
+            t.param,
+            t.default,
+            grid.join("/"),
+            t.range,
+            task.observation_space().to_string(),
+            task.num_actions(),
+            task.gamma(),
+            task.max_episode_steps()
+        );
+    }
+    println!();
+    for t in TASKS {
+        let task = envs::make_task(t.name, None)?;
+        println!("{:<13} {}. Actions: {}. Source: {}.", t.name, t.summary, task.action_names().join(", "), t.source);
+    }
+    println!("\n{}", envs::atari_summary());
+    Ok(())
+}
+
+fn rollout(a: RolloutArgs) -> Result<()> {
+    let RolloutArgs { env, r, delay, policy, fill, episodes, seed } = a;
+    let stats =
+        rollout::rollout(&env, r, DelayConfig::constant(delay).with_fill(fill), policy, episodes as usize, seed)?;
+    let (param, default) = envs::param(&env)?;
+    println!("env={env} {param}={} delay={delay} policy={policy} fill={fill} seed={seed}", r.unwrap_or(default));
+    println!("{:>7} {:>10} {:>11} {:>7}  end", "episode", "return", "discounted", "length");
+    for (i, s) in stats.iter().enumerate() {
+        let end = if s.terminated { "terminated" } else { "truncated" };
+        println!("{i:>7} {:>10.3} {:>11.4} {:>7}  {end}", s.ret, s.discounted, s.length);
+    }
+    let (m, sd) = mean_std(stats.iter().map(|s| s.ret));
+    let (ml, _) = mean_std(stats.iter().map(|s| s.length as f64));
+    println!("mean return {m:.3} ± {sd:.3} (std over {} episodes), mean length {ml:.1}", stats.len());
+    Ok(())
+}
+
+fn demo(a: DemoArgs) -> Result<()> {
+    let DemoArgs { delay, episodes, seed } = a;
+    println!("Blind policies on every task at its default randomness, delay d = {delay}, {episodes} episodes each.");
+    println!(
+        "{:<13} {:>6} {:>3}  {:<8} {:>18} {:>11} {:>8}",
+        "env", "param", "d", "policy", "return (mean±std)", "discounted", "length"
+    );
+    for t in TASKS {
+        let n = envs::make_task(t.name, None)?.num_actions();
+        let policies = std::iter::once(QueueFill::Random).chain((0..n).map(QueueFill::Fixed));
+        for policy in policies {
+            let stats = rollout::rollout(t.name, None, DelayConfig::constant(delay), policy, episodes as usize, seed)?;
+            let (m, sd) = mean_std(stats.iter().map(|s| s.ret));
+            let (disc, _) = mean_std(stats.iter().map(|s| s.discounted));
+            let (len, _) = mean_std(stats.iter().map(|s| s.length as f64));
+            let param = format!("{}={}", t.param, t.default);
+            println!(
+                "{:<13} {:>6} {:>3}  {:<8} {:>18} {:>11.3} {:>8.1}",
+                t.name,
+                param,
+                delay,
+                policy.to_string(),
+                format!("{m:.2} ± {sd:.2}"),
+                disc,
+                len
+            );
+        }
+    }
+    Ok(())
+}
+
+fn train_q(a: TrainQArgs) -> Result<()> {
+    let TrainQArgs { env, r, steps, seed, out, eval_every, eval_episodes, ddqn } = a;
+    let ddqn = match ddqn {
+        Some(path) => delayrl::config::read_table(&path)?
+            .try_into::<DdqnConfig>()
+            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " ")))?,
+        None => DdqnConfig::default(),
+    };
+    let r = r.unwrap_or(envs::info(&env)?.default);
+    let cfg = TrainQConfig { env, r, steps, seed, eval_every, eval_episodes, ddqn };
+    cfg.validate()?;
+    let dir = RunDir::create(&out)?;
+    dir.write_config(&cfg)?;
+    let bar = progress_bar(steps as u64);
+    let summary = delayrl::train::q_star::train_q(&cfg, Some(&out), &bar)?.summary;
+    bar.finish_and_clear();
+    let best = summary.best.as_ref().context("train-q evaluates at least once")?;
+    println!(
+        "best mean return {:.2} at step {} (discounted {:.3}); {:.0} steps/s; wrote {}",
+        best.mean_return,
+        best.step,
+        best.mean_discounted,
+        summary.train_steps_per_sec,
+        out.display()
+    );
+    Ok(())
+}
+
+fn eval_q(a: EvalQArgs) -> Result<()> {
+    let EvalQArgs { dir, episodes, seed } = a;
+    let (cfg, q) = load_q(&dir)?;
+    let task = envs::make_task(&cfg.env, Some(cfg.r))?;
+    let stats = evaluate_greedy(&q, &task, episodes as usize, seed)?;
+    println!(
+        "env={} r={} episodes={}: mean return {:.2} ± {:.2} (std), mean discounted {:.4}",
+        cfg.env, cfg.r, stats.episodes, stats.mean_return, stats.std_return, stats.mean_discounted
+    );
+    Ok(())
+}
+
+fn train(a: TrainArgs) -> Result<()> {
+    let TrainArgs { config, env, r, delay, method, seed, steps, set, out } = a;
+    let mut flags: Vec<(&str, toml::Value)> = vec![];
+    if let Some(v) = env {
+        flags.push(("env", toml::Value::String(v)));
+    }
+    if let Some(v) = r {
+        flags.push(("r", toml::Value::Float(v)));
+    }
+    if let Some(v) = delay {
+        flags.push(("delay", int_value("--delay", v as u64)?));
+    }
+    if let Some(v) = method {
+        flags.push(("method", toml::Value::String(v)));
+    }
+    if let Some(v) = seed {
+        flags.push(("seed", int_value("--seed", v)?));
+    }
+    if let Some(v) = steps {
+        flags.push(("steps", int_value("--steps", v as u64)?));
+    }
+    let cfg = train_config(config.as_deref(), &flags, &set)?;
+    RunDir::create(&out)?.write_config(&cfg.resolved()?)?;
+    let bar = progress_bar(cfg.steps as u64);
+    let result = delayrl::train::train(&cfg, Some(&out), &bar)?;
+    bar.finish_and_clear();
+    let s = &result.summary;
+    let e = s.final_eval()?;
+    println!(
+        "{} {} r={} d={} seed={}: best at step {}; final eval over {} steps: return {:.3}, discounted {:.4}, per step {:.4} ({} episodes); {:.1}s, {:.0} train steps/s, {:.0} decisions/s",
+        s.method,
+        s.env,
+        s.r,
+        s.delay,
+        s.seed,
+        s.best_step,
+        e.steps,
+        e.mean_return,
+        e.mean_discounted,
+        e.reward_per_step,
+        e.episodes,
+        s.wall_s,
+        s.train_steps_per_sec,
+        s.decisions_per_sec
+    );
+    Ok(())
+}
+
+fn eval(a: EvalArgs) -> Result<()> {
+    let EvalArgs { dir, steps, seed } = a;
+    let (cfg, mut agent) = load_run(&dir)?;
+    let steps = steps.unwrap_or(cfg.final_eval_steps);
+    let e = agent.evaluate(&cfg.task()?, cfg.delay_config(), steps, seed)?;
+    println!(
+        "{} {} d={}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
+        cfg.method, cfg.env, cfg.delay, e.steps, e.episodes, e.mean_return, e.mean_discounted, e.reward_per_step
+    );
+    Ok(())
+}
+
+fn sweep(a: SweepArgs) -> Result<()> {
+    let SweepArgs { grid, out, jobs, set } = a;
+    let mut file = sweep::GridFile::read(&grid)?;
+    apply_sets(&mut file.base, &set)?;
+    let runs = file.expand()?;
+    let bar = ProgressBar::new(runs.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs (eta {eta})")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let rows = sweep::run_sweep(&runs, &out, jobs as usize, &bar)?;
+    bar.finish_and_clear();
+    let stats = sweep::setting_stats(&rows);
+    io::write_csv(&out.join("settings.csv"), &stats)?;
+    println!("{} runs finished; wrote {}/runs.csv and settings.csv", rows.len(), out.display());
+    println!(
+        "{:<13} {:>6} {:>3} {:<13} {:>5} {:>10} {:>18} {:>10} {:>18}",
+        "env", "r", "d", "method", "seeds", "top4 ret", "mean ± std ret", "top4 disc", "mean ± std disc"
+    );
+    for s in &stats {
+        println!(
+            "{:<13} {:>6} {:>3} {:<13} {:>5} {:>10.3} {:>18} {:>10.4} {:>18}",
+            s.env,
+            s.r,
+            s.delay,
+            s.method,
+            s.seeds,
+            s.top4_return,
+            format!("{:.3} ± {:.3}", s.mean_return, s.std_return),
+            s.top4_discounted,
+            format!("{:.4} ± {:.4}", s.mean_discounted, s.std_discounted)
+        );
+    }
+    Ok(())
+}
+
+fn reproduce(a: ReproduceArgs) -> Result<()> {
+    let ReproduceArgs { scale, only, out, jobs, tasks } = a;
+    let params = delayrl::experiment::ScaleParams::of(scale);
+    let opts = delayrl::experiment::ReproOptions { scale, only, out: out.clone(), jobs: jobs as usize, tasks };
+    delayrl::experiment::check_options(&opts)?;
+    if opts.only.iter().any(|o| o != "atari") || opts.only.is_empty() {
+        eprintln!("reproducing at scale {scale:?} into {}; shrunk: {}", out.display(), params.shrunk());
+    } else {
+        eprintln!("reproducing Atari at scale {scale:?} into {}", out.display());
+    }
+    let t = std::time::Instant::now();
+    let claims = delayrl::experiment::reproduce(&opts)?;
+    for c in &claims {
+        println!("{:<14} {}", c.verdict.to_string(), c.text);
+    }
+    println!("wrote {}/report.md, runs.csv and figures/ in {:.0} s", out.display(), t.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn bench_learn(a: BenchLearnArgs) -> Result<()> {
+    let BenchLearnArgs { iters } = a;
+    let c = delayrl::bench::bench_learning(iters as usize)?;
+    println!("one thread, CartPole-sized 2x64 networks, batch 64");
+    println!("DDQN update             {:>9.1} us", c.ddqn_update_us);
+    println!("Gaussian-model update   {:>9.1} us", c.gaussian_update_us);
+    println!("forward, 50 rows (ours) {:>9.2} us", c.forward50_us);
+    println!(
+        "forward, 50 rows candle {:>9.2} us  -> ours is {:.1}x faster",
+        c.forward50_candle_us,
+        c.forward50_candle_us / c.forward50_us
+    );
+    Ok(())
+}
+
+fn bench_smbs(a: BenchSmbsArgs) -> Result<()> {
+    let BenchSmbsArgs { m, alpha, delays, decisions } = a;
+    println!("SMBS M={m} alpha={alpha}, Gaussian model 6-64-64-9 and Q 4-64-64-2, one thread");
+    for (d, rate) in delayrl::bench::bench_smbs(m, alpha, &delays, decisions.max(1))? {
+        println!("  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision", 1e6 / rate);
+    }
+    Ok(())
+}
+
+fn bench_envs(a: BenchEnvsArgs) -> Result<()> {
+    let BenchEnvsArgs { steps, delay } = a;
+    println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
+    println!("{:<13} {:>14} {:>16} {:>8}", "env", "bare steps/s", "delayed steps/s", "ratio");
+    for t in TASKS {
+        let (bare, delayed) = delayrl::bench::bench_env(t.name, steps as usize, delay)?;
+        println!("{:<13} {:>14.0} {:>16.0} {:>8.2}", t.name, bare, delayed, delayed / bare);
+    }
+    Ok(())
+}
+
+fn bench_atari(a: BenchAtariArgs) -> Result<()> {
+    let BenchAtariArgs { game, frames, m, decisions, frames_only } = a;
+    atari_bench(&game, frames as usize, m, decisions as usize, frames_only)?;
+    Ok(())
+}
+
+fn progress_bar(len: u64) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+#[cfg(feature = "atari")]
+fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<()> {
+    let b = delayrl::bench::atari::bench_all(game, frames, m, decisions, frames_only)?;
+    println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
+    let (raw, wrapped) = (b.raw_frames_per_sec, b.wrapped_frames_per_sec);
+    println!(
+        "  emulator frames/s: bare ALE {raw:.0}, through AtariGame+TimeLimit+Delayed(5) {wrapped:.0} (ratio {:.2}; {:.0} agent steps/s)",
+        wrapped / raw,
+        wrapped / 4.0
+    );
+    for (d, one, two) in b.smbs {
+        println!(
+            "  SMBS M={m} d={d:2}: 1 worker {one:7.2} decisions/s ({:6.1} ms), 2 workers {two:7.2} decisions/s ({:6.1} ms), speed-up {:.2}",
+            1e3 / one,
+            1e3 / two,
+            two / one
+        );
+    }
+    if let Some((update, forward)) = b.cnn_us {
+        println!(
+            "  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms",
+            update / 1e3,
+            forward / 1e3
+        );
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "atari"))]
+fn atari_bench(_: &str, _: usize, _: usize, _: usize, _: bool) -> Result<()> {
+    Err(anyhow::anyhow!(ATARI_MISSING))
+}
+
+/// What a build without the `atari` feature says when asked for Atari.
+#[cfg(not(feature = "atari"))]
+const ATARI_MISSING: &str = "this binary was built without Atari: run `bash scripts/atari.sh ARGS` (it sets ALE up and builds with --features atari)";
