@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{config_from_table, set_key};
 use crate::error::{Error, Result, config_err, format_err};
 use crate::io;
+use crate::policy::Method;
 use crate::train::{RunDir, RunSummary, TrainConfig, train};
 
 /// A parsed grid file.
@@ -120,7 +121,7 @@ pub struct RunRow {
     /// Delay.
     pub delay: usize,
     /// Method.
-    pub method: String,
+    pub method: Method,
     /// Seed.
     pub seed: u64,
     /// SMBS paths.
@@ -149,7 +150,7 @@ impl RunRow {
             env: s.env.clone(),
             r: s.r,
             delay: s.delay,
-            method: s.method.name().into(),
+            method: s.method,
             seed: s.seed,
             m: run.config.smbs.m,
             alpha: run.config.smbs.alpha,
@@ -215,7 +216,7 @@ pub struct SettingStats {
     /// Delay.
     pub delay: usize,
     /// Method.
-    pub method: String,
+    pub method: Method,
     /// SMBS α.
     pub alpha: f64,
     /// Seeds finished.
@@ -239,10 +240,10 @@ pub struct SettingStats {
 /// Groups rows by setting, in first-appearance order, with the paper's statistic (the mean
 /// of the top 4 seeds) and the mean ± std over all seeds.
 pub fn setting_stats(rows: &[RunRow]) -> Vec<SettingStats> {
-    let mut order: Vec<(String, u64, usize, String, u64)> = vec![];
-    let mut groups: BTreeMap<(String, u64, usize, String, u64), Vec<&RunRow>> = BTreeMap::new();
+    let mut order: Vec<(String, u64, usize, Method, u64)> = vec![];
+    let mut groups: BTreeMap<(String, u64, usize, Method, u64), Vec<&RunRow>> = BTreeMap::new();
     for r in rows {
-        let key = (r.env.clone(), r.r.to_bits(), r.delay, r.method.clone(), r.alpha.to_bits());
+        let key = (r.env.clone(), r.r.to_bits(), r.delay, r.method, r.alpha.to_bits());
         if !groups.contains_key(&key) {
             order.push(key.clone());
         }
@@ -260,7 +261,7 @@ pub fn setting_stats(rows: &[RunRow]) -> Vec<SettingStats> {
                 env: g[0].env.clone(),
                 r: g[0].r,
                 delay: g[0].delay,
-                method: g[0].method.clone(),
+                method: g[0].method,
                 alpha: g[0].alpha,
                 seeds: g.len(),
                 top4_return: crate::stats::top_k_mean(&rets, 4),

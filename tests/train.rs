@@ -88,7 +88,7 @@ fn grids_expand_in_order_and_the_statistics_follow_the_protocol() {
         env: "cliff".into(),
         r: 0.05,
         delay: 5,
-        method: "smbs".into(),
+        method: Method::Smbs,
         seed,
         m: 50,
         alpha: 0.01,

@@ -13,11 +13,10 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
-use super::results::method_named;
 use super::{Experiment, ReproRow, Scale, progress};
 use crate::atari::{AtariConfig, AtariGame, EmulatorModel, PAPER_GAMES};
 use crate::env::Task;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, config_err};
 use crate::eval::EvalResult;
 use crate::policy::Method;
 use crate::policy::SmbsConfig;
@@ -25,7 +24,7 @@ use crate::train::RunDir;
 use crate::train::atari::{AtariTrainConfig, evaluate, load_run, train};
 
 /// The methods compared, in the paper's order.
-pub const ATARI_METHODS: [&str; 3] = ["smbs", "delayed-q", "amdp"];
+pub const ATARI_METHODS: [Method; 3] = [Method::Smbs, Method::DelayedQ, Method::Amdp];
 
 /// The Atari protocol at one scale.
 #[derive(Clone, Debug, PartialEq)]
@@ -184,21 +183,35 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let games: Vec<Arc<AtariGame>> =
         sc.games.iter().map(|g| AtariGame::new(g, AtariConfig::default()).map(Arc::new)).collect::<Result<_>>()?;
     let jobs = jobs.max(1);
-    let costs = measure_costs(&games[0])?;
-    let cpu = projection(&sc, &costs);
-    let wall = cpu / jobs as f64;
+    print_projection(&sc, &games[0], jobs)?;
+    train_stage(&sc, &games, out, jobs)?;
+    let rows = eval_stage(&sc, &games, out, jobs)?;
+    plot(&sc, &rows, out)?;
+    Ok(rows)
+}
+
+/// Prints the projected time of the whole experiment, from costs measured here.
+fn print_projection(sc: &AtariScale, game: &Arc<AtariGame>, jobs: usize) -> Result<()> {
+    let costs = measure_costs(game)?;
+    let cpu = projection(sc, &costs);
     let human =
         |secs: f64| if secs > 7200.0 { format!("{:.1} h", secs / 3600.0) } else { format!("{:.1} min", secs / 60.0) };
     eprintln!(
         "atari: projected CPU time {} ({} wall on {jobs} jobs, if the machine has {jobs} cores); measured here: {:.2} ms per env step, {:.0} ms per CNN update",
         human(cpu),
-        human(wall),
+        human(cpu / jobs as f64),
         costs.env_step * 1e3,
         costs.update * 1e3
     );
-    let game_of = |name: &str| games.iter().find(|g| g.game() == name).expect("every game was loaded").clone();
+    Ok(())
+}
 
-    // Stage one: the networks.
+fn game_of(games: &[Arc<AtariGame>], name: &str) -> Result<Arc<AtariGame>> {
+    games.iter().find(|g| g.game() == name).cloned().ok_or_else(|| config_err("game", format!("{name} was not loaded")))
+}
+
+/// Stage one: every `q*` and AMDP network, `jobs` at a time; finished runs are kept.
+fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
     let mut items = vec![];
     for &g in &sc.games {
         items.push(TrainItem { game: g, amdp_delay: None });
@@ -211,11 +224,9 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
         &items,
         jobs,
         |item| -> Result<()> {
-            let game = game_of(item.game);
+            let game = game_of(games, item.game)?;
             let dir = item.dir(out);
-            let n = game.num_actions();
-            let extra = item.amdp_delay.map_or(0, |d| d * n);
-            if load_run(&dir, n, extra)?.is_some() {
+            if dir.is_finished() {
                 bar.inc(sc.steps as u64);
                 return Ok(());
             }
@@ -229,8 +240,11 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     );
     bar.finish_and_clear();
     trained.into_iter().collect::<Result<Vec<()>>>()?;
+    Ok(())
+}
 
-    // Stage two: the evaluations.
+/// Stage two: each (game, d, method) evaluated by the protocol, cached as JSON.
+fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let mut evals = vec![];
     for &g in &sc.games {
         for &d in &sc.delays {
@@ -247,26 +261,12 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
         &evals,
         jobs,
         |&(g, d, method)| -> Result<ReproRow> {
-            let game = game_of(g);
+            let game = game_of(games, g)?;
             let path = out.join("atari").join(g).join(format!("eval-{method}-d{d}.json"));
             let res: EvalResult = if path.exists() {
                 crate::io::read_json(&path)?
             } else {
-                let n = game.num_actions();
-                let missing =
-                    || Error::Missing { what: format!("{g}: a trained network"), dir: out.display().to_string() };
-                let smbs = SmbsConfig { m: sc.m, alpha: 0.0 };
-                let res = if method == "amdp" {
-                    let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?
-                        .ok_or_else(missing)?;
-                    evaluate(&game, Method::Amdp, &net, None, smbs, d, sc.final_eval_steps, 1)?
-                } else {
-                    let (q, _) =
-                        load_run(&TrainItem { game: g, amdp_delay: None }.dir(out), n, 0)?.ok_or_else(missing)?;
-                    let model = EmulatorModel::new(game.clone(), workers);
-                    let method = if method == "smbs" { Method::Smbs } else { Method::DelayedQ };
-                    evaluate(&game, method, &q, Some(&model), smbs, d, sc.final_eval_steps, 1)?
-                };
+                let res = evaluate_item(sc, &game, out, d, method, workers)?;
                 crate::io::write_json(&path, &res)?;
                 res
             };
@@ -276,7 +276,7 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
                 env: g.into(),
                 r: game.config().repeat_action_probability,
                 delay: d,
-                method: method_named(method)?,
+                method,
                 alpha: 0.0,
                 seed: 0,
                 variant: String::new(),
@@ -291,9 +291,30 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
         || bar.inc(1),
     );
     bar.finish_and_clear();
-    let rows: Vec<ReproRow> = results.into_iter().collect::<Result<_>>()?;
-    plot(&sc, &rows, out)?;
-    Ok(rows)
+    results.into_iter().collect()
+}
+
+/// Evaluates `method` at delay `d` with its trained network: AMDP's own, or `q*` with the
+/// emulator as the planners' model.
+fn evaluate_item(
+    sc: &AtariScale,
+    game: &Arc<AtariGame>,
+    out: &Path,
+    d: usize,
+    method: Method,
+    workers: usize,
+) -> Result<EvalResult> {
+    let (g, n) = (game.game(), game.num_actions());
+    let missing = || Error::Missing { what: format!("{g}: a trained network"), dir: out.display().to_string() };
+    let smbs = SmbsConfig { m: sc.m, alpha: 0.0 };
+    let g = sc.games.iter().copied().find(|x| *x == g).ok_or_else(missing)?;
+    if method == Method::Amdp {
+        let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?.ok_or_else(missing)?;
+        return evaluate(game, Method::Amdp, &net, None, smbs, d, sc.final_eval_steps, 1);
+    }
+    let (q, _) = load_run(&TrainItem { game: g, amdp_delay: None }.dir(out), n, 0)?.ok_or_else(missing)?;
+    let model = EmulatorModel::new(game.clone(), workers);
+    evaluate(game, method, &q, Some(&model), smbs, d, sc.final_eval_steps, 1)
 }
 
 fn plot(sc: &AtariScale, rows: &[ReproRow], out: &Path) -> Result<()> {
@@ -308,7 +329,7 @@ fn plot(sc: &AtariScale, rows: &[ReproRow], out: &Path) -> Result<()> {
             series: ATARI_METHODS
                 .iter()
                 .map(|&m| BarSeries {
-                    label: m.into(),
+                    label: m.name().into(),
                     color: method_color(m),
                     values: sc
                         .delays
@@ -316,7 +337,7 @@ fn plot(sc: &AtariScale, rows: &[ReproRow], out: &Path) -> Result<()> {
                         .map(|&d| {
                             let v = rows
                                 .iter()
-                                .find(|x| x.env == g && x.delay == d && x.method.name() == m)
+                                .find(|x| x.env == g && x.delay == d && x.method == m)
                                 .map_or(f64::NAN, |x| x.mean_return);
                             (v, 0.0)
                         })

@@ -3,22 +3,22 @@
 
 use std::path::Path;
 
+use crate::policy::Method;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
 
 /// A method's colour, the same in every figure.
-pub fn method_color(method: &str) -> RGBColor {
+pub fn method_color(method: Method) -> RGBColor {
     match method {
-        "smbs" => RGBColor(31, 119, 180),
-        "delayed-q" => RGBColor(255, 127, 14),
-        "amdp" => RGBColor(44, 160, 44),
-        "exact-belief" => RGBColor(148, 103, 189),
-        "oblivious" => RGBColor(140, 86, 75),
-        "optimal-amdp" => RGBColor(60, 60, 60),
-        "random" => RGBColor(180, 180, 180),
-        _ => RGBColor(23, 190, 207),
+        Method::Smbs => RGBColor(31, 119, 180),
+        Method::DelayedQ => RGBColor(255, 127, 14),
+        Method::Amdp => RGBColor(44, 160, 44),
+        Method::ExactBelief => RGBColor(148, 103, 189),
+        Method::Oblivious => RGBColor(140, 86, 75),
+        Method::OptimalAmdp => RGBColor(60, 60, 60),
+        Method::Random => RGBColor(180, 180, 180),
     }
 }
 

@@ -221,14 +221,14 @@ fn atari_section(w: &mut String, scale: super::Scale, rows: &[&ReproRow]) {
     let _ = writeln!(
         w,
         "| game | d | {} | episodes | reward/step ({}) |\n|---|---|---|---|---|---|---|",
-        ATARI_METHODS.join(" | "),
-        ATARI_METHODS.join(", ")
+        ATARI_METHODS.map(|m| m.name()).join(" | "),
+        ATARI_METHODS.map(|m| m.name()).join(", ")
     );
     let (mut smbs_ge_dq, mut amdp_last, mut settings) = (0, 0, 0);
     for g in &sc.games {
         for &d in &sc.delays {
-            let get = |m: &str| rows.iter().find(|x| x.env == *g && x.delay == d && x.method.name() == m);
-            let found: Vec<&&ReproRow> = ATARI_METHODS.iter().filter_map(|m| get(m)).collect();
+            let get = |m: Method| rows.iter().find(|x| x.env == *g && x.delay == d && x.method == m);
+            let found: Vec<&&ReproRow> = ATARI_METHODS.iter().filter_map(|&m| get(m)).collect();
             if found.len() < ATARI_METHODS.len() {
                 continue;
             }

@@ -39,35 +39,24 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
     Ok(runs)
 }
 
-/// The method whose name is `name`. A sweep's [`RunRow`] and the Atari stage keep the method
-/// as text; a [`ReproRow`] holds the enum, so they meet here.
-pub(super) fn method_named(name: &str) -> Result<Method> {
-    Method::ALL
-        .into_iter()
-        .find(|m| m.name() == name)
-        .ok_or_else(|| config_err("method", format!("a run row names the unknown method '{name}'")))
-}
-
-fn to_rows(experiment: Experiment, rows: Vec<RunRow>) -> Result<Vec<ReproRow>> {
+fn to_rows(experiment: Experiment, rows: Vec<RunRow>) -> Vec<ReproRow> {
     rows.into_iter()
-        .map(|r| {
-            Ok(ReproRow {
-                experiment,
-                id: r.id,
-                env: r.env,
-                r: r.r,
-                delay: r.delay,
-                method: method_named(&r.method)?,
-                alpha: r.alpha,
-                seed: r.seed,
-                variant: String::new(),
-                mean_return: r.mean_return,
-                std_return: f64::NAN,
-                mean_discounted: r.mean_discounted,
-                reward_per_step: r.reward_per_step,
-                episodes: r.episodes,
-                cliff_distance: f64::NAN,
-            })
+        .map(|r| ReproRow {
+            experiment,
+            id: r.id,
+            env: r.env,
+            r: r.r,
+            delay: r.delay,
+            method: r.method,
+            alpha: r.alpha,
+            seed: r.seed,
+            variant: String::new(),
+            mean_return: r.mean_return,
+            std_return: f64::NAN,
+            mean_discounted: r.mean_discounted,
+            reward_per_step: r.reward_per_step,
+            episodes: r.episodes,
+            cliff_distance: f64::NAN,
         })
         .collect()
 }
@@ -86,7 +75,7 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[
         runs.extend(grid_runs(params, task, &task_rs(params, task)?, &params.delays, &METHODS)?);
     }
     let bar = progress(runs.len() as u64, "results");
-    let rows = to_rows(Experiment::Results, run_sweep(&runs, &out.join("results"), jobs, &bar)?)?;
+    let rows = to_rows(Experiment::Results, run_sweep(&runs, &out.join("results"), jobs, &bar)?);
     bar.finish_and_clear();
     let mut panels = vec![];
     for &task in &tasks {
@@ -96,7 +85,7 @@ pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[
             .iter()
             .map(|&m| BarSeries {
                 label: m.name().into(),
-                color: method_color(m.name()),
+                color: method_color(m),
                 values: settings
                     .iter()
                     .map(|&(r, d)| {
@@ -153,7 +142,7 @@ pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<Repr
         runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_METHODS)?);
     }
     let bar = progress(runs.len() as u64, "optimum-gap");
-    let rows = to_rows(Experiment::OptimumGap, run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?)?;
+    let rows = to_rows(Experiment::OptimumGap, run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?);
     bar.finish_and_clear();
     let mut panels = vec![];
     for task in GAP_TASKS {
@@ -165,7 +154,7 @@ pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<Repr
             .filter(|m| !matches!(m, Method::Random | Method::OptimalAmdp))
             .map(|&m| BarSeries {
                 label: m.name().into(),
-                color: method_color(m.name()),
+                color: method_color(m),
                 values: params
                     .gap_delays
                     .iter()

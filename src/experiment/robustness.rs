@@ -212,7 +212,7 @@ fn plot_returns(rows: &[ReproRow], seeds: usize, figures: &Path) -> Result<()> {
         .iter()
         .map(|&m| BarSeries {
             label: m.name().into(),
-            color: method_color(m.name()),
+            color: method_color(m),
             values: ["Q1", "Q2"]
                 .iter()
                 .map(|&q| mean_std(rows.iter().filter(|r| r.method == m && r.variant == q).map(|r| r.mean_return)))
