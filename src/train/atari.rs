@@ -20,7 +20,7 @@ use std::sync::Arc;
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
-use super::{Learner, RunDir, RunSummary, Schedule, SelectBy, training_loop};
+use super::{Learner, RunDir, RunSummary, Schedule, training_loop};
 use crate::atari::preprocess::FRAME_LEN;
 use crate::atari::{AtariGame, EmulatorModel};
 use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Task};
@@ -170,14 +170,7 @@ pub fn train(
     let mut evaluate = |l: &mut AtariLearner, _: usize| {
         evaluate(game, method, l.q(), None, SmbsConfig::default(), cfg.delay, cfg.eval_steps, eval_seed.random())
     };
-    let schedule = Schedule {
-        steps: cfg.steps,
-        ddqn: cfg.ddqn.clone(),
-        model_train_freq: 1,
-        refresh_every: usize::MAX,
-        eval_every: cfg.eval_every,
-        select_by: SelectBy::Return,
-    };
+    let schedule = Schedule::q_only(cfg.steps, cfg.ddqn.clone(), cfg.eval_every);
     let outcome =
         training_loop::run(&mut learner, &mut env, &schedule, cfg.seed, dir, progress, &mut evaluate, &mut |_, _| {
             Ok(())

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::{CurveRow, RunDir, RunSummary, Schedule, SelectBy, training_loop};
+use super::{CurveRow, RunDir, RunSummary, Schedule, training_loop};
 use crate::agent::{Agent, AgentSpec, ModelKind};
 use crate::env::{DelayConfig, Delayed, Env, Task};
 use crate::envs;
@@ -159,14 +159,7 @@ pub fn train_q_on(
     };
     let mut agent = Agent::new(task.clone(), spec, &mut seeded(cfg.seed, Stream::Init))?;
     let mut env = Delayed::new(crate::env::wrap(task.clone()), DelayConfig::constant(0))?;
-    let schedule = Schedule {
-        steps: cfg.steps,
-        ddqn: cfg.ddqn.clone(),
-        model_train_freq: 1,
-        refresh_every: usize::MAX,
-        eval_every: cfg.eval_every,
-        select_by: SelectBy::Return,
-    };
+    let schedule = Schedule::q_only(cfg.steps, cfg.ddqn.clone(), cfg.eval_every);
     let mut evaluate = |agent: &mut Agent, _: usize| -> Result<EvalResult> {
         let q = agent.ddqn().ok_or_else(|| config_err("method", "train-q needs a Q-network"))?.q();
         Ok(evaluate_greedy(q, &task, cfg.eval_episodes, cfg.seed)?.into())

@@ -27,14 +27,6 @@ pub trait Learner {
     fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()>;
     /// One gradient update of the Q-network from replay.
     fn train_q(&mut self, rng: &mut Rng) -> Result<()>;
-    /// One update of a learned model (none by default: counts learn as they observe).
-    fn train_model(&mut self, _rng: &mut Rng) -> Result<()> {
-        Ok(())
-    }
-    /// Rebuilds what is derived from the learned parts (the exact belief's table).
-    fn refresh(&mut self) -> Result<()> {
-        Ok(())
-    }
     /// Gradient updates so far.
     fn updates(&self) -> usize;
     /// See [`Learner::Snapshot`].
@@ -43,6 +35,14 @@ pub trait Learner {
     fn restore(&mut self, snap: &Self::Snapshot) -> Result<()>;
     /// Writes the checkpoint files into `dir`.
     fn save(&self, dir: &RunDir) -> Result<()>;
+    /// One update of a learned model (none by default: counts learn as they observe).
+    fn train_model(&mut self, _rng: &mut Rng) -> Result<()> {
+        Ok(())
+    }
+    /// Rebuilds what is derived from the learned parts (the exact belief's table).
+    fn refresh(&mut self) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// Which evaluation statistic picks the best checkpoint.
@@ -71,6 +71,14 @@ pub struct Schedule {
     pub eval_every: usize,
     /// The statistic that picks the best checkpoint.
     pub select_by: SelectBy,
+}
+
+impl Schedule {
+    /// The schedule of a learner with no model and nothing to refresh (the undelayed
+    /// `q*`, the Atari networks), picking the best checkpoint by its return.
+    pub fn q_only(steps: usize, ddqn: DdqnConfig, eval_every: usize) -> Self {
+        Self { steps, ddqn, model_train_freq: 1, refresh_every: usize::MAX, eval_every, select_by: SelectBy::Return }
+    }
 }
 
 /// One periodic evaluation.
@@ -115,6 +123,40 @@ fn better(a: &CurveRow, b: &CurveRow, by: SelectBy) -> bool {
     ka > kb
 }
 
+/// The best checkpoint so far: its evaluation and its weights.
+type Best<L> = Option<(CurveRow, <L as Learner>::Snapshot)>;
+
+/// Evaluates the learner after `step` steps and keeps its weights (and saves them into
+/// `dir`) when they beat the best so far. Returns the evaluation's curve row.
+fn evaluate_and_keep<L: Learner>(
+    learner: &mut L,
+    step: usize,
+    epsilon: f64,
+    select_by: SelectBy,
+    evaluate: &mut dyn FnMut(&mut L, usize) -> Result<EvalResult>,
+    best: &mut Best<L>,
+    dir: Option<&RunDir>,
+) -> Result<CurveRow> {
+    learner.refresh()?;
+    let e = evaluate(learner, step)?;
+    let row = CurveRow {
+        step,
+        mean_return: e.mean_return,
+        mean_discounted: e.mean_discounted,
+        reward_per_step: e.reward_per_step,
+        episodes: e.episodes,
+        epsilon,
+        updates: learner.updates(),
+    };
+    if best.as_ref().is_none_or(|(b, _)| better(&row, b, select_by)) {
+        *best = Some((row.clone(), learner.snapshot()?));
+        if let Some(dir) = dir {
+            learner.save(dir)?;
+        }
+    }
+    Ok(row)
+}
+
 /// Trains `learner` in `env` on `schedule`, seeded by `seed`. `evaluate(learner, step)`
 /// runs the caller's protocol; `on_eval(step, learner)` is called after each evaluation,
 /// before the best weights are restored. With `dir`, the best checkpoint is saved whenever
@@ -136,7 +178,7 @@ pub fn run<L: Learner, E: Env>(
     let mut explore_rng = seeded(seed, Stream::Policy);
     let mut plan_rng = seeded(seed, Stream::Planning);
     let mut replay_rng = seeded(seed, Stream::Replay);
-    let (mut curve, mut best, mut episodes) = (vec![], None::<(CurveRow, L::Snapshot)>, 0);
+    let (mut curve, mut best, mut episodes): (Vec<CurveRow>, Best<L>, usize) = (vec![], None, 0);
     let mut info = env.reset(Some(seed));
     for step in 0..schedule.steps {
         // Act with the learner's own policy, plus ε-greedy (line 7).
@@ -175,23 +217,7 @@ pub fn run<L: Learner, E: Env>(
         // Evaluate periodically and keep the best policy.
         let last = step + 1 == schedule.steps;
         if schedule.eval_every > 0 && ((step + 1) % schedule.eval_every == 0 || last) {
-            learner.refresh()?;
-            let e = evaluate(learner, step + 1)?;
-            let row = CurveRow {
-                step: step + 1,
-                mean_return: e.mean_return,
-                mean_discounted: e.mean_discounted,
-                reward_per_step: e.reward_per_step,
-                episodes: e.episodes,
-                epsilon,
-                updates: learner.updates(),
-            };
-            if best.as_ref().is_none_or(|(b, _)| better(&row, b, schedule.select_by)) {
-                best = Some((row.clone(), learner.snapshot()?));
-                if let Some(dir) = dir {
-                    learner.save(dir)?;
-                }
-            }
+            let row = evaluate_and_keep(learner, step + 1, epsilon, schedule.select_by, evaluate, &mut best, dir)?;
             progress.set_message(format!(
                 "eval {:.2}, best {:.2}",
                 row.mean_return,
