@@ -276,22 +276,22 @@ impl Agent {
 
     /// One Q update from replay (skipped while the buffer is empty).
     pub fn train_q(&mut self, rng: &mut Rng) -> Result<()> {
-        if let Some(q) = &mut self.q {
-            if !self.replay.is_empty() {
-                self.replay.sample_into(self.spec.ddqn.batch_size, rng, &mut self.batch);
-                q.update(&self.batch)?;
-            }
+        if let Some(q) = &mut self.q
+            && !self.replay.is_empty()
+        {
+            self.replay.sample_into(self.spec.ddqn.batch_size, rng, &mut self.batch);
+            q.update(&self.batch)?;
         }
         Ok(())
     }
 
     /// One Gaussian-model update from the undelayed replay (other models learn by counting).
     pub fn train_model(&mut self, rng: &mut Rng) -> Result<()> {
-        if let Some(LearnedModel::Gaussian(m)) = &mut self.model {
-            if !self.replay.is_empty() {
-                self.replay.sample_into(self.spec.model_batch_size, rng, &mut self.batch);
-                m.update(&self.batch)?;
-            }
+        if let Some(LearnedModel::Gaussian(m)) = &mut self.model
+            && !self.replay.is_empty()
+        {
+            self.replay.sample_into(self.spec.model_batch_size, rng, &mut self.batch);
+            m.update(&self.batch)?;
         }
         Ok(())
     }

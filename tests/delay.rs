@@ -117,15 +117,14 @@ proptest! {
             prop_assert_eq!(&s.pending[..], &sent[k + 1..k + 1 + d], "step {}: pending actions", k);
         }
         // The end is seen exactly d agent steps after the action that caused it was sent.
-        if let Some(end) = transitions.iter().position(|tr| tr.terminated || tr.truncated) {
-            if end < actions.len() {
+        if let Some(end) = transitions.iter().position(|tr| tr.terminated || tr.truncated)
+            && end < actions.len() {
                 prop_assert!(seen[end].terminated == transitions[end].terminated);
                 prop_assert!(seen[end].truncated == transitions[end].truncated);
                 prop_assert_eq!(seen.len(), end + 1);
                 // The agent's action that caused it was sent at its step end - d (if it was
                 // the agent's and not the fill's): it learns d steps after sending it.
             }
-        }
         prop_assert!(seen[..seen.len().saturating_sub(1)].iter().all(|s| !s.terminated && !s.truncated));
     }
 

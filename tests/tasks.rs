@@ -11,10 +11,10 @@ fn tabular() -> Vec<(String, Arc<dyn Task>)> {
     let mut out = vec![];
     for t in TASKS {
         for &r in t.grid.iter().chain([0.0, 0.3].iter()) {
-            if let Ok(task) = envs::make_task(t.name, Some(r)) {
-                if task.table().is_some() {
-                    out.push((format!("{} r={r}", t.name), task));
-                }
+            if let Ok(task) = envs::make_task(t.name, Some(r))
+                && task.table().is_some()
+            {
+                out.push((format!("{} r={r}", t.name), task));
             }
         }
     }

@@ -156,10 +156,10 @@ pub struct Delayed<E> {
 impl<E: Env> Delayed<E> {
     /// Wraps `env`. A fixed fill action must be a valid action.
     pub fn new(env: E, cfg: DelayConfig) -> Result<Self, EnvError> {
-        if let QueueFill::Fixed(k) = cfg.fill {
-            if k >= env.num_actions() {
-                return Err(EnvError::FillOutOfRange { action: k, n: env.num_actions() });
-            }
+        if let QueueFill::Fixed(k) = cfg.fill
+            && k >= env.num_actions()
+        {
+            return Err(EnvError::FillOutOfRange { action: k, n: env.num_actions() });
         }
         let observed = env.obs().clone();
         Ok(Self {

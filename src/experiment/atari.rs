@@ -19,7 +19,7 @@ use crate::env::Task;
 use crate::error::{Error, Result, config_err};
 use crate::eval::EvalResult;
 use crate::policy::Method;
-use crate::policy::SmbsConfig;
+use crate::policy::{PolicySpec, SmbsConfig};
 use crate::train::RunDir;
 use crate::train::atari::{AtariTrainConfig, evaluate, load_run, train};
 
@@ -306,15 +306,15 @@ fn evaluate_item(
 ) -> Result<EvalResult> {
     let (g, n) = (game.game(), game.num_actions());
     let missing = || Error::Missing { what: format!("{g}: a trained network"), dir: out.display().to_string() };
-    let smbs = SmbsConfig { m: sc.m, alpha: 0.0 };
+    let spec = PolicySpec { delay: d, smbs: SmbsConfig { m: sc.m, alpha: 0.0 }, max_amdp_states: 0 };
     let g = sc.games.iter().copied().find(|x| *x == g).ok_or_else(missing)?;
     if method == Method::Amdp {
         let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?.ok_or_else(missing)?;
-        return evaluate(game, Method::Amdp, &net, None, smbs, d, sc.final_eval_steps, 1);
+        return evaluate(game, Method::Amdp, &net, None, &spec, sc.final_eval_steps, 1);
     }
     let (q, _) = load_run(&TrainItem { game: g, amdp_delay: None }.dir(out), n, 0)?.ok_or_else(missing)?;
     let model = EmulatorModel::new(game.clone(), workers);
-    evaluate(game, method, &q, Some(&model), smbs, d, sc.final_eval_steps, 1)
+    evaluate(game, method, &q, Some(&model), &spec, sc.final_eval_steps, 1)
 }
 
 fn plot(sc: &AtariScale, rows: &[ReproRow], out: &Path) -> Result<()> {

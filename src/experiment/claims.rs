@@ -254,20 +254,20 @@ fn cartpole_degrades_least(data: &Data) -> Claim {
     });
     let (dmin, dmax) = (settings.iter().map(|s| s.1).min(), settings.iter().map(|s| s.1).max());
     let mut parts = vec![];
-    if let (Some(dmin), Some(dmax)) = (dmin, dmax) {
-        if dmax > dmin {
-            for other in [Method::DelayedQ, Method::Amdp] {
-                let gaps: Vec<f64> = rs
-                    .iter()
-                    .filter_map(|&r| {
-                        let drop =
-                            |m: Method| Some(data.setting_mean(cp, r, dmin, m)? - data.setting_mean(cp, r, dmax, m)?);
-                        Some(drop(other)? - drop(Method::Smbs)?)
-                    })
-                    .collect();
-                let (v, e) = above(&gaps, &[0.0]);
-                parts.push((format!("drop d={dmin}→{dmax}: {other} minus smbs"), v, e));
-            }
+    if let (Some(dmin), Some(dmax)) = (dmin, dmax)
+        && dmax > dmin
+    {
+        for other in [Method::DelayedQ, Method::Amdp] {
+            let gaps: Vec<f64> = rs
+                .iter()
+                .filter_map(|&r| {
+                    let drop =
+                        |m: Method| Some(data.setting_mean(cp, r, dmin, m)? - data.setting_mean(cp, r, dmax, m)?);
+                    Some(drop(other)? - drop(Method::Smbs)?)
+                })
+                .collect();
+            let (v, e) = above(&gaps, &[0.0]);
+            parts.push((format!("drop d={dmin}→{dmax}: {other} minus smbs"), v, e));
         }
     }
     claim(

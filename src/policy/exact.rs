@@ -241,8 +241,7 @@ impl AmdpSolution {
             return Err(mismatch(format!(
                 "pending actions {:?} do not fit delay {}",
                 info.pending_actions, self.delay
-            ))
-            .into());
+            )));
         }
         let queue = queue_index(&info.pending_actions, na);
         Ok((0..na).map(|a| self.q_at(s, queue, a)).collect())

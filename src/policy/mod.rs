@@ -240,7 +240,7 @@ impl QFunction for MlpQ<'_> {
             }
             PathStates::Vector { dim: d, data } => {
                 if *d != dim {
-                    return Err(mismatch(format!("states have {d} coordinates, the network takes {dim}")).into());
+                    return Err(mismatch(format!("states have {d} coordinates, the network takes {dim}")));
                 }
                 x.extend_from_slice(data);
                 data.len() / d

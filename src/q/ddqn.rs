@@ -247,7 +247,9 @@ impl<N: Trainable> Ddqn<N> {
 
         self.updates += 1;
         match self.cfg.target_update {
-            TargetUpdate::Hard { every } if self.updates % every == 0 => self.target.copy_from(&self.online)?,
+            TargetUpdate::Hard { every } if self.updates.is_multiple_of(every) => {
+                self.target.copy_from(&self.online)?
+            }
             TargetUpdate::Hard { .. } => {}
             TargetUpdate::Polyak { tau } => self.target.polyak_from(&self.online, tau)?,
         }

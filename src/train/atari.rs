@@ -167,9 +167,9 @@ pub fn train(
     let mut env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
     let mut eval_seed = seeded(cfg.seed, Stream::Eval);
     let method = if cfg.amdp { Method::Amdp } else { Method::Oblivious };
-    let mut evaluate = |l: &mut AtariLearner, _: usize| {
-        evaluate(game, method, l.q(), None, SmbsConfig::default(), cfg.delay, cfg.eval_steps, eval_seed.random())
-    };
+    let spec = PolicySpec { delay: cfg.delay, smbs: SmbsConfig::default(), max_amdp_states: 0 };
+    let mut evaluate =
+        |l: &mut AtariLearner, _: usize| evaluate(game, method, l.q(), None, &spec, cfg.eval_steps, eval_seed.random());
     let schedule = Schedule::q_only(cfg.steps, cfg.ddqn.clone(), cfg.eval_every);
     let outcome =
         training_loop::run(&mut learner, &mut env, &schedule, cfg.seed, dir, progress, &mut evaluate, &mut |_, _| {
@@ -200,25 +200,24 @@ pub fn train(
 /// Runs `method` in `game` delayed by `delay` for `steps` agent steps and records the
 /// protocol's three returns (raw game score, γ = 0.99). `net` is `q*` for SMBS, Delayed-Q
 /// and the oblivious (greedy) policy, and AMDP's own network for AMDP; the planners roll
-/// their futures through `model`.
+/// their futures through `model`; `spec` holds the delay and SMBS's settings.
 pub fn evaluate(
     game: &Arc<AtariGame>,
     method: Method,
     net: &NatureCnn,
     model: Option<&EmulatorModel>,
-    smbs: SmbsConfig,
-    delay: usize,
+    spec: &PolicySpec,
     steps: usize,
     seed: u64,
 ) -> Result<EvalResult> {
     if let (Method::Smbs, Some(model)) = (method, model) {
-        model.warm(smbs.m)?;
+        model.warm(spec.smbs.m)?;
     }
-    let mut policy = policy::build(method, &PolicySpec { delay, smbs, max_amdp_states: 0 }, game.as_ref())?;
+    let mut policy = policy::build(method, spec, game.as_ref())?;
     let q = CnnQ { net };
     let learned = Learned { q: Some(&q), model: model.map(|m| m as &dyn Model), augmented: Some(net) };
     let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
-    let env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(delay))?;
+    let env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(spec.delay))?;
     crate::eval::evaluate_env(env, 0.99, steps, seed, &mut act)
 }
 

@@ -150,13 +150,10 @@ impl TrainConfig {
         if self.delay > 1000 {
             return Err(config_err("delay", "must be in 0..=1000"));
         }
-        if let QueueFill::Fixed(k) = self.fill {
-            if k >= task.num_actions() {
-                return Err(config_err(
-                    "fill",
-                    format!("fixed action {k} is out of range 0..={}", task.num_actions() - 1),
-                ));
-            }
+        if let QueueFill::Fixed(k) = self.fill
+            && k >= task.num_actions()
+        {
+            return Err(config_err("fill", format!("fixed action {k} is out of range 0..={}", task.num_actions() - 1)));
         }
         for (key, v) in [
             ("steps", self.steps),

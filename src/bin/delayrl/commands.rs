@@ -39,8 +39,8 @@ pub fn run(cli: Cli) -> Result<()> {
 
 fn envs() -> Result<()> {
     println!(
-        "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<10} {:>4} {:>5}  {}",
-        "name", "param", "default", "grid", "range", "obs", "acts", "γ", "steps"
+        "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<10} {:>4} {:>5}  steps",
+        "name", "param", "default", "grid", "range", "obs", "acts", "γ"
     );
     for t in TASKS {
         let task = envs::make_task(t.name, None)?;
