@@ -8,15 +8,15 @@ use std::sync::Arc;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Space, Task, Transition};
+use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Space, Task, Transition};
 use crate::error::{Result, config_err};
 use crate::eval::{EvalResult, evaluate_env};
+use crate::io;
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
 use crate::nn::{Network, Trainable, Weights};
 use crate::policy::{DelayedPolicy, Learned, Method, MlpQ, PolicySpec, SmbsConfig, amdp_features};
 use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::rng::Rng;
-use crate::train::{Learner, RunDir};
 
 /// Which model `μ` to learn or use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -342,14 +342,16 @@ impl Agent {
         )
     }
 
-    /// Writes the learned parts into `dir` (`q.safetensors`, `model.safetensors`).
-    pub fn save(&self, dir: &RunDir) -> Result<()> {
+    /// Writes the learned parts into `dir` (`q.safetensors`, `model.safetensors`), each
+    /// through a temporary file.
+    pub fn save(&self, dir: &Path) -> Result<()> {
         if let Some(q) = &self.q {
-            dir.write_checkpoint("q.safetensors", |p| Ok(q.q().save(p)?))?;
+            io::write_via_temp(&dir.join("q.safetensors"), |p| Ok(q.q().save(p)?))?;
         }
+        let model = dir.join("model.safetensors");
         match &self.model {
-            Some(LearnedModel::Tabular(m)) => dir.write_checkpoint("model.safetensors", |p| m.save(p))?,
-            Some(LearnedModel::Gaussian(m)) => dir.write_checkpoint("model.safetensors", |p| m.save(p))?,
+            Some(LearnedModel::Tabular(m)) => io::write_via_temp(&model, |p| m.save(p))?,
+            Some(LearnedModel::Gaussian(m)) => io::write_via_temp(&model, |p| m.save(p))?,
             _ => {}
         }
         Ok(())
@@ -386,35 +388,4 @@ impl Agent {
 
 fn index(obs: &Obs) -> Result<usize> {
     obs.index().ok_or_else(|| config_err("model", "the tabular model needs discrete states"))
-}
-
-impl Learner for Agent {
-    type Snapshot = Snapshot;
-    fn act(&mut self, info: &AugmentedState, rng: &mut Rng) -> Result<usize> {
-        Agent::act(self, info, rng)
-    }
-    fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()> {
-        Agent::observe(self, info, action, &step.state, &step.transition)
-    }
-    fn train_q(&mut self, rng: &mut Rng) -> Result<()> {
-        Agent::train_q(self, rng)
-    }
-    fn train_model(&mut self, rng: &mut Rng) -> Result<()> {
-        Agent::train_model(self, rng)
-    }
-    fn refresh(&mut self) -> Result<()> {
-        self.refresh_belief()
-    }
-    fn updates(&self) -> usize {
-        self.q.as_ref().map_or(0, |q| q.updates())
-    }
-    fn snapshot(&self) -> Result<Snapshot> {
-        Agent::snapshot(self)
-    }
-    fn restore(&mut self, snap: &Snapshot) -> Result<()> {
-        Agent::restore(self, snap)
-    }
-    fn save(&self, dir: &RunDir) -> Result<()> {
-        Agent::save(self, dir)
-    }
 }

@@ -1,4 +1,4 @@
-//! The evaluation protocol (DESIGN.md §4): run a policy in the delayed task for a number
+//! The evaluation protocol (docs/design.md §4): run a policy in the delayed task for a number
 //! of agent steps and record three returns.
 
 use serde::{Deserialize, Serialize};

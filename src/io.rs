@@ -11,8 +11,15 @@ fn io_err(path: &Path, source: std::io::Error) -> Error {
 
 /// Writes `bytes` to `path` via a temporary file in the same directory and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_via_temp(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| io_err(tmp, e)))
+}
+
+/// Writes `path` through `write`, which is handed a temporary path in the same directory;
+/// the file is renamed into place only once `write` succeeded, so a crash never leaves a
+/// half-written file (checkpoints are written this way).
+pub fn write_via_temp(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
+    write(&tmp)?;
     std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
 }
 

@@ -1,4 +1,4 @@
-//! The emulator as SMBS's model (DESIGN.md §3, after Derman et al.'s Atari code).
+//! The emulator as SMBS's model (docs/design.md §3, after Derman et al.'s Atari code).
 //!
 //! A path is an emulator snapshot; one model step restores it and plays one agent step with
 //! sticky actions drawn from the path's own generator, so the M paths from one snapshot

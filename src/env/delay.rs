@@ -1,4 +1,4 @@
-//! The delay wrapper (DESIGN.md §1).
+//! The delay wrapper (docs/design.md §1).
 //!
 //! With a total delay `d`, at decision time `t` the agent holds the augmented state
 //! `I_t = (s_{t-d}, a_{t-d}, …, a_{t-1})`: the latest state it has seen and the `d` actions

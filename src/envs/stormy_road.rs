@@ -2,7 +2,7 @@
 //!
 //! The paper describes a 1-D state, four steering actions, storm pushes scaled by `r`,
 //! swamps on both sides and a large penalty for not getting back on the road at once, but
-//! gives no numbers. **Every number here is ours** (DESIGN.md §2):
+//! gives no numbers. **Every number here is ours** (docs/design.md §2):
 //!
 //! - **State**: integer position `x ∈ {-10..10}`, exposed as the index `x + 10 ∈ 0..21`.
 //!   The road is `|x| <= 3`, the swamp `4 <= |x| <= 10`; positions clamp at ±10.
@@ -15,9 +15,9 @@
 //! - **Reward**: +1 for ending a step on the road; −1 for ending it in the swamp after
 //!   starting on the road; −10 for ending it in the swamp after starting in the swamp.
 //! - Initial `x` uniform in {−1, 0, 1}; no terminal state; truncated at 200 steps; γ = 0.95.
-//! - **At `r = 0` the swamp is deterministic too (ours, beyond DESIGN.md)**: a hard steer
+//! - **At `r = 0` the swamp is deterministic too (ours, beyond the original contract; docs/design.md §5)**: a hard steer
 //!   always frees the car and a mild one never does, each escape probability rounded to its
-//!   more likely outcome. DESIGN.md asks that a step at `r = 0` be deterministic, which the
+//!   more likely outcome. The original contract asks that a step at `r = 0` be deterministic, which the
 //!   fixed 0.8/0.4 would contradict, and Theorem 1's test needs a deterministic task.
 //!
 //! Grid: `r ∈ {0.05, 0.10, 0.15}`; `r` must lie in `[0, 1/3]` so that `P(w = 0) >= 0`.

@@ -1,7 +1,7 @@
 //! The maximum-likelihood tabular model: transition counts `n(s, a, s')`.
 //!
 //! `μ̂(s' | s, a) = n(s, a, s') / n(s, a)`. A pair never seen stays in place (ours, per
-//! DESIGN.md §3). A next state is predicted terminal when most of its observed arrivals
+//! docs/design.md §3). A next state is predicted terminal when most of its observed arrivals
 //! from `(s, a)` were terminal.
 
 use super::{Model, ModelStep, PathStates, Paths};

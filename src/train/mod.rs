@@ -21,15 +21,15 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Agent, AgentSpec, ModelKind};
-use crate::env::{DelayConfig, Delayed, QueueFill, Task};
+use crate::agent::{Agent, AgentSpec, ModelKind, Snapshot};
+use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, QueueFill, Task};
 use crate::envs;
 use crate::error::{Result, config_err};
 use crate::eval::EvalResult;
 use crate::model::GaussianConfig;
 use crate::policy::{Method, SmbsConfig};
 use crate::q::DdqnConfig;
-use crate::rng::{Stream, seeded};
+use crate::rng::{Rng, Stream, seeded};
 
 /// One training run. Every key has a default; a TOML file sets any of them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -299,4 +299,36 @@ pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
     let mut agent = Agent::new(cfg.task()?, cfg.agent_spec(), &mut seeded(cfg.seed, Stream::Init))?;
     agent.load(dir)?;
     Ok((cfg, agent))
+}
+
+/// The delayed agent is what Algorithm 2 trains.
+impl Learner for Agent {
+    type Snapshot = Snapshot;
+    fn act(&mut self, info: &AugmentedState, rng: &mut Rng) -> Result<usize> {
+        Agent::act(self, info, rng)
+    }
+    fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()> {
+        Agent::observe(self, info, action, &step.state, &step.transition)
+    }
+    fn train_q(&mut self, rng: &mut Rng) -> Result<()> {
+        Agent::train_q(self, rng)
+    }
+    fn train_model(&mut self, rng: &mut Rng) -> Result<()> {
+        Agent::train_model(self, rng)
+    }
+    fn refresh(&mut self) -> Result<()> {
+        self.refresh_belief()
+    }
+    fn updates(&self) -> usize {
+        self.ddqn().map_or(0, |q| q.updates())
+    }
+    fn snapshot(&self) -> Result<Snapshot> {
+        Agent::snapshot(self)
+    }
+    fn restore(&mut self, snap: &Snapshot) -> Result<()> {
+        Agent::restore(self, snap)
+    }
+    fn save(&self, dir: &RunDir) -> Result<()> {
+        Agent::save(self, dir.path())
+    }
 }

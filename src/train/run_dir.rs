@@ -109,8 +109,6 @@ impl RunDir {
     /// Writes one checkpoint file through `save` into a temporary file, then renames it
     /// into place, so a crash never leaves a half-written checkpoint.
     pub fn write_checkpoint(&self, name: &str, save: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-        let (tmp, path) = (self.file(&format!("{name}.tmp")), self.file(name));
-        save(&tmp)?;
-        std::fs::rename(&tmp, &path).map_err(|err| Error::Io { path: path.display().to_string(), err })
+        io::write_via_temp(&self.file(name), save)
     }
 }
