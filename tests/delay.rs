@@ -1,4 +1,4 @@
-//! Delay-wrapper invariants (DESIGN.md §1), as property tests against the bare environment.
+//! Delay-wrapper invariants (docs/design.md §1), as property tests against the bare environment.
 
 use delayrl::env::{DelayConfig, Delayed, Env, Obs, QueueFill, Transition};
 use delayrl::envs::{self, TASKS};
