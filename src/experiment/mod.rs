@@ -4,7 +4,7 @@
 //! |---|---|
 //! | `results` | 4 tasks × 3 `r` × d ∈ {5, 10, 20} × {SMBS, Delayed-Q, AMDP} × seeds |
 //! | `q-robustness` | two consecutive Q snapshots on Stormy Road, SMBS vs Delayed-Q |
-//! | `cliff-paths`, `cliff-risk` | SMBS with the exact `q*` on Cliff, α ∈ [0, 1], slip 0.05 / 0.2 |
+//! | `cliff-paths`, `cliff-risk` | SMBS with the exact `q*` on Cliff, α ∈ [0, 1]; one run of both slips, rows at slip 0.2 belong to `cliff-paths`, at 0.05 to `cliff-risk` |
 //! | `optimum-gap` (ours) | normalised scores against the optimal AMDP, d ∈ {1, 3, 5} |
 //! | `atari` (feature `atari`, only when named) | 7 games × d ∈ {5, 25} × {SMBS, Delayed-Q, AMDP} |
 //!

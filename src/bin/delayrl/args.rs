@@ -220,7 +220,7 @@ pub struct ReproduceArgs {
     /// quick (about 10 minutes on 2 cores), paper (the full protocol) or tiny (seconds).
     #[arg(long, default_value = "quick")]
     pub scale: delayrl::experiment::Scale,
-    /// Only these experiments: results, q-robustness, cliff-paths, cliff-risk, optimum-gap.
+    /// Only these experiments: results, q-robustness, cliff-paths, cliff-risk, optimum-gap, atari (atari runs only when named).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
     /// Output directory.
