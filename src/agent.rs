@@ -9,7 +9,7 @@ use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Space, Task, Transition};
-use crate::error::{Result, config_err};
+use crate::error::{Error, Result, config_err};
 use crate::eval::{EvalResult, evaluate_env};
 use crate::io;
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
@@ -270,6 +270,24 @@ impl Agent {
         if let Some(LearnedModel::Tabular(m)) = &mut self.model {
             let (s, n) = (index(&tr.state)?, index(&tr.next_state)?);
             m.observe(s, tr.action, n, tr.terminated)?;
+        }
+        Ok(())
+    }
+
+    /// Checks that the Q-network and the Gaussian model hold finite weights, naming the one
+    /// that diverged.
+    pub fn check_finite(&self) -> Result<()> {
+        let diverged =
+            |learner: &str| Error::Diverged { learner: learner.into(), step: 0, quantity: "its weights".into() };
+        if let Some(q) = &self.q {
+            if !q.q().all_finite()? {
+                return Err(diverged("q"));
+            }
+        }
+        if let Some(LearnedModel::Gaussian(m)) = &self.model {
+            if !m.all_finite()? {
+                return Err(diverged("the Gaussian model"));
+            }
         }
         Ok(())
     }

@@ -58,6 +58,24 @@ pub enum Error {
         /// `id: error` of each failed run.
         failures: Vec<String>,
     },
+    /// A learner produced a non-finite value: training stopped.
+    #[error("{learner} diverged at step {step}: {quantity} is not finite; lower the learning rate or clip gradients")]
+    Diverged {
+        /// What diverged (`q`, `gaussian model`, …).
+        learner: String,
+        /// The agent step at which it was caught (0 when not known yet).
+        step: usize,
+        /// The non-finite quantity (`loss`, `weights`, …).
+        quantity: String,
+    },
+    /// Another process holds the output directory.
+    #[error("{dir} is in use by process {pid} (lock file {dir}/.lock); wait for it or choose another --out")]
+    Locked {
+        /// The directory.
+        dir: String,
+        /// The holder's process id, as it wrote it.
+        pid: String,
+    },
     /// Something an experiment needs is missing from its output directory.
     #[error("{what} is missing from {dir}")]
     Missing {
@@ -66,6 +84,46 @@ pub enum Error {
         /// The directory.
         dir: String,
     },
+}
+
+impl Error {
+    /// The process exit code for this error: 2 for bad input (flags, configs, checkpoints,
+    /// files that do not parse — clap's convention for usage errors), 1 for a failure at
+    /// run time (I/O, divergence, failed runs, the emulator, a held lock).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Env(_)
+            | Error::Config { .. }
+            | Error::Format { .. }
+            | Error::Mismatch(_)
+            | Error::Missing { .. } => 2,
+            Error::Nn(NnError::Checkpoint { .. }) => 2,
+            Error::Nn(NnError::Candle(_))
+            | Error::Io { .. }
+            | Error::Plot { .. }
+            | Error::Emulator(_)
+            | Error::RunsFailed { .. }
+            | Error::Diverged { .. }
+            | Error::Locked { .. } => 1,
+        }
+    }
+
+    /// The same error with the agent step filled in, where it records one.
+    pub fn at_step(self, at: usize) -> Self {
+        match self {
+            Error::Diverged { learner, quantity, .. } => Error::Diverged { learner, step: at, quantity },
+            e => e,
+        }
+    }
+}
+
+/// `Ok(())` when `value` is finite, else the divergence of `learner` in `quantity`.
+pub fn check_finite(value: f64, learner: &str, quantity: &str) -> Result<()> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::Diverged { learner: learner.into(), step: 0, quantity: quantity.into() })
+    }
 }
 
 impl From<candle_core::Error> for Error {

@@ -1,5 +1,6 @@
-//! Result files: written atomically (a temp file, then a rename), so a crash never leaves
-//! a half-written file behind.
+//! Result files: written atomically — a temporary file, flushed to disk, renamed into
+//! place, and the directory flushed too — so neither a kill nor a power loss leaves a
+//! half-written file behind.
 
 use std::path::Path;
 
@@ -20,7 +21,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 pub fn write_via_temp(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
     write(&tmp)?;
-    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+    // The data must be on disk before the rename makes it visible, and the rename itself
+    // is durable only once the directory is flushed.
+    std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))?;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::File::open(dir).and_then(|f| f.sync_all()).map_err(|e| io_err(dir, e))
 }
 
 /// Writes `value` as pretty JSON, atomically.
@@ -48,4 +54,39 @@ pub fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
 /// Creates `dir` (and parents).
 pub fn create_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))
+}
+
+/// An exclusive lock on an output directory, held until dropped (or the process ends): a
+/// second sweep or reproduction on the same directory is refused instead of redoing, or
+/// deleting, the first one's runs in progress.
+#[derive(Debug)]
+pub struct DirLock {
+    _file: std::fs::File,
+}
+
+/// Takes the lock of `dir` (the file `dir/.lock`, holding the owner's PID), creating `dir`
+/// first. Refused with [`Error::Locked`] naming the holder's PID while another process
+/// holds it.
+pub fn lock_dir(dir: &Path) -> Result<DirLock> {
+    use std::io::{Read, Seek, Write};
+    use std::os::fd::AsRawFd;
+    create_dir(dir)?;
+    let path = dir.join(".lock");
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(|e| io_err(&path, e))?;
+    // SAFETY: flock on a descriptor we own; it is released when the file is closed.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let mut pid = String::new();
+        let _ = file.read_to_string(&mut pid);
+        let pid = if pid.trim().is_empty() { "unknown".into() } else { pid.trim().to_string() };
+        return Err(Error::Locked { dir: dir.display().to_string(), pid });
+    }
+    file.set_len(0).and_then(|_| file.rewind()).map_err(|e| io_err(&path, e))?;
+    write!(file, "{}", std::process::id()).map_err(|e| io_err(&path, e))?;
+    Ok(DirLock { _file: file })
 }

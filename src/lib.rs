@@ -31,6 +31,7 @@ pub mod error;
 pub mod eval;
 pub mod experiment;
 pub mod io;
+pub mod limits;
 pub mod model;
 pub mod nn;
 pub mod par;

@@ -30,7 +30,7 @@ use crate::config::{config_from_table, set_key};
 use crate::error::{Error, Result, config_err, format_err};
 use crate::io;
 use crate::policy::Method;
-use crate::train::{RunDir, RunSummary, TrainConfig, train};
+use crate::train::{RunDir, RunStatus, RunSummary, TrainConfig, train};
 
 /// A parsed grid file.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -167,6 +167,7 @@ impl RunRow {
 /// Runs every unfinished run of `runs` into `out/runs/`, `jobs` at a time, then writes
 /// `out/runs.csv`. Returns the rows of the finished runs, in grid order.
 pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::ProgressBar) -> Result<Vec<RunRow>> {
+    let _lock = io::lock_dir(out)?;
     let dir = out.join("runs");
     io::create_dir(&dir)?;
     let pending: Vec<&Run> = runs.iter().filter(|r| !RunDir::open(&dir.join(&r.id)).is_finished()).collect();
@@ -195,12 +196,23 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
 
 /// Reads the finished runs' summaries and writes `out/runs.csv` in grid order.
 pub fn collect_rows(runs: &[Run], out: &Path) -> Result<Vec<RunRow>> {
-    let mut rows = vec![];
+    let (mut rows, mut diverged) = (vec![], vec![]);
     for run in runs {
         let run_dir = RunDir::open(&out.join("runs").join(&run.id));
         if run_dir.is_finished() {
-            rows.push(RunRow::new(run, &run_dir.read_summary()?)?);
+            let summary = run_dir.read_summary()?;
+            match summary.status {
+                RunStatus::Finished => rows.push(RunRow::new(run, &summary)?),
+                RunStatus::Diverged(_) => diverged.push(run.id.as_str()),
+            }
         }
+    }
+    if !diverged.is_empty() {
+        eprintln!(
+            "warning: {} run(s) diverged and are left out of runs.csv (their summary.json says why): {}",
+            diverged.len(),
+            diverged.join(", ")
+        );
     }
     io::write_csv(&out.join("runs.csv"), &rows)?;
     Ok(rows)

@@ -156,6 +156,10 @@ pub struct Delayed<E> {
 impl<E: Env> Delayed<E> {
     /// Wraps `env`. A fixed fill action must be a valid action.
     pub fn new(env: E, cfg: DelayConfig) -> Result<Self, EnvError> {
+        let d = cfg.action_delay.saturating_add(cfg.observation_delay);
+        if d > crate::limits::MAX_DELAY {
+            return Err(EnvError::DelayTooLarge { d, max: crate::limits::MAX_DELAY });
+        }
         if let QueueFill::Fixed(k) = cfg.fill
             && k >= env.num_actions()
         {

@@ -69,6 +69,14 @@ pub enum EnvError {
         /// Number of actions.
         n: usize,
     },
+    /// The delay is above [`MAX_DELAY`](crate::limits::MAX_DELAY).
+    #[error("delay: {d} is above the limit of {max} steps")]
+    DelayTooLarge {
+        /// The delay asked for.
+        d: usize,
+        /// The limit.
+        max: usize,
+    },
     /// No task has this name.
     #[error("unknown env '{name}'; known: {known}")]
     UnknownEnv {

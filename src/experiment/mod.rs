@@ -354,7 +354,7 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     let wanted = |e: Experiment| (only.is_empty() && e != Experiment::Atari) || only.contains(&e);
     let params = ScaleParams::of(opts.scale);
     let start = Instant::now();
-    io::create_dir(&opts.out)?;
+    let _lock = io::lock_dir(&opts.out)?;
     io::create_dir(&opts.out.join("figures"))?;
     let mut rows: Vec<ReproRow> = vec![];
     let mut timings: Vec<(String, f64)> = vec![];

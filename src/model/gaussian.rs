@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{Model, ModelStep, PathStates, Paths};
 use crate::env::{EnvError, Obs, Space};
-use crate::error::{Result, config_err, mismatch};
+use crate::error::{Result, check_finite, config_err, mismatch};
 use crate::nn::{Mlp, Network, NnError, Trainable, Workspace};
 use crate::q::Batch;
 use crate::rng::{Rng, RngExt};
@@ -53,14 +53,18 @@ impl GaussianConfig {
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return Err(config_err("gaussian.hidden", "must be non-empty widths > 0"));
         }
-        if !(self.learning_rate > 0.0) {
-            return Err(config_err("gaussian.learning_rate", "must be > 0"));
+        crate::limits::check_widths("gaussian.hidden", &self.hidden)?;
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(config_err("gaussian.learning_rate", "must be finite and > 0"));
+        }
+        if !(self.min_logvar.is_finite() && self.max_logvar.is_finite()) {
+            return Err(config_err("gaussian.min_logvar", "gaussian.min_logvar and max_logvar must be finite"));
         }
         if !(self.min_logvar < self.max_logvar) {
             return Err(config_err("gaussian.min_logvar", "must be below gaussian.max_logvar"));
         }
-        if !(self.bound_penalty >= 0.0) {
-            return Err(config_err("gaussian.bound_penalty", "must be >= 0"));
+        if !(self.bound_penalty >= 0.0 && self.bound_penalty.is_finite()) {
+            return Err(config_err("gaussian.bound_penalty", "must be finite and >= 0"));
         }
         Ok(())
     }
@@ -222,11 +226,13 @@ impl GaussianModel {
         let bce =
             (logit.relu()? - (&logit * &done)?)?.add(&(logit.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean(D::Minus1)?;
         let loss = ((nll + bounds)? + bce)?;
+        let value = loss.to_scalar::<f32>()?;
+        check_finite(value as f64, "the Gaussian model", "its loss")?;
         self.opt.backward_step(&loss)?;
         self.net.sync()?;
         self.sync()?;
         self.updates += 1;
-        Ok(loss.to_scalar::<f32>()?)
+        Ok(value)
     }
 
     /// Standardised states with one-hot actions appended, row-major.
@@ -298,6 +304,15 @@ impl GaussianModel {
             crate::error::Error::Nn(NnError::Checkpoint { why, .. }) => bad(why).into(),
             e => e,
         })
+    }
+
+    /// Whether the network and the log-variance bounds are finite.
+    pub fn all_finite(&self) -> Result<bool> {
+        let bounds = [&self.max_lv, &self.min_lv]
+            .iter()
+            .map(|v| Ok(v.as_tensor().abs()?.sum_all()?.to_scalar::<f32>()?.is_finite()))
+            .collect::<Result<Vec<bool>>>()?;
+        Ok(self.net.all_finite()? && bounds.iter().all(|&b| b))
     }
 
     /// A deep copy of every parameter and statistic, as named tensors.

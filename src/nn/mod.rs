@@ -74,6 +74,15 @@ pub trait Trainable: Network + Sized {
     fn copy_from(&mut self, other: &Self) -> Result<(), NnError> {
         self.polyak_from(other, 1.0)
     }
+    /// Whether every weight is finite (a diverged network has NaN or infinite ones).
+    fn all_finite(&self) -> Result<bool, NnError> {
+        for v in self.vars() {
+            if !v.as_tensor().abs()?.sum_all()?.to_scalar::<f32>()?.is_finite() {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
     /// A deep copy of the weights, to keep the best policy.
     fn weights(&self) -> Result<Weights, NnError> {
         Ok(Weights(self.vars().iter().map(|v| v.as_tensor().copy()).collect::<candle_core::Result<_>>()?))

@@ -42,6 +42,7 @@ impl SmbsConfig {
         if self.m == 0 {
             return Err(config_err("smbs.m", "must be >= 1"));
         }
+        crate::limits::at_most("smbs.m", self.m, crate::limits::MAX_PATHS)?;
         if !(self.alpha >= 0.0 && self.alpha.is_finite()) {
             return Err(config_err("smbs.alpha", "must be >= 0"));
         }

@@ -12,7 +12,8 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use serde::{Deserialize, Serialize};
 
 use super::replay::Batch;
-use crate::error::{Result, config_err};
+use crate::error::{Result, check_finite, config_err};
+use crate::limits;
 use crate::nn::{Mlp, Trainable, Workspace};
 use crate::rng::Rng;
 use crate::stats::argmax;
@@ -123,9 +124,17 @@ impl DdqnConfig {
             "ddqn.hidden",
             "must be non-empty widths > 0",
         )?;
-        check(self.learning_rate > 0.0 && self.learning_rate.is_finite(), "ddqn.learning_rate", "must be > 0")?;
+        limits::check_widths("ddqn.hidden", &self.hidden)?;
+        check(
+            self.learning_rate > 0.0 && self.learning_rate.is_finite(),
+            "ddqn.learning_rate",
+            "must be finite and > 0",
+        )?;
         check(self.buffer_size >= 1, "ddqn.buffer_size", "must be >= 1")?;
+        limits::at_most("ddqn.buffer_size", self.buffer_size, limits::MAX_BUFFER)?;
         check(self.batch_size >= 1, "ddqn.batch_size", "must be >= 1")?;
+        limits::at_most("ddqn.batch_size", self.batch_size, limits::MAX_BATCH)?;
+        limits::at_most("ddqn.gradient_steps", self.gradient_steps, 10_000)?;
         check(self.gamma.is_none_or(|g| (0.0..=1.0).contains(&g)), "ddqn.gamma", "must be in [0, 1]")?;
         check(self.train_freq >= 1, "ddqn.train_freq", "must be >= 1")?;
         check(self.gradient_steps >= 1, "ddqn.gradient_steps", "must be >= 1")?;
@@ -135,8 +144,12 @@ impl DdqnConfig {
                 check(tau > 0.0 && tau <= 1.0, "ddqn.target_update.polyak.tau", "must be in (0, 1]")?
             }
         }
-        check(self.huber_delta > 0.0, "ddqn.huber_delta", "must be > 0")?;
-        check(self.max_grad_norm.is_none_or(|g| g > 0.0), "ddqn.max_grad_norm", "must be > 0")?;
+        check(self.huber_delta > 0.0 && self.huber_delta.is_finite(), "ddqn.huber_delta", "must be finite and > 0")?;
+        check(
+            self.max_grad_norm.is_none_or(|g| g > 0.0 && g.is_finite()),
+            "ddqn.max_grad_norm",
+            "must be finite and > 0",
+        )?;
         check_exploration("ddqn", self.start_epsilon, self.end_epsilon, self.exploration_fraction)
     }
 
@@ -238,6 +251,9 @@ impl<N: Trainable> Ddqn<N> {
         let y = Tensor::from_vec(y, b, &Device::Cpu)?;
         let q_sa = self.online.forward_rows(&batch.obs, b)?.gather(&actions, 1)?.squeeze(1)?;
         let loss = candle_nn::loss::huber(&q_sa, &y, self.cfg.huber_delta)?;
+        // A non-finite loss poisons every weight at the next step: stop here, named.
+        let value = loss.to_scalar::<f32>()?;
+        check_finite(value as f64, "q", "the Huber loss")?;
         let mut grads = loss.backward()?;
         if let Some(max_norm) = self.cfg.max_grad_norm {
             clip_grad_norm(&mut grads, &self.online.vars(), max_norm)?;
@@ -253,7 +269,7 @@ impl<N: Trainable> Ddqn<N> {
             TargetUpdate::Hard { .. } => {}
             TargetUpdate::Polyak { tau } => self.target.polyak_from(&self.online, tau)?,
         }
-        Ok(loss.to_scalar::<f32>()?)
+        Ok(value)
     }
 }
 

@@ -24,7 +24,7 @@ use super::{Learner, RunDir, RunSummary, Schedule, training_loop};
 use crate::atari::preprocess::FRAME_LEN;
 use crate::atari::{AtariGame, EmulatorModel};
 use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Task};
-use crate::error::{Result, config_err, mismatch};
+use crate::error::{Result, check_finite, config_err, mismatch};
 use crate::eval::EvalResult;
 use crate::model::Model;
 use crate::nn::cnn::PIXELS;
@@ -148,6 +148,9 @@ impl Learner for AtariLearner {
     fn restore(&mut self, w: &Weights) -> Result<()> {
         Ok(self.dqn.q_mut().set_weights(w)?)
     }
+    fn check_finite(&self) -> Result<()> {
+        if self.dqn.q().all_finite()? { Ok(()) } else { Err(check_finite(f64::NAN, "q", "its weights").unwrap_err()) }
+    }
     fn save(&self, dir: &RunDir) -> Result<()> {
         dir.write_checkpoint("q.safetensors", |p| Ok(self.dqn.q().save(p)?))
     }
@@ -190,6 +193,7 @@ pub fn train(
         wall_s: start.elapsed().as_secs_f64(),
         train_steps_per_sec: cfg.steps as f64 / outcome.seconds,
         decisions_per_sec: 0.0,
+        status: super::RunStatus::Finished,
     };
     if let Some(dir) = dir {
         dir.write_summary(&summary)?;

@@ -26,6 +26,7 @@ use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, QueueFill, T
 use crate::envs;
 use crate::error::{Result, config_err};
 use crate::eval::EvalResult;
+use crate::limits;
 use crate::model::GaussianConfig;
 use crate::policy::{Method, SmbsConfig};
 use crate::q::DdqnConfig;
@@ -147,9 +148,16 @@ impl TrainConfig {
                 "Atari games train with the Nature CNN: use `delayrl reproduce --only atari` (this command's networks are MLPs)",
             ));
         }
-        if self.delay > 1000 {
-            return Err(config_err("delay", "must be in 0..=1000"));
+        limits::at_most("delay", self.delay, limits::MAX_DELAY)?;
+        for (key, v) in [
+            ("steps", self.steps),
+            ("eval_every", self.eval_every),
+            ("eval_steps", self.eval_steps),
+            ("final_eval_steps", self.final_eval_steps),
+        ] {
+            limits::at_most(key, v, limits::MAX_STEPS)?;
         }
+        limits::at_most("model_batch_size", self.model_batch_size, limits::MAX_BATCH)?;
         if let QueueFill::Fixed(k) = self.fill
             && k >= task.num_actions()
         {
@@ -168,7 +176,57 @@ impl TrainConfig {
                 return Err(config_err(key, "must be >= 1"));
             }
         }
-        self.agent_spec().validate(task.as_ref())
+        self.agent_spec().validate(task.as_ref())?;
+        let (bytes, key) = self.memory_estimate(task.as_ref());
+        limits::check_memory(bytes, key)
+    }
+
+    /// Estimated peak memory of the run in bytes, and the key of its largest part: the
+    /// replay buffer, the Q-networks (online, target, Adam's two moments, the inference
+    /// copy), the Gaussian model, a minibatch's activations, and SMBS's paths.
+    pub fn memory_estimate(&self, task: &dyn Task) -> (f64, &'static str) {
+        let (dim, n) = (task.observation_space().feature_dim() as f64, task.num_actions() as f64);
+        let q_dim = if self.method == Method::Amdp { dim + self.delay as f64 * n } else { dim };
+        let learns = self.method.learns();
+        let q = &self.ddqn;
+        let widest = |h: &[usize]| h.iter().copied().max().unwrap_or(0) as f64;
+        let f = 4.0; // bytes per f32
+        let parts = [
+            (if learns { q.buffer_size as f64 * (2.0 * q_dim + 3.0) * f } else { 0.0 }, "ddqn.buffer_size"),
+            (
+                if learns { 5.0 * f * limits::mlp_params(q_dim as usize, &q.hidden, n as usize) } else { 0.0 },
+                "ddqn.hidden",
+            ),
+            (
+                if learns {
+                    6.0 * f * q.batch_size as f64 * (q_dim + q.hidden.iter().sum::<usize>() as f64)
+                } else {
+                    0.0
+                },
+                "ddqn.batch_size",
+            ),
+            (
+                if self.method.uses_model() && dim > 0.0 {
+                    let g = &self.gaussian;
+                    5.0 * f * limits::mlp_params(dim as usize + n as usize, &g.hidden, 2 * dim as usize + 1)
+                        + 6.0 * f * self.model_batch_size as f64 * (dim + n + g.hidden.iter().sum::<usize>() as f64)
+                } else {
+                    0.0
+                },
+                "gaussian.hidden",
+            ),
+            (
+                if self.method == Method::Smbs {
+                    3.0 * f * self.smbs.m as f64 * (q_dim + widest(&q.hidden).max(widest(&self.gaussian.hidden)))
+                } else {
+                    0.0
+                },
+                "smbs.m",
+            ),
+        ];
+        let total = parts.iter().map(|p| p.0).sum();
+        let key = parts.iter().max_by(|a, b| a.0.total_cmp(&b.0)).map_or("ddqn", |p| p.1);
+        (total, key)
     }
 
     /// The loop's schedule for this run (no steps for methods that do not learn).
@@ -215,6 +273,21 @@ pub struct RunSummary {
     pub train_steps_per_sec: f64,
     /// Decisions per second during the final evaluation (0 without one).
     pub decisions_per_sec: f64,
+    /// Whether the run finished or diverged (a diverged run keeps no checkpoint).
+    #[serde(default)]
+    pub status: RunStatus,
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunStatus {
+    /// Trained and evaluated.
+    #[default]
+    Finished,
+    /// Stopped by a non-finite loss or weights; the message names the learner, the step and
+    /// the quantity.
+    Diverged(String),
 }
 
 impl RunSummary {
@@ -264,7 +337,16 @@ pub fn train_with(
     let mut evaluate = |agent: &mut Agent, _: usize| agent.evaluate(&task, delay, eval_steps, eval_seed);
     let schedule = cfg.schedule();
     let outcome =
-        training_loop::run(&mut agent, &mut env, &schedule, cfg.seed, dir.as_ref(), progress, &mut evaluate, on_eval)?;
+        training_loop::run(&mut agent, &mut env, &schedule, cfg.seed, dir.as_ref(), progress, &mut evaluate, on_eval);
+    let outcome = match outcome {
+        Err(e @ crate::error::Error::Diverged { .. }) => {
+            if let Some(dir) = &dir {
+                record_divergence(dir, &cfg, &e)?;
+            }
+            return Err(e);
+        }
+        other => other?,
+    };
 
     // The protocol's final evaluation of the best policy.
     let final_start = Instant::now();
@@ -285,6 +367,7 @@ pub fn train_with(
         wall_s: start.elapsed().as_secs_f64(),
         train_steps_per_sec: if schedule.steps > 0 { schedule.steps as f64 / outcome.seconds } else { 0.0 },
         decisions_per_sec: cfg.final_eval_steps as f64 / final_s,
+        status: RunStatus::Finished,
     };
     if let Some(dir) = &dir {
         dir.write_summary(&summary)?;
@@ -292,9 +375,64 @@ pub fn train_with(
     Ok(TrainOutcome { agent, curve: outcome.curve, summary })
 }
 
-/// Rebuilds a run's agent from its directory (config and best checkpoint).
+/// Marks a diverged run in `dir`: its checkpoints are removed, so none that looks valid is
+/// left, and its summary says `diverged` with the error, so a sweep counts it apart and does
+/// not redo it.
+fn record_divergence(dir: &RunDir, cfg: &TrainConfig, e: &crate::error::Error) -> Result<()> {
+    for name in ["q.safetensors", "model.safetensors"] {
+        let path = dir.file(name);
+        if path.exists() {
+            std::fs::remove_file(&path)
+                .map_err(|err| crate::error::Error::Io { path: path.display().to_string(), err })?;
+        }
+    }
+    dir.write_summary(&RunSummary {
+        env: cfg.env.clone(),
+        r: cfg.r.unwrap_or(f64::NAN),
+        delay: cfg.delay,
+        method: cfg.method,
+        seed: cfg.seed,
+        steps: cfg.steps,
+        best_step: 0,
+        best: None,
+        eval: None,
+        updates: 0,
+        episodes: 0,
+        wall_s: 0.0,
+        train_steps_per_sec: 0.0,
+        decisions_per_sec: 0.0,
+        status: RunStatus::Diverged(e.to_string()),
+    })
+}
+
+/// Rebuilds a finished run's agent from its directory (config and best checkpoint). The
+/// config must be complete and agree with the summary; a run without a summary (killed) is
+/// refused, naming what to do.
 pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
-    let cfg: TrainConfig = RunDir::open(dir).read_config()?;
+    let run = RunDir::open(dir);
+    let summary = run.finished_summary()?;
+    let cfg: TrainConfig = run.read_complete_config()?;
+    let (cfg_r, path) = (cfg.r.unwrap_or(f64::NAN), run.file(RunDir::CONFIG));
+    if (cfg.env.as_str(), cfg_r.to_bits(), cfg.delay, cfg.method, cfg.seed)
+        != (summary.env.as_str(), summary.r.to_bits(), summary.delay, summary.method, summary.seed)
+    {
+        return Err(crate::error::format_err(
+            &path,
+            format!(
+                "says {} {} r={} d={} seed={}, but summary.json says {} {} r={} d={} seed={}",
+                cfg.method,
+                cfg.env,
+                cfg_r,
+                cfg.delay,
+                cfg.seed,
+                summary.method,
+                summary.env,
+                summary.r,
+                summary.delay,
+                summary.seed
+            ),
+        ));
+    }
     cfg.validate()?;
     let mut agent = Agent::new(cfg.task()?, cfg.agent_spec(), &mut seeded(cfg.seed, Stream::Init))?;
     agent.load(dir)?;
@@ -318,6 +456,9 @@ impl Learner for Agent {
     }
     fn refresh(&mut self) -> Result<()> {
         self.refresh_belief()
+    }
+    fn check_finite(&self) -> Result<()> {
+        self.check_finite()
     }
     fn updates(&self) -> usize {
         self.ddqn().map_or(0, |q| q.updates())

@@ -53,7 +53,20 @@ impl TrainQConfig {
         if self.eval_episodes == 0 {
             return Err(config_err("eval_episodes", "must be >= 1"));
         }
-        self.ddqn.validate()
+        crate::limits::at_most("steps", self.steps, crate::limits::MAX_STEPS)?;
+        crate::limits::at_most("eval_episodes", self.eval_episodes, crate::limits::MAX_EPISODES)?;
+        self.ddqn.validate()?;
+        let task = envs::make_task(&self.env, Some(self.r))?;
+        let as_run = super::TrainConfig {
+            env: self.env.clone(),
+            r: Some(self.r),
+            delay: 0,
+            method: Method::Oblivious,
+            ddqn: self.ddqn.clone(),
+            ..super::TrainConfig::default()
+        };
+        let (bytes, key) = as_run.memory_estimate(task.as_ref());
+        crate::limits::check_memory(bytes, key)
     }
 }
 
@@ -190,6 +203,7 @@ pub fn train_q_on(
         wall_s: start.elapsed().as_secs_f64(),
         train_steps_per_sec: cfg.steps as f64 / outcome.seconds,
         decisions_per_sec: 0.0,
+        status: super::RunStatus::Finished,
     };
     if let Some(dir) = &dir {
         dir.write_summary(&summary)?;
@@ -199,6 +213,7 @@ pub fn train_q_on(
 
 /// Reads a `train-q` run directory: its config and the best `q*` network.
 pub fn load_q(dir: &Path) -> Result<(TrainQConfig, Mlp)> {
+    RunDir::open(dir).finished_summary()?;
     let cfg: TrainQConfig = RunDir::open(dir).read_config()?;
     cfg.validate()?;
     let task = envs::make_task(&cfg.env, Some(cfg.r))?;

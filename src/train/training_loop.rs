@@ -43,6 +43,11 @@ pub trait Learner {
     fn refresh(&mut self) -> Result<()> {
         Ok(())
     }
+    /// Checks that the learned weights are finite ([`Error::Diverged`](crate::error::Error::Diverged)
+    /// if not); run before every evaluation, so a diverged network is never kept.
+    fn check_finite(&self) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// Which evaluation statistic picks the best checkpoint.
@@ -137,6 +142,7 @@ fn evaluate_and_keep<L: Learner>(
     best: &mut Best<L>,
     dir: Option<&RunDir>,
 ) -> Result<CurveRow> {
+    learner.check_finite().map_err(|e| e.at_step(step))?;
     learner.refresh()?;
     let e = evaluate(learner, step)?;
     let row = CurveRow {
@@ -203,11 +209,11 @@ pub fn run<L: Learner, E: Env>(
         if step >= ddqn.learning_starts {
             if step % ddqn.train_freq == 0 {
                 for _ in 0..ddqn.gradient_steps {
-                    learner.train_q(&mut replay_rng)?;
+                    learner.train_q(&mut replay_rng).map_err(|e| e.at_step(step))?;
                 }
             }
             if step % schedule.model_train_freq == 0 {
-                learner.train_model(&mut replay_rng)?;
+                learner.train_model(&mut replay_rng).map_err(|e| e.at_step(step))?;
             }
         }
         if (step + 1) % schedule.refresh_every == 0 {

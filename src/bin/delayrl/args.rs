@@ -78,7 +78,7 @@ pub struct RolloutArgs {
     #[arg(long)]
     pub env: String,
     /// The task's randomness parameter (its default when omitted).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub r: Option<f64>,
     /// Delay d in steps.
     #[arg(long, default_value_t = 5)]
@@ -118,7 +118,7 @@ pub struct TrainQArgs {
     #[arg(long)]
     pub env: String,
     /// The task's randomness parameter (its default when omitted).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub r: Option<f64>,
     /// Environment steps.
     #[arg(long, default_value_t = 100_000)]
@@ -163,7 +163,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub env: Option<String>,
     /// The task's randomness parameter.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub r: Option<f64>,
     /// Delay d.
     #[arg(long)]
@@ -180,9 +180,16 @@ pub struct TrainArgs {
     /// Any key, dotted for nested ones: `--set smbs.alpha=0.5 --set ddqn.hidden=[32,32]`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Output directory; must not exist yet or be empty.
+    /// Output directory; must not exist yet or be empty (see --force and --resume).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace the run directory at --out (it must hold a run: a config.toml).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
+    /// Redo the unfinished run at --out (killed before its summary.json) from its own
+    /// config.toml; no other run settings may be given.
+    #[arg(long, conflicts_with_all = ["config", "env", "r", "delay", "method", "seed", "steps", "set"])]
+    pub resume: bool,
 }
 
 /// The arguments of `delayrl eval`.

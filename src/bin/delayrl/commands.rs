@@ -156,28 +156,15 @@ fn eval_q(a: EvalQArgs) -> Result<()> {
 }
 
 fn train(a: TrainArgs) -> Result<()> {
-    let TrainArgs { config, env, r, delay, method, seed, steps, set, out } = a;
-    let mut flags: Vec<(&str, toml::Value)> = vec![];
-    if let Some(v) = env {
-        flags.push(("env", toml::Value::String(v)));
-    }
-    if let Some(v) = r {
-        flags.push(("r", toml::Value::Float(v)));
-    }
-    if let Some(v) = delay {
-        flags.push(("delay", int_value("--delay", v as u64)?));
-    }
-    if let Some(v) = method {
-        flags.push(("method", toml::Value::String(v)));
-    }
-    if let Some(v) = seed {
-        flags.push(("seed", int_value("--seed", v)?));
-    }
-    if let Some(v) = steps {
-        flags.push(("steps", int_value("--steps", v as u64)?));
-    }
-    let cfg = train_config(config.as_deref(), &flags, &set)?;
-    RunDir::create(&out)?.write_config(&cfg.resolved()?)?;
+    let TrainArgs { config, env, r, delay, method, seed, steps, set, out, force, resume } = a;
+    let cfg = if resume {
+        RunDir::resume(&out)?
+    } else {
+        let cfg = train_settings(config.as_deref(), env, r, delay, method, seed, steps, &set)?;
+        let dir = if force { RunDir::replace(&out)? } else { RunDir::create(&out)? };
+        dir.write_config(&cfg.resolved()?)?;
+        cfg
+    };
     let bar = progress_bar(cfg.steps as u64);
     let result = delayrl::train::train(&cfg, Some(&out), &bar)?;
     bar.finish_and_clear();
@@ -201,6 +188,40 @@ fn train(a: TrainArgs) -> Result<()> {
         s.decisions_per_sec
     );
     Ok(())
+}
+
+/// The run config from the TOML file, the flags and the `--set`s, validated.
+#[allow(clippy::too_many_arguments)]
+fn train_settings(
+    config: Option<&std::path::Path>,
+    env: Option<String>,
+    r: Option<f64>,
+    delay: Option<usize>,
+    method: Option<String>,
+    seed: Option<u64>,
+    steps: Option<usize>,
+    set: &[String],
+) -> Result<delayrl::train::TrainConfig> {
+    let mut flags: Vec<(&str, toml::Value)> = vec![];
+    if let Some(v) = env {
+        flags.push(("env", toml::Value::String(v)));
+    }
+    if let Some(v) = r {
+        flags.push(("r", toml::Value::Float(v)));
+    }
+    if let Some(v) = delay {
+        flags.push(("delay", int_value("--delay", v as u64)?));
+    }
+    if let Some(v) = method {
+        flags.push(("method", toml::Value::String(v)));
+    }
+    if let Some(v) = seed {
+        flags.push(("seed", int_value("--seed", v)?));
+    }
+    if let Some(v) = steps {
+        flags.push(("steps", int_value("--steps", v as u64)?));
+    }
+    Ok(train_config(config, &flags, set)?)
 }
 
 fn eval(a: EvalArgs) -> Result<()> {

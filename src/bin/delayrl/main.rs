@@ -54,7 +54,22 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
-            ExitCode::from(2)
+            ExitCode::from(exit_code(&e))
         }
     }
+}
+
+/// 2 for usage and config errors, 1 for failures at run time (see `Error::exit_code`);
+/// errors of the command line itself (a flag that does not fit) are usage errors.
+fn exit_code(e: &anyhow::Error) -> u8 {
+    if let Some(e) = e.downcast_ref::<delayrl::error::Error>() {
+        return e.exit_code();
+    }
+    if e.downcast_ref::<delayrl::env::EnvError>().is_some() {
+        return 2;
+    }
+    if e.downcast_ref::<std::io::Error>().is_some() {
+        return 1;
+    }
+    2
 }
