@@ -44,6 +44,16 @@ pub enum Scale {
     Paper,
 }
 
+impl std::fmt::Display for Scale {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Scale::Tiny => "tiny",
+            Scale::Quick => "quick",
+            Scale::Paper => "paper",
+        })
+    }
+}
+
 impl std::str::FromStr for Scale {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {

@@ -229,6 +229,16 @@ impl TrainConfig {
         (total, key)
     }
 
+    /// The seed of every periodic evaluation's episodes (the same for every checkpoint).
+    pub fn eval_seed(&self) -> u64 {
+        self.seed.wrapping_add(1_000_003)
+    }
+
+    /// The seed of the final evaluation of the best policy (`delayrl eval`'s default).
+    pub fn final_eval_seed(&self) -> u64 {
+        self.eval_seed().wrapping_add(1)
+    }
+
     /// The loop's schedule for this run (no steps for methods that do not learn).
     pub fn schedule(&self) -> Schedule {
         Schedule {
@@ -332,7 +342,7 @@ pub fn train_with(
     let mut agent = Agent::new(task.clone(), cfg.agent_spec(), &mut seeded(cfg.seed, Stream::Init))?;
     let mut env = Delayed::new(crate::env::wrap(task.clone()), cfg.delay_config())?;
     // Evaluation episodes come from their own seed, the same for every checkpoint.
-    let eval_seed = cfg.seed.wrapping_add(1_000_003);
+    let eval_seed = cfg.eval_seed();
     let (delay, eval_steps) = (cfg.delay_config(), cfg.eval_steps);
     let mut evaluate = |agent: &mut Agent, _: usize| agent.evaluate(&task, delay, eval_steps, eval_seed);
     let schedule = cfg.schedule();
@@ -350,7 +360,7 @@ pub fn train_with(
 
     // The protocol's final evaluation of the best policy.
     let final_start = Instant::now();
-    let eval = agent.evaluate(&task, cfg.delay_config(), cfg.final_eval_steps, eval_seed.wrapping_add(1))?;
+    let eval = agent.evaluate(&task, cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
     let final_s = final_start.elapsed().as_secs_f64();
     let summary = RunSummary {
         env: cfg.env.clone(),

@@ -54,6 +54,12 @@ impl TrainQConfig {
             return Err(config_err("eval_episodes", "must be >= 1"));
         }
         crate::limits::at_most("steps", self.steps, crate::limits::MAX_STEPS)?;
+        if i64::try_from(self.seed).is_err() {
+            return Err(config_err(
+                "seed",
+                format!("{} is above {} (a config file's integers are 64-bit signed)", self.seed, i64::MAX),
+            ));
+        }
         crate::limits::at_most("eval_episodes", self.eval_episodes, crate::limits::MAX_EPISODES)?;
         self.ddqn.validate()?;
         let task = envs::make_task(&self.env, Some(self.r))?;

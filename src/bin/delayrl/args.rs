@@ -25,7 +25,7 @@ pub enum Command {
     Demo(DemoArgs),
     /// Train an undelayed Double DQN q* on a task, with a progress bar.
     ///
-    /// Writes DIR/config.json, DIR/q.safetensors (the best evaluated weights), DIR/curve.csv
+    /// Writes DIR/config.toml, DIR/q.safetensors (the best evaluated weights), DIR/curve.csv
     /// (step, mean eval return, ...) and DIR/summary.json.
     TrainQ(TrainQArgs),
     /// Evaluate a `train-q` checkpoint greedily on its task.
@@ -200,9 +200,10 @@ pub struct EvalArgs {
     /// Agent steps (default: the run's final_eval_steps).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Evaluation seed.
-    #[arg(long, default_value_t = 777)]
-    pub seed: u64,
+    /// Evaluation seed (default: the seed of the run's own final evaluation, so the numbers
+    /// `train` printed are reproduced).
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// The arguments of `delayrl sweep`.

@@ -228,6 +228,7 @@ fn eval(a: EvalArgs) -> Result<()> {
     let EvalArgs { dir, steps, seed } = a;
     let (cfg, mut agent) = load_run(&dir)?;
     let steps = steps.unwrap_or(cfg.final_eval_steps);
+    let seed = seed.unwrap_or(cfg.final_eval_seed());
     let e = agent.evaluate(&cfg.task()?, cfg.delay_config(), steps, seed)?;
     println!(
         "{} {} d={}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
@@ -279,9 +280,9 @@ fn reproduce(a: ReproduceArgs) -> Result<()> {
     let opts = delayrl::experiment::ReproOptions { scale, only, out: out.clone(), jobs: jobs as usize, tasks };
     delayrl::experiment::check_options(&opts)?;
     if opts.only.iter().any(|o| o != "atari") || opts.only.is_empty() {
-        eprintln!("reproducing at scale {scale:?} into {}; shrunk: {}", out.display(), params.shrunk());
+        eprintln!("reproducing at scale {scale} into {}; shrunk: {}", out.display(), params.shrunk());
     } else {
-        eprintln!("reproducing Atari at scale {scale:?} into {}", out.display());
+        eprintln!("reproducing Atari at scale {scale} into {}", out.display());
     }
     let t = std::time::Instant::now();
     let claims = delayrl::experiment::reproduce(&opts)?;
