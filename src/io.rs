@@ -19,7 +19,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// the file is renamed into place only once `write` succeeded, so a crash never leaves a
 /// half-written file (checkpoints are written this way).
 pub fn write_via_temp(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    // `name.tmp.ext`: the temporary file keeps its extension, which some writers (the
+    // figures' PNG encoder) read the format from.
+    let tmp = match path.extension().and_then(|e| e.to_str()) {
+        Some(ext) => path.with_extension(format!("tmp.{ext}")),
+        None => path.with_extension("tmp"),
+    };
     write(&tmp)?;
     // The data must be on disk before the rename makes it visible, and the rename itself
     // is durable only once the directory is flushed.

@@ -2,6 +2,8 @@
 //! and the delay wrapper on a game.
 #![cfg(feature = "atari")]
 
+mod common;
+
 use std::sync::Arc;
 
 use delayrl::atari::preprocess::{FRAME_LEN, max_pool};
@@ -231,10 +233,14 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("## Atari (sticky actions 0.2)") && report.contains("| freeway | 25 |"), "{report}");
     assert!(found.iter().any(|c| c.id == "atari-smbs-ge-dq" && c.evidence.contains("of 2")));
-    // A second run finds every network and evaluation cached and writes the same rows.
+    // A second run finds every network and evaluation cached (none is rewritten) and writes
+    // the same rows.
     let before = std::fs::read(out.join("runs.csv")).unwrap();
+    let cached = common::cache_mtimes(&out);
+    assert!(cached.len() >= 12, "3 networks with summaries and 6 evaluations: {}", cached.len());
     reproduce(&opts).unwrap();
     assert_eq!(std::fs::read(out.join("runs.csv")).unwrap(), before);
+    assert_eq!(common::cache_mtimes(&out), cached, "a resumed Atari reproduction retrained or re-evaluated");
     std::fs::remove_dir_all(&out).unwrap();
 }
 

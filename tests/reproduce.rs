@@ -1,5 +1,7 @@
 //! `reproduce`: every file at tiny scale, and verdicts computed from the data.
 
+mod common;
+
 use delayrl::experiment::{Experiment, ReproOptions, ReproRow, Scale, Verdict, claims, read_rows, reproduce};
 use delayrl::policy::Method;
 
@@ -44,10 +46,14 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     ] {
         assert!(report.contains(needle), "report lacks {needle}");
     }
-    // Rerunning resumes: nothing is retrained and the rows are identical.
+    // Rerunning resumes: nothing is retrained (no cached file is rewritten) and the rows
+    // are identical.
+    let cached = common::cache_mtimes(&out);
+    assert!(cached.len() > 40, "summaries, checkpoints and caches: {}", cached.len());
     let again = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2, tasks: vec![] })
         .unwrap();
     assert_eq!(again.len(), found.len());
+    assert_eq!(common::cache_mtimes(&out), cached, "a resumed reproduce rewrote a finished result");
     let rows_again = read_rows(&out.join("runs.csv")).unwrap();
     assert_eq!(rows.len(), rows_again.len());
     for (a, b) in rows.iter().zip(&rows_again) {

@@ -106,17 +106,33 @@ fn grids_expand_in_order_and_the_statistics_follow_the_protocol() {
     assert!((stats[0].std_return - 2.5f64.sqrt()).abs() < 1e-12);
 }
 
-fn sweep(grid: &Path, out: &Path) -> std::process::Child {
+fn sweep(grid: &Path, out: &Path, jobs: &str) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_delayrl"))
-        .args(["sweep", grid.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "2"])
+        .args(["sweep", grid.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", jobs])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap()
 }
 
+/// `(run id, modification time)` of the runs that have a summary.
+fn finished(out: &Path) -> Vec<(String, std::time::SystemTime)> {
+    let mut v: Vec<_> = std::fs::read_dir(out.join("runs"))
+        .map(|d| {
+            d.filter_map(|e| {
+                let p = e.unwrap().path();
+                let t = std::fs::metadata(p.join("summary.json")).ok()?.modified().ok()?;
+                Some((p.file_name().unwrap().to_string_lossy().into_owned(), t))
+            })
+            .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
 #[test]
-fn a_sweep_killed_midway_and_resumed_writes_the_same_runs_csv() {
+fn a_sweep_killed_after_k_runs_resumes_skipping_them_and_writes_the_same_runs_csv() {
     let dir = std::env::temp_dir().join(format!("delayrl-sweep-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -128,28 +144,33 @@ fn a_sweep_killed_midway_and_resumed_writes_the_same_runs_csv() {
     )
     .unwrap();
     let whole = dir.join("whole");
-    assert!(sweep(&grid, &whole).wait().unwrap().success());
-
-    // Kill the second sweep once some, but not all, runs are done.
-    let cut = dir.join("cut");
-    let mut child = sweep(&grid, &cut);
-    let done = |p: &Path| -> usize {
-        std::fs::read_dir(p.join("runs"))
-            .map(|d| d.filter(|e| e.as_ref().unwrap().path().join("summary.json").is_file()).count())
-            .unwrap_or(0)
-    };
-    let t0 = std::time::Instant::now();
-    while done(&cut) < 2 && t0.elapsed().as_secs() < 120 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let finished = done(&cut);
-    assert!((1..9).contains(&finished), "killed after {finished} runs");
-    assert!(sweep(&grid, &cut).wait().unwrap().success());
+    assert!(sweep(&grid, &whole, "2").wait().unwrap().success());
     let a = std::fs::read_to_string(whole.join("runs.csv")).unwrap();
-    let b = std::fs::read_to_string(cut.join("runs.csv")).unwrap();
     assert_eq!(a.lines().count(), 10, "header + 9 runs");
-    assert_eq!(a, b);
+
+    for k in [1, 4] {
+        // One run at a time, killed as soon as the k-th summary appears: the next run's
+        // directory is then half-written.
+        let cut = dir.join(format!("cut{k}"));
+        let mut child = sweep(&grid, &cut, "1");
+        while finished(&cut).len() < k {
+            if child.try_wait().unwrap().is_some() {
+                break; // finished before the kill: the assertion below says so
+            }
+            std::thread::yield_now();
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let before = finished(&cut);
+        assert!((k..9).contains(&before.len()), "killed after {} runs, wanted {k}..9", before.len());
+        assert!(sweep(&grid, &cut, "2").wait().unwrap().success());
+        let after = finished(&cut);
+        assert_eq!(after.len(), 9);
+        for (id, t) in &before {
+            let again = after.iter().find(|(i, _)| i == id).unwrap();
+            assert_eq!(&again.1, t, "{id} was finished before the kill and must not be retrained");
+        }
+        assert_eq!(std::fs::read_to_string(cut.join("runs.csv")).unwrap(), a, "k = {k}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -133,6 +133,9 @@ pub fn bench_learning(iters: usize) -> Result<LearnCosts> {
 pub fn bench_smbs(m: usize, alpha: f64, delays: &[usize], decisions: usize) -> Result<Vec<(usize, f64)>> {
     use crate::env::{AugmentedState, Obs};
     use crate::policy::{MlpQ, Smbs, SmbsConfig};
+    for &d in delays {
+        crate::limits::at_most("--delays", d, crate::limits::MAX_DELAY)?;
+    }
     // A model fitted briefly to random CartPole play, so that (as in a real run) paths
     // rarely terminate and every decision rolls all d steps.
     let (task, replay) = cartpole_replay(10_000)?;

@@ -60,21 +60,19 @@ pub trait Figure {
 pub fn save<F: Figure>(fig: &F, stem: &Path) -> Result<()> {
     register_font();
     let err = |e: Box<dyn std::error::Error>| Error::Plot { path: stem.display().to_string(), why: e.to_string() };
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    {
-        let root = BitMapBackend::new(&png, fig.size()).into_drawing_area();
+    // Each file is drawn into a temporary one and renamed into place, as every result is.
+    crate::io::write_via_temp(&stem.with_extension("png"), |png| {
+        let root = BitMapBackend::new(png, fig.size()).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
         fig.draw(&root).map_err(err)?;
-        root.present().map_err(|e| err(Box::new(e)))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, fig.size()).into_drawing_area();
+        root.present().map_err(|e| err(Box::new(e)))
+    })?;
+    crate::io::write_via_temp(&stem.with_extension("svg"), |svg| {
+        let root = SVGBackend::new(svg, fig.size()).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
         fig.draw(&root).map_err(err)?;
-        root.present().map_err(|e| err(Box::new(e)))?;
-    }
-    Ok(())
+        root.present().map_err(|e| err(Box::new(e)))
+    })
 }
 
 /// One series of a bar panel: a label, a colour, and `(value, error)` per group.

@@ -421,6 +421,12 @@ fn record_divergence(dir: &RunDir, cfg: &TrainConfig, e: &crate::error::Error) -
 pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
     let run = RunDir::open(dir);
     let summary = run.finished_summary()?;
+    if let RunStatus::Diverged(why) = &summary.status {
+        return Err(crate::error::Error::Missing {
+            what: format!("a checkpoint: the run diverged ({why}); train it again with other settings"),
+            dir: dir.display().to_string(),
+        });
+    }
     let cfg: TrainConfig = run.read_complete_config()?;
     let (cfg_r, path) = (cfg.r.unwrap_or(f64::NAN), run.file(RunDir::CONFIG));
     if (cfg.env.as_str(), cfg_r.to_bits(), cfg.delay, cfg.method, cfg.seed)

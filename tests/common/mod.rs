@@ -80,3 +80,24 @@ pub fn chain_values() -> [f64; 8] {
     }
     v
 }
+
+/// `(path, modification time)` of every cached result under `dir` (run summaries and
+/// checkpoints, experiment caches), sorted: equal before and after a resumed run proves
+/// that nothing finished was redone.
+pub fn cache_mtimes(dir: &std::path::Path) -> Vec<(std::path::PathBuf, std::time::SystemTime)> {
+    let mut out = vec![];
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            if p.is_dir() {
+                stack.push(p);
+            } else if name.ends_with(".json") || name.ends_with(".safetensors") {
+                out.push((p.clone(), std::fs::metadata(&p).unwrap().modified().unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}

@@ -8,7 +8,13 @@ use delayrl::env::QueueFill;
 
 /// Control under delayed feedback: SMBS, Delayed-Q and AMDP on delayed tasks.
 #[derive(Parser)]
-#[command(name = "delayrl", version, about, long_about = None)]
+#[command(
+    name = "delayrl",
+    version,
+    about,
+    long_about = None,
+    after_help = "Exit codes: 0 success; 1 a failure at run time (I/O, a diverged or failed run, an output directory in use); 2 a usage or config error (one line on stderr names the flag, key or file)."
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -270,8 +276,8 @@ pub struct BenchSmbsArgs {
 /// The arguments of `delayrl bench-envs`.
 #[derive(Args)]
 pub struct BenchEnvsArgs {
-    /// Steps per task.
-    #[arg(long, default_value_t = 2_000_000, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Steps per task (at most 1e8: the random actions are drawn up front).
+    #[arg(long, default_value_t = 2_000_000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     pub steps: u64,
     /// Delay of the wrapped run.
     #[arg(long, default_value_t = 5)]

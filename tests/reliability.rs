@@ -1,0 +1,259 @@
+//! Reliability (issue 11): no panic or abort from any input, divergence caught and named,
+//! exit codes, run directories that survive kills and corrupt files, one process per output
+//! directory. Everything runs the release binary as a user would.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::SystemTime;
+
+fn delayrl(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_delayrl")).args(args).output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("delayrl-rel-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A short training run's flags.
+const SMALL: [&str; 10] = [
+    "--steps",
+    "300",
+    "--set",
+    "eval_every=150",
+    "--set",
+    "eval_steps=50",
+    "--set",
+    "final_eval_steps=50",
+    "--set",
+    "ddqn.learning_starts=50",
+];
+
+#[test]
+fn oversized_and_malformed_inputs_are_one_line_exit_2_and_write_nothing() {
+    let dir = scratch("inputs");
+    // (arguments, what the line must name); each with --out where it trains.
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["rollout", "--env", "cliff", "--delay", "18446744073709551615"], "delay"),
+        (vec!["rollout", "--env", "cliff", "--delay", "100000000000"], "delay"),
+        (vec!["bench-envs", "--steps", "10", "--delay", "18446744073709551615"], "delay"),
+        (vec!["bench-envs", "--steps", "18446744073709551615"], "--steps"),
+        (vec!["bench-smbs", "--delays", "100000000000"], "--delays"),
+        (vec!["train", "--env", "cartpole", "--set", "ddqn.buffer_size=4611686018427387904"], "ddqn.buffer_size"),
+        (vec!["train", "--env", "cartpole", "--set", "ddqn.buffer_size=1000000000000"], "ddqn.buffer_size"),
+        (vec!["train", "--env", "cartpole", "--set", "ddqn.hidden=[1000000,1000000]"], "ddqn.hidden"),
+        (vec!["train", "--env", "cartpole", "--set", "ddqn.hidden=[65536,65536]"], "GiB"),
+        (vec!["train", "--env", "cartpole", "--set", "smbs.m=1000000000000"], "smbs.m"),
+        (vec!["train", "--env", "cartpole", "--set", "ddqn.batch_size=1000000000000"], "ddqn.batch_size"),
+        (vec!["train", "--env", "cartpole", "--seed", "18446744073709551615"], "--seed"),
+        (vec!["train", "--env", "cartpole", "--r", "-0.1"], "r = -0.1"),
+        (vec!["train", "--env", "cartpole", "--set", "env.x=3"], "env.x"),
+        (vec!["train", "--env", "cartpole", "--set", "gaussian.learning_rate=inf"], "gaussian.learning_rate"),
+        (vec!["train", "--env", "cartpole", "--set", "ddqn.learning_rate=nan"], "ddqn.learning_rate"),
+        (vec!["train", "--env", "cartpole", "--set", "ddqn.huber_delta=inf"], "ddqn.huber_delta"),
+        (vec!["train-q", "--env", "cartpole", "--seed", "18446744073709551615"], "seed"),
+        (vec!["eval", "/nonexistent/run"], "summary.json"),
+    ];
+    for (k, (args, needle)) in cases.iter().enumerate() {
+        let out = dir.join(format!("out{k}"));
+        let mut args = args.clone();
+        if matches!(args[0], "train" | "train-q") {
+            args.extend(["--out", s(&out)]);
+        }
+        let (code, _, err) = delayrl(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: one line, got {err}");
+        assert!(err.contains(needle), "{args:?} should name {needle}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn divergence_stops_the_run_names_it_exits_1_and_leaves_no_checkpoint() {
+    let dir = scratch("diverge");
+    let run = dir.join("run");
+    let mut args = vec!["train", "--env", "cartpole", "--set", "ddqn.learning_rate=1e30", "--out", s(&run)];
+    args.extend(SMALL);
+    let (code, _, err) = delayrl(&args);
+    assert_eq!(code, 1, "a divergence is a run-time failure: {err}");
+    assert!(err.contains("q diverged at step") && err.contains("not finite"), "{err}");
+    let summary = std::fs::read_to_string(run.join("summary.json")).unwrap();
+    assert!(summary.contains("\"diverged\""), "{summary}");
+    for f in ["q.safetensors", "model.safetensors"] {
+        assert!(!run.join(f).exists(), "a diverged run keeps no {f}");
+    }
+    let (code, _, err) = delayrl(&["eval", s(&run)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("diverged"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn small_grid(dir: &Path) -> PathBuf {
+    let grid = dir.join("grid.toml");
+    std::fs::write(
+        &grid,
+        "[base]\nenv = \"stormy-road\"\ndelay = 2\nsteps = 600\neval_every = 300\neval_steps = 100\nfinal_eval_steps = 200\n\"ddqn.learning_starts\" = 100\n\
+         [grid]\nmethod = [\"smbs\", \"delayed-q\", \"amdp\"]\nseed = [0, 1]\n",
+    )
+    .unwrap();
+    grid
+}
+
+/// `(run id, modification time)` of every finished run's summary.
+fn summaries(out: &Path) -> Vec<(String, SystemTime)> {
+    let mut v: Vec<(String, SystemTime)> = std::fs::read_dir(out.join("runs"))
+        .map(|d| {
+            d.filter_map(|e| {
+                let p = e.unwrap().path().join("summary.json");
+                let m = std::fs::metadata(&p).ok()?.modified().ok()?;
+                Some((p.parent().unwrap().file_name().unwrap().to_string_lossy().into_owned(), m))
+            })
+            .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_corrupt_summary_is_redone_with_a_warning_and_the_finished_runs_are_not() {
+    let dir = scratch("corrupt");
+    let grid = small_grid(&dir);
+    let out = dir.join("out");
+    let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out), "--jobs", "2"]);
+    assert_eq!(code, 0, "{err}");
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let before = summaries(&out);
+    assert_eq!(before.len(), 6);
+    // What a power loss can leave: an empty summary.
+    let victim = &before[2].0;
+    std::fs::write(out.join("runs").join(victim).join("summary.json"), "").unwrap();
+    let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out), "--jobs", "2"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("warning") && err.contains(victim.as_str()), "the redo is announced: {err}");
+    let after = summaries(&out);
+    for ((id, t0), (_, t1)) in before.iter().zip(&after) {
+        if id == victim {
+            assert_ne!(t0, t1, "the corrupt run was redone");
+        } else {
+            assert_eq!(t0, t1, "{id} was finished and must not be retrained");
+        }
+    }
+    assert_eq!(std::fs::read_to_string(out.join("runs.csv")).unwrap(), csv, "the redone run gives the same row");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_second_process_on_the_same_out_is_refused_naming_the_holder() {
+    let dir = scratch("lock");
+    let grid = small_grid(&dir);
+    let out = dir.join("out");
+    let _held = delayrl::io::lock_dir(&out).unwrap();
+    let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out)]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains(&format!("in use by process {}", std::process::id())), "{err}");
+    assert!(!out.join("runs").exists(), "nothing was started");
+    let (code, _, err) = delayrl(&["reproduce", "--scale", "tiny", "--out", s(&out)]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("in use by process"), "{err}");
+    drop(_held);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn train_small(out: &Path, extra: &[&str]) -> (i32, String, String) {
+    let mut args = vec!["train", "--env", "frozen-lake", "--delay", "2", "--out", s(out)];
+    args.extend(SMALL);
+    args.extend(extra);
+    delayrl(&args)
+}
+
+#[test]
+fn a_run_directory_must_be_finished_complete_and_consistent_to_evaluate() {
+    let dir = scratch("rundir");
+    let run = dir.join("run");
+    assert_eq!(train_small(&run, &[]).0, 0);
+    let (code, first, _) = delayrl(&["eval", s(&run)]);
+    assert_eq!(code, 0);
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+
+    // An empty config is not all defaults.
+    std::fs::write(run.join("config.toml"), "").unwrap();
+    let (code, _, err) = delayrl(&["eval", s(&run)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("config.toml") && err.contains("is missing"), "{err}");
+    // A config that disagrees with its summary (delay 5 instead of 2) is refused.
+    std::fs::write(run.join("config.toml"), config.replace("delay = 2", "delay = 5")).unwrap();
+    let (code, _, err) = delayrl(&["eval", s(&run)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("summary.json says"), "{err}");
+    std::fs::write(run.join("config.toml"), &config).unwrap();
+
+    // A killed run (no summary) is refused by eval, which names --resume and --force.
+    std::fs::remove_file(run.join("summary.json")).unwrap();
+    let (code, _, err) = delayrl(&["eval", s(&run)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--resume") && err.contains("--force"), "{err}");
+    // --resume redoes it from its own config: the same numbers as before.
+    let (code, _, err) = delayrl(&["train", "--resume", "--out", s(&run)]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(delayrl(&["eval", s(&run)]).1, first, "the resumed run is the same run");
+    // A finished run is not resumed, nor overwritten without --force.
+    let (code, _, err) = delayrl(&["train", "--resume", "--out", s(&run)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("finished"), "{err}");
+    let (code, _, err) = train_small(&run, &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("already exists") && err.contains("--force"), "{err}");
+    let (code, _, err) = train_small(&run, &["--force", "--seed", "1"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(std::fs::read_to_string(run.join("config.toml")).unwrap().contains("seed = 1"));
+    // --force replaces only a run directory.
+    let other = dir.join("not-a-run");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "keep me").unwrap();
+    let (code, _, err) = train_small(&other, &["--force"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(other.join("notes.txt").is_file());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_checkpoint_of_another_shape_names_the_tensor() {
+    let dir = scratch("shape");
+    let (cart, lake) = (dir.join("cart"), dir.join("lake"));
+    for (out, env) in [(&cart, "cartpole"), (&lake, "frozen-lake")] {
+        let (code, _, err) = delayrl(&[
+            "train-q",
+            "--env",
+            env,
+            "--steps",
+            "300",
+            "--eval-every",
+            "300",
+            "--eval-episodes",
+            "1",
+            "--out",
+            s(out),
+        ]);
+        assert_eq!(code, 0, "{err}");
+    }
+    // A well-formed checkpoint, of a network with 64 inputs instead of 4.
+    std::fs::copy(lake.join("q.safetensors"), cart.join("q.safetensors")).unwrap();
+    let (code, _, err) = delayrl(&["eval-q", s(&cart)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("l0.weight") && err.contains("[64, 64]") && err.contains("[64, 4]"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
