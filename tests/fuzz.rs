@@ -108,6 +108,86 @@ proptest! {
     }
 }
 
+/// Command-line words: the commands that stop after checking their input here (every
+/// training command meets a non-empty `--out` or a missing directory), flags with and
+/// without values, and garbage.
+const WORDS: [&str; 34] = [
+    "train",
+    "train-q",
+    "eval",
+    "eval-q",
+    "sweep",
+    "reproduce",
+    "envs",
+    "--env",
+    "cartpole",
+    "frozen-lake",
+    "atari-qbert",
+    "--r",
+    "-0.1",
+    "1e309",
+    "--delay",
+    "18446744073709551615",
+    "--method",
+    "smbs",
+    "--seed",
+    "-1",
+    "--steps",
+    "0",
+    "--set",
+    "ddqn.hidden=[0]",
+    "smbs.m=99999999999",
+    "--scale",
+    "tiny",
+    "--only",
+    "results,nope",
+    "--jobs",
+    "999",
+    "--config",
+    "é☃",
+    "--",
+];
+
+fn cli_cases() -> u32 {
+    std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse::<u32>().ok()).map_or(200, |c| c / 20).max(50)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: cli_cases(), ..ProptestConfig::default() })]
+
+    /// Random argument vectors never panic or abort the binary: it exits 0, 1 or 2, and a
+    /// failure ends with one error line on stderr.
+    #[test]
+    fn cli_arguments_never_panic(first in prop::sample::select(WORDS[..7].to_vec()),
+                                 rest in prop::collection::vec(prop::sample::select(WORDS.to_vec()), 0..6)) {
+        let words: Vec<&str> = std::iter::once(first).chain(rest).collect();
+        let dir = std::env::temp_dir().join(format!("delayrl-fuzz-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("keep"), "").unwrap();
+        let _lock = delayrl::io::lock_dir(&dir.join("locked")).unwrap();
+        let mut args: Vec<String> = words.iter().map(|w| w.to_string()).collect();
+        // Training never starts: its --out is taken, and reproduce's is locked by us.
+        if matches!(args[0].as_str(), "train" | "train-q" | "sweep") {
+            args.extend(["--out".into(), dir.display().to_string()]);
+        }
+        if args[0] == "reproduce" {
+            args.extend(["--out".into(), dir.join("locked").display().to_string()]);
+        }
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl")).args(&args).output().unwrap();
+        let code = out.status.code();
+        let err = String::from_utf8_lossy(&out.stderr);
+        prop_assert!(matches!(code, Some(0..=2)), "{args:?}: exit {code:?}: {err}");
+        prop_assert!(!err.contains("panicked"), "{args:?}: {err}");
+        // A failure is one error line (progress lines may come before it), except where
+        // clap shows the usage for a missing command.
+        if code != Some(0) && !err.contains("Usage:") {
+            let errors = err.lines().filter(|l| l.starts_with("error")).count();
+            prop_assert_eq!(errors, 1, "{:?}: {}", args, err);
+            prop_assert!(err.trim_end().lines().last().unwrap_or("").starts_with("error"), "{:?}: {}", args, err);
+        }
+    }
+}
+
 /// A file name per grid text, so parallel cases do not share a file.
 fn rand_suffix(text: &str) -> u64 {
     use std::hash::{Hash, Hasher};
