@@ -26,6 +26,12 @@ pub fn write_via_temp(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> R
         None => path.with_extension("tmp"),
     };
     write(&tmp)?;
+    // Some writers (safetensors) create their files owner-only; results are for everyone.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o644)).map_err(|e| io_err(&tmp, e))?;
+    }
     // The data must be on disk before the rename makes it visible, and the rename itself
     // is durable only once the directory is flushed.
     std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| io_err(&tmp, e))?;

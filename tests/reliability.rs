@@ -2,9 +2,10 @@
 //! exit codes, run directories that survive kills and corrupt files, one process per output
 //! directory. Everything runs the release binary as a user would.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::SystemTime;
 
 fn delayrl(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_delayrl")).args(args).output().unwrap();
@@ -64,6 +65,7 @@ fn oversized_and_malformed_inputs_are_one_line_exit_2_and_write_nothing() {
         (vec!["train", "--env", "cartpole", "--set", "ddqn.huber_delta=inf"], "ddqn.huber_delta"),
         (vec!["train-q", "--env", "cartpole", "--seed", "18446744073709551615"], "seed"),
         (vec!["eval", "/nonexistent/run"], "summary.json"),
+        (vec!["train", "--env", "cartpole", "--method", "nope"], "--method: unknown method 'nope'; known: smbs"),
     ];
     for (k, (args, needle)) in cases.iter().enumerate() {
         let out = dir.join(format!("out{k}"));
@@ -112,22 +114,6 @@ fn small_grid(dir: &Path) -> PathBuf {
     grid
 }
 
-/// `(run id, modification time)` of every finished run's summary.
-fn summaries(out: &Path) -> Vec<(String, SystemTime)> {
-    let mut v: Vec<(String, SystemTime)> = std::fs::read_dir(out.join("runs"))
-        .map(|d| {
-            d.filter_map(|e| {
-                let p = e.unwrap().path().join("summary.json");
-                let m = std::fs::metadata(&p).ok()?.modified().ok()?;
-                Some((p.parent().unwrap().file_name().unwrap().to_string_lossy().into_owned(), m))
-            })
-            .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
-}
-
 #[test]
 fn a_corrupt_summary_is_redone_with_a_warning_and_the_finished_runs_are_not() {
     let dir = scratch("corrupt");
@@ -136,7 +122,7 @@ fn a_corrupt_summary_is_redone_with_a_warning_and_the_finished_runs_are_not() {
     let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out), "--jobs", "2"]);
     assert_eq!(code, 0, "{err}");
     let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
-    let before = summaries(&out);
+    let before = common::finished_runs(&out);
     assert_eq!(before.len(), 6);
     // What a power loss can leave: an empty summary.
     let victim = &before[2].0;
@@ -144,7 +130,7 @@ fn a_corrupt_summary_is_redone_with_a_warning_and_the_finished_runs_are_not() {
     let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out), "--jobs", "2"]);
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("warning") && err.contains(victim.as_str()), "the redo is announced: {err}");
-    let after = summaries(&out);
+    let after = common::finished_runs(&out);
     for ((id, t0), (_, t1)) in before.iter().zip(&after) {
         if id == victim {
             assert_ne!(t0, t1, "the corrupt run was redone");
@@ -187,6 +173,12 @@ fn a_run_directory_must_be_finished_complete_and_consistent_to_evaluate() {
     assert_eq!(train_small(&run, &[]).0, 0);
     let (code, first, _) = delayrl(&["eval", s(&run)]);
     assert_eq!(code, 0);
+    let (code, _, err) = delayrl(&["eval-q", s(&run)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("delayrl eval`"), "eval-q names eval for a train run: {err}");
+    let mode =
+        std::os::unix::fs::PermissionsExt::mode(&std::fs::metadata(run.join("q.safetensors")).unwrap().permissions());
+    assert_eq!(mode & 0o777, 0o644, "checkpoints are readable like every other result");
     let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
 
     // An empty config is not all defaults.
@@ -250,6 +242,10 @@ fn a_checkpoint_of_another_shape_names_the_tensor() {
         ]);
         assert_eq!(code, 0, "{err}");
     }
+    // Each evaluator names the other for the other's directories.
+    let (code, _, err) = delayrl(&["eval", s(&cart)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("eval-q"), "{err}");
     // A well-formed checkpoint, of a network with 64 inputs instead of 4.
     std::fs::copy(lake.join("q.safetensors"), cart.join("q.safetensors")).unwrap();
     let (code, _, err) = delayrl(&["eval-q", s(&cart)]);

@@ -1,5 +1,7 @@
 //! Algorithm 2, the protocol and sweeps.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -115,22 +117,6 @@ fn sweep(grid: &Path, out: &Path, jobs: &str) -> std::process::Child {
         .unwrap()
 }
 
-/// `(run id, modification time)` of the runs that have a summary.
-fn finished(out: &Path) -> Vec<(String, std::time::SystemTime)> {
-    let mut v: Vec<_> = std::fs::read_dir(out.join("runs"))
-        .map(|d| {
-            d.filter_map(|e| {
-                let p = e.unwrap().path();
-                let t = std::fs::metadata(p.join("summary.json")).ok()?.modified().ok()?;
-                Some((p.file_name().unwrap().to_string_lossy().into_owned(), t))
-            })
-            .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
-}
-
 #[test]
 fn a_sweep_killed_after_k_runs_resumes_skipping_them_and_writes_the_same_runs_csv() {
     let dir = std::env::temp_dir().join(format!("delayrl-sweep-{}", std::process::id()));
@@ -153,7 +139,7 @@ fn a_sweep_killed_after_k_runs_resumes_skipping_them_and_writes_the_same_runs_cs
         // directory is then half-written.
         let cut = dir.join(format!("cut{k}"));
         let mut child = sweep(&grid, &cut, "1");
-        while finished(&cut).len() < k {
+        while common::finished_runs(&cut).len() < k {
             if child.try_wait().unwrap().is_some() {
                 break; // finished before the kill: the assertion below says so
             }
@@ -161,10 +147,10 @@ fn a_sweep_killed_after_k_runs_resumes_skipping_them_and_writes_the_same_runs_cs
         }
         child.kill().unwrap();
         child.wait().unwrap();
-        let before = finished(&cut);
+        let before = common::finished_runs(&cut);
         assert!((k..9).contains(&before.len()), "killed after {} runs, wanted {k}..9", before.len());
         assert!(sweep(&grid, &cut, "2").wait().unwrap().success());
-        let after = finished(&cut);
+        let after = common::finished_runs(&cut);
         assert_eq!(after.len(), 9);
         for (id, t) in &before {
             let again = after.iter().find(|(i, _)| i == id).unwrap();

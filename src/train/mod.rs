@@ -421,6 +421,12 @@ fn record_divergence(dir: &RunDir, cfg: &TrainConfig, e: &crate::error::Error) -
 pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
     let run = RunDir::open(dir);
     let summary = run.finished_summary()?;
+    if summary.eval.is_none() && summary.status == RunStatus::Finished {
+        return Err(crate::error::config_err(
+            "dir",
+            format!("{} is a train-q run (an undelayed q*): evaluate it with `delayrl eval-q`", dir.display()),
+        ));
+    }
     if let RunStatus::Diverged(why) = &summary.status {
         return Err(crate::error::Error::Missing {
             what: format!("a checkpoint: the run diverged ({why}); train it again with other settings"),

@@ -219,7 +219,12 @@ pub fn train_q_on(
 
 /// Reads a `train-q` run directory: its config and the best `q*` network.
 pub fn load_q(dir: &Path) -> Result<(TrainQConfig, Mlp)> {
-    RunDir::open(dir).finished_summary()?;
+    if RunDir::open(dir).finished_summary()?.eval.is_some() {
+        return Err(config_err(
+            "dir",
+            format!("{} is a run of `delayrl train`: evaluate it with `delayrl eval`", dir.display()),
+        ));
+    }
     let cfg: TrainQConfig = RunDir::open(dir).read_config()?;
     cfg.validate()?;
     let task = envs::make_task(&cfg.env, Some(cfg.r))?;

@@ -101,3 +101,20 @@ pub fn cache_mtimes(dir: &std::path::Path) -> Vec<(std::path::PathBuf, std::time
     out.sort();
     out
 }
+
+/// `(run id, modification time)` of the finished runs of a sweep in `out` (those with a
+/// summary), sorted by id.
+pub fn finished_runs(out: &std::path::Path) -> Vec<(String, std::time::SystemTime)> {
+    let mut v: Vec<_> = std::fs::read_dir(out.join("runs"))
+        .map(|d| {
+            d.filter_map(|e| {
+                let p = e.unwrap().path();
+                let t = std::fs::metadata(p.join("summary.json")).ok()?.modified().ok()?;
+                Some((p.file_name().unwrap().to_string_lossy().into_owned(), t))
+            })
+            .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}

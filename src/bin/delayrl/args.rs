@@ -231,7 +231,7 @@ pub struct SweepArgs {
 /// The arguments of `delayrl reproduce`.
 #[derive(Args)]
 pub struct ReproduceArgs {
-    /// quick (about 10 minutes on 2 cores), paper (the full protocol) or tiny (seconds).
+    /// quick (465 s measured on 2 cores), paper (the full protocol) or tiny (seconds).
     #[arg(long, default_value = "quick")]
     pub scale: delayrl::experiment::Scale,
     /// Only these experiments: results, q-robustness, cliff-paths, cliff-risk, optimum-gap, atari (atari runs only when named).

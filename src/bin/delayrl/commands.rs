@@ -39,14 +39,14 @@ pub fn run(cli: Cli) -> Result<()> {
 
 fn envs() -> Result<()> {
     println!(
-        "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<10} {:>4} {:>5}  steps",
+        "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<14} {:>4} {:>5}  steps",
         "name", "param", "default", "grid", "range", "obs", "acts", "γ"
     );
     for t in TASKS {
         let task = envs::make_task(t.name, None)?;
         let grid: Vec<String> = t.grid.iter().map(|g| g.to_string()).collect();
         println!(
-            "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<10} {:>4} {:>5}  {}",
+            "{:<13} {:<5} {:>7}  {:<18} {:<9} {:<14} {:>4} {:>5}  {}",
             t.name,
             t.param,
             t.default,
@@ -213,7 +213,9 @@ fn train_settings(
         flags.push(("delay", int_value("--delay", v as u64)?));
     }
     if let Some(v) = method {
-        flags.push(("method", toml::Value::String(v)));
+        // Named here, so an unknown method is an error about --method, not about a config key.
+        let m: delayrl::policy::Method = v.parse().map_err(|e: String| anyhow::anyhow!("--method: {e}"))?;
+        flags.push(("method", toml::Value::String(m.name().into())));
     }
     if let Some(v) = seed {
         flags.push(("seed", int_value("--seed", v)?));
