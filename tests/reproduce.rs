@@ -38,6 +38,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     for needle in [
         "## Claims and verdicts",
+        "### How the verdicts are computed",
+        "Holm–Bonferroni",
         "Scale**: Tiny",
         "Wall time",
         "![results](figures/results.png)",
@@ -168,4 +170,42 @@ fn verdicts_follow_the_numbers() {
         .collect();
     assert_eq!(verdict(&falling, "cliff-high-slip-farther"), Verdict::DoesNotHold);
     assert_eq!(verdict(&falling, "cliff-high-slip-less-variable"), Verdict::DoesNotHold);
+}
+
+#[test]
+fn the_declared_rules_hold_fail_and_stay_open_as_the_statistics_say() {
+    let wiggle = |seed: u64, noise: f64| noise * (seed as f64 - 2.0);
+    // "Similar" with equal means and large noise is open, not "holds".
+    let mut fl = vec![];
+    for seed in 0..5 {
+        fl.push(row("frozen-lake", 0.1, 5, Method::Smbs, seed, 0.5 + wiggle(seed, 0.3)));
+        fl.push(row("frozen-lake", 0.1, 5, Method::DelayedQ, seed, 0.5 - wiggle(seed, 0.3)));
+    }
+    assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::Inconclusive, "no power is no equivalence");
+    // One seed per group: no variance estimate, no test.
+    let one: Vec<ReproRow> = stormy(100.0, 90.0, 50.0, 1.0).into_iter().filter(|r| r.seed == 0).collect();
+    assert_eq!(verdict(&one, "sr-smbs-beats-amdp"), Verdict::Inconclusive);
+    assert_eq!(verdict(&one, "sr-both-beat-dq"), Verdict::Inconclusive);
+
+    // 18 settings (9 (r, d) × SMBS and AMDP against Delayed-Q), all clearly in the claimed
+    // direction but one, where AMDP is below Delayed-Q with p ≈ 0.03 alone: not significant
+    // after Holm (0.03 > 0.05 / 18), so the claim still holds.
+    let mut rows = vec![];
+    for (k, (r, d)) in [0.05, 0.1, 0.15].iter().flat_map(|&r| [5, 10, 20].map(move |d| (r, d))).enumerate() {
+        for seed in 0..5 {
+            let w = wiggle(seed, 1.0);
+            rows.push(row("stormy-road", r, d, Method::DelayedQ, seed, 50.0 + w));
+            rows.push(row("stormy-road", r, d, Method::Smbs, seed, 60.0 + w));
+            let amdp = if k == 4 { 50.0 - 2.6 } else { 60.0 };
+            rows.push(row("stormy-road", r, d, Method::Amdp, seed, amdp - w));
+        }
+    }
+    let p = delayrl::stats::welch(&[47.4 - 2.0, 46.4, 47.4, 48.4, 49.4], &[48.0, 49.0, 50.0, 51.0, 52.0]).unwrap().p;
+    assert!(p < 0.05 && p > 0.05 / 18.0, "the reversal is significant alone only: p = {p}");
+    assert_eq!(verdict(&rows, "sr-both-beat-dq"), Verdict::Holds);
+    // A reversal strong enough to survive the correction rejects the claim.
+    for x in rows.iter_mut().filter(|x| x.method == Method::Amdp && x.r == 0.1 && x.delay == 10) {
+        x.mean_return -= 30.0;
+    }
+    assert_eq!(verdict(&rows, "sr-both-beat-dq"), Verdict::DoesNotHold);
 }

@@ -1,17 +1,18 @@
 //! The paper's claims, each with a verdict computed from `runs.csv` rows: holds, does not
 //! hold, or inconclusive at this scale, with the margins behind it.
 //!
-//! A comparison "A above B" holds when the difference of the means exceeds twice its
-//! standard error, fails when it is below minus twice the standard error, and is
-//! inconclusive in between. "Similar" holds when the difference is within twice its
-//! standard error or within 5% of the larger magnitude. A claim over several settings holds
-//! if every setting holds, fails if any setting fails, and is inconclusive otherwise.
+//! Every test is two-sided at [`LEVEL`]. "A above B" is Welch's t-test (a mean over settings,
+//! or a paired difference, the one-sample t-test against 0); n = 1 in a group, or no
+//! variance at all, is always inconclusive. "Similar" is TOST equivalence within [`margin`] (5% of a declared return
+//! scale), and fails on a significant difference. A claim over several settings applies
+//! Holm–Bonferroni: it holds when more than half of the settings are significant after
+//! correction and none is significantly reversed, and fails when one is.
 
 use serde::Serialize;
 
 use super::{Experiment, ReproRow};
 use crate::policy::Method;
-use crate::stats::mean_std;
+use crate::stats::{TTest, holm, mean_std, one_sample, tost_p, welch};
 
 /// A verdict on a claim.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -62,68 +63,142 @@ impl Claim {
     }
 }
 
-/// Difference of means `mean(a) − mean(b)` and its standard error.
-fn diff(a: &[f64], b: &[f64]) -> Option<(f64, f64)> {
+/// The level of every test (two-sided), and the family-wise level of a claim over settings.
+pub const LEVEL: f64 = 0.05;
+
+/// One setting's test: p-values for and against the claim (1 where there is no test),
+/// and the numbers behind them.
+#[derive(Clone, Debug)]
+struct Part {
+    support: f64,
+    against: f64,
+    evidence: String,
+}
+
+impl Part {
+    fn untested(why: &str) -> Self {
+        Part { support: 1.0, against: 1.0, evidence: why.into() }
+    }
+    /// The verdict of this test alone, at [`LEVEL`].
+    fn verdict(&self) -> (Verdict, String) {
+        let v = if self.support < LEVEL {
+            Verdict::Holds
+        } else if self.against < LEVEL {
+            Verdict::DoesNotHold
+        } else {
+            Verdict::Inconclusive
+        };
+        (v, self.evidence.clone())
+    }
+}
+
+/// A directional t-test: the claim is `diff > 0`; two-sided p at [`LEVEL`].
+fn directional(t: Option<TTest>) -> Part {
+    match t {
+        None => Part::untested("n < 2 in a group, or no variance: no test"),
+        Some(t) => Part {
+            support: if t.diff > 0.0 { t.p } else { 1.0 },
+            against: if t.diff < 0.0 { t.p } else { 1.0 },
+            evidence: format!("{:+.3} ± {:.3} (Welch/Student p = {:.3})", t.diff, t.se, t.p),
+        },
+    }
+}
+
+/// "A above B": Welch's t-test of the means.
+fn above(a: &[f64], b: &[f64]) -> Part {
     if a.is_empty() || b.is_empty() {
-        return None;
+        return Part::untested("not run");
     }
-    let (ma, sa) = mean_std(a.iter().copied());
-    let (mb, sb) = mean_std(b.iter().copied());
-    Some((ma - mb, (sa * sa / a.len() as f64 + sb * sb / b.len() as f64).sqrt()))
+    directional(welch(a, b))
 }
 
-fn above(a: &[f64], b: &[f64]) -> (Verdict, String) {
-    match diff(a, b) {
-        None => (Verdict::Inconclusive, "not run".into()),
-        Some((d, se)) => {
-            let v = if d > 2.0 * se && d > 0.0 {
-                Verdict::Holds
-            } else if d < -2.0 * se && d < 0.0 {
-                Verdict::DoesNotHold
-            } else {
-                Verdict::Inconclusive
-            };
-            (v, format!("{d:+.3} ± {se:.3}"))
-        }
+/// "The mean of `x` is above 0": the one-sample t-test.
+fn above_zero(x: &[f64]) -> Part {
+    if x.is_empty() {
+        return Part::untested("not run");
+    }
+    directional(one_sample(x))
+}
+
+/// "A similar to B": equivalence within `±margin` by TOST (holds), a significant Welch
+/// difference (does not hold), or neither (inconclusive).
+fn similar(a: &[f64], b: &[f64], margin: f64) -> Part {
+    if a.is_empty() || b.is_empty() {
+        return Part::untested("not run");
+    }
+    match welch(a, b) {
+        None => Part::untested("n < 2 in a group, or no variance: no test"),
+        Some(t) => Part {
+            support: tost_p(&t, margin),
+            against: t.p,
+            evidence: format!(
+                "{:+.3} ± {:.3}, margin ±{margin:.3} (TOST p = {:.3}, difference p = {:.3})",
+                t.diff,
+                t.se,
+                tost_p(&t, margin),
+                t.p
+            ),
+        },
     }
 }
 
-fn similar(a: &[f64], b: &[f64]) -> (Verdict, String) {
-    match diff(a, b) {
-        None => (Verdict::Inconclusive, "not run".into()),
-        Some((d, se)) => {
-            let scale = mean_std(a.iter().copied()).0.abs().max(mean_std(b.iter().copied()).0.abs());
-            let v = if d.abs() <= 2.0 * se || d.abs() <= 0.05 * scale { Verdict::Holds } else { Verdict::DoesNotHold };
-            (v, format!("{d:+.3} ± {se:.3}"))
-        }
-    }
-}
-
-/// Combines per-setting verdicts: all hold → holds; any fails → fails; else inconclusive.
-fn all(parts: &[(String, Verdict, String)]) -> (Verdict, String) {
+/// Combines per-setting tests with Holm–Bonferroni at family-wise [`LEVEL`]: holds when the
+/// claim is significant in more than half of the settings and significantly reversed in
+/// none; does not hold when any setting is significantly reversed; else inconclusive.
+fn all(parts: &[(String, Part)]) -> (Verdict, String) {
     if parts.is_empty() {
         return (Verdict::Inconclusive, "no settings at this scale".into());
     }
-    let count = |v: Verdict| parts.iter().filter(|p| p.1 == v).count();
-    let verdict = if count(Verdict::DoesNotHold) > 0 {
+    let support = holm(&parts.iter().map(|p| p.1.support).collect::<Vec<_>>(), LEVEL);
+    let against = holm(&parts.iter().map(|p| p.1.against).collect::<Vec<_>>(), LEVEL);
+    let (n_for, n_against) = (support.iter().filter(|&&x| x).count(), against.iter().filter(|&&x| x).count());
+    let verdict = if n_against > 0 {
         Verdict::DoesNotHold
-    } else if count(Verdict::Holds) == parts.len() {
+    } else if 2 * n_for > parts.len() {
         Verdict::Holds
     } else {
         Verdict::Inconclusive
     };
-    let detail: Vec<String> = parts.iter().map(|(k, v, m)| format!("{k}: {m} ({v})")).collect();
+    let detail: Vec<String> = parts
+        .iter()
+        .zip(support.iter().zip(&against))
+        .map(|((k, p), (&f, &a))| {
+            let tag = if a {
+                "reversed"
+            } else if f {
+                "significant"
+            } else {
+                "not significant"
+            };
+            format!("{k}: {} ({tag})", p.evidence)
+        })
+        .collect();
     (
         verdict,
         format!(
-            "{} of {} hold, {} fail, {} open. {}",
-            count(Verdict::Holds),
+            "{n_for} of {} settings significant after Holm, {n_against} significantly reversed. {}",
             parts.len(),
-            count(Verdict::DoesNotHold),
-            count(Verdict::Inconclusive),
             detail.join("; ")
         ),
     )
+}
+
+/// The scale of a task's undiscounted return that the equivalence margins are 5% of
+/// (ours, declared): Frozen Lake's return is the success indicator (scale 1); a Puddle World
+/// episode scores from about −1,000 (a time-out) to about 0; Cliff's returns span the
+/// cliff's −100.
+fn return_scale(env: &str) -> f64 {
+    match env {
+        "frozen-lake" => 1.0,
+        "puddle-world" => 1_000.0,
+        "cliff" => 100.0,
+        _ => f64::NAN,
+    }
+}
+
+/// The equivalence margin of a task: 5% of its [`return_scale`].
+pub fn margin(env: &str) -> f64 {
+    0.05 * return_scale(env)
 }
 
 struct Data<'a> {
@@ -193,8 +268,7 @@ fn stormy_road(data: &Data) -> Vec<Claim> {
     for (r, d) in data.settings(sr) {
         let dq = data.results(sr, r, d, Method::DelayedQ);
         for m in [Method::Smbs, Method::Amdp] {
-            let (v, e) = above(&data.results(sr, r, d, m), &dq);
-            parts.push((format!("{m}−dq {}", label(r, d)), v, e));
+            parts.push((format!("{m}−dq {}", label(r, d)), above(&data.results(sr, r, d, m), &dq)));
         }
     }
     vec![
@@ -210,7 +284,7 @@ fn stormy_road(data: &Data) -> Vec<Claim> {
             "sr-smbs-beats-amdp",
             "paper",
             "Stormy Road: SMBS outperforms AMDP at d = 20, r = 0.15",
-            above(&data.results(sr, 0.15, 20, Method::Smbs), &data.results(sr, 0.15, 20, Method::Amdp)),
+            above(&data.results(sr, 0.15, 20, Method::Smbs), &data.results(sr, 0.15, 20, Method::Amdp)).verdict(),
         ),
     ]
 }
@@ -231,8 +305,7 @@ fn cartpole_best(data: &Data) -> Claim {
                 Some(data.setting_mean(cp, r, d, Method::Smbs)? - data.setting_mean(cp, r, d, other)?)
             })
             .collect();
-        let (v, e) = above(&diffs, &[0.0]);
-        parts.push((format!("mean over settings smbs−{other}"), v, e));
+        parts.push((format!("mean over settings smbs−{other}"), above_zero(&diffs)));
     }
     claim(
         Experiment::Results,
@@ -266,8 +339,7 @@ fn cartpole_degrades_least(data: &Data) -> Claim {
                     Some(drop(other)? - drop(Method::Smbs)?)
                 })
                 .collect();
-            let (v, e) = above(&gaps, &[0.0]);
-            parts.push((format!("drop d={dmin}→{dmax}: {other} minus smbs"), v, e));
+            parts.push((format!("drop d={dmin}→{dmax}: {other} minus smbs"), above_zero(&gaps)));
         }
     }
     claim(
@@ -286,15 +358,17 @@ fn like_dq_above_amdp(data: &Data, env: &str, name: &str) -> Vec<Claim> {
     let sim: Vec<_> = settings
         .iter()
         .map(|&(r, d)| {
-            let (v, e) = similar(&data.results(env, r, d, Method::Smbs), &data.results(env, r, d, Method::DelayedQ));
-            (label(r, d), v, e)
+            let (smbs, dq) = (data.results(env, r, d, Method::Smbs), data.results(env, r, d, Method::DelayedQ));
+            (label(r, d), similar(&smbs, &dq, margin(env)))
         })
         .collect();
     let mut parts = vec![];
     for &(r, d) in &settings {
         for m in [Method::Smbs, Method::DelayedQ] {
-            let (v, e) = above(&data.results(env, r, d, m), &data.results(env, r, d, Method::Amdp));
-            parts.push((format!("{m}−amdp {}", label(r, d)), v, e));
+            parts.push((
+                format!("{m}−amdp {}", label(r, d)),
+                above(&data.results(env, r, d, m), &data.results(env, r, d, Method::Amdp)),
+            ));
         }
     }
     vec![
@@ -327,12 +401,16 @@ fn degradation(data: &Data) -> Vec<Claim> {
         let r1 = rs.iter().copied().fold(f64::MIN, f64::max);
         for m in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
             if d1 > d0 {
-                let (v, e) = above(&data.results(env, r0, d0, m), &data.results(env, r0, d1, m));
-                by_d.push((format!("{env} {m} r={r0} d{d0}−d{d1}"), v, e));
+                by_d.push((
+                    format!("{env} {m} r={r0} d{d0}−d{d1}"),
+                    above(&data.results(env, r0, d0, m), &data.results(env, r0, d1, m)),
+                ));
             }
             if r1 > r0 {
-                let (v, e) = above(&data.results(env, r0, d0, m), &data.results(env, r1, d0, m));
-                by_r.push((format!("{env} {m} d={d0} r{r0}−r{r1}"), v, e));
+                by_r.push((
+                    format!("{env} {m} d={d0} r{r0}−r{r1}"),
+                    above(&data.results(env, r0, d0, m), &data.results(env, r1, d0, m)),
+                ));
             }
         }
     }
@@ -375,7 +453,7 @@ fn q_robustness(rows: &[ReproRow]) -> Claim {
         "q-robust",
         "paper",
         "Q-robustness: between two consecutive Q snapshots, SMBS's return changes less than Delayed-Q's",
-        above(&paired, &[0.0]),
+        above_zero(&paired).verdict(),
     )
 }
 
@@ -403,7 +481,7 @@ fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
         "paper",
         "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
         match (cliff_row(rows, Experiment::CliffRisk, 0.05, 0.0), cliff_row(rows, Experiment::CliffRisk, 0.05, 1.0)) {
-            (Some(a), Some(b)) => similar(&sample(a), &sample(b)),
+            (Some(a), Some(b)) => similar(&sample(a), &sample(b), margin("cliff")).verdict(),
             _ => (Verdict::Inconclusive, "not run".into()),
         },
     )
@@ -488,20 +566,8 @@ fn optimum_gap(rows: &[ReproRow]) -> Claim {
         }
         let norm = |m: Method| -> Vec<f64> { pick(m).into_iter().map(|v| (v - lo) / (hi - lo)).collect() };
         let (smbs, exact) = (norm(Method::Smbs), norm(Method::ExactBelief));
-        let v = match diff(&exact, &smbs) {
-            None => (Verdict::Inconclusive, "not run".into()),
-            Some((dd, se)) => (
-                if dd.abs() <= 0.1 {
-                    Verdict::Holds
-                } else if dd - 2.0 * se > 0.1 {
-                    Verdict::DoesNotHold
-                } else {
-                    Verdict::Inconclusive
-                },
-                format!("exact−smbs {dd:+.3} ± {se:.3}"),
-            ),
-        };
-        parts.push((format!("{env} d={d}"), v.0, v.1));
+        // Equivalence within 0.1 normalised score (the claim's own margin), by TOST.
+        parts.push((format!("{env} d={d} exact−smbs"), similar(&exact, &smbs, 0.1)));
     }
     claim(
         Experiment::OptimumGap,

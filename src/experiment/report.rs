@@ -73,7 +73,17 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
     let _ = writeln!(w, "## Claims and verdicts\n");
     let _ = writeln!(
         w,
-        "A comparison holds when the difference of means exceeds twice its standard error, fails when it is below minus twice, and is inconclusive between; a claim over several settings holds when all hold and fails when any fails. Margins are `difference ± standard error`.\n"
+        "### How the verdicts are computed\n\nEvery test is two-sided at level {level}.\n\n\
+         - **A above B** (one setting): Welch's t-test of the means over seeds, with the Welch–Satterthwaite degrees of freedom and Student's t; holds when significant with A above, does not hold when significant with A below, inconclusive otherwise. A difference claimed on average over settings (CartPole's best method and least degradation; Q-robustness's paired changes) is a one-sample t-test of the per-setting (or per-seed) differences against 0. One seed per group (n = 1), or samples without any variance, give no variance estimate and are always inconclusive.\n\
+         - **A similar to B**: equivalence by TOST within ±5% of the task's return scale (ours, declared: Frozen Lake 1, the success indicator; Puddle World 1,000, a time-out's −1,000 to about 0; Cliff 100, the cliff's penalty), so margins ±{fl}, ±{pw} and ±{cl}; holds when equivalence is shown, does not hold when Welch finds a significant difference, inconclusive otherwise. The optimum gap is an equivalence within ±0.1 normalised score, the claim's own margin.\n\
+         - **A claim over several settings**: Holm–Bonferroni over its settings at family-wise level {level}; holds when the claimed direction (or equivalence) is significant after correction in more than half of the settings and none is significantly reversed; does not hold when any setting is significantly reversed after correction; inconclusive otherwise.\n\
+         - **Cliff**: \"farther\" holds when the mean distance from the cliff row rises by more than 0.05 from α = 0 to α = 1 with at least half the steps non-decreasing, and fails when it falls by more than 0.05; \"less variable\" holds when the return's std at α = 1 is at least 10% below α = 0, fails at 10% above.\n\
+         - **Atari**: one seed per (game, d), so a count: holds when more than half of the settings agree with the claim, does not hold otherwise.\n\n\
+         Each claim compares the mean over seeds of each run's final evaluation (the table's `top-4` is the paper's statistic, reported but not tested). Evidence is `difference ± standard error` with the p-values.\n",
+        level = super::claims::LEVEL,
+        fl = super::claims::margin("frozen-lake"),
+        pw = super::claims::margin("puddle-world"),
+        cl = super::claims::margin("cliff"),
     );
     let _ = writeln!(w, "| claim | from | verdict | evidence |\n|---|---|---|---|");
     let not_run = claims.iter().filter(|c| !c.was_run(rows)).count();
