@@ -130,6 +130,14 @@ pub struct RunRow {
     pub alpha: f64,
     /// Training steps.
     pub steps: usize,
+    /// Agent steps of each periodic evaluation.
+    pub eval_steps: usize,
+    /// Agent steps of the final evaluation.
+    pub final_eval_steps: usize,
+    /// How the pending actions are filled at reset.
+    pub fill: String,
+    /// A short hash of the run's fully resolved config.
+    pub config: String,
     /// Best checkpoint step.
     pub best_step: usize,
     /// Final evaluation: mean undiscounted return.
@@ -155,6 +163,10 @@ impl RunRow {
             m: run.config.smbs.m,
             alpha: run.config.smbs.alpha,
             steps: s.steps,
+            eval_steps: run.config.eval_steps,
+            final_eval_steps: run.config.final_eval_steps,
+            fill: run.config.fill.to_string(),
+            config: run.config.hash()?,
             best_step: s.best_step,
             mean_return: eval.mean_return,
             mean_discounted: eval.mean_discounted,
@@ -170,7 +182,23 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
     let _lock = io::lock_dir(out)?;
     let dir = out.join("runs");
     io::create_dir(&dir)?;
-    let pending: Vec<&Run> = runs.iter().filter(|r| !RunDir::open(&dir.join(&r.id)).is_finished()).collect();
+    // A finished run is reused only for the config that made it; any other is (re)done.
+    let (mut pending, mut changed) = (vec![], 0);
+    for run in runs {
+        let run_dir = RunDir::open(&dir.join(&run.id));
+        if !run_dir.is_finished() {
+            pending.push(run);
+        } else if !run_dir.config_matches(&run.config.resolved()?) {
+            changed += 1;
+            pending.push(run);
+        }
+    }
+    eprintln!(
+        "{}: {} runs cached, {changed} redone: config changed, {} to run",
+        out.display(),
+        runs.len() - pending.len(),
+        pending.len() - changed
+    );
     progress.set_length(runs.len() as u64);
     progress.set_position((runs.len() - pending.len()) as u64);
     let outcomes = crate::par::map(

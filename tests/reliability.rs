@@ -253,3 +253,33 @@ fn a_checkpoint_of_another_shape_names_the_tensor() {
     assert!(err.contains("l0.weight") && err.contains("[64, 64]") && err.contains("[64, 4]"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_finished_run_is_reused_only_for_the_config_that_made_it() {
+    let dir = scratch("keyed");
+    let grid = small_grid(&dir);
+    let out = dir.join("out");
+    assert_eq!(delayrl(&["sweep", s(&grid), "--out", s(&out)]).0, 0);
+    let first = common::finished_runs(&out);
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    // The same config again: every run is cached, none rewritten.
+    let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("6 runs cached, 0 redone"), "{err}");
+    assert_eq!(common::finished_runs(&out), first);
+    // Another config: every run is redone, and runs.csv names the new config.
+    let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out), "--set", "final_eval_steps=150"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("0 runs cached, 6 redone: config changed"), "{err}");
+    let redone = common::finished_runs(&out);
+    assert!(first.iter().zip(&redone).all(|(a, b)| a.1 != b.1), "every run was retrained");
+    let csv2 = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let col = |text: &str, name: &str| -> Vec<String> {
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let k = r.headers().unwrap().iter().position(|h| h == name).unwrap();
+        r.records().map(|rec| rec.unwrap()[k].to_string()).collect()
+    };
+    assert!(csv2.lines().next().unwrap().contains("final_eval_steps,fill,config"), "{csv2}");
+    assert_ne!(col(&csv, "config"), col(&csv2, "config"), "the config hash changed");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

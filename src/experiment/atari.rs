@@ -226,11 +226,12 @@ fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usiz
         |item| -> Result<()> {
             let game = game_of(games, item.game)?;
             let dir = item.dir(out);
-            if dir.is_finished() {
+            let cfg = sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some());
+            // A trained network is reused only for the config that trained it.
+            if dir.is_finished() && dir.config_matches(&cfg) {
                 bar.inc(sc.steps as u64);
                 return Ok(());
             }
-            let cfg = sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some());
             let dir = RunDir::recreate(dir.path())?;
             dir.write_config(&cfg)?;
             train(&game, &cfg, Some(&dir), &bar)?;
@@ -263,12 +264,15 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
         |&(g, d, method)| -> Result<ReproRow> {
             let game = game_of(games, g)?;
             let path = out.join("atari").join(g).join(format!("eval-{method}-d{d}.json"));
-            let res: EvalResult = if path.exists() {
-                crate::io::read_json(&path)?
-            } else {
-                let res = evaluate_item(sc, &game, out, d, method, workers)?;
-                crate::io::write_json(&path, &res)?;
-                res
+            // An evaluation is reused only for the settings and the networks that made it.
+            let key = eval_key(sc, d, method)?;
+            let res: EvalResult = match crate::io::read_json::<EvalCache>(&path) {
+                Ok(c) if c.key == key => c.result,
+                _ => {
+                    let result = evaluate_item(sc, &game, out, d, method, workers)?;
+                    crate::io::write_json(&path, &EvalCache { key, result })?;
+                    result
+                }
             };
             Ok(ReproRow {
                 experiment: Experiment::Atari,
@@ -292,6 +296,21 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
     );
     bar.finish_and_clear();
     results.into_iter().collect()
+}
+
+/// A cached evaluation and the key of what made it.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct EvalCache {
+    key: String,
+    result: EvalResult,
+}
+
+/// What an evaluation depends on: M, the evaluation steps, and the config of the network it
+/// evaluates (AMDP's at `d`, or `q*`).
+fn eval_key(sc: &AtariScale, d: usize, method: Method) -> Result<String> {
+    let net = if method == Method::Amdp { sc.train_config(d, true) } else { sc.train_config(0, false) };
+    let net = toml::to_string(&net).map_err(|e| config_err("atari", e))?;
+    Ok(format!("m={} final_eval_steps={} network: {}", sc.m, sc.final_eval_steps, net.replace('\n', "; ")))
 }
 
 /// Evaluates `method` at delay `d` with its trained network: AMDP's own, or `q*` with the

@@ -30,6 +30,8 @@ pub const DELAY: usize = 5;
 /// One seed's outcome, cached as JSON.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct SeedResult {
+    /// The fully resolved config that produced it: the cache is reused for it only.
+    config: TrainConfig,
     seed: u64,
     q1_step: usize,
     q2_step: usize,
@@ -44,7 +46,8 @@ fn greedy(q: &[f32]) -> usize {
     crate::stats::argmax(q)
 }
 
-fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
+/// The config of one seed's training run.
+fn seed_config(params: &ScaleParams, seed: u64) -> Result<TrainConfig> {
     let cfg = TrainConfig {
         env: "stormy-road".into(),
         method: Method::Smbs,
@@ -54,6 +57,11 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         ..params.base()
     };
     cfg.validate()?;
+    cfg.resolved()
+}
+
+fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
+    let cfg = seed_config(params, seed)?;
     let mut snaps: Vec<(usize, Snapshot, Vec<Vec<f32>>)> = vec![];
     crate::train::train_with(&cfg, None, &indicatif::ProgressBar::hidden(), &mut |step, agent| {
         snaps.push((step, agent.snapshot()?, agent.q_table().expect("Stormy Road is tabular")));
@@ -90,6 +98,7 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         }
     }
     Ok(SeedResult {
+        config: cfg.clone(),
         seed,
         q1_step: snaps[i1].0,
         q2_step: snaps[i2].0,
@@ -122,11 +131,15 @@ fn run_seeds(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<SeedRe
         jobs,
         |&seed| {
             let path = dir.join(format!("seed{seed}.json"));
-            if path.is_file() {
-                io::read_json::<SeedResult>(&path)
-            } else {
-                run_seed(params, seed).and_then(|r| io::write_json(&path, &r).map(|_| r))
+            // A cached seed is reused only for the config that made it (an unreadable or
+            // older cache is redone too).
+            let want = seed_config(params, seed)?;
+            if let Ok(cached) = io::read_json::<SeedResult>(&path)
+                && cached.config == want
+            {
+                return Ok(cached);
             }
+            run_seed(params, seed).and_then(|r| io::write_json(&path, &r).map(|_| r))
         },
         || bar.inc(1),
     );

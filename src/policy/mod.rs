@@ -99,7 +99,8 @@ impl std::str::FromStr for Method {
 
 impl std::fmt::Display for Method {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
+        // `pad` honours width and alignment, so methods line up in tables.
+        f.pad(self.name())
     }
 }
 

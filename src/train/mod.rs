@@ -229,6 +229,14 @@ impl TrainConfig {
         (total, key)
     }
 
+    /// A short hash of the fully resolved config (FNV-1a of its TOML), naming the config a
+    /// result came from in `runs.csv`.
+    pub fn hash(&self) -> Result<String> {
+        let text = toml::to_string(&self.resolved()?).map_err(|e| config_err("config", e))?;
+        let h = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+        Ok(format!("{:08x}", h >> 32))
+    }
+
     /// The seed of every periodic evaluation's episodes (the same for every checkpoint).
     pub fn eval_seed(&self) -> u64 {
         self.seed.wrapping_add(1_000_003)

@@ -166,6 +166,12 @@ impl RunDir {
         toml::from_str(&text).map_err(|e| format_err(&path, e.message()))
     }
 
+    /// Whether the config recorded here is `cfg` (a cache is reused only for the config that
+    /// made it); a missing or unreadable config is no match.
+    pub fn config_matches<T: DeserializeOwned + PartialEq>(&self, cfg: &T) -> bool {
+        self.read_config::<T>().is_ok_and(|saved| saved == *cfg)
+    }
+
     /// Writes the evaluations so far.
     pub fn write_curve(&self, rows: &[CurveRow]) -> Result<()> {
         io::write_csv(&self.file(Self::CURVE), rows)
