@@ -40,6 +40,13 @@ pub fn write_via_temp(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> R
     std::fs::File::open(dir).and_then(|f| f.sync_all()).map_err(|e| io_err(dir, e))
 }
 
+/// A short, platform-independent hash of `text` (the top 32 bits of FNV-1a, as 8 hex
+/// digits): what names a config in `runs.csv`.
+pub fn short_hash(text: &str) -> String {
+    let h = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    format!("{:08x}", h >> 32)
+}
+
 /// Writes `value` as pretty JSON, atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value).expect("our result types serialise");

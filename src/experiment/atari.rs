@@ -270,7 +270,7 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
                 Ok(c) if c.key == key => c.result,
                 _ => {
                     let result = evaluate_item(sc, &game, out, d, method, workers)?;
-                    crate::io::write_json(&path, &EvalCache { key, result })?;
+                    crate::io::write_json(&path, &EvalCache { key: key.clone(), result })?;
                     result
                 }
             };
@@ -283,6 +283,12 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
                 method,
                 alpha: 0.0,
                 seed: 0,
+                steps: sc.steps,
+                eval_steps: sc.eval_steps,
+                final_eval_steps: sc.final_eval_steps,
+                m: sc.m,
+                fill: "random".into(),
+                config: crate::io::short_hash(&key),
                 variant: String::new(),
                 mean_return: res.mean_return,
                 std_return: f64::NAN,

@@ -118,7 +118,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     let figures = out.join("figures");
     plot_paths(&settings, &figures)?;
     plot_risk(&settings, &figures)?;
-    to_rows(&settings)
+    to_rows(&settings, params)
 }
 
 /// Every (slip, α) setting, from the cache in `dir` or run and cached there.
@@ -173,7 +173,9 @@ fn experiment_of(slip: f64) -> Result<Experiment> {
 }
 
 /// One row per (slip, α) setting, each in the experiment of its slip.
-fn to_rows(settings: &[Setting]) -> Result<Vec<ReproRow>> {
+fn to_rows(settings: &[Setting], params: &ScaleParams) -> Result<Vec<ReproRow>> {
+    let config =
+        io::short_hash(&format!("cliff episodes={} m={} fill=fixed:0 delay={DELAY}", params.cliff_episodes, params.m));
     settings
         .iter()
         .map(|s| {
@@ -187,6 +189,12 @@ fn to_rows(settings: &[Setting]) -> Result<Vec<ReproRow>> {
                 method: Method::Smbs,
                 alpha: s.alpha,
                 seed: 0,
+                steps: 0,
+                eval_steps: 0,
+                final_eval_steps: params.cliff_episodes,
+                m: params.m,
+                fill: "fixed:0".into(),
+                config: config.clone(),
                 variant: String::new(),
                 mean_return: mean,
                 std_return: std,

@@ -274,6 +274,18 @@ pub struct ReproRow {
     pub alpha: f64,
     /// Seed.
     pub seed: u64,
+    /// Training steps of the run behind the row (0 where nothing was trained).
+    pub steps: usize,
+    /// Agent steps of each periodic evaluation (0 where there was none).
+    pub eval_steps: usize,
+    /// Agent steps of the final evaluation (Cliff: episodes).
+    pub final_eval_steps: usize,
+    /// SMBS paths M of the run (the scale's M where SMBS did not plan).
+    pub m: usize,
+    /// How the pending actions were filled at reset.
+    pub fill: String,
+    /// A short hash of the config the row came from.
+    pub config: String,
     /// A variant tag (e.g. the Q snapshot "Q1"/"Q2"); empty if none.
     pub variant: String,
     /// Mean undiscounted episode return.

@@ -114,7 +114,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     let dir = out.join("q-robustness");
     io::create_dir(&dir)?;
     let results = run_seeds(params, &dir, jobs)?;
-    let rows = to_rows(&results);
+    let rows = to_rows(&results)?;
     let figures = out.join("figures");
     let first = results.first().ok_or_else(|| config_err("seeds", "q-robustness needs at least one seed"))?;
     plot_snapshots(first, &figures)?;
@@ -148,29 +148,35 @@ fn run_seeds(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<SeedRe
 }
 
 /// One row per (seed, method, snapshot) evaluation.
-fn to_rows(results: &[SeedResult]) -> Vec<ReproRow> {
-    results
-        .iter()
-        .flat_map(|r| {
-            r.evals.iter().map(move |(m, q, e)| ReproRow {
-                experiment: Experiment::QRobustness,
-                id: format!("seed={},method={m},q={q}", r.seed),
-                env: "stormy-road".into(),
-                r: R,
-                delay: DELAY,
-                method: *m,
-                alpha: if *m == Method::Smbs { 0.01 } else { 0.0 },
-                seed: r.seed,
-                variant: q.clone(),
-                mean_return: e.mean_return,
-                std_return: f64::NAN,
-                mean_discounted: e.mean_discounted,
-                reward_per_step: e.reward_per_step,
-                episodes: e.episodes,
-                cliff_distance: f64::NAN,
-            })
-        })
-        .collect()
+fn to_rows(results: &[SeedResult]) -> Result<Vec<ReproRow>> {
+    let mut rows = vec![];
+    for r in results {
+        let config = r.config.hash()?;
+        rows.extend(r.evals.iter().map(|(m, q, e)| ReproRow {
+            experiment: Experiment::QRobustness,
+            id: format!("seed={},method={m},q={q}", r.seed),
+            env: "stormy-road".into(),
+            r: R,
+            delay: DELAY,
+            method: *m,
+            alpha: if *m == Method::Smbs { 0.01 } else { 0.0 },
+            seed: r.seed,
+            steps: r.config.steps,
+            eval_steps: r.config.eval_steps,
+            final_eval_steps: r.config.final_eval_steps,
+            m: r.config.smbs.m,
+            fill: r.config.fill.to_string(),
+            config: config.clone(),
+            variant: q.clone(),
+            mean_return: e.mean_return,
+            std_return: f64::NAN,
+            mean_discounted: e.mean_discounted,
+            reward_per_step: e.reward_per_step,
+            episodes: e.episodes,
+            cliff_distance: f64::NAN,
+        }));
+    }
+    Ok(rows)
 }
 
 /// Panels (a) Q1, (b) Q2 and (d) Q1 − Q2 of one seed (the first).

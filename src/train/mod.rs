@@ -233,8 +233,7 @@ impl TrainConfig {
     /// result came from in `runs.csv`.
     pub fn hash(&self) -> Result<String> {
         let text = toml::to_string(&self.resolved()?).map_err(|e| config_err("config", e))?;
-        let h = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
-        Ok(format!("{:08x}", h >> 32))
+        Ok(crate::io::short_hash(&text))
     }
 
     /// The seed of every periodic evaluation's episodes (the same for every checkpoint).
