@@ -1,6 +1,7 @@
 //! `q-robustness`: the paper's robustness figure. On Stormy Road, record consecutive Q
-//! snapshots during an SMBS training run, take the consecutive pair whose greedy policies
-//! differ most (Q1 is the one closer to the exact `q*`), and evaluate SMBS and Delayed-Q
+//! snapshots during an SMBS training run, take the last two (a rule fixed before any return
+//! is seen: picking the pair whose greedy policies differ most would favour SMBS by
+//! construction; Q1 is the one closer to the exact `q*`), and evaluate SMBS and Delayed-Q
 //! with each snapshot and the same model (the run's last one).
 //!
 //! Ours: r = 0.15 and d = 5 (the paper states neither).
@@ -80,7 +81,8 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
             .sum()
     };
     let disagree = |a: &[Vec<f32>], b: &[Vec<f32>]| a.iter().zip(b).filter(|(x, y)| greedy(x) != greedy(y)).count();
-    let k = (0..snaps.len() - 1).max_by_key(|&k| (disagree(&snaps[k].2, &snaps[k + 1].2), k)).expect("two snapshots");
+    // The last two snapshots, declared before looking at any return.
+    let k = snaps.len() - 2;
     let (mut i1, mut i2) = (k, k + 1);
     if error(&snaps[i2].2) < error(&snaps[i1].2) {
         std::mem::swap(&mut i1, &mut i2);
