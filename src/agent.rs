@@ -279,15 +279,15 @@ impl Agent {
     pub fn check_finite(&self) -> Result<()> {
         let diverged =
             |learner: &str| Error::Diverged { learner: learner.into(), step: 0, quantity: "its weights".into() };
-        if let Some(q) = &self.q {
-            if !q.q().all_finite()? {
-                return Err(diverged("q"));
-            }
+        if let Some(q) = &self.q
+            && !q.q().all_finite()?
+        {
+            return Err(diverged("q"));
         }
-        if let Some(LearnedModel::Gaussian(m)) = &self.model {
-            if !m.all_finite()? {
-                return Err(diverged("the Gaussian model"));
-            }
+        if let Some(LearnedModel::Gaussian(m)) = &self.model
+            && !m.all_finite()?
+        {
+            return Err(diverged("the Gaussian model"));
         }
         Ok(())
     }
