@@ -147,6 +147,7 @@ fn verdicts_follow_the_numbers() {
     assert_eq!(verdict(&fl, "frozen-lake-beat-amdp"), Verdict::Holds);
     for r in fl.iter_mut().filter(|r| r.method == Method::DelayedQ) {
         r.mean_return -= 0.6;
+        r.mean_discounted -= 0.06; // Frozen Lake claims compare the discounted return
     }
     assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::DoesNotHold);
     assert_eq!(verdict(&fl, "frozen-lake-beat-amdp"), Verdict::DoesNotHold);

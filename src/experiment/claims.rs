@@ -201,6 +201,13 @@ pub fn margin(env: &str) -> f64 {
     0.05 * return_scale(env)
 }
 
+/// The statistic a results claim compares for a row: the discounted return on Frozen Lake,
+/// where the success rate (its undiscounted return) barely separates the methods, and the
+/// undiscounted return elsewhere.
+pub fn compared(x: &ReproRow) -> f64 {
+    if x.env == "frozen-lake" { x.mean_discounted } else { x.mean_return }
+}
+
 struct Data<'a> {
     rows: &'a [ReproRow],
 }
@@ -212,7 +219,7 @@ impl Data<'_> {
             .filter(|x| {
                 x.experiment == Experiment::Results && x.env == env && x.r == r && x.delay == d && x.method == method
             })
-            .map(|x| x.mean_return)
+            .map(|x| compared(x))
             .collect()
     }
     fn settings(&self, env: &str) -> Vec<(f64, usize)> {

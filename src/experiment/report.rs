@@ -79,7 +79,7 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
          - **A claim over several settings**: Holm–Bonferroni over its settings at family-wise level {level}; holds when the claimed direction (or equivalence) is significant after correction in more than half of the settings and none is significantly reversed; does not hold when any setting is significantly reversed after correction; inconclusive otherwise.\n\
          - **Cliff**: \"farther\" holds when the mean distance from the cliff row rises by more than 0.05 from α = 0 to α = 1 with at least half the steps non-decreasing, and fails when it falls by more than 0.05; \"less variable\" holds when the return's std at α = 1 is at least 10% below α = 0, fails at 10% above.\n\
          - **Atari**: one seed per (game, d), so a count: holds when more than half of the settings agree with the claim, does not hold otherwise.\n\n\
-         Each claim compares the mean over seeds of each run's final evaluation (the table's `top-4` is the paper's statistic, reported but not tested). Evidence is `difference ± standard error` with the p-values.\n",
+         Each claim compares the mean over seeds of each run's final evaluation: the undiscounted return, except on Frozen Lake, where the discounted return is compared because the success rate barely separates the methods (the table's `top-4` is the paper's statistic, reported but not tested). Evidence is `difference ± standard error` with the p-values.\n",
         level = super::claims::LEVEL,
         fl = super::claims::margin("frozen-lake"),
         pw = super::claims::margin("puddle-world"),
