@@ -316,7 +316,13 @@ struct EvalCache {
 fn eval_key(sc: &AtariScale, d: usize, method: Method) -> Result<String> {
     let net = if method == Method::Amdp { sc.train_config(d, true) } else { sc.train_config(0, false) };
     let net = toml::to_string(&net).map_err(|e| config_err("atari", e))?;
-    Ok(format!("m={} final_eval_steps={} network: {}", sc.m, sc.final_eval_steps, net.replace('\n', "; ")))
+    Ok(format!(
+        "format={} m={} final_eval_steps={} network: {}",
+        crate::train::FORMAT,
+        sc.m,
+        sc.final_eval_steps,
+        net.replace('\n', "; ")
+    ))
 }
 
 /// Evaluates `method` at delay `d` with its trained network: AMDP's own, or `q*` with the

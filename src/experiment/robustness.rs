@@ -31,7 +31,10 @@ pub const DELAY: usize = 5;
 /// One seed's outcome, cached as JSON.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct SeedResult {
-    /// The fully resolved config that produced it: the cache is reused for it only.
+    /// The layout version ([`FORMAT`](crate::train::FORMAT)) and the fully resolved config
+    /// that produced it: the cache is reused for those only.
+    #[serde(default)]
+    format: u32,
     config: TrainConfig,
     seed: u64,
     q1_step: usize,
@@ -100,6 +103,7 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         }
     }
     Ok(SeedResult {
+        format: crate::train::FORMAT,
         config: cfg.clone(),
         seed,
         q1_step: snaps[i1].0,
@@ -138,6 +142,7 @@ fn run_seeds(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<SeedRe
             let want = seed_config(params, seed)?;
             if let Ok(cached) = io::read_json::<SeedResult>(&path)
                 && cached.config == want
+                && cached.format == crate::train::FORMAT
             {
                 return Ok(cached);
             }

@@ -194,6 +194,7 @@ pub fn train(
         train_steps_per_sec: cfg.steps as f64 / outcome.seconds,
         decisions_per_sec: 0.0,
         status: super::RunStatus::Finished,
+        format: super::FORMAT,
     };
     if let Some(dir) = dir {
         dir.write_summary(&summary)?;

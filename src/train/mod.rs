@@ -293,7 +293,15 @@ pub struct RunSummary {
     /// Whether the run finished or diverged (a diverged run keeps no checkpoint).
     #[serde(default)]
     pub status: RunStatus,
+    /// The layout version of the files that wrote it ([`FORMAT`]); a run of another
+    /// version is redone rather than read as if it were current (0: before versions).
+    #[serde(default)]
+    pub format: u32,
 }
+
+/// The version of every cached result's layout (run directories, experiment caches); a
+/// cache of another version is redone.
+pub const FORMAT: u32 = 1;
 
 /// How a run ended.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -385,6 +393,7 @@ pub fn train_with(
         train_steps_per_sec: if schedule.steps > 0 { schedule.steps as f64 / outcome.seconds } else { 0.0 },
         decisions_per_sec: cfg.final_eval_steps as f64 / final_s,
         status: RunStatus::Finished,
+        format: FORMAT,
     };
     if let Some(dir) = &dir {
         dir.write_summary(&summary)?;
@@ -419,6 +428,7 @@ fn record_divergence(dir: &RunDir, cfg: &TrainConfig, e: &crate::error::Error) -
         train_steps_per_sec: 0.0,
         decisions_per_sec: 0.0,
         status: RunStatus::Diverged(e.to_string()),
+        format: FORMAT,
     })
 }
 

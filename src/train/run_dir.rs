@@ -115,7 +115,16 @@ impl RunDir {
             return false;
         }
         match self.read_summary() {
-            Ok(_) => true,
+            Ok(s) if s.format == super::FORMAT => true,
+            Ok(s) => {
+                eprintln!(
+                    "warning: {} was written by layout version {} (now {}); the run will be redone",
+                    self.path.display(),
+                    s.format,
+                    super::FORMAT
+                );
+                false
+            }
             Err(e) => {
                 eprintln!("warning: {e}; the run in {} will be redone", self.path.display());
                 false
