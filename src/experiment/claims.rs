@@ -567,11 +567,12 @@ fn optimum_gap(rows: &[ReproRow]) -> Claim {
     let mut parts = vec![];
     for (env, d) in super::results::gap_settings(rows) {
         let pick = |m: Method| super::results::gap_values(rows, &env, d, m);
-        let (lo, hi) = (mean_std(pick(Method::Random)).0, mean_std(pick(Method::OptimalAmdp)).0);
+        let (lo, hi) = super::results::gap_bounds(rows, &env, d);
         if !(hi > lo) {
             continue;
         }
-        let norm = |m: Method| -> Vec<f64> { pick(m).into_iter().map(|v| (v - lo) / (hi - lo)).collect() };
+        let norm =
+            |m: Method| -> Vec<f64> { pick(m).into_iter().map(|v| super::results::normalised(v, lo, hi)).collect() };
         let (smbs, exact) = (norm(Method::Smbs), norm(Method::ExactBelief));
         // Equivalence within 0.1 normalised score (the claim's own margin), by TOST.
         parts.push((format!("{env} d={d} exact−smbs"), similar(&exact, &smbs, 0.1)));

@@ -4,7 +4,7 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_settings, gap_values, normalised};
+use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_bounds, gap_settings, gap_values, normalised};
 use super::{Claim, Experiment, ReproRow, ScaleParams};
 use crate::error::Result;
 use crate::io;
@@ -202,16 +202,19 @@ fn gap_section(w: &mut String, rows: &[ReproRow]) {
         let _ = writeln!(w, "## Optimum gap (ours; r = 0.1)\n\n![gap](figures/optimum_gap.png)\n");
         let _ = writeln!(
             w,
-            "Mean discounted return over seeds (± std) and the normalised score `(R − R_random)/(R_optimal − R_random)`; the optimal AMDP and random policies are evaluated by the same protocol.\n"
+            "Mean discounted return over seeds (± std), its absolute gap to the optimal AMDP, and the normalised score `(R − R_oblivious)/(R_optimal − R_oblivious)`: 0 is acting on `s_{{t−d}}` as if it were current, 1 the optimum. The optimal AMDP, oblivious and random policies are evaluated by the same protocol.\n"
         );
-        let _ = writeln!(w, "| task | d | method | discounted return | normalised |\n|---|---|---|---|---|");
+        let _ = writeln!(
+            w,
+            "| task | d | method | discounted return | gap to optimal | normalised |\n|---|---|---|---|---|---|"
+        );
         for (env, d) in gap_settings(rows) {
-            let pick = |m: Method| gap_values(rows, &env, d, m);
-            let (lo, hi) = (mean_std(pick(Method::Random)).0, mean_std(pick(Method::OptimalAmdp)).0);
+            let (lo, hi) = gap_bounds(rows, &env, d);
             for m in GAP_METHODS {
-                let v = pick(m);
+                let v = gap_values(rows, &env, d, m);
                 let norm: Vec<f64> = v.iter().map(|&x| normalised(x, lo, hi)).collect();
-                let _ = writeln!(w, "| {env} | {d} | {m} | {} | {} |", pm(&v), pm(&norm));
+                let gap = hi - mean_std(v.iter().copied()).0;
+                let _ = writeln!(w, "| {env} | {d} | {m} | {} | {gap:.3} | {} |", pm(&v), pm(&norm));
             }
         }
     }

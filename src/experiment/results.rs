@@ -16,8 +16,15 @@ pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "
 /// The three compared methods.
 pub const METHODS: [Method; 3] = [Method::Smbs, Method::DelayedQ, Method::Amdp];
 /// Methods of the optimum-gap experiment.
-pub const GAP_METHODS: [Method; 6] =
-    [Method::Smbs, Method::DelayedQ, Method::Amdp, Method::ExactBelief, Method::OptimalAmdp, Method::Random];
+pub const GAP_METHODS: [Method; 7] = [
+    Method::Smbs,
+    Method::DelayedQ,
+    Method::Amdp,
+    Method::ExactBelief,
+    Method::Oblivious,
+    Method::OptimalAmdp,
+    Method::Random,
+];
 /// Tasks of the optimum-gap experiment, each at r = 0.1 (ours).
 pub const GAP_TASKS: [&str; 2] = ["frozen-lake", "stormy-road"];
 
@@ -136,9 +143,19 @@ pub fn gap_values(rows: &[ReproRow], env: &str, d: usize, method: Method) -> Vec
         .collect()
 }
 
-/// Normalised score `(R − R_random) / (R_optimal − R_random)` of discounted returns.
-pub fn normalised(r: f64, random: f64, optimal: f64) -> f64 {
-    (r - random) / (optimal - random)
+/// Normalised score `(R − R_oblivious) / (R_optimal − R_oblivious)` of discounted returns:
+/// 0 is acting on `s_{t−d}` as if it were current, 1 the optimal AMDP. (Normalising by the
+/// random policy instead, as before, put every method above 0.95 on Stormy Road, where random
+/// is far worse than anything that looks at the state.)
+pub fn normalised(r: f64, oblivious: f64, optimal: f64) -> f64 {
+    (r - oblivious) / (optimal - oblivious)
+}
+
+/// The two ends of the normalised score of a setting: the mean discounted returns of the
+/// oblivious policy and of the optimal AMDP.
+pub fn gap_bounds(rows: &[ReproRow], env: &str, d: usize) -> (f64, f64) {
+    let mean = |m: Method| mean_std(gap_values(rows, env, d, m)).0;
+    (mean(Method::Oblivious), mean(Method::OptimalAmdp))
 }
 
 /// Runs the optimum-gap grid and draws its figure.
@@ -152,12 +169,9 @@ pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<Repr
     bar.finish_and_clear();
     let mut panels = vec![];
     for task in GAP_TASKS {
-        let pick = |m: Method, d: usize| -> Vec<f64> {
-            rows.iter().filter(|x| x.env == task && x.delay == d && x.method == m).map(|x| x.mean_discounted).collect()
-        };
         let series = GAP_METHODS
             .iter()
-            .filter(|m| !matches!(m, Method::Random | Method::OptimalAmdp))
+            .filter(|m| !matches!(m, Method::Random | Method::OptimalAmdp | Method::Oblivious))
             .map(|&m| BarSeries {
                 label: m.name().into(),
                 color: method_color(m),
@@ -165,15 +179,16 @@ pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<Repr
                     .gap_delays
                     .iter()
                     .map(|&d| {
-                        let (lo, hi) = (mean_std(pick(Method::Random, d)).0, mean_std(pick(Method::OptimalAmdp, d)).0);
-                        let scores: Vec<f64> = pick(m, d).into_iter().map(|v| normalised(v, lo, hi)).collect();
+                        let (lo, hi) = gap_bounds(&rows, task, d);
+                        let scores: Vec<f64> =
+                            gap_values(&rows, task, d, m).into_iter().map(|v| normalised(v, lo, hi)).collect();
                         mean_std(scores)
                     })
                     .collect(),
             })
             .collect();
         panels.push(BarPanel {
-            title: format!("{task} (r = 0.1): normalised discounted return, 0 = random, 1 = optimal AMDP"),
+            title: format!("{task} (r = 0.1): normalised discounted return, 0 = oblivious, 1 = optimal AMDP"),
             groups: params.gap_delays.iter().map(|d| format!("d={d}")).collect(),
             x_label: "delay d".into(),
             y_label: "normalised score".into(),
