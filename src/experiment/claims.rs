@@ -219,7 +219,7 @@ impl Data<'_> {
             .filter(|x| {
                 x.experiment == Experiment::Results && x.env == env && x.r == r && x.delay == d && x.method == method
             })
-            .map(|x| compared(x))
+            .map(compared)
             .collect()
     }
     fn settings(&self, env: &str) -> Vec<(f64, usize)> {

@@ -16,15 +16,7 @@ pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "
 /// The three compared methods.
 pub const METHODS: [Method; 3] = [Method::Smbs, Method::DelayedQ, Method::Amdp];
 /// Methods of the optimum-gap experiment.
-pub const GAP_METHODS: [Method; 7] = [
-    Method::Smbs,
-    Method::DelayedQ,
-    Method::Amdp,
-    Method::ExactBelief,
-    Method::Oblivious,
-    Method::OptimalAmdp,
-    Method::Random,
-];
+pub const GAP_METHODS: [Method; 7] = Method::ALL;
 /// Tasks of the optimum-gap experiment, each at r = 0.1 (ours).
 pub const GAP_TASKS: [&str; 2] = ["frozen-lake", "stormy-road"];
 

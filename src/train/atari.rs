@@ -178,24 +178,8 @@ pub fn train(
         training_loop::run(&mut learner, &mut env, &schedule, cfg.seed, dir, progress, &mut evaluate, &mut |_, _| {
             Ok(())
         })?;
-    let summary = RunSummary {
-        env: game.game().to_string(),
-        r: game.config().repeat_action_probability,
-        delay: cfg.delay,
-        method,
-        seed: cfg.seed,
-        steps: cfg.steps,
-        best_step: outcome.best.as_ref().map_or(0, |b| b.step),
-        best: outcome.best,
-        eval: None,
-        updates: learner.updates(),
-        episodes: outcome.episodes,
-        wall_s: start.elapsed().as_secs_f64(),
-        train_steps_per_sec: cfg.steps as f64 / outcome.seconds,
-        decisions_per_sec: 0.0,
-        status: super::RunStatus::Finished,
-        format: super::FORMAT,
-    };
+    let summary = RunSummary::of_run(game.game(), game.config().repeat_action_probability, cfg.delay, method, cfg.seed)
+        .with_loop(cfg.steps, &outcome, learner.updates(), start);
     if let Some(dir) = dir {
         dir.write_summary(&summary)?;
     }

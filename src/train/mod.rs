@@ -316,6 +316,44 @@ pub enum RunStatus {
 }
 
 impl RunSummary {
+    /// The summary of a run identified by task, `r`, delay, method and seed, with nothing
+    /// trained or evaluated yet: the base every summary is built from.
+    pub fn of_run(env: &str, r: f64, delay: usize, method: Method, seed: u64) -> Self {
+        Self {
+            env: env.to_string(),
+            r,
+            delay,
+            method,
+            seed,
+            steps: 0,
+            best_step: 0,
+            best: None,
+            eval: None,
+            updates: 0,
+            episodes: 0,
+            wall_s: 0.0,
+            train_steps_per_sec: 0.0,
+            decisions_per_sec: 0.0,
+            status: RunStatus::Finished,
+            format: FORMAT,
+        }
+    }
+
+    /// The same summary with what a training loop of `steps` steps and `updates` gradient
+    /// updates did, started at `start`.
+    pub fn with_loop(self, steps: usize, outcome: &LoopOutcome, updates: usize, start: Instant) -> Self {
+        Self {
+            steps,
+            best_step: outcome.best.as_ref().map_or(0, |b| b.step),
+            best: outcome.best.clone(),
+            updates,
+            episodes: outcome.episodes,
+            wall_s: start.elapsed().as_secs_f64(),
+            train_steps_per_sec: if steps > 0 { steps as f64 / outcome.seconds } else { 0.0 },
+            ..self
+        }
+    }
+
     /// The final evaluation, or an error naming the run that lacks one.
     pub fn final_eval(&self) -> Result<&EvalResult> {
         self.eval.as_ref().ok_or_else(|| {
@@ -377,23 +415,16 @@ pub fn train_with(
     let final_start = Instant::now();
     let eval = agent.evaluate(&task, cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
     let final_s = final_start.elapsed().as_secs_f64();
+    let updates = agent.ddqn().map_or(0, |q| q.updates());
     let summary = RunSummary {
-        env: cfg.env.clone(),
-        r: cfg.r.expect("resolved"),
-        delay: cfg.delay,
-        method: cfg.method,
-        seed: cfg.seed,
-        steps: schedule.steps,
-        best_step: outcome.best.as_ref().map_or(0, |b| b.step),
-        best: outcome.best.clone(),
         eval: Some(eval),
-        updates: agent.ddqn().map_or(0, |q| q.updates()),
-        episodes: outcome.episodes,
-        wall_s: start.elapsed().as_secs_f64(),
-        train_steps_per_sec: if schedule.steps > 0 { schedule.steps as f64 / outcome.seconds } else { 0.0 },
         decisions_per_sec: cfg.final_eval_steps as f64 / final_s,
-        status: RunStatus::Finished,
-        format: FORMAT,
+        ..RunSummary::of_run(&cfg.env, cfg.r.expect("resolved"), cfg.delay, cfg.method, cfg.seed).with_loop(
+            schedule.steps,
+            &outcome,
+            updates,
+            start,
+        )
     };
     if let Some(dir) = &dir {
         dir.write_summary(&summary)?;
@@ -413,22 +444,9 @@ fn record_divergence(dir: &RunDir, cfg: &TrainConfig, e: &crate::error::Error) -
         }
     }
     dir.write_summary(&RunSummary {
-        env: cfg.env.clone(),
-        r: cfg.r.unwrap_or(f64::NAN),
-        delay: cfg.delay,
-        method: cfg.method,
-        seed: cfg.seed,
         steps: cfg.steps,
-        best_step: 0,
-        best: None,
-        eval: None,
-        updates: 0,
-        episodes: 0,
-        wall_s: 0.0,
-        train_steps_per_sec: 0.0,
-        decisions_per_sec: 0.0,
         status: RunStatus::Diverged(e.to_string()),
-        format: FORMAT,
+        ..RunSummary::of_run(&cfg.env, cfg.r.unwrap_or(f64::NAN), cfg.delay, cfg.method, cfg.seed)
     })
 }
 

@@ -194,24 +194,9 @@ pub fn train_q_on(
         &mut evaluate,
         &mut |_, _| Ok(()),
     )?;
-    let summary = RunSummary {
-        env: cfg.env.clone(),
-        r: cfg.r,
-        delay: 0,
-        method: Method::Oblivious,
-        seed: cfg.seed,
-        steps: cfg.steps,
-        best_step: outcome.best.as_ref().map_or(0, |b| b.step),
-        best: outcome.best,
-        eval: None,
-        updates: agent.ddqn().map_or(0, |q| q.updates()),
-        episodes: outcome.episodes,
-        wall_s: start.elapsed().as_secs_f64(),
-        train_steps_per_sec: cfg.steps as f64 / outcome.seconds,
-        decisions_per_sec: 0.0,
-        status: super::RunStatus::Finished,
-        format: super::FORMAT,
-    };
+    let updates = agent.ddqn().map_or(0, |q| q.updates());
+    let summary = RunSummary::of_run(&cfg.env, cfg.r, 0, Method::Oblivious, cfg.seed)
+        .with_loop(cfg.steps, &outcome, updates, start);
     if let Some(dir) = &dir {
         dir.write_summary(&summary)?;
     }
