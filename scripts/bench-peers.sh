@@ -35,7 +35,7 @@ if [ "$what" = dqn ] || [ "$what" = all ]; then
     dir=$(mktemp -d)
     rmdir "$dir"
     $bin train-q --env cartpole --r 0 --steps 20000 --seed $seed --eval-every 20000 --eval-episodes 20 --out "$dir" > /dev/null
-    rates+=("$(python3 -c "import json; print(json.load(open('$dir/summary.json'))['steps_per_sec'])")")
+    rates+=("$(python3 -c "import json; print(json.load(open('$dir/summary.json'))['train_steps_per_sec'])")")
     rm -rf "$dir"
   done
   ours=$(python3 -c "import statistics, sys; print(statistics.median(map(float, sys.argv[1:])))" "${rates[@]}")

@@ -21,7 +21,8 @@ use serde::{Deserialize, Serialize};
 use super::{Model, ModelStep, PathStates, Paths};
 use crate::env::{EnvError, Obs, Space};
 use crate::error::{Result, check_finite, config_err, mismatch};
-use crate::nn::{Mlp, Network, NnError, Trainable, Workspace};
+use crate::nn::{Adam, Mlp, Network, NnError, Tape, Trainable, Workspace};
+use crate::q::Backend;
 use crate::q::Batch;
 use crate::rng::{Rng, RngExt};
 
@@ -116,13 +117,31 @@ pub struct GaussianModel {
     net: Mlp,
     max_lv: Var,
     min_lv: Var,
-    opt: AdamW,
+    opt: Optimiser,
     inputs: Standardiser,
     deltas: Standardiser,
     fast: Fast,
     updates: usize,
     /// Planning buffers, reused across calls (uncontended: one agent per thread).
     scratch: std::sync::Mutex<(Vec<f32>, Vec<f32>, Workspace)>,
+}
+
+/// The optimiser of one backend, with its buffers.
+enum Optimiser {
+    Candle(AdamW),
+    /// Adam over the network's master weights, and a second (elementwise, so equivalent to
+    /// one over both) over the bounds `[max_lv; min_lv]`.
+    Fused(Box<FusedState>),
+}
+
+/// The fused backend's optimisers and buffers.
+struct FusedState {
+    net: Adam,
+    bounds: Adam,
+    tape: Tape,
+    dout: Vec<f32>,
+    dbounds: Vec<f32>,
+    grads: Vec<f32>,
 }
 
 /// Plain-`f32` copies of everything prediction needs.
@@ -146,8 +165,20 @@ fn softplus(x: f32) -> f32 {
 }
 
 impl GaussianModel {
-    /// A model of a task with observation space `space` (a box) and `n_actions` actions.
+    /// A model of a task with observation space `space` (a box) and `n_actions` actions,
+    /// trained by the fused backend.
     pub fn new(space: &Space, n_actions: usize, cfg: GaussianConfig, rng: &mut Rng) -> Result<Self> {
+        Self::with_backend(space, n_actions, cfg, rng, Backend::Fused)
+    }
+
+    /// [`GaussianModel::new`] on a chosen backend ([`Backend::Candle`] is the reference).
+    pub fn with_backend(
+        space: &Space,
+        n_actions: usize,
+        cfg: GaussianConfig,
+        rng: &mut Rng,
+        backend: Backend,
+    ) -> Result<Self> {
         cfg.validate()?;
         let Space::Box { low, high, .. } = space else {
             return Err(mismatch("the Gaussian model needs a continuous (box) state space"));
@@ -156,9 +187,24 @@ impl GaussianModel {
         let net = Mlp::new(dim + n_actions, &cfg.hidden, 2 * dim + 1, rng)?;
         let max_lv = Var::from_tensor(&Tensor::full(cfg.max_logvar as f32, dim, &Device::Cpu)?)?;
         let min_lv = Var::from_tensor(&Tensor::full(cfg.min_logvar as f32, dim, &Device::Cpu)?)?;
-        let mut vars = net.vars();
-        vars.extend([max_lv.clone(), min_lv.clone()]);
-        let opt = AdamW::new(vars, ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() })?;
+        let opt = match backend {
+            Backend::Fused => Optimiser::Fused(Box::new(FusedState {
+                net: Adam::new(cfg.learning_rate, net.theta().len()),
+                bounds: Adam::new(cfg.learning_rate, 2 * dim),
+                tape: Tape::default(),
+                dout: vec![],
+                dbounds: vec![],
+                grads: vec![],
+            })),
+            Backend::Candle => {
+                let mut vars = net.vars();
+                vars.extend([max_lv.clone(), min_lv.clone()]);
+                Optimiser::Candle(AdamW::new(
+                    vars,
+                    ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() },
+                )?)
+            }
+        };
         let mut model = Self {
             cfg,
             dim,
@@ -201,7 +247,7 @@ impl GaussianModel {
     /// One gradient step on a minibatch of transitions (`obs`/`next` are the raw state
     /// coordinates). Returns the loss before the step.
     pub fn update(&mut self, batch: &Batch) -> Result<f32> {
-        let (b, dim, na) = (batch.size, self.dim, self.n_actions);
+        let (b, dim) = (batch.size, self.dim);
         let delta: Vec<f32> = batch.obs.iter().zip(&batch.next).map(|(s, n)| n - s).collect();
         self.inputs.update(&batch.obs, dim);
         self.deltas.update(&delta, dim);
@@ -210,26 +256,31 @@ impl GaussianModel {
         let y: Vec<f32> =
             delta.iter().enumerate().map(|(i, d)| (d - self.fast.d_mean[i % dim]) / self.fast.d_std[i % dim]).collect();
 
-        let x = Tensor::from_vec(x, (b, dim + na), &Device::Cpu)?;
-        let y = Tensor::from_vec(y, (b, dim), &Device::Cpu)?;
-        let done = Tensor::from_slice(&batch.terminated, b, &Device::Cpu)?;
-        let out = self.net.forward_t(&x)?;
-        let mu = out.narrow(1, 0, dim)?;
-        let raw = out.narrow(1, dim, dim)?;
-        let logit = out.narrow(1, 2 * dim, 1)?.squeeze(1)?;
-        let (max_lv, min_lv) = (self.max_lv.as_tensor(), self.min_lv.as_tensor());
-        let lv = max_lv.broadcast_sub(&softplus_t(&max_lv.broadcast_sub(&raw)?)?)?;
-        let lv = min_lv.broadcast_add(&softplus_t(&lv.broadcast_sub(min_lv)?)?)?;
-        let nll = ((mu - &y)?.sqr()? * lv.neg()?.exp()?)?.add(&lv)?.mean_all()?;
-        let bounds = ((max_lv.sum_all()? - min_lv.sum_all()?)? * self.cfg.bound_penalty)?;
-        // Stable BCE with logits: max(z, 0) − z·t + log(1 + e^{−|z|}).
-        let bce =
-            (logit.relu()? - (&logit * &done)?)?.add(&(logit.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean(D::Minus1)?;
-        let loss = ((nll + bounds)? + bce)?;
-        let value = loss.to_scalar::<f32>()?;
-        check_finite(value as f64, "the Gaussian model", "its loss")?;
-        self.opt.backward_step(&loss)?;
-        self.net.sync()?;
+        let value = match &mut self.opt {
+            Optimiser::Candle(opt) => {
+                let loss = candle_loss(&self.net, &self.max_lv, &self.min_lv, &x, &y, batch, &self.cfg)?;
+                let value = loss.to_scalar::<f32>()?;
+                check_finite(value as f64, "the Gaussian model", "its loss")?;
+                opt.backward_step(&loss)?;
+                self.net.sync()?;
+                value
+            }
+            Optimiser::Fused(state) => {
+                let FusedState { net, bounds, tape, dout, dbounds, grads } = &mut **state;
+                let out = self.net.forward_tape(&x, b, tape);
+                let (max_lv, min_lv) = (&self.fast.max_lv, &self.fast.min_lv);
+                let value =
+                    loss_grad(out, &y, &batch.terminated, max_lv, min_lv, self.cfg.bound_penalty, dout, dbounds);
+                check_finite(value as f64, "the Gaussian model", "its loss")?;
+                self.net.backward(tape, dout, grads);
+                self.net.update_theta(|theta| net.step(theta, grads));
+                let mut lv: Vec<f32> = max_lv.iter().chain(min_lv).copied().collect();
+                bounds.step(&mut lv, dbounds);
+                self.max_lv.set(&Tensor::from_slice(&lv[..dim], dim, &Device::Cpu)?)?;
+                self.min_lv.set(&Tensor::from_slice(&lv[dim..], dim, &Device::Cpu)?)?;
+                value
+            }
+        };
         self.sync()?;
         self.updates += 1;
         Ok(value)
@@ -353,6 +404,92 @@ impl GaussianModel {
     }
 }
 
+/// The loss of the module doc in candle's graph (the reference backend): `x` the
+/// standardised inputs, `y` the standardised state changes.
+fn candle_loss(
+    net: &Mlp,
+    max_lv: &Var,
+    min_lv: &Var,
+    x: &[f32],
+    y: &[f32],
+    batch: &Batch,
+    cfg: &GaussianConfig,
+) -> Result<Tensor> {
+    let (b, dim) = (batch.size, max_lv.dims()[0]);
+    let x = Tensor::from_slice(x, (b, net.input_dim()), &Device::Cpu)?;
+    let y = Tensor::from_slice(y, (b, dim), &Device::Cpu)?;
+    let done = Tensor::from_slice(&batch.terminated, b, &Device::Cpu)?;
+    let out = net.forward_t(&x)?;
+    let mu = out.narrow(1, 0, dim)?;
+    let raw = out.narrow(1, dim, dim)?;
+    let logit = out.narrow(1, 2 * dim, 1)?.squeeze(1)?;
+    let (max_lv, min_lv) = (max_lv.as_tensor(), min_lv.as_tensor());
+    let lv = max_lv.broadcast_sub(&softplus_t(&max_lv.broadcast_sub(&raw)?)?)?;
+    let lv = min_lv.broadcast_add(&softplus_t(&lv.broadcast_sub(min_lv)?)?)?;
+    let nll = ((mu - &y)?.sqr()? * lv.neg()?.exp()?)?.add(&lv)?.mean_all()?;
+    let bounds = ((max_lv.sum_all()? - min_lv.sum_all()?)? * cfg.bound_penalty)?;
+    // Stable BCE with logits: max(z, 0) − z·t + log(1 + e^{−|z|}).
+    let bce = (logit.relu()? - (&logit * &done)?)?.add(&(logit.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean(D::Minus1)?;
+    Ok(((nll + bounds)? + bce)?)
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// The loss of the module doc and its gradients, by hand: with respect to every output of
+/// the network (`dout`, `rows × (2·dim + 1)`) and to the bounds (`dbounds`,
+/// `[∂max_lv; ∂min_lv]`). `out` is the network's output, `y` the standardised state
+/// changes, `done` the termination flags. `softplus′ = σ`, so through the two soft bounds
+/// `∂lv/∂raw = σ(lv₁ − min)·σ(max − raw)` where `lv₁ = max − softplus(max − raw)`.
+#[allow(clippy::too_many_arguments)]
+pub fn loss_grad(
+    out: &[f32],
+    y: &[f32],
+    done: &[f32],
+    max_lv: &[f32],
+    min_lv: &[f32],
+    bound_penalty: f64,
+    dout: &mut Vec<f32>,
+    dbounds: &mut Vec<f32>,
+) -> f32 {
+    let dim = max_lv.len();
+    let (rows, width) = (done.len(), 2 * dim + 1);
+    let (n, nb) = ((rows * dim) as f32, rows as f32);
+    dout.clear();
+    dout.resize(out.len(), 0.0);
+    dbounds.clear();
+    dbounds.resize(2 * dim, 0.0);
+    let (mut nll, mut bce) = (0.0f32, 0.0f32);
+    for (r, row) in out.chunks_exact(width).enumerate() {
+        let d = &mut dout[r * width..(r + 1) * width];
+        for k in 0..dim {
+            let (mu, raw, target) = (row[k], row[dim + k], y[r * dim + k]);
+            let lv1 = max_lv[k] - softplus(max_lv[k] - raw);
+            let lv = min_lv[k] + softplus(lv1 - min_lv[k]);
+            let (err, inv_var) = (mu - target, (-lv).exp());
+            nll += err * err * inv_var + lv;
+            // ∂nll/∂lv, then through both soft bounds.
+            let g = (1.0 - err * err * inv_var) / n;
+            let (s_min, s_max) = (sigmoid(lv1 - min_lv[k]), sigmoid(max_lv[k] - raw));
+            d[k] = 2.0 * err * inv_var / n;
+            d[dim + k] = g * s_min * s_max;
+            dbounds[k] += g * s_min * (1.0 - s_max);
+            dbounds[dim + k] += g * (1.0 - s_min);
+        }
+        let (z, t) = (row[2 * dim], done[r]);
+        bce += z.max(0.0) - z * t + (-z.abs()).exp().ln_1p();
+        d[2 * dim] = (sigmoid(z) - t) / nb;
+    }
+    let p = bound_penalty as f32;
+    for k in 0..dim {
+        dbounds[k] += p;
+        dbounds[dim + k] -= p;
+    }
+    let bounds: f32 = (max_lv.iter().sum::<f32>() - min_lv.iter().sum::<f32>()) * p;
+    nll / n + bounds + bce / nb
+}
+
 impl Model for GaussianModel {
     fn sample(&self, state: &Obs, action: usize, rng: &mut Rng) -> Result<ModelStep> {
         let mut paths = Paths::replicate(state, 1);
@@ -403,5 +540,75 @@ impl Model for GaussianModel {
             paths.terminated[i] = rng.random::<f32>() < p_done;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{Stream, seeded};
+
+    fn batch(dim: usize, na: usize, rows: usize, seed: u64) -> Batch {
+        let mut rng = seeded(seed, Stream::Replay);
+        let mut u = |n: usize, s: f32| (0..n).map(|_| rng.random_range(-s..s)).collect::<Vec<f32>>();
+        let (obs, next) = (u(rows * dim, 2.0), u(rows * dim, 2.0));
+        let actions = u(rows, 1.0).iter().map(|&v| ((v + 1.0) * na as f32 / 2.0) as u32 % na as u32).collect();
+        let terminated = u(rows, 1.0).iter().map(|&v| (v > 0.6) as u8 as f32).collect();
+        Batch { size: rows, obs, actions, rewards: vec![0.0; rows], next, terminated }
+    }
+
+    #[test]
+    fn the_hand_written_gradient_matches_candle_autograd() {
+        let space = Space::Box { low: vec![-5.0; 3], high: vec![5.0; 3], dtype: crate::env::Dtype::F32 };
+        // A raw log-variance spread across both soft bounds, so every branch carries weight.
+        let cfg = GaussianConfig { max_logvar: 0.2, min_logvar: -1.5, bound_penalty: 0.05, ..Default::default() };
+        let mut model = GaussianModel::with_backend(&space, 2, cfg.clone(), &mut seeded(1, Stream::Init), Backend::Candle).unwrap();
+        let b = batch(3, 2, 40, 2);
+        model.update(&b).unwrap(); // fits the standardisers, moves the weights off their draw
+        let x = model.inputs_of(&b.obs, &b.actions.iter().map(|&a| a as usize).collect::<Vec<_>>());
+        let y: Vec<f32> = b
+            .obs
+            .iter()
+            .zip(&b.next)
+            .enumerate()
+            .map(|(i, (s, n))| (n - s - model.fast.d_mean[i % 3]) / model.fast.d_std[i % 3])
+            .collect();
+        let loss = candle_loss(&model.net, &model.max_lv, &model.min_lv, &x, &y, &b, &cfg).unwrap();
+        let reference = loss.backward().unwrap();
+        let flat = |v: &Var| reference.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let want_net: Vec<f32> = model.net.vars().iter().flat_map(flat).collect();
+        let want_bounds: Vec<f32> = flat(&model.max_lv).into_iter().chain(flat(&model.min_lv)).collect();
+
+        let (mut tape, mut dout, mut dbounds, mut grads) = (Tape::default(), vec![], vec![], vec![]);
+        let out = model.net.forward_tape(&x, 40, &mut tape).to_vec();
+        let value = loss_grad(&out, &y, &b.terminated, &model.fast.max_lv, &model.fast.min_lv, 0.05, &mut dout, &mut dbounds);
+        model.net.backward(&mut tape, &dout, &mut grads);
+        assert!((value - loss.to_scalar::<f32>().unwrap()).abs() < 1e-5, "loss {value} vs candle's");
+        for (what, got, want) in [("network", &grads, &want_net), ("bounds", &dbounds, &want_bounds)] {
+            let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(scale > 0.0, "{what}: a vacuous gradient");
+            for (i, (g, w)) in got.iter().zip(want.iter()).enumerate() {
+                assert!((g - w).abs() <= 1e-5 * scale, "{what}[{i}]: fused {g} vs candle {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn fused_and_candle_models_train_alike() {
+        let space = Space::Box { low: vec![-5.0; 4], high: vec![5.0; 4], dtype: crate::env::Dtype::F32 };
+        let make = |backend| {
+            GaussianModel::with_backend(&space, 2, GaussianConfig::default(), &mut seeded(3, Stream::Init), backend).unwrap()
+        };
+        let (mut fused, mut reference) = (make(Backend::Fused), make(Backend::Candle));
+        for step in 0..30 {
+            let b = batch(4, 2, 64, 10 + step);
+            let (a, c) = (fused.update(&b).unwrap(), reference.update(&b).unwrap());
+            assert!((a - c).abs() <= 1e-4 * c.abs().max(1.0), "loss at step {step}: {a} vs {c}");
+        }
+        let scale = reference.net.theta().iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for (g, w) in fused.net.theta().iter().zip(reference.net.theta()) {
+            assert!((g - w).abs() <= 1e-4 * scale, "weights: fused {g} vs candle {w}");
+        }
+        assert_ne!(fused.net.theta(), make(Backend::Fused).net.theta(), "the weights never moved");
     }
 }

@@ -1,7 +1,16 @@
 //! A multilayer perceptron: `x -> Linear -> ReLU -> … -> Linear`, weights `[out, in]` as
 //! in `candle_nn::Linear`, so `y = x @ w.t() + b` per layer.
+//!
+//! Three views of one set of weights:
+//! - `theta`, the master copy: every layer's weight (`[out][in]`, row-major) then its bias,
+//!   layer after layer, in plain `f32`. The fused trainer ([`super::fused`]) steps it.
+//! - `fast`, the inference copy derived from `theta` (transposed and padded for the kernel).
+//! - `vars`, candle variables for the reference path (autograd, checkpoints). They are
+//!   brought up to date from `theta` lazily, when someone asks for them, because copying six
+//!   tensors after every fused step would cost as much as the step.
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{DType, Device, Tensor, Var};
 
@@ -34,6 +43,10 @@ struct Dense {
 pub struct Mlp {
     dims: Vec<usize>,
     vars: Vec<(Var, Var)>,
+    /// The master weights; see the module doc for the layout.
+    theta: Vec<f32>,
+    /// Whether `vars` lag behind `theta` (set by fused steps, cleared by `push_vars`).
+    stale: AtomicBool,
     fast: Vec<Dense>,
 }
 
@@ -53,9 +66,47 @@ impl Mlp {
                 Var::from_tensor(&Tensor::from_vec(bias, fan_out, &Device::Cpu)?)?,
             ));
         }
-        let mut mlp = Self { dims, vars, fast: vec![] };
+        let mut mlp = Self { dims, vars, theta: vec![], stale: AtomicBool::new(false), fast: vec![] };
         mlp.sync()?;
         Ok(mlp)
+    }
+
+    /// The master weights, in the module doc's layout.
+    pub fn theta(&self) -> &[f32] {
+        &self.theta
+    }
+
+    /// Changes the master weights through `f`, then refreshes the inference copy; the
+    /// candle variables follow when next asked for.
+    pub fn update_theta(&mut self, f: impl FnOnce(&mut [f32])) {
+        f(&mut self.theta);
+        self.stale.store(true, Ordering::Release);
+        self.refresh_fast();
+    }
+
+    /// `(weight offset, bias offset, inputs, outputs)` of layer `k` in `theta`.
+    pub(super) fn layer(&self, k: usize) -> (usize, usize, usize, usize) {
+        let mut off = 0;
+        for w in self.dims.windows(2).take(k) {
+            off += w[0] * w[1] + w[1];
+        }
+        let (inp, out) = (self.dims[k], self.dims[k + 1]);
+        (off, off + inp * out, inp, out)
+    }
+
+    /// Brings the candle variables up to date with `theta`, if a fused step moved it.
+    fn push_vars(&self) {
+        if !self.stale.swap(false, Ordering::AcqRel) {
+            return;
+        }
+        for (k, (w, b)) in self.vars.iter().enumerate() {
+            let (ow, ob, inp, out) = self.layer(k);
+            // Shapes and dtypes match by construction, so these cannot fail.
+            let wt = Tensor::from_slice(&self.theta[ow..ob], (out, inp), &Device::Cpu).expect("weight shape");
+            let bt = Tensor::from_slice(&self.theta[ob..ob + out], out, &Device::Cpu).expect("bias shape");
+            w.set(&wt).expect("weight shape");
+            b.set(&bt).expect("bias shape");
+        }
     }
 
     /// Layer widths, input first.
@@ -65,6 +116,7 @@ impl Mlp {
 
     /// The differentiable forward pass, `[rows, in] -> [rows, out]`, for training.
     pub fn forward_t(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        self.push_vars();
         let mut h = x.clone();
         for (k, (w, b)) in self.vars.iter().enumerate() {
             h = h.matmul(&w.as_tensor().t()?)?.broadcast_add(b.as_tensor())?;
@@ -75,23 +127,39 @@ impl Mlp {
         Ok(h)
     }
 
-    /// Refreshes the inference copy from the candle variables. Call after every
-    /// optimiser step.
+    /// Refreshes the master and inference copies from the candle variables. Call after
+    /// every candle optimiser step.
     pub fn sync(&mut self) -> Result<(), NnError> {
-        self.fast.clear();
+        self.theta.clear();
         for (w, b) in &self.vars {
-            let (out, inp) = w.dims2()?;
-            let pad = out.div_ceil(LANES) * LANES;
-            let flat = w.as_tensor().t()?.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
-            let mut wt = vec![0.0; inp * pad];
-            for (dst, src) in wt.chunks_exact_mut(pad).zip(flat.chunks_exact(out)) {
-                dst[..out].copy_from_slice(src);
-            }
-            let mut bias = b.as_tensor().to_vec1::<f32>()?;
-            bias.resize(pad, 0.0);
-            self.fast.push(Dense { wt, b: bias, inp, out, pad });
+            self.theta.extend(w.as_tensor().flatten_all()?.to_vec1::<f32>()?);
+            self.theta.extend(b.as_tensor().to_vec1::<f32>()?);
         }
+        self.stale.store(false, Ordering::Release);
+        self.refresh_fast();
         Ok(())
+    }
+
+    /// Rebuilds the inference copy from `theta`, reusing its buffers.
+    fn refresh_fast(&mut self) {
+        let layers = self.dims.len() - 1;
+        self.fast.resize_with(layers, || Dense { wt: vec![], b: vec![], inp: 0, out: 0, pad: 0 });
+        for k in 0..layers {
+            let (ow, ob, inp, out) = self.layer(k);
+            let pad = out.div_ceil(LANES) * LANES;
+            let d = &mut self.fast[k];
+            (d.inp, d.out, d.pad) = (inp, out, pad);
+            d.wt.clear();
+            d.wt.resize(inp * pad, 0.0);
+            for (o, row) in self.theta[ow..ob].chunks_exact(inp).enumerate() {
+                for (i, &w) in row.iter().enumerate() {
+                    d.wt[i * pad + o] = w;
+                }
+            }
+            d.b.clear();
+            d.b.extend_from_slice(&self.theta[ob..ob + out]);
+            d.b.resize(pad, 0.0);
+        }
     }
 
     fn names(&self) -> Vec<String> {
@@ -134,6 +202,7 @@ impl Mlp {
 impl Trainable for Mlp {
     /// In layer order: weight, bias, weight, bias, ….
     fn vars(&self) -> Vec<Var> {
+        self.push_vars();
         self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
     }
     fn forward_rows(&self, x: &[f32], rows: usize) -> candle_core::Result<Tensor> {
@@ -141,6 +210,25 @@ impl Trainable for Mlp {
     }
     fn after_update(&mut self) -> Result<(), NnError> {
         self.sync()
+    }
+    /// On the master weights, without candle: `θ ← τ·θ_other + (1 − τ)·θ` in `f32`.
+    fn polyak_from(&mut self, other: &Self, tau: f64) -> Result<(), NnError> {
+        if other.theta.len() != self.theta.len() {
+            return Err(NnError::Checkpoint { path: String::new(), why: "polyak_from: networks differ in shape".into() });
+        }
+        let (a, b) = (tau as f32, (1.0 - tau) as f32);
+        self.update_theta(|mine| {
+            for (m, &t) in mine.iter_mut().zip(&other.theta) {
+                *m = if tau == 1.0 { t } else { t * a + *m * b };
+            }
+        });
+        Ok(())
+    }
+    fn all_finite(&self) -> Result<bool, NnError> {
+        Ok(self.theta.iter().all(|v| v.is_finite()))
+    }
+    fn fused(&mut self) -> Option<&mut Mlp> {
+        Some(self)
     }
     /// Writes the weights to a safetensors file.
     fn save(&self, path: &Path) -> Result<(), NnError> {
@@ -189,6 +277,10 @@ impl Network for Mlp {
 
 /// `y = x @ W^T + b` (then ReLU if `relu`), dispatched to an AVX2+FMA build of the same
 /// loop where the CPU has it: the default x86-64 target only assumes SSE2.
+pub(super) fn dense_layer(mlp: &Mlp, k: usize, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
+    dense(&mlp.fast[k], x, y, rows, relu)
+}
+
 fn dense(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
     #[cfg(target_arch = "x86_64")]
     {

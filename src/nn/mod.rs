@@ -2,13 +2,15 @@
 //!
 //! [`Network`] is what planning needs: batched inference into a caller's buffer, with no
 //! allocation per row (nor per call, once the [`Workspace`] has grown), and checkpoints.
-//! [`Mlp`] implements it. Training runs through candle (autograd and Adam); after every
-//! optimiser step the weights are mirrored into plain `f32` buffers, and inference runs on
-//! those with a cache-friendly loop, because for 2×64 networks candle's per-op overhead
-//! dominates the arithmetic. [`Trainable`] is what the Double DQN learner needs: the
-//! variables, a differentiable forward pass, target updates and checkpoints. [`NatureCnn`]
-//! implements both for image stacks. Another backend (burn, tch, CUDA) implements the same
-//! traits.
+//! [`Trainable`] is what the Double DQN learner needs: the variables, a differentiable
+//! forward pass, target updates and checkpoints.
+//!
+//! [`Mlp`] implements both, and trains by default through [`fused`]: forward, backward,
+//! clipping and Adam on plain `f32` buffers, because for 2×64 networks candle's per-op
+//! overhead is several times the arithmetic. candle stays the reference backend
+//! ([`crate::q::Backend::Candle`]); the tests check the fused gradients and steps against
+//! its autograd and `AdamW`. [`NatureCnn`] trains through candle. Another backend (burn,
+//! tch, CUDA) implements the same traits.
 //!
 //! ```
 //! use delayrl::nn::{Mlp, Network, Workspace};
@@ -20,9 +22,12 @@
 //! ```
 
 pub mod cnn;
+pub mod fused;
+mod kernel;
 mod mlp;
 
 pub use cnn::NatureCnn;
+pub use fused::{Adam, Tape};
 pub use mlp::{Mlp, Workspace};
 
 use std::path::Path;
@@ -52,6 +57,12 @@ pub trait Trainable: Network + Sized {
     /// MLP refreshes its inference copy here.
     fn after_update(&mut self) -> Result<(), NnError> {
         Ok(())
+    }
+    /// The network's fused trainer, where it has one ([`Mlp`] does: see [`fused`]); the
+    /// learner then trains without candle's graph. `None`, the default, trains through
+    /// candle.
+    fn fused(&mut self) -> Option<&mut Mlp> {
+        None
     }
     /// Writes the weights to a safetensors file.
     fn save(&self, path: &Path) -> Result<(), NnError>;

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::replay::Batch;
 use crate::error::{Result, check_finite, config_err};
 use crate::limits;
-use crate::nn::{Mlp, Trainable, Workspace};
+use crate::nn::{Adam, Mlp, Tape, Trainable, Workspace, fused};
 use crate::rng::Rng;
 use crate::stats::argmax;
 
@@ -159,13 +159,29 @@ impl DdqnConfig {
     }
 }
 
+/// Which code trains the online network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// The network's fused trainer ([`crate::nn::fused`]), where it has one; the default.
+    Fused,
+    /// candle's autograd and `AdamW`: the reference the fused trainer is checked against,
+    /// and the only one for networks without a fused trainer.
+    Candle,
+}
+
+/// The optimiser of one backend, with its buffers.
+enum Optimiser {
+    Candle(AdamW),
+    Fused { adam: Adam, tape: Tape, dout: Vec<f32>, grads: Vec<f32> },
+}
+
 /// A Double DQN learner: online and target Q-networks and their optimiser.
 pub struct Ddqn<N = Mlp> {
     cfg: DdqnConfig,
     gamma: f64,
     online: N,
     target: N,
-    opt: AdamW,
+    opt: Optimiser,
     updates: usize,
     ws: Workspace,
     next_online: Vec<f32>,
@@ -186,13 +202,29 @@ impl Ddqn<Mlp> {
 
 impl<N: Trainable> Ddqn<N> {
     /// A learner over two networks of one shape; the target starts as a copy of `online`.
-    pub fn from_networks(online: N, mut target: N, gamma: f64, cfg: DdqnConfig) -> Result<Self> {
+    /// It trains on the fused backend where the network has one.
+    pub fn from_networks(online: N, target: N, gamma: f64, cfg: DdqnConfig) -> Result<Self> {
+        Self::with_backend(online, target, gamma, cfg, Backend::Fused)
+    }
+
+    /// [`Ddqn::from_networks`] on a chosen backend; [`Backend::Fused`] falls back to candle
+    /// for a network without a fused trainer.
+    pub fn with_backend(mut online: N, mut target: N, gamma: f64, cfg: DdqnConfig, backend: Backend) -> Result<Self> {
         cfg.validate()?;
         target.copy_from(&online)?;
-        let opt = AdamW::new(
-            online.vars(),
-            ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() },
-        )?;
+        let fused_len = online.fused().map(|m| m.theta().len());
+        let opt = match (backend, fused_len) {
+            (Backend::Fused, Some(n)) => Optimiser::Fused {
+                adam: Adam::new(cfg.learning_rate, n),
+                tape: Tape::default(),
+                dout: vec![],
+                grads: vec![],
+            },
+            _ => Optimiser::Candle(AdamW::new(
+                online.vars(),
+                ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() },
+            )?),
+        };
         let gamma = cfg.gamma.unwrap_or(gamma);
         Ok(Self {
             cfg,
@@ -231,6 +263,13 @@ impl<N: Trainable> Ddqn<N> {
     pub fn updates(&self) -> usize {
         self.updates
     }
+    /// The backend that trains the online network.
+    pub fn backend(&self) -> Backend {
+        match self.opt {
+            Optimiser::Candle(_) => Backend::Candle,
+            Optimiser::Fused { .. } => Backend::Fused,
+        }
+    }
 
     /// One gradient step on a minibatch; returns the Huber loss before the step.
     pub fn update(&mut self, batch: &Batch) -> Result<f32> {
@@ -247,19 +286,21 @@ impl<N: Trainable> Ddqn<N> {
             n_actions,
         );
 
-        let actions = Tensor::from_slice(&batch.actions, (b, 1), &Device::Cpu)?;
-        let y = Tensor::from_vec(y, b, &Device::Cpu)?;
-        let q_sa = self.online.forward_rows(&batch.obs, b)?.gather(&actions, 1)?.squeeze(1)?;
-        let loss = candle_nn::loss::huber(&q_sa, &y, self.cfg.huber_delta)?;
-        // A non-finite loss poisons every weight at the next step: stop here, named.
-        let value = loss.to_scalar::<f32>()?;
-        check_finite(value as f64, "q", "the Huber loss")?;
-        let mut grads = loss.backward()?;
-        if let Some(max_norm) = self.cfg.max_grad_norm {
-            clip_grad_norm(&mut grads, &self.online.vars(), max_norm)?;
-        }
-        self.opt.step(&grads)?;
-        self.online.after_update()?;
+        let value = match &mut self.opt {
+            Optimiser::Candle(opt) => candle_step(&mut self.online, opt, batch, y, &self.cfg)?,
+            Optimiser::Fused { adam, tape, dout, grads } => {
+                let net = self.online.fused().expect("a fused optimiser only for a fused network");
+                let q = net.forward_tape(&batch.obs, b, tape);
+                let value = huber_grad(q, &batch.actions, &y, n_actions, self.cfg.huber_delta, dout);
+                check_finite(value as f64, "q", "the Huber loss")?;
+                net.backward(tape, dout, grads);
+                if let Some(max_norm) = self.cfg.max_grad_norm {
+                    fused::clip_global_norm(grads, max_norm);
+                }
+                net.update_theta(|theta| adam.step(theta, grads));
+                value
+            }
+        };
 
         self.updates += 1;
         match self.cfg.target_update {
@@ -271,6 +312,43 @@ impl<N: Trainable> Ddqn<N> {
         }
         Ok(value)
     }
+}
+
+/// One step through candle's graph: `q(s, a)`, the Huber loss, autograd, clipping, AdamW.
+fn candle_step<N: Trainable>(online: &mut N, opt: &mut AdamW, batch: &Batch, y: Vec<f32>, cfg: &DdqnConfig) -> Result<f32> {
+    let b = batch.size;
+    let actions = Tensor::from_slice(&batch.actions, (b, 1), &Device::Cpu)?;
+    let y = Tensor::from_vec(y, b, &Device::Cpu)?;
+    let q_sa = online.forward_rows(&batch.obs, b)?.gather(&actions, 1)?.squeeze(1)?;
+    let loss = candle_nn::loss::huber(&q_sa, &y, cfg.huber_delta)?;
+    // A non-finite loss poisons every weight at the next step: stop here, named.
+    let value = loss.to_scalar::<f32>()?;
+    check_finite(value as f64, "q", "the Huber loss")?;
+    let mut grads = loss.backward()?;
+    if let Some(max_norm) = cfg.max_grad_norm {
+        clip_grad_norm(&mut grads, &online.vars(), max_norm)?;
+    }
+    opt.step(&grads)?;
+    online.after_update()?;
+    Ok(value)
+}
+
+/// The mean Huber loss of `q(s_i, a_i)` against `y_i`, as `candle_nn::loss::huber`
+/// computes it, and its gradient with respect to every output of `q` (`rows × n_actions`,
+/// zero off the taken actions) in `dout`.
+pub fn huber_grad(q: &[f32], actions: &[u32], y: &[f32], n_actions: usize, delta: f64, dout: &mut Vec<f32>) -> f32 {
+    let (rows, delta) = (y.len(), delta as f32);
+    dout.clear();
+    dout.resize(q.len(), 0.0);
+    let mut loss = 0.0f32;
+    for (i, (&a, &y)) in actions.iter().zip(y).enumerate() {
+        let k = i * n_actions + a as usize;
+        let d = q[k] - y;
+        let (l, g) = if d.abs() <= delta { (0.5 * d * d, d) } else { (delta * d.abs() - 0.5 * delta * delta, delta * d.signum()) };
+        loss += l;
+        dout[k] = g / rows as f32;
+    }
+    loss / rows as f32
 }
 
 /// The double-Q targets `y_i = r_i + γ (1 − terminated_i) Q_target(s'_i, argmax_a Q_online(s'_i, a))`

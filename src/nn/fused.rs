@@ -1,0 +1,192 @@
+//! Fused training of small MLPs: a forward pass that keeps its activations (a [`Tape`]),
+//! the backward pass, global-norm clipping and Adam, all on plain `f32` buffers.
+//!
+//! Why: for a 2×64 network candle spends about ten times the arithmetic on per-op
+//! bookkeeping (graph nodes, allocations, locks). Here one update is a handful of loops
+//! over the master weights ([`Mlp::theta`]). candle stays the reference: the tests check
+//! these gradients and Adam steps against candle's autograd and `AdamW` on random networks.
+//!
+//! Shapes: a batch is `rows × in`, row-major. Layer `k` maps `a_k` (`rows × in_k`) to
+//! `z_k = a_k W_kᵀ + b_k` (`rows × out_k`), and `a_{k+1} = relu(z_k)` except after the last
+//! layer.
+
+use super::kernel::matmul;
+use super::mlp::{Mlp, dense_layer};
+
+/// The activations of one forward pass, for the backward pass that follows it.
+#[derive(Clone, Debug, Default)]
+pub struct Tape {
+    /// `acts[0]` is the input, `acts[k + 1]` layer `k`'s output (after its ReLU, if any).
+    acts: Vec<Vec<f32>>,
+    /// `∂L/∂a` of the layer being back-propagated, and of the one below it.
+    grad: Vec<f32>,
+    grad_below: Vec<f32>,
+    /// `∂z` transposed.
+    grad_t: Vec<f32>,
+    rows: usize,
+}
+
+impl Tape {
+    /// The network's output of the last [`Mlp::forward_tape`], `rows × out`.
+    pub fn output(&self) -> &[f32] {
+        self.acts.last().map_or(&[], |a| a.as_slice())
+    }
+}
+
+impl Mlp {
+    /// The forward pass of `rows` inputs, keeping every activation in `tape`; returns the
+    /// output, `rows × out`. Uses the inference kernel, so the output equals
+    /// [`Network::predict`](super::Network::predict)'s bit for bit.
+    pub fn forward_tape<'t>(&self, x: &[f32], rows: usize, tape: &'t mut Tape) -> &'t [f32] {
+        let layers = self.dims().len() - 1;
+        assert_eq!(x.len(), rows * self.dims()[0], "forward_tape: x must be rows × input_dim");
+        tape.rows = rows;
+        tape.acts.resize_with(layers + 1, Vec::new);
+        tape.acts[0].clear();
+        tape.acts[0].extend_from_slice(x);
+        for k in 0..layers {
+            let (below, above) = tape.acts.split_at_mut(k + 1);
+            let y = &mut above[0];
+            y.clear();
+            y.resize(rows * self.dims()[k + 1], 0.0);
+            dense_layer(self, k, &below[k], y, rows, k + 1 < layers);
+        }
+        tape.output()
+    }
+
+    /// Back-propagates `dout = ∂L/∂output` (`rows × out`) through the pass recorded in
+    /// `tape`, writing `∂L/∂θ` into `grads` in [`Mlp::theta`]'s layout (overwritten, not
+    /// accumulated).
+    ///
+    /// Layer by layer from the top: `∂z = ∂a ⊙ [a > 0]` (ReLU layers), `∂W = ∂zᵀ a_below`,
+    /// `∂b = Σ_rows ∂z`, `∂a_below = ∂z W`, the two products by [`matmul`].
+    pub fn backward(&self, tape: &mut Tape, dout: &[f32], grads: &mut Vec<f32>) {
+        let layers = self.dims().len() - 1;
+        let rows = tape.rows;
+        assert_eq!(dout.len(), rows * self.dims()[layers], "backward: dout must be rows × output_dim");
+        grads.clear();
+        grads.resize(self.theta().len(), 0.0);
+        let Tape { acts, grad, grad_below, grad_t, .. } = tape;
+        grad.clear();
+        grad.extend_from_slice(dout);
+        let theta = self.theta();
+        for k in (0..layers).rev() {
+            let (ow, ob, inp, out) = self.layer(k);
+            if k + 1 < layers {
+                // Through this layer's ReLU: its output is acts[k + 1].
+                // A select, not a branch: half the units are off, unpredictably.
+                for (g, &a) in grad.iter_mut().zip(&acts[k + 1]) {
+                    *g = if a > 0.0 { *g } else { 0.0 };
+                }
+            }
+            // ∂zᵀ, `out × rows`, so that ∂W is a product of row-major operands.
+            grad_t.clear();
+            grad_t.resize(out * rows, 0.0);
+            for (r, dz) in grad.chunks_exact(out).enumerate() {
+                for (o, &g) in dz.iter().enumerate() {
+                    grad_t[o * rows + r] = g;
+                }
+            }
+            let (gw, gb) = grads[ow..ob + out].split_at_mut(ob - ow);
+            matmul(grad_t, out, rows, &acts[k], inp, inp, gw);
+            for (b, col) in gb.iter_mut().zip(grad_t.chunks_exact(rows)) {
+                *b = col.iter().sum();
+            }
+            if k > 0 {
+                grad_below.clear();
+                grad_below.resize(rows * inp, 0.0);
+                matmul(grad, rows, out, &theta[ow..ob], inp, inp, grad_below);
+                std::mem::swap(grad, grad_below);
+            }
+        }
+    }
+}
+
+/// Scales `grads` so that their global L2 norm is at most `max_norm`, as
+/// [`crate::q::clip_grad_norm`] does for candle's gradients: by `max_norm / (norm + 1e-6)`.
+pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) {
+    let norm = grads.iter().map(|&g| g as f64 * g as f64).sum::<f64>().sqrt();
+    if norm > max_norm {
+        let scale = (max_norm / (norm + 1e-6)) as f32;
+        grads.iter_mut().for_each(|g| *g *= scale);
+    }
+}
+
+/// A subnormal moment is set to zero. A moment that decays towards zero (a dead unit's
+/// gradient) spends hundreds of steps subnormal, where every operation on it costs about a
+/// hundred times a normal one; its contribution to a step is below `1e-30` either way.
+#[inline(always)]
+fn flush(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
+}
+
+/// Adam without weight decay, step for step the arithmetic of `candle_nn::AdamW` with
+/// `weight_decay = 0` (β₁ = 0.9, β₂ = 0.999, ε = 1e-8), on flat buffers, but for
+/// [`flush`].
+#[derive(Clone, Debug)]
+pub struct Adam {
+    /// The learning rate.
+    pub lr: f64,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: i32,
+}
+
+impl Adam {
+    /// Adam at learning rate `lr` over `n` parameters, moments at zero.
+    pub fn new(lr: f64, n: usize) -> Self {
+        Self { lr, m: vec![0.0; n], v: vec![0.0; n], t: 0 }
+    }
+
+    /// One step of `theta` along `grads`.
+    pub fn step(&mut self, theta: &mut [f32], grads: &[f32]) {
+        assert_eq!(theta.len(), self.m.len(), "Adam::step: theta has another size than the optimiser");
+        assert_eq!(grads.len(), self.m.len(), "Adam::step: grads have another size than the optimiser");
+        self.t += 1;
+        let (beta1, beta2, eps) = (0.9f64, 0.999f64, 1e-8f64);
+        // candle applies each scalar as an f32 affine map; so do we, in the same order.
+        let scale_m = (1.0 / (1.0 - beta1.powi(self.t))) as f32;
+        let scale_v = (1.0 / (1.0 - beta2.powi(self.t))) as f32;
+        let (b1, c1, b2, c2) = (beta1 as f32, (1.0 - beta1) as f32, beta2 as f32, (1.0 - beta2) as f32);
+        let (lr, eps) = (self.lr as f32, eps as f32);
+        let k = AdamStep { scale_m, scale_v, b1, c1, b2, c2, lr, eps };
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports the features this build of the loop uses.
+                return unsafe { k.run_avx2(theta, &mut self.m, &mut self.v, grads) };
+            }
+        }
+        k.run(theta, &mut self.m, &mut self.v, grads)
+    }
+}
+
+/// One Adam step's constants, as `f32`.
+struct AdamStep {
+    scale_m: f32,
+    scale_v: f32,
+    b1: f32,
+    c1: f32,
+    b2: f32,
+    c2: f32,
+    lr: f32,
+    eps: f32,
+}
+
+impl AdamStep {
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(&self, theta: &mut [f32], m: &mut [f32], v: &mut [f32], grads: &[f32]) {
+        self.run(theta, m, v, grads)
+    }
+
+    #[inline(always)]
+    fn run(&self, theta: &mut [f32], m: &mut [f32], v: &mut [f32], grads: &[f32]) {
+        for (((th, m), v), &g) in theta.iter_mut().zip(m).zip(v).zip(grads) {
+            *m = flush(*m * self.b1 + g * self.c1);
+            *v = flush(*v * self.b2 + (g * g) * self.c2);
+            let adjusted = (*m * self.scale_m) / ((*v * self.scale_v).sqrt() + self.eps);
+            *th -= adjusted * self.lr;
+        }
+    }
+}
