@@ -227,3 +227,45 @@ mod atari {
         }
     }
 }
+
+/// The allocation-free paths (`Env::step_into`, `Delayed::step_into`) give exactly the
+/// stream of the owning ones, on every task, bare and delayed, across episode ends, with
+/// reused and with fresh buffers.
+#[test]
+fn step_into_gives_the_stream_of_step() {
+    use delayrl::env::{DelayedStep, Step};
+    for t in delayrl::envs::TASKS {
+        let mut rng = delayrl::rng::seeded(11, delayrl::rng::Stream::Policy);
+        let (mut a, mut b) = (delayrl::envs::make(t.name, None).unwrap(), delayrl::envs::make(t.name, None).unwrap());
+        assert_eq!(a.reset(Some(3)), b.reset(Some(3)));
+        let mut out = Step::default();
+        for _ in 0..3_000 {
+            let act = delayrl::rng::RngExt::random_range(&mut rng, 0..a.num_actions());
+            let want = a.step(act).unwrap();
+            b.step_into(act, &mut out).unwrap();
+            assert_eq!(out, want, "{}: bare step", t.name);
+            if want.terminated || want.truncated {
+                assert_eq!(a.reset(None), b.reset(None));
+            }
+        }
+        for (d, obs_delay) in [(0, 0), (4, 0), (4, 2)] {
+            let cfg = DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
+            let mut a = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg).unwrap();
+            let mut b = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg).unwrap();
+            assert_eq!(a.reset(Some(5)), b.reset(Some(5)));
+            let mut out = DelayedStep::default();
+            for i in 0..3_000 {
+                let act = delayrl::rng::RngExt::random_range(&mut rng, 0..a.num_actions());
+                let want = a.step(act).unwrap();
+                if i % 7 == 0 {
+                    out = DelayedStep::default(); // a fresh buffer now and then
+                }
+                b.step_into(act, &mut out).unwrap();
+                assert_eq!(out, want, "{} d={d}: delayed step {i}", t.name);
+                if want.terminated || want.truncated {
+                    assert_eq!(a.reset(None), b.reset(None));
+                }
+            }
+        }
+    }
+}

@@ -29,29 +29,67 @@ fn steps_per_sec(
     Ok(actions.len() as f64 / t.elapsed().as_secs_f64())
 }
 
-/// Raw throughput of task `name`: `(bare steps/s, delayed steps/s)` over `steps` random
-/// actions, resetting at episode ends, on the calling thread.
-pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<(f64, f64), EnvError> {
+/// Steps/s of one task through each layer of the environment stack, on the calling thread.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct EnvRates {
+    /// The task's pure transition on its own (no episode bookkeeping).
+    pub task: f64,
+    /// [`crate::env::TaskEnv`]: the transition plus state and seeding.
+    pub task_env: f64,
+    /// [`crate::env::TimeLimit`] over it: what `envs::make` returns, and what
+    /// `gymnasium.make` gives (the figure to compare with Gymnasium).
+    pub time_limit: f64,
+    /// [`Delayed`] over that, at the requested delay.
+    pub delayed: f64,
+}
+
+/// Raw throughput of task `name` over `steps` random actions, resetting at episode ends,
+/// through every layer ([`EnvRates`]), each on the allocation-free `step_into` path.
+pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<EnvRates, EnvError> {
+    use crate::env::{DelayedStep, Obs, Step, TaskEnv};
     let mut rng = seeded(0, Stream::Policy);
-    let mut env = envs::make(name, None)?;
-    let n = env.num_actions();
+    let task = envs::make_task(name, None)?;
+    let n = task.num_actions();
     let actions: Vec<usize> = (0..steps).map(|_| rng.random_range(0..n)).collect();
-    env.reset(Some(0));
-    let bare = steps_per_sec(&actions, |a| {
-        if env.step(a).map(|s| s.terminated || s.truncated)? {
-            env.reset(None);
+
+    let mut env_rng = seeded(0, Stream::Env);
+    let (start, mut state, mut next) = (task.initial_state(&mut env_rng), Obs::Discrete(0), Obs::Discrete(0));
+    state.clone_from(&start);
+    let task_rate = steps_per_sec(&actions, |a| {
+        let (_, terminated) = task.transition_into(&state, a, &mut env_rng, &mut next)?;
+        if terminated {
+            state.clone_from(&start);
+        } else {
+            std::mem::swap(&mut state, &mut next);
         }
         Ok(())
     })?;
+
+    let mut out = Step::default();
+    let mut layer = |env: &mut dyn Env| {
+        env.reset(Some(0));
+        steps_per_sec(&actions, |a| {
+            env.step_into(a, &mut out)?;
+            if out.terminated || out.truncated {
+                env.reset(None);
+            }
+            Ok(())
+        })
+    };
+    let task_env = layer(&mut TaskEnv::new(task.clone()))?;
+    let time_limit = layer(&mut envs::make(name, None)?)?;
+
     let mut env = Delayed::new(envs::make(name, None)?, DelayConfig::constant(delay))?;
+    let mut out = DelayedStep::default();
     env.reset(Some(0));
     let delayed = steps_per_sec(&actions, |a| {
-        if env.step(a).map(|s| s.terminated || s.truncated)? {
+        env.step_into(a, &mut out)?;
+        if out.terminated || out.truncated {
             env.reset(None);
         }
         Ok(())
     })?;
-    Ok((bare, delayed))
+    Ok(EnvRates { task: task_rate, task_env, time_limit, delayed })
 }
 
 /// A replay buffer of `n` random-action CartPole (r = 0.1) transitions.

@@ -95,7 +95,8 @@ impl DelayConfig {
     }
 }
 
-/// An undelayed transition of the underlying environment, as it becomes observable.
+/// An undelayed transition of the underlying environment, as it becomes observable. The
+/// default is an empty buffer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition {
     /// `s`.
@@ -121,8 +122,9 @@ pub struct AugmentedState {
     pub pending_actions: Vec<usize>,
 }
 
-/// One agent step of a [`Delayed`] environment.
-#[derive(Clone, Debug, PartialEq)]
+/// One agent step of a [`Delayed`] environment. The default is an empty buffer for
+/// [`Delayed::step_into`].
+#[derive(Clone, Debug, PartialEq, Default)]
 pub struct DelayedStep {
     /// `I_{t+1}`.
     pub state: AugmentedState,
@@ -134,6 +136,19 @@ pub struct DelayedStep {
     pub truncated: bool,
     /// The undelayed transition `(s_{t-d}, a_{t-d}, r_{t-d}, s_{t-d+1})` this step revealed.
     pub transition: Transition,
+}
+
+impl Default for Transition {
+    fn default() -> Self {
+        let empty = Obs::Discrete(0);
+        Self { state: empty.clone(), action: 0, reward: 0.0, next_state: empty, terminated: false, truncated: false }
+    }
+}
+
+impl Default for AugmentedState {
+    fn default() -> Self {
+        Self { state: Obs::Discrete(0), pending_actions: vec![] }
+    }
 }
 
 /// An environment whose feedback arrives `d` steps late. See the module docs.
@@ -151,6 +166,9 @@ pub struct Delayed<E> {
     observed: Obs,
     env_done: bool,
     live: bool,
+    /// Transition buffers to reuse, and the inner environment's step buffer.
+    spare: Vec<Transition>,
+    scratch: super::Step,
 }
 
 impl<E: Env> Delayed<E> {
@@ -176,6 +194,8 @@ impl<E: Env> Delayed<E> {
             observed,
             env_done: true,
             live: false,
+            spare: vec![],
+            scratch: super::Step::default(),
         })
     }
 
@@ -226,6 +246,14 @@ impl<E: Env> Delayed<E> {
 
     /// Sends `a_t` and returns what arrives: `I_{t+1}`, `r_{t-d}` and the flags.
     pub fn step(&mut self, action: usize) -> Result<DelayedStep, EnvError> {
+        let mut out = DelayedStep::default();
+        self.step_into(action, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Delayed::step`] into a caller's `out`: the same result, reusing `out`'s buffers
+    /// and recycling the queue's, so that a step allocates nothing once warm.
+    pub fn step_into(&mut self, action: usize, out: &mut DelayedStep) -> Result<(), EnvError> {
         if !self.live {
             return Err(EnvError::NeedsReset);
         }
@@ -236,22 +264,26 @@ impl<E: Env> Delayed<E> {
             self.apply(reaching_env)?;
         }
         // An action sent after the episode ended is dropped with the rest of the queue.
-        let transition = self.arrivals.pop_front().expect("one arrival per step while the episode is live");
+        let mut transition = self.arrivals.pop_front().expect("one arrival per step while the episode is live");
         if self.cfg.total() > 0 {
             self.pending.pop_front();
             self.pending.push_back(action);
         }
-        self.observed = transition.next_state.clone();
+        self.observed.clone_from(&transition.next_state);
         if transition.terminated || transition.truncated {
             self.live = false;
         }
-        Ok(DelayedStep {
-            state: self.augmented_state(),
-            reward: transition.reward,
-            terminated: transition.terminated,
-            truncated: transition.truncated,
-            transition,
-        })
+        out.state.state.clone_from(&self.observed);
+        out.state.pending_actions.clear();
+        out.state.pending_actions.extend(self.pending.iter().copied());
+        (out.reward, out.terminated, out.truncated) = (transition.reward, transition.terminated, transition.truncated);
+        std::mem::swap(&mut out.transition, &mut transition);
+        // `out`'s old transition becomes a spare buffer for a later arrival; a caller that
+        // passes fresh buffers would grow the pool without the bound.
+        if self.spare.len() <= self.cfg.total() {
+            self.spare.push(transition);
+        }
+        Ok(())
     }
 
     /// The agent's current information `I_t`.
@@ -260,17 +292,14 @@ impl<E: Env> Delayed<E> {
     }
 
     fn apply(&mut self, action: usize) -> Result<(), EnvError> {
-        let state = self.env.obs().clone();
-        let step = self.env.step(action)?;
-        self.env_done = step.terminated || step.truncated;
-        self.arrivals.push_back(Transition {
-            state,
-            action,
-            reward: step.reward,
-            next_state: step.obs,
-            terminated: step.terminated,
-            truncated: step.truncated,
-        });
+        let mut t = self.spare.pop().unwrap_or_default();
+        t.state.clone_from(self.env.obs());
+        self.env.step_into(action, &mut self.scratch)?;
+        self.env_done = self.scratch.terminated || self.scratch.truncated;
+        t.action = action;
+        t.next_state.clone_from(&self.scratch.obs);
+        (t.reward, t.terminated, t.truncated) = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);
+        self.arrivals.push_back(t);
         Ok(())
     }
 }

@@ -136,6 +136,14 @@ pub trait Task: Send + Sync {
     /// One step of the dynamics from `state` under `action`, drawing any noise from `rng`.
     /// Pure: it reads `self` and mutates only `rng`.
     fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> Result<Outcome, EnvError>;
+    /// [`Task::transition`] into a caller's `next`, reusing its buffer; returns
+    /// `(reward, terminated)`. Identical draws and results; the default calls
+    /// `transition`, and a vector task overrides it to allocate nothing.
+    fn transition_into(&self, state: &Obs, action: usize, rng: &mut Rng, next: &mut Obs) -> Result<(f64, bool), EnvError> {
+        let out = self.transition(state, action, rng)?;
+        *next = out.next;
+        Ok((out.reward, out.terminated))
+    }
     /// The episode step limit this task is run with.
     fn max_episode_steps(&self) -> usize;
     /// The discount factor this task is evaluated with.
@@ -182,12 +190,20 @@ pub trait Task: Send + Sync {
             (_, space) => Err(self.out_of_space(state, &space)),
         }
     }
+    /// The length of a state vector, for a vector (box) task; `None` for others. The
+    /// default reads the observation space; a task overrides it with a constant, because
+    /// [`Task::state_vector`] asks on every step and a box space allocates its bounds.
+    fn vector_dim(&self) -> Option<usize> {
+        match self.observation_space() {
+            Space::Box { low, .. } => Some(low.len()),
+            _ => None,
+        }
+    }
     /// The coordinates of a continuous-state task, checked for length.
     fn state_vector<'a>(&self, state: &'a Obs) -> Result<&'a [f64], EnvError> {
-        let space = self.observation_space();
-        match state {
-            Obs::Vector(v) if v.len() == space.feature_dim() && !matches!(space, Space::Discrete { .. }) => Ok(v),
-            _ => Err(self.out_of_space(state, &space)),
+        match (state, self.vector_dim()) {
+            (Obs::Vector(v), Some(n)) if v.len() == n => Ok(v),
+            _ => Err(self.out_of_space(state, &self.observation_space())),
         }
     }
     #[doc(hidden)]
@@ -196,7 +212,8 @@ pub trait Task: Send + Sync {
     }
 }
 
-/// One step of an [`Env`], as Gymnasium returns it (without `info`).
+/// One step of an [`Env`], as Gymnasium returns it (without `info`). The default is an
+/// empty buffer for [`Env::step_into`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step {
     /// The observation after the step.
@@ -223,6 +240,12 @@ pub trait Env: Send {
     fn reset(&mut self, seed: Option<u64>) -> Obs;
     /// Applies `action`.
     fn step(&mut self, action: usize) -> Result<Step, EnvError>;
+    /// [`Env::step`] into a caller's `out`, reusing its observation's buffer: the same
+    /// result, without the allocation where the layers override it (all of ours do).
+    fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
+        *out = self.step(action)?;
+        Ok(())
+    }
     /// The current observation (the last one returned).
     fn obs(&self) -> &Obs;
     /// A text picture of the current state, for grid-like tasks.
@@ -244,6 +267,9 @@ impl<E: Env + ?Sized> Env for Box<E> {
     fn step(&mut self, action: usize) -> Result<Step, EnvError> {
         (**self).step(action)
     }
+    fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
+        (**self).step_into(action, out)
+    }
     fn obs(&self) -> &Obs {
         (**self).obs()
     }
@@ -252,6 +278,23 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn task(&self) -> &Arc<dyn Task> {
         (**self).task()
+    }
+}
+
+impl Default for Step {
+    fn default() -> Self {
+        Self { obs: Obs::Discrete(0), reward: 0.0, terminated: false, truncated: false }
+    }
+}
+
+/// Writes `values` into `next` as a state vector, reusing its buffer.
+pub fn write_vector(next: &mut Obs, values: &[f64]) {
+    match next {
+        Obs::Vector(v) => {
+            v.clear();
+            v.extend_from_slice(values);
+        }
+        other => *other = Obs::Vector(values.to_vec()),
     }
 }
 
@@ -295,6 +338,17 @@ impl Env for TaskEnv {
         self.state = out.next;
         self.live = !out.terminated;
         Ok(Step { obs: self.state.clone(), reward: out.reward, terminated: out.terminated, truncated: false })
+    }
+    fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
+        if !self.live {
+            return Err(EnvError::NeedsReset);
+        }
+        // The next state goes into `out.obs`, then is copied back into our state.
+        let (reward, terminated) = self.task.transition_into(&self.state, action, &mut self.rng, &mut out.obs)?;
+        self.state.clone_from(&out.obs);
+        self.live = !terminated;
+        (out.reward, out.terminated, out.truncated) = (reward, terminated, false);
+        Ok(())
     }
     fn obs(&self) -> &Obs {
         &self.state

@@ -86,7 +86,7 @@ impl std::fmt::Display for Space {
 
 /// One observation. Every task here is fully observable, so this is also the task's state:
 /// the true model can be run from it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Obs {
     /// A discrete state index.
@@ -97,6 +97,26 @@ pub enum Obs {
     /// a snapshot is kilobytes and planning copies states around.
     #[serde(skip)]
     Image(Arc<Frames>),
+}
+
+impl Clone for Obs {
+    fn clone(&self) -> Self {
+        match self {
+            Self::Discrete(i) => Self::Discrete(*i),
+            Self::Vector(v) => Self::Vector(v.clone()),
+            Self::Image(f) => Self::Image(f.clone()),
+        }
+    }
+    /// Reuses a vector's buffer: the environments' allocation-free step paths copy
+    /// states with it.
+    #[inline]
+    fn clone_from(&mut self, source: &Self) {
+        match (self, source) {
+            (Self::Vector(mine), Self::Vector(theirs)) if mine.len() == theirs.len() => mine.copy_from_slice(theirs),
+            (Self::Vector(mine), Self::Vector(theirs)) => mine.clone_from(theirs),
+            (me, source) => *me = source.clone(),
+        }
+    }
 }
 
 /// An image observation and the simulator state behind it.

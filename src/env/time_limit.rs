@@ -54,6 +54,18 @@ impl<E: Env> Env for TimeLimit<E> {
         self.live = !(step.terminated || step.truncated);
         Ok(step)
     }
+    fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
+        if !self.live {
+            return Err(EnvError::NeedsReset);
+        }
+        self.env.step_into(action, out)?;
+        self.elapsed += 1;
+        if self.elapsed >= self.max_steps {
+            out.truncated = true;
+        }
+        self.live = !(out.terminated || out.truncated);
+        Ok(())
+    }
     fn obs(&self) -> &Obs {
         self.env.obs()
     }

@@ -83,6 +83,11 @@ impl Task for CartPole {
         Obs::Vector((0..4).map(|_| rng.random_range(-0.05..0.05)).collect())
     }
     fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> Result<Outcome, EnvError> {
+        let mut next = Obs::Vector(Vec::with_capacity(4));
+        let (reward, terminated) = self.transition_into(state, action, rng, &mut next)?;
+        Ok(Outcome { next, reward, terminated })
+    }
+    fn transition_into(&self, state: &Obs, action: usize, rng: &mut Rng, next: &mut Obs) -> Result<(f64, bool), EnvError> {
         let s = self.state_vector(state)?;
         self.check_action(action)?;
         let mut force = if action == 1 { FORCE_MAG } else { -FORCE_MAG };
@@ -90,9 +95,12 @@ impl Task for CartPole {
             let z: f64 = StandardNormal.sample(rng);
             force += self.r * FORCE_MAG * z;
         }
-        let next = Self::integrate([s[0], s[1], s[2], s[3]], force);
-        let terminated = Self::is_terminal(&next);
-        Ok(Outcome { next: Obs::Vector(next.to_vec()), reward: 1.0, terminated })
+        let s1 = Self::integrate([s[0], s[1], s[2], s[3]], force);
+        crate::env::write_vector(next, &s1);
+        Ok((1.0, Self::is_terminal(&s1)))
+    }
+    fn vector_dim(&self) -> Option<usize> {
+        Some(4)
     }
     fn most_likely(&self, state: &Obs, action: usize) -> Result<Outcome, EnvError> {
         // The noise is zero-mean: the nominal push is the most likely one.

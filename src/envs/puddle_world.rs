@@ -76,6 +76,11 @@ impl Task for PuddleWorld {
         Obs::Vector(START.to_vec())
     }
     fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> Result<Outcome, EnvError> {
+        let mut next = Obs::Vector(Vec::with_capacity(2));
+        let (reward, terminated) = self.transition_into(state, action, rng, &mut next)?;
+        Ok(Outcome { next, reward, terminated })
+    }
+    fn transition_into(&self, state: &Obs, action: usize, rng: &mut Rng, next: &mut Obs) -> Result<(f64, bool), EnvError> {
         let s = self.state_vector(state)?;
         self.check_action(action)?;
         let (dx, dy) = [(-STEP, 0.0), (STEP, 0.0), (0.0, -STEP), (0.0, STEP), (0.0, 0.0)][action];
@@ -87,7 +92,11 @@ impl Task for PuddleWorld {
             y += self.r * ny;
         }
         let (x, y) = (x.clamp(0.0, 1.0), y.clamp(0.0, 1.0));
-        Ok(Outcome { next: Obs::Vector(vec![x, y]), reward: Self::reward_at(x, y), terminated: Self::at_goal(x, y) })
+        crate::env::write_vector(next, &[x, y]);
+        Ok((Self::reward_at(x, y), Self::at_goal(x, y)))
+    }
+    fn vector_dim(&self) -> Option<usize> {
+        Some(2)
     }
     fn most_likely(&self, state: &Obs, action: usize) -> Result<Outcome, EnvError> {
         // The noise is zero-mean: the nominal move is the most likely one.

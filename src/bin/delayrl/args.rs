@@ -282,6 +282,9 @@ pub struct BenchEnvsArgs {
     /// Delay of the wrapped run.
     #[arg(long, default_value_t = 5)]
     pub delay: usize,
+    /// Print one JSON object instead of the table, to compare figures across commits.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// The arguments of `delayrl bench-atari`.

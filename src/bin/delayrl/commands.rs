@@ -320,12 +320,34 @@ fn bench_smbs(a: BenchSmbsArgs) -> Result<()> {
 }
 
 fn bench_envs(a: BenchEnvsArgs) -> Result<()> {
-    let BenchEnvsArgs { steps, delay } = a;
-    println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
-    println!("{:<13} {:>14} {:>16} {:>8}", "env", "bare steps/s", "delayed steps/s", "ratio");
+    let BenchEnvsArgs { steps, delay, json } = a;
+    let mut rows = vec![];
+    if !json {
+        println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
+        println!("'make' is TimeLimit(TaskEnv(task)), what envs::make and gymnasium.make return");
+        println!(
+            "{:<13} {:>14} {:>12} {:>12} {:>12} {:>14}",
+            "env", "make steps/s", "task", "TaskEnv", "delayed", "delayed/make"
+        );
+    }
     for t in TASKS {
-        let (bare, delayed) = delayrl::bench::bench_env(t.name, steps as usize, delay)?;
-        println!("{:<13} {:>14.0} {:>16.0} {:>8.2}", t.name, bare, delayed, delayed / bare);
+        let r = delayrl::bench::bench_env(t.name, steps as usize, delay)?;
+        if json {
+            rows.push(serde_json::json!({ "env": t.name, "delay": delay, "steps": steps, "steps_per_sec": r }));
+        } else {
+            println!(
+                "{:<13} {:>14.0} {:>12.0} {:>12.0} {:>12.0} {:>14.2}",
+                t.name,
+                r.time_limit,
+                r.task,
+                r.task_env,
+                r.delayed,
+                r.delayed / r.time_limit
+            );
+        }
+    }
+    if json {
+        println!("{}", serde_json::json!({ "bench": "envs", "rows": rows }));
     }
     Ok(())
 }
