@@ -139,7 +139,13 @@ pub trait Task: Send + Sync {
     /// [`Task::transition`] into a caller's `next`, reusing its buffer; returns
     /// `(reward, terminated)`. Identical draws and results; the default calls
     /// `transition`, and a vector task overrides it to allocate nothing.
-    fn transition_into(&self, state: &Obs, action: usize, rng: &mut Rng, next: &mut Obs) -> Result<(f64, bool), EnvError> {
+    fn transition_into(
+        &self,
+        state: &Obs,
+        action: usize,
+        rng: &mut Rng,
+        next: &mut Obs,
+    ) -> Result<(f64, bool), EnvError> {
         let out = self.transition(state, action, rng)?;
         *next = out.next;
         Ok((out.reward, out.terminated))

@@ -80,7 +80,13 @@ impl Task for PuddleWorld {
         let (reward, terminated) = self.transition_into(state, action, rng, &mut next)?;
         Ok(Outcome { next, reward, terminated })
     }
-    fn transition_into(&self, state: &Obs, action: usize, rng: &mut Rng, next: &mut Obs) -> Result<(f64, bool), EnvError> {
+    fn transition_into(
+        &self,
+        state: &Obs,
+        action: usize,
+        rng: &mut Rng,
+        next: &mut Obs,
+    ) -> Result<(f64, bool), EnvError> {
         let s = self.state_vector(state)?;
         self.check_action(action)?;
         let (dx, dy) = [(-STEP, 0.0), (STEP, 0.0), (0.0, -STEP), (0.0, STEP), (0.0, 0.0)][action];

@@ -562,7 +562,8 @@ mod tests {
         let space = Space::Box { low: vec![-5.0; 3], high: vec![5.0; 3], dtype: crate::env::Dtype::F32 };
         // A raw log-variance spread across both soft bounds, so every branch carries weight.
         let cfg = GaussianConfig { max_logvar: 0.2, min_logvar: -1.5, bound_penalty: 0.05, ..Default::default() };
-        let mut model = GaussianModel::with_backend(&space, 2, cfg.clone(), &mut seeded(1, Stream::Init), Backend::Candle).unwrap();
+        let mut model =
+            GaussianModel::with_backend(&space, 2, cfg.clone(), &mut seeded(1, Stream::Init), Backend::Candle).unwrap();
         let b = batch(3, 2, 40, 2);
         model.update(&b).unwrap(); // fits the standardisers, moves the weights off their draw
         let x = model.inputs_of(&b.obs, &b.actions.iter().map(|&a| a as usize).collect::<Vec<_>>());
@@ -581,7 +582,8 @@ mod tests {
 
         let (mut tape, mut dout, mut dbounds, mut grads) = (Tape::default(), vec![], vec![], vec![]);
         let out = model.net.forward_tape(&x, 40, &mut tape).to_vec();
-        let value = loss_grad(&out, &y, &b.terminated, &model.fast.max_lv, &model.fast.min_lv, 0.05, &mut dout, &mut dbounds);
+        let value =
+            loss_grad(&out, &y, &b.terminated, &model.fast.max_lv, &model.fast.min_lv, 0.05, &mut dout, &mut dbounds);
         model.net.backward(&mut tape, &dout, &mut grads);
         assert!((value - loss.to_scalar::<f32>().unwrap()).abs() < 1e-5, "loss {value} vs candle's");
         for (what, got, want) in [("network", &grads, &want_net), ("bounds", &dbounds, &want_bounds)] {
@@ -597,7 +599,8 @@ mod tests {
     fn fused_and_candle_models_train_alike() {
         let space = Space::Box { low: vec![-5.0; 4], high: vec![5.0; 4], dtype: crate::env::Dtype::F32 };
         let make = |backend| {
-            GaussianModel::with_backend(&space, 2, GaussianConfig::default(), &mut seeded(3, Stream::Init), backend).unwrap()
+            GaussianModel::with_backend(&space, 2, GaussianConfig::default(), &mut seeded(3, Stream::Init), backend)
+                .unwrap()
         };
         let (mut fused, mut reference) = (make(Backend::Fused), make(Backend::Candle));
         for step in 0..30 {

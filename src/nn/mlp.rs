@@ -214,7 +214,10 @@ impl Trainable for Mlp {
     /// On the master weights, without candle: `θ ← τ·θ_other + (1 − τ)·θ` in `f32`.
     fn polyak_from(&mut self, other: &Self, tau: f64) -> Result<(), NnError> {
         if other.theta.len() != self.theta.len() {
-            return Err(NnError::Checkpoint { path: String::new(), why: "polyak_from: networks differ in shape".into() });
+            return Err(NnError::Checkpoint {
+                path: String::new(),
+                why: "polyak_from: networks differ in shape".into(),
+            });
         }
         let (a, b) = (tau as f32, (1.0 - tau) as f32);
         self.update_theta(|mine| {
@@ -307,9 +310,43 @@ const LANES: usize = 8;
 #[inline(always)]
 /// `FMA` fuses each multiply-add into one instruction; only the AVX2+FMA build sets it,
 /// since without the instruction `mul_add` is a slow library call.
+///
+/// A narrow layer (at most 16 outputs: an output layer) goes four rows at a time through
+/// [`block4`]: with two rows, its one or two registers per row were too few accumulator
+/// chains to hide the FMA latency. Every output accumulates its bias and then its inputs in
+/// order, whatever the blocking, so the choice changes no bit.
 fn dense_generic<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
     let (inp, out) = (layer.inp, layer.out);
     let mut r = 0;
+    if layer.pad <= 2 * LANES {
+        while r + 4 <= rows {
+            let xr = |k: usize| &x[(r + k) * inp..(r + k + 1) * inp];
+            let (y01, y23) = y[r * out..(r + 4) * out].split_at_mut(2 * out);
+            let (y0, y1) = y01.split_at_mut(out);
+            let (y2, y3) = y23.split_at_mut(out);
+            let mut o0 = 0;
+            while o0 < layer.pad {
+                if o0 + 2 * LANES <= layer.pad {
+                    block4::<{ 2 * LANES }, FMA>(
+                        layer,
+                        o0,
+                        [xr(0), xr(1), xr(2), xr(3)],
+                        [&mut *y0, &mut *y1, &mut *y2, &mut *y3],
+                    );
+                    o0 += 2 * LANES;
+                } else {
+                    block4::<LANES, FMA>(
+                        layer,
+                        o0,
+                        [xr(0), xr(1), xr(2), xr(3)],
+                        [&mut *y0, &mut *y1, &mut *y2, &mut *y3],
+                    );
+                    o0 += LANES;
+                }
+            }
+            r += 4;
+        }
+    }
     while r + 2 <= rows {
         let (y0, y1) = y[r * out..(r + 2) * out].split_at_mut(out);
         rows2::<FMA>(layer, &x[r * inp..(r + 1) * inp], &x[(r + 1) * inp..(r + 2) * inp], y0, Some(y1));
@@ -372,4 +409,36 @@ fn block2<const W: usize, const FMA: bool>(
     if let Some(y1) = y1 {
         y1[o0..o0 + valid].copy_from_slice(&a1[..valid]);
     }
+}
+
+/// Outputs `o0..o0 + W` of four rows, for narrow layers: `4 × W` accumulators in locals.
+#[inline(always)]
+fn block4<const W: usize, const FMA: bool>(layer: &Dense, o0: usize, x: [&[f32]; 4], y: [&mut [f32]; 4]) {
+    let (inp, pad) = (layer.inp, layer.pad);
+    let (x0, x1, x2, x3) = (&x[0][..inp], &x[1][..inp], &x[2][..inp], &x[3][..inp]);
+    let bias: [f32; W] = layer.b[o0..o0 + W].try_into().expect("W wide");
+    let (mut a0, mut a1, mut a2, mut a3) = (bias, bias, bias, bias);
+    for i in 0..inp {
+        let w: &[f32; W] = layer.wt[i * pad + o0..i * pad + o0 + W].try_into().expect("W wide");
+        let (u0, u1, u2, u3) = (x0[i], x1[i], x2[i], x3[i]);
+        for j in 0..W {
+            if FMA {
+                a0[j] = u0.mul_add(w[j], a0[j]);
+                a1[j] = u1.mul_add(w[j], a1[j]);
+                a2[j] = u2.mul_add(w[j], a2[j]);
+                a3[j] = u3.mul_add(w[j], a3[j]);
+            } else {
+                a0[j] += u0 * w[j];
+                a1[j] += u1 * w[j];
+                a2[j] += u2 * w[j];
+                a3[j] += u3 * w[j];
+            }
+        }
+    }
+    let valid = W.min(layer.out.saturating_sub(o0));
+    let [y0, y1, y2, y3] = y;
+    y0[o0..o0 + valid].copy_from_slice(&a0[..valid]);
+    y1[o0..o0 + valid].copy_from_slice(&a1[..valid]);
+    y2[o0..o0 + valid].copy_from_slice(&a2[..valid]);
+    y3[o0..o0 + valid].copy_from_slice(&a3[..valid]);
 }

@@ -315,7 +315,13 @@ impl<N: Trainable> Ddqn<N> {
 }
 
 /// One step through candle's graph: `q(s, a)`, the Huber loss, autograd, clipping, AdamW.
-fn candle_step<N: Trainable>(online: &mut N, opt: &mut AdamW, batch: &Batch, y: Vec<f32>, cfg: &DdqnConfig) -> Result<f32> {
+fn candle_step<N: Trainable>(
+    online: &mut N,
+    opt: &mut AdamW,
+    batch: &Batch,
+    y: Vec<f32>,
+    cfg: &DdqnConfig,
+) -> Result<f32> {
     let b = batch.size;
     let actions = Tensor::from_slice(&batch.actions, (b, 1), &Device::Cpu)?;
     let y = Tensor::from_vec(y, b, &Device::Cpu)?;
@@ -344,7 +350,11 @@ pub fn huber_grad(q: &[f32], actions: &[u32], y: &[f32], n_actions: usize, delta
     for (i, (&a, &y)) in actions.iter().zip(y).enumerate() {
         let k = i * n_actions + a as usize;
         let d = q[k] - y;
-        let (l, g) = if d.abs() <= delta { (0.5 * d * d, d) } else { (delta * d.abs() - 0.5 * delta * delta, delta * d.signum()) };
+        let (l, g) = if d.abs() <= delta {
+            (0.5 * d * d, d)
+        } else {
+            (delta * d.abs() - 0.5 * delta * delta, delta * d.signum())
+        };
         loss += l;
         dout[k] = g / rows as f32;
     }
