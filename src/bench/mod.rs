@@ -112,7 +112,7 @@ fn cartpole_replay(n: usize) -> Result<(std::sync::Arc<dyn crate::env::Task>, Re
 }
 
 /// Costs of the learning core, in microseconds.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct LearnCosts {
     /// One Double DQN update, batch 64, CartPole-sized 2×64 network.
     pub ddqn_update_us: f64,
@@ -208,4 +208,29 @@ pub fn bench_smbs(m: usize, alpha: f64, delays: &[usize], decisions: usize) -> R
         out.push((d, rates[2]));
     }
     Ok(out)
+}
+
+/// Floating-point operations of one SMBS decision: `M` paths through the model for each
+/// of the `d` pending actions, then the Q-network once on every path's end state; a
+/// layer of `i` inputs and `o` outputs costs `2·i·o` per row (biases and decoding not
+/// counted).
+pub fn smbs_flops(model_dims: &[usize], q_dims: &[usize], m: usize, d: usize) -> f64 {
+    let macs = |dims: &[usize]| dims.windows(2).map(|w| w[0] * w[1]).sum::<usize>() as f64;
+    2.0 * m as f64 * (d as f64 * macs(model_dims) + macs(q_dims))
+}
+
+/// The machine's f32 rate through our matrix kernel on one core, in GFLOP/s: the best of
+/// five 256×256×256 products, which fit in cache, so the figure is the kernel's peak here.
+pub fn peak_gflops() -> f64 {
+    let n = 256;
+    let a: Vec<f32> = (0..n * n).map(|i| (i % 7) as f32 * 0.1).collect();
+    let mut y = vec![0.0f32; n * n];
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t = Instant::now();
+        crate::nn::kernel::matmul(&a, n, n, &a, n, n, &mut y);
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(&y);
+    2.0 * (n * n * n) as f64 / best / 1e9
 }

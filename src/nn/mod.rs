@@ -23,7 +23,7 @@
 
 pub mod cnn;
 pub mod fused;
-mod kernel;
+pub(crate) mod kernel;
 mod mlp;
 
 pub use cnn::NatureCnn;

@@ -254,6 +254,9 @@ pub struct BenchLearnArgs {
     /// Iterations per measurement.
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
     pub iters: u64,
+    /// Print one JSON object instead of the table, to compare figures across commits.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// The arguments of `delayrl bench-smbs`.
@@ -271,6 +274,9 @@ pub struct BenchSmbsArgs {
     /// Decisions per timed block (5 blocks; the median is printed).
     #[arg(long, default_value_t = 2000)]
     pub decisions: usize,
+    /// Print one JSON object instead of the table, to compare figures across commits.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// The arguments of `delayrl bench-envs`.

@@ -296,8 +296,12 @@ fn reproduce(a: ReproduceArgs) -> Result<()> {
 }
 
 fn bench_learn(a: BenchLearnArgs) -> Result<()> {
-    let BenchLearnArgs { iters } = a;
+    let BenchLearnArgs { iters, json } = a;
     let c = delayrl::bench::bench_learning(iters as usize)?;
+    if json {
+        println!("{}", serde_json::json!({ "bench": "learn", "iters": iters, "us": c }));
+        return Ok(());
+    }
     println!("one thread, CartPole-sized 2x64 networks, batch 64");
     println!("DDQN update             {:>9.1} us", c.ddqn_update_us);
     println!("Gaussian-model update   {:>9.1} us", c.gaussian_update_us);
@@ -311,10 +315,31 @@ fn bench_learn(a: BenchLearnArgs) -> Result<()> {
 }
 
 fn bench_smbs(a: BenchSmbsArgs) -> Result<()> {
-    let BenchSmbsArgs { m, alpha, delays, decisions } = a;
+    let BenchSmbsArgs { m, alpha, delays, decisions, json } = a;
+    let rates = delayrl::bench::bench_smbs(m, alpha, &delays, decisions.max(1))?;
+    let peak = delayrl::bench::peak_gflops();
+    let flops = |d| delayrl::bench::smbs_flops(&[6, 64, 64, 9], &[4, 64, 64, 2], m, d);
+    if json {
+        let rows: Vec<_> = rates
+            .iter()
+            .map(|&(d, rate)| {
+                serde_json::json!({ "d": d, "m": m, "alpha": alpha, "decisions_per_sec": rate,
+                    "gflops": rate * flops(d) / 1e9 })
+            })
+            .collect();
+        println!("{}", serde_json::json!({ "bench": "smbs", "peak_gflops": peak, "rows": rows }));
+        return Ok(());
+    }
     println!("SMBS M={m} alpha={alpha}, Gaussian model 6-64-64-9 and Q 4-64-64-2, one thread");
-    for (d, rate) in delayrl::bench::bench_smbs(m, alpha, &delays, decisions.max(1))? {
-        println!("  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision", 1e6 / rate);
+    println!("f32 peak of our matrix kernel on this core (256^3 product): {peak:.1} GFLOP/s");
+    for (d, rate) in rates {
+        let gflops = rate * flops(d) / 1e9;
+        println!(
+            "  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision; {:.2} MFLOP each, {gflops:.1} GFLOP/s = {:.0}% of peak",
+            1e6 / rate,
+            flops(d) / 1e6,
+            100.0 * gflops / peak
+        );
     }
     Ok(())
 }
