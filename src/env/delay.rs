@@ -168,6 +168,8 @@ pub struct Delayed<E> {
     live: bool,
     /// Transition buffers to reuse, and the inner environment's step buffer.
     spare: Vec<Transition>,
+    /// The action count, read once: asking the task is three dynamic calls a step.
+    n_actions: usize,
     scratch: super::Step,
 }
 
@@ -183,7 +185,7 @@ impl<E: Env> Delayed<E> {
         {
             return Err(EnvError::FillOutOfRange { action: k, n: env.num_actions() });
         }
-        let observed = env.obs().clone();
+        let (observed, n_actions) = (env.obs().clone(), env.num_actions());
         Ok(Self {
             env,
             cfg,
@@ -195,6 +197,7 @@ impl<E: Env> Delayed<E> {
             env_done: true,
             live: false,
             spare: vec![],
+            n_actions,
             scratch: super::Step::default(),
         })
     }
@@ -257,7 +260,10 @@ impl<E: Env> Delayed<E> {
         if !self.live {
             return Err(EnvError::NeedsReset);
         }
-        self.env.task().check_action(action)?;
+        if action >= self.n_actions {
+            // The task names itself in the error; only this cold path asks it.
+            self.env.task().check_action(action)?;
+        }
         self.action_queue.push_back(action);
         let reaching_env = self.action_queue.pop_front().expect("queue holds the sent action");
         if !self.env_done {
@@ -275,7 +281,9 @@ impl<E: Env> Delayed<E> {
         }
         out.state.state.clone_from(&self.observed);
         out.state.pending_actions.clear();
-        out.state.pending_actions.extend(self.pending.iter().copied());
+        let (front, back) = self.pending.as_slices();
+        out.state.pending_actions.extend_from_slice(front);
+        out.state.pending_actions.extend_from_slice(back);
         (out.reward, out.terminated, out.truncated) = (transition.reward, transition.terminated, transition.truncated);
         std::mem::swap(&mut out.transition, &mut transition);
         // `out`'s old transition becomes a spare buffer for a later arrival; a caller that

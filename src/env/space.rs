@@ -109,7 +109,7 @@ impl Clone for Obs {
     }
     /// Reuses a vector's buffer: the environments' allocation-free step paths copy
     /// states with it.
-    #[inline]
+    #[inline(always)]
     fn clone_from(&mut self, source: &Self) {
         match (self, source) {
             (Self::Vector(mine), Self::Vector(theirs)) if mine.len() == theirs.len() => mine.copy_from_slice(theirs),
