@@ -249,7 +249,8 @@ fn step_into_gives_the_stream_of_step() {
             }
         }
         for (d, obs_delay) in [(0, 0), (4, 0), (4, 2)] {
-            let cfg = DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
+            let cfg =
+                DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
             let mut a = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg).unwrap();
             let mut b = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg).unwrap();
             assert_eq!(a.reset(Some(5)), b.reset(Some(5)));

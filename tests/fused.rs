@@ -32,10 +32,15 @@ fn candle_grads(net: &Mlp, x: &[f32], rows: usize, dout: &[f32]) -> Vec<f32> {
 #[test]
 fn backward_matches_candle_autograd_on_random_networks() {
     let mut rng = seeded(7, Stream::Replay);
-    for (case, (input, hidden, output, rows)) in
-        [(4, vec![64, 64], 2, 64), (6, vec![64, 64], 9, 32), (5, vec![17, 9], 3, 7), (3, vec![1], 1, 1), (40, vec![33], 5, 13)]
-            .into_iter()
-            .enumerate()
+    for (case, (input, hidden, output, rows)) in [
+        (4, vec![64, 64], 2, 64),
+        (6, vec![64, 64], 9, 32),
+        (5, vec![17, 9], 3, 7),
+        (3, vec![1], 1, 1),
+        (40, vec![33], 5, 13),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let net = Mlp::new(input, &hidden, output, &mut seeded(case as u64, Stream::Init)).unwrap();
         let x: Vec<f32> = (0..rows * input).map(|_| rng.random_range(-2.0..2.0)).collect();
@@ -80,8 +85,11 @@ fn adam_matches_candle_adamw_without_decay() {
         net.backward(&mut tape, &dout, &mut grads);
         theirs.step(&loss.backward().unwrap()).unwrap();
         net.update_theta(|theta| ours.step(theta, &grads));
-        let theirs_theta: Vec<f32> =
-            reference.vars().iter().flat_map(|v| v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect();
+        let theirs_theta: Vec<f32> = reference
+            .vars()
+            .iter()
+            .flat_map(|v| v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap())
+            .collect();
         assert_close(net.theta(), &theirs_theta, 1e-5, &format!("weights after step {step}"));
     }
 }

@@ -66,11 +66,15 @@ fn oversized_and_malformed_inputs_are_one_line_exit_2_and_write_nothing() {
         (vec!["train-q", "--env", "cartpole", "--seed", "18446744073709551615"], "seed"),
         (vec!["eval", "/nonexistent/run"], "summary.json"),
         (vec!["train", "--env", "cartpole", "--method", "nope"], "--method: unknown method 'nope'; known: smbs"),
+        (vec!["reproduce", "--scale", "tiny", "--set", "stepz=3"], "--set stepz"),
+        (vec!["reproduce", "--scale", "tiny", "--set", "steps=-1"], "--set steps"),
+        (vec!["reproduce", "--scale", "tiny", "--set", "m=18446744073709551615"], "--set m"),
+        (vec!["reproduce", "--scale", "tiny", "--set", "steps"], "KEY=VALUE"),
     ];
     for (k, (args, needle)) in cases.iter().enumerate() {
         let out = dir.join(format!("out{k}"));
         let mut args = args.clone();
-        if matches!(args[0], "train" | "train-q") {
+        if matches!(args[0], "train" | "train-q" | "reproduce") {
             args.extend(["--out", s(&out)]);
         }
         let (code, _, err) = delayrl(&args);

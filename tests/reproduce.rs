@@ -9,8 +9,15 @@ use delayrl::policy::Method;
 fn tiny_reproduce_writes_every_file_well_formed() {
     let out = std::env::temp_dir().join(format!("delayrl-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let found = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2, tasks: vec![] })
-        .unwrap();
+    let found = reproduce(&ReproOptions {
+        scale: Scale::Tiny,
+        only: vec![],
+        out: out.clone(),
+        jobs: 2,
+        tasks: vec![],
+        set: vec![],
+    })
+    .unwrap();
     assert_eq!(found.len(), 15);
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     for exp in [
@@ -52,8 +59,15 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     // are identical.
     let cached = common::cache_mtimes(&out);
     assert!(cached.len() > 40, "summaries, checkpoints and caches: {}", cached.len());
-    let again = reproduce(&ReproOptions { scale: Scale::Tiny, only: vec![], out: out.clone(), jobs: 2, tasks: vec![] })
-        .unwrap();
+    let again = reproduce(&ReproOptions {
+        scale: Scale::Tiny,
+        only: vec![],
+        out: out.clone(),
+        jobs: 2,
+        tasks: vec![],
+        set: vec![],
+    })
+    .unwrap();
     assert_eq!(again.len(), found.len());
     assert_eq!(common::cache_mtimes(&out), cached, "a resumed reproduce rewrote a finished result");
     let rows_again = read_rows(&out.join("runs.csv")).unwrap();
@@ -67,7 +81,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
             only: vec!["nope".into()],
             out: out.clone(),
             jobs: 1,
-            tasks: vec![]
+            tasks: vec![],
+            set: vec![],
         })
         .is_err()
     );
@@ -215,4 +230,47 @@ fn the_declared_rules_hold_fail_and_stay_open_as_the_statistics_say() {
         x.mean_return -= 30.0;
     }
     assert_eq!(verdict(&rows, "sr-both-beat-dq"), Verdict::DoesNotHold);
+}
+
+/// A reproduction into a directory made at another scale redoes exactly the runs whose
+/// config changed, and its rows and report carry the new values; the same command again
+/// redoes nothing (the summaries keep their modification times).
+#[test]
+fn a_changed_scale_parameter_redoes_the_runs_and_a_repeat_skips_them() {
+    let out = std::env::temp_dir().join(format!("delayrl-repro-set-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = |set: &[&str]| ReproOptions {
+        scale: Scale::Tiny,
+        only: vec!["results".into()],
+        out: out.clone(),
+        jobs: 2,
+        tasks: vec!["frozen-lake".into()],
+        set: set.iter().map(|s| s.to_string()).collect(),
+    };
+    let steps_of = || -> Vec<usize> { read_rows(&out.join("runs.csv")).unwrap().iter().map(|r| r.steps).collect() };
+    reproduce(&opts(&[])).unwrap();
+    assert!(steps_of().iter().all(|&s| s == 300), "tiny trains 300 steps: {:?}", steps_of());
+    let runs = out.join("results");
+    let tiny = common::finished_runs(&runs);
+    assert!(!tiny.is_empty());
+
+    reproduce(&opts(&["steps=400"])).unwrap();
+    let changed = common::finished_runs(&runs);
+    assert!(steps_of().iter().all(|&s| s == 400), "every row from the new config: {:?}", steps_of());
+    let learning: Vec<_> = tiny.iter().zip(&changed).filter(|(a, b)| a != b).collect();
+    assert!(!learning.is_empty(), "the changed config redid no run");
+    for (id, _) in &changed {
+        let summary = std::fs::read_to_string(runs.join("runs").join(id).join("summary.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
+        assert_eq!(v["steps"], 400, "{id} still holds a 300-step run");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("delayrl reproduce --scale tiny --set steps=400"), "the report names the command");
+    assert!(report.contains("training steps 400"), "the report states the scale of its rows");
+
+    reproduce(&opts(&["steps=400"])).unwrap();
+    assert_eq!(common::finished_runs(&runs), changed, "the repeated command redid a finished run");
+    assert!(reproduce(&opts(&["stepz=1"])).unwrap_err().to_string().contains("keys: seeds, steps"));
+    assert!(reproduce(&opts(&["steps=0"])).is_err());
+    std::fs::remove_dir_all(&out).unwrap();
 }

@@ -293,6 +293,18 @@ impl Default for Step {
     }
 }
 
+/// [`Task::transition`] for a task whose dynamics live in [`Task::transition_into`].
+pub fn transition_by_into<T: Task + ?Sized>(
+    task: &T,
+    state: &Obs,
+    action: usize,
+    rng: &mut Rng,
+) -> Result<Outcome, EnvError> {
+    let mut next = Obs::Vector(Vec::new());
+    let (reward, terminated) = task.transition_into(state, action, rng, &mut next)?;
+    Ok(Outcome { next, reward, terminated })
+}
+
 /// Writes `values` into `next` as a state vector, reusing its buffer.
 pub fn write_vector(next: &mut Obs, values: &[f64]) {
     match next {

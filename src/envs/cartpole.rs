@@ -83,9 +83,7 @@ impl Task for CartPole {
         Obs::Vector((0..4).map(|_| rng.random_range(-0.05..0.05)).collect())
     }
     fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> Result<Outcome, EnvError> {
-        let mut next = Obs::Vector(Vec::with_capacity(4));
-        let (reward, terminated) = self.transition_into(state, action, rng, &mut next)?;
-        Ok(Outcome { next, reward, terminated })
+        crate::env::transition_by_into(self, state, action, rng)
     }
     fn transition_into(
         &self,

@@ -76,9 +76,7 @@ impl Task for PuddleWorld {
         Obs::Vector(START.to_vec())
     }
     fn transition(&self, state: &Obs, action: usize, rng: &mut Rng) -> Result<Outcome, EnvError> {
-        let mut next = Obs::Vector(Vec::with_capacity(2));
-        let (reward, terminated) = self.transition_into(state, action, rng, &mut next)?;
-        Ok(Outcome { next, reward, terminated })
+        crate::env::transition_by_into(self, state, action, rng)
     }
     fn transition_into(
         &self,

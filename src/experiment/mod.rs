@@ -150,6 +150,57 @@ impl ScaleParams {
     }
 
     /// What this scale shrinks relative to the paper's protocol, in words.
+    /// The keys [`ScaleParams::set`] takes.
+    pub const KEYS: [&str; 10] = [
+        "seeds",
+        "steps",
+        "eval_every",
+        "eval_steps",
+        "final_eval_steps",
+        "learning_starts",
+        "train_freq",
+        "m",
+        "r_values",
+        "cliff_episodes",
+    ];
+
+    /// Sets one integer parameter from `reproduce --set KEY=VALUE`, checking its range;
+    /// an unknown key or a bad value is a config error naming the key.
+    pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
+        let v: usize = value
+            .parse()
+            .map_err(|_| config_err(&format!("--set {key}"), format!("'{value}' is not a non-negative integer")))?;
+        let name = format!("--set {key}");
+        let within = |min: usize, max: usize| -> Result<usize> {
+            if v < min {
+                return Err(config_err(&name, format!("must be >= {min}")));
+            }
+            crate::limits::at_most(&name, v, max)?;
+            Ok(v)
+        };
+        let steps = crate::limits::MAX_STEPS;
+        match key {
+            "seeds" => self.seeds = within(1, 1_000)? as u64,
+            "steps" => self.steps = within(1, steps)?,
+            "eval_every" => self.eval_every = within(1, steps)?,
+            "eval_steps" => self.eval_steps = within(1, steps)?,
+            "final_eval_steps" => self.final_eval_steps = within(1, steps)?,
+            "learning_starts" => self.learning_starts = within(0, steps)?,
+            "train_freq" => self.train_freq = within(1, steps)?,
+            "m" => self.m = within(1, crate::limits::MAX_PATHS)?,
+            "r_values" => self.r_values = within(1, 3)?,
+            "cliff_episodes" => self.cliff_episodes = within(1, crate::limits::MAX_EPISODES)?,
+            _ => {
+                return Err(config_err(
+                    &format!("--set {key}"),
+                    format!("is not a scale parameter; keys: {}", Self::KEYS.join(", ")),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// What differs from the paper's protocol, in words.
     pub fn shrunk(&self) -> String {
         let paper = Self::of(Scale::Paper);
         if *self == paper {
@@ -315,6 +366,31 @@ pub struct ReproOptions {
     pub jobs: usize,
     /// Tasks of the results experiment (all four when empty).
     pub tasks: Vec<String>,
+    /// `key=value` changes to the scale's parameters ([`ScaleParams::set`]).
+    pub set: Vec<String>,
+}
+
+impl ReproOptions {
+    /// The scale's parameters with every `set` applied, in order.
+    pub fn params(&self) -> Result<ScaleParams> {
+        let mut params = ScaleParams::of(self.scale);
+        for kv in &self.set {
+            let (key, value) = kv.split_once('=').ok_or_else(|| {
+                config_err("--set", format!("'{kv}' is not KEY=VALUE; keys: {}", ScaleParams::KEYS.join(", ")))
+            })?;
+            params.set(key.trim(), value.trim())?;
+        }
+        Ok(params)
+    }
+
+    /// The command line that reproduces this run, for the report.
+    pub fn command(&self) -> String {
+        let mut cmd = format!("delayrl reproduce --scale {}", self.scale);
+        for kv in &self.set {
+            cmd.push_str(&format!(" --set {kv}"));
+        }
+        cmd
+    }
 }
 
 /// Reads a reproduction's `runs.csv`.
@@ -342,8 +418,9 @@ pub fn reproduce(opts: &ReproOptions) -> Result<Vec<Claim>> {
     reproduce_checked(opts)
 }
 
-/// Checks `--only` and `--tasks` against the known names.
+/// Checks `--only`, `--tasks` and `--set` against the known names and ranges.
 pub fn check_options(opts: &ReproOptions) -> Result<()> {
+    opts.params()?;
     for t in &opts.tasks {
         if !results::RESULT_TASKS.contains(&t.as_str()) {
             return Err(config_err(
@@ -374,7 +451,7 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
         .map_err(|e| config_err("--only", e))?;
     // Atari takes hours at paper scale and needs the feature, so it runs only when named.
     let wanted = |e: Experiment| (only.is_empty() && e != Experiment::Atari) || only.contains(&e);
-    let params = ScaleParams::of(opts.scale);
+    let params = opts.params()?;
     let start = Instant::now();
     let _lock = io::lock_dir(&opts.out)?;
     io::create_dir(&opts.out.join("figures"))?;
@@ -405,6 +482,6 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     }
     io::write_csv(&opts.out.join("runs.csv"), &rows)?;
     let found = claims(&rows);
-    report::write(&opts.out, &params, &rows, &found, &timings, start.elapsed().as_secs_f64())?;
+    report::write(&opts.out, &opts.command(), &params, &rows, &found, &timings, start.elapsed().as_secs_f64())?;
     Ok(found.into_iter().filter(|c| c.was_run(&rows)).collect())
 }

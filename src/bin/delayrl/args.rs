@@ -231,7 +231,7 @@ pub struct SweepArgs {
 /// The arguments of `delayrl reproduce`.
 #[derive(Args)]
 pub struct ReproduceArgs {
-    /// quick (465 s measured on 2 cores), paper (the full protocol) or tiny (seconds).
+    /// quick (465–538 s measured on 2 cores), paper (the full protocol) or tiny (seconds).
     #[arg(long, default_value = "quick")]
     pub scale: delayrl::experiment::Scale,
     /// Only these experiments: results, q-robustness, cliff-paths, cliff-risk, optimum-gap, atari (atari runs only when named).
@@ -246,6 +246,11 @@ pub struct ReproduceArgs {
     /// Restrict the results experiment to these tasks (comma-separated).
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
+    /// Change one of the scale's parameters, KEY=VALUE (repeatable): seeds, steps, eval_every,
+    /// eval_steps, final_eval_steps, learning_starts, train_freq, m, r_values, cliff_episodes.
+    /// Cached results made under other values are redone.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// The arguments of `delayrl bench-learn`.

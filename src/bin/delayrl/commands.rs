@@ -277,10 +277,10 @@ fn sweep(a: SweepArgs) -> Result<()> {
 }
 
 fn reproduce(a: ReproduceArgs) -> Result<()> {
-    let ReproduceArgs { scale, only, out, jobs, tasks } = a;
-    let params = delayrl::experiment::ScaleParams::of(scale);
-    let opts = delayrl::experiment::ReproOptions { scale, only, out: out.clone(), jobs: jobs as usize, tasks };
+    let ReproduceArgs { scale, only, out, jobs, tasks, set } = a;
+    let opts = delayrl::experiment::ReproOptions { scale, only, out: out.clone(), jobs: jobs as usize, tasks, set };
     delayrl::experiment::check_options(&opts)?;
+    let params = opts.params()?;
     if opts.only.iter().any(|o| o != "atari") || opts.only.is_empty() {
         eprintln!("reproducing at scale {scale} into {}; shrunk: {}", out.display(), params.shrunk());
     } else {
