@@ -123,7 +123,18 @@ pub struct GaussianModel {
     fast: Fast,
     updates: usize,
     /// Planning buffers, reused across calls (uncontended: one agent per thread).
-    scratch: std::sync::Mutex<(Vec<f32>, Vec<f32>, Workspace)>,
+    scratch: std::sync::Mutex<Scratch>,
+}
+
+/// `sample_batch`'s buffers: the network's inputs and outputs, one coordinate's raw
+/// log-variances over the paths, and every path's standard deviations (coordinate-major).
+#[derive(Default)]
+struct Scratch {
+    x: Vec<f32>,
+    out: Vec<f32>,
+    ws: Workspace,
+    raw: Vec<f32>,
+    std: Vec<f32>,
 }
 
 /// The optimiser of one backend, with its buffers.
@@ -313,14 +324,15 @@ impl GaussianModel {
     fn decode(&self, row: &[f32]) -> (Vec<f32>, Vec<f32>, f32) {
         let (dim, f) = (self.dim, &self.fast);
         let mean = (0..dim).map(|k| row[k] * f.d_std[k] + f.d_mean[k]).collect();
+        // The same arithmetic as `sample_batch`'s.
         let std = (0..dim)
             .map(|k| {
-                let lv = f.max_lv[k] - softplus(f.max_lv[k] - row[dim + k]);
-                let lv = f.min_lv[k] + softplus(lv - f.min_lv[k]);
-                (0.5 * lv).exp() * f.d_std[k]
+                let mut s = [0.0];
+                crate::nn::math::soft_bounded_std(&[row[dim + k]], f.max_lv[k], f.min_lv[k], &mut s);
+                s[0] * f.d_std[k]
             })
             .collect();
-        let p_done = 1.0 / (1.0 + (-row[2 * dim]).exp());
+        let p_done = 1.0 / (1.0 + crate::nn::math::exp(-row[2 * dim]));
         (mean, std, p_done)
     }
 
@@ -520,23 +532,34 @@ impl Model for GaussianModel {
         }
         // One network call for all paths; decoding reads the output rows in place.
         let mut guard = self.scratch.lock().unwrap_or_else(|p| p.into_inner());
-        let (x, out, ws) = &mut *guard;
+        let Scratch { x, out, ws, raw, std } = &mut *guard;
         self.write_inputs(data, actions, x);
-        self.net.predict(x, actions.len(), out, ws);
-        let f = &self.fast;
-        for (i, row) in out.chunks_exact(2 * self.dim + 1).enumerate() {
+        let n = actions.len();
+        self.net.predict(x, n, out, ws);
+        let (f, dim, width) = (&self.fast, self.dim, 2 * self.dim + 1);
+        // Every path's standard deviations first, one contiguous (so vectorised) pass per
+        // coordinate; the draws below keep their order: per path, per coordinate.
+        // Padded to whole vectors, so that no path takes the slow scalar remainder loop.
+        let n8 = n.div_ceil(8) * 8;
+        raw.resize(n8, 0.0);
+        std.resize(dim * n8, 0.0);
+        for k in 0..dim {
+            for (r, row) in raw.iter_mut().zip(out.chunks_exact(width)) {
+                *r = row[dim + k];
+            }
+            crate::nn::math::soft_bounded_std(raw, f.max_lv[k], f.min_lv[k], &mut std[k * n8..(k + 1) * n8]);
+        }
+        for (i, row) in out.chunks_exact(width).enumerate() {
             if paths.terminated[i] {
                 continue;
             }
-            for k in 0..self.dim {
-                let lv = f.max_lv[k] - softplus(f.max_lv[k] - row[self.dim + k]);
-                let lv = f.min_lv[k] + softplus(lv - f.min_lv[k]);
+            for k in 0..dim {
                 let z: f32 = StandardNormal.sample(rng);
-                let delta = (row[k] + (0.5 * lv).exp() * z) * f.d_std[k] + f.d_mean[k];
-                let x = &mut data[i * self.dim + k];
+                let delta = (row[k] + std[k * n8 + i] * z) * f.d_std[k] + f.d_mean[k];
+                let x = &mut data[i * dim + k];
                 *x = (*x + delta).clamp(self.low[k], self.high[k]);
             }
-            let p_done = 1.0 / (1.0 + (-row[2 * self.dim]).exp());
+            let p_done = 1.0 / (1.0 + crate::nn::math::exp(-row[2 * dim]));
             paths.terminated[i] = rng.random::<f32>() < p_done;
         }
         Ok(())

@@ -24,6 +24,7 @@
 pub mod cnn;
 pub mod fused;
 pub(crate) mod kernel;
+pub mod math;
 mod mlp;
 
 pub use cnn::NatureCnn;
