@@ -210,14 +210,7 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
     use delayrl::experiment::{Experiment, ReproOptions, Scale, read_rows, reproduce};
     let out = std::env::temp_dir().join(format!("delayrl-atari-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let opts = ReproOptions {
-        scale: Scale::Tiny,
-        only: vec!["atari".into()],
-        out: out.clone(),
-        jobs: 2,
-        tasks: vec![],
-        set: vec![],
-    };
+    let opts = ReproOptions { only: vec!["atari".into()], ..ReproOptions::new(Scale::Tiny, &out) };
     let found = reproduce(&opts).unwrap();
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     assert_eq!(rows.len(), 6, "1 game x 2 delays x 3 methods");

@@ -9,15 +9,7 @@ use delayrl::policy::Method;
 fn tiny_reproduce_writes_every_file_well_formed() {
     let out = std::env::temp_dir().join(format!("delayrl-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let found = reproduce(&ReproOptions {
-        scale: Scale::Tiny,
-        only: vec![],
-        out: out.clone(),
-        jobs: 2,
-        tasks: vec![],
-        set: vec![],
-    })
-    .unwrap();
+    let found = reproduce(&ReproOptions::new(Scale::Tiny, &out)).unwrap();
     assert_eq!(found.len(), 15);
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     for exp in [
@@ -59,15 +51,7 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     // are identical.
     let cached = common::cache_mtimes(&out);
     assert!(cached.len() > 40, "summaries, checkpoints and caches: {}", cached.len());
-    let again = reproduce(&ReproOptions {
-        scale: Scale::Tiny,
-        only: vec![],
-        out: out.clone(),
-        jobs: 2,
-        tasks: vec![],
-        set: vec![],
-    })
-    .unwrap();
+    let again = reproduce(&ReproOptions::new(Scale::Tiny, &out)).unwrap();
     assert_eq!(again.len(), found.len());
     assert_eq!(common::cache_mtimes(&out), cached, "a resumed reproduce rewrote a finished result");
     let rows_again = read_rows(&out.join("runs.csv")).unwrap();
@@ -76,15 +60,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         assert_eq!(format!("{a:?}"), format!("{b:?}"), "a resumed reproduce changed a row");
     }
     assert!(
-        reproduce(&ReproOptions {
-            scale: Scale::Tiny,
-            only: vec!["nope".into()],
-            out: out.clone(),
-            jobs: 1,
-            tasks: vec![],
-            set: vec![],
-        })
-        .is_err()
+        reproduce(&ReproOptions { only: vec!["nope".into()], jobs: 1, ..ReproOptions::new(Scale::Tiny, &out) })
+            .is_err()
     );
     std::fs::remove_dir_all(&out).unwrap();
 }
@@ -240,12 +217,10 @@ fn a_changed_scale_parameter_redoes_the_runs_and_a_repeat_skips_them() {
     let out = std::env::temp_dir().join(format!("delayrl-repro-set-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let opts = |set: &[&str]| ReproOptions {
-        scale: Scale::Tiny,
         only: vec!["results".into()],
-        out: out.clone(),
-        jobs: 2,
         tasks: vec!["frozen-lake".into()],
         set: set.iter().map(|s| s.to_string()).collect(),
+        ..ReproOptions::new(Scale::Tiny, &out)
     };
     let steps_of = || -> Vec<usize> { read_rows(&out.join("runs.csv")).unwrap().iter().map(|r| r.steps).collect() };
     reproduce(&opts(&[])).unwrap();

@@ -371,6 +371,12 @@ pub struct ReproOptions {
 }
 
 impl ReproOptions {
+    /// Every experiment but Atari at `scale` into `out`, two runs at a time, as the CLI's
+    /// defaults.
+    pub fn new(scale: Scale, out: impl Into<PathBuf>) -> Self {
+        Self { scale, only: vec![], out: out.into(), jobs: 2, tasks: vec![], set: vec![] }
+    }
+
     /// The scale's parameters with every `set` applied, in order.
     pub fn params(&self) -> Result<ScaleParams> {
         let mut params = ScaleParams::of(self.scale);
