@@ -20,7 +20,7 @@ pub fn exp(x: f32) -> f32 {
     let p = p * r + 8.333_452e-3;
     let p = p * r + 4.166_579_6e-2;
     let p = p * r + 1.666_666_5e-1;
-    let p = p * r + 5.000_000_1e-1;
+    let p = p * r + 5e-1;
     let y = p * r * r + r + 1.0;
     y * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
@@ -44,7 +44,7 @@ fn ln(w: f32) -> f32 {
     let p = p * x - 1.666_805_8e-1;
     let p = p * x + 2.000_071_4e-1;
     let p = p * x - 2.499_999_4e-1;
-    let p = p * x + 3.333_333_1e-1;
+    let p = p * x + 3.333_333e-1;
     let y = p * x * z + e * -2.121_944_4e-4 - 0.5 * z;
     x + y + e * 0.693_359_4
 }
