@@ -196,7 +196,7 @@ fn return_scale(env: &str) -> f64 {
     }
 }
 
-/// The equivalence margin of a task: 5% of its [`return_scale`].
+/// The equivalence margin of a task: 5% of its return scale.
 pub fn margin(env: &str) -> f64 {
     0.05 * return_scale(env)
 }

@@ -59,7 +59,7 @@ impl Mlp {
     /// accumulated).
     ///
     /// Layer by layer from the top: `∂z = ∂a ⊙ [a > 0]` (ReLU layers), `∂W = ∂zᵀ a_below`,
-    /// `∂b = Σ_rows ∂z`, `∂a_below = ∂z W`, the two products by [`matmul`].
+    /// `∂b = Σ_rows ∂z`, `∂a_below = ∂z W`, the two products by our register-blocked kernel.
     pub fn backward(&self, tape: &mut Tape, dout: &[f32], grads: &mut Vec<f32>) {
         let layers = self.dims().len() - 1;
         let rows = tape.rows;
@@ -103,7 +103,7 @@ impl Mlp {
 }
 
 /// Scales `grads` so that their global L2 norm is at most `max_norm`, as
-/// [`crate::q::clip_grad_norm`] does for candle's gradients: by `max_norm / (norm + 1e-6)`.
+/// `q::ddqn::clip_grad_norm` does for candle's gradients: by `max_norm / (norm + 1e-6)`.
 pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) {
     let norm = grads.iter().map(|&g| g as f64 * g as f64).sum::<f64>().sqrt();
     if norm > max_norm {
@@ -122,7 +122,7 @@ fn flush(x: f32) -> f32 {
 
 /// Adam without weight decay, step for step the arithmetic of `candle_nn::AdamW` with
 /// `weight_decay = 0` (β₁ = 0.9, β₂ = 0.999, ε = 1e-8), on flat buffers, but for
-/// [`flush`].
+/// the flushing of subnormal moments to zero.
 #[derive(Clone, Debug)]
 pub struct Adam {
     /// The learning rate.
