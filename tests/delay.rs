@@ -228,11 +228,13 @@ mod atari {
     }
 }
 
-/// The allocation-free paths (`Env::step_into`, `Delayed::step_into`) give exactly the
-/// stream of the owning ones, on every task, bare and delayed, across episode ends, with
-/// reused and with fresh buffers.
+/// The allocation-free paths give the owning paths' streams on every task, across episode
+/// ends. Bare: `Env::step_into` (its own code in `TaskEnv` and `TimeLimit`) against
+/// `Env::step`. Delayed: `Delayed::step` is `step_into` on a fresh buffer, so there the test
+/// shows that reused buffers (and spare transitions) change nothing; the delayed stream's
+/// semantics are `delayed_stream_is_the_bare_stream_shifted_by_d`'s to check.
 #[test]
-fn step_into_gives_the_stream_of_step() {
+fn step_into_gives_the_stream_of_step_and_reused_buffers_change_nothing() {
     use delayrl::env::{DelayedStep, Step};
     for t in delayrl::envs::TASKS {
         let mut rng = delayrl::rng::seeded(11, delayrl::rng::Stream::Policy);
