@@ -228,13 +228,12 @@ mod atari {
     }
 }
 
-/// The allocation-free paths give the owning paths' streams on every task, across episode
-/// ends. Bare: `Env::step_into` (its own code in `TaskEnv` and `TimeLimit`) against
-/// `Env::step`. Delayed: `Delayed::step` is `step_into` on a fresh buffer, so there the test
-/// shows that reused buffers (and spare transitions) change nothing; the delayed stream's
-/// semantics are `delayed_stream_is_the_bare_stream_shifted_by_d`'s to check.
+/// Reused buffers change nothing: on every task, across episode ends, `step_into` into one
+/// buffer gives the stream that `step` (`step_into` on a fresh buffer each time) gives,
+/// bare and delayed. What the stream is, the tests above check against the bare tasks, and
+/// the golden and Gymnasium parity tests against recorded outputs.
 #[test]
-fn step_into_gives_the_stream_of_step_and_reused_buffers_change_nothing() {
+fn step_into_with_reused_buffers_gives_the_stream_of_fresh_ones() {
     use delayrl::env::{DelayedStep, Step};
     for t in delayrl::envs::TASKS {
         let mut rng = delayrl::rng::seeded(11, delayrl::rng::Stream::Policy);

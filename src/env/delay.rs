@@ -279,11 +279,7 @@ impl<E: Env> Delayed<E> {
         if transition.terminated || transition.truncated {
             self.live = false;
         }
-        out.state.state.clone_from(&self.observed);
-        out.state.pending_actions.clear();
-        let (front, back) = self.pending.as_slices();
-        out.state.pending_actions.extend_from_slice(front);
-        out.state.pending_actions.extend_from_slice(back);
+        self.write_augmented_state(&mut out.state);
         (out.reward, out.terminated, out.truncated) = (transition.reward, transition.terminated, transition.truncated);
         std::mem::swap(&mut out.transition, &mut transition);
         // `out`'s old transition becomes a spare buffer for a later arrival; a caller that
@@ -296,7 +292,18 @@ impl<E: Env> Delayed<E> {
 
     /// The agent's current information `I_t`.
     pub fn augmented_state(&self) -> AugmentedState {
-        AugmentedState { state: self.observed.clone(), pending_actions: self.pending.iter().copied().collect() }
+        let mut out = AugmentedState::default();
+        self.write_augmented_state(&mut out);
+        out
+    }
+
+    /// [`Delayed::augmented_state`] into a caller's buffer.
+    fn write_augmented_state(&self, out: &mut AugmentedState) {
+        out.state.clone_from(&self.observed);
+        out.pending_actions.clear();
+        let (front, back) = self.pending.as_slices();
+        out.pending_actions.extend_from_slice(front);
+        out.pending_actions.extend_from_slice(back);
     }
 
     fn apply(&mut self, action: usize) -> Result<(), EnvError> {

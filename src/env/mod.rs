@@ -244,13 +244,14 @@ pub trait Env: Send {
     fn num_actions(&self) -> usize;
     /// Starts an episode and returns its first observation.
     fn reset(&mut self, seed: Option<u64>) -> Obs;
-    /// Applies `action`.
-    fn step(&mut self, action: usize) -> Result<Step, EnvError>;
-    /// [`Env::step`] into a caller's `out`, reusing its observation's buffer: the same
-    /// result, without the allocation where the layers override it (all of ours do).
-    fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
-        *out = self.step(action)?;
-        Ok(())
+    /// Applies `action`, writing the step into a caller's `out` and reusing its
+    /// observation's buffer: a layer's one implementation of a step.
+    fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError>;
+    /// Applies `action`: [`Env::step_into`] on a fresh buffer.
+    fn step(&mut self, action: usize) -> Result<Step, EnvError> {
+        let mut out = Step::default();
+        self.step_into(action, &mut out)?;
+        Ok(out)
     }
     /// The current observation (the last one returned).
     fn obs(&self) -> &Obs;
@@ -269,9 +270,6 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn reset(&mut self, seed: Option<u64>) -> Obs {
         (**self).reset(seed)
-    }
-    fn step(&mut self, action: usize) -> Result<Step, EnvError> {
-        (**self).step(action)
     }
     fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
         (**self).step_into(action, out)
@@ -347,15 +345,6 @@ impl Env for TaskEnv {
         self.state = self.task.initial_state(&mut self.rng);
         self.live = true;
         self.state.clone()
-    }
-    fn step(&mut self, action: usize) -> Result<Step, EnvError> {
-        if !self.live {
-            return Err(EnvError::NeedsReset);
-        }
-        let out = self.task.transition(&self.state, action, &mut self.rng)?;
-        self.state = out.next;
-        self.live = !out.terminated;
-        Ok(Step { obs: self.state.clone(), reward: out.reward, terminated: out.terminated, truncated: false })
     }
     fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
         if !self.live {

@@ -42,18 +42,6 @@ impl<E: Env> Env for TimeLimit<E> {
         self.live = true;
         self.env.reset(seed)
     }
-    fn step(&mut self, action: usize) -> Result<Step, EnvError> {
-        if !self.live {
-            return Err(EnvError::NeedsReset);
-        }
-        let mut step = self.env.step(action)?;
-        self.elapsed += 1;
-        if self.elapsed >= self.max_steps {
-            step.truncated = true;
-        }
-        self.live = !(step.terminated || step.truncated);
-        Ok(step)
-    }
     fn step_into(&mut self, action: usize, out: &mut Step) -> Result<(), EnvError> {
         if !self.live {
             return Err(EnvError::NeedsReset);

@@ -167,10 +167,9 @@ impl ScaleParams {
     /// Sets one integer parameter from `reproduce --set KEY=VALUE`, checking its range;
     /// an unknown key or a bad value is a config error naming the key.
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
-        let v: usize = value
-            .parse()
-            .map_err(|_| config_err(&format!("--set {key}"), format!("'{value}' is not a non-negative integer")))?;
         let name = format!("--set {key}");
+        let v: usize =
+            value.parse().map_err(|_| config_err(&name, format!("'{value}' is not a non-negative integer")))?;
         let within = |min: usize, max: usize| -> Result<usize> {
             if v < min {
                 return Err(config_err(&name, format!("must be >= {min}")));
@@ -191,10 +190,7 @@ impl ScaleParams {
             "r_values" => self.r_values = within(1, 3)?,
             "cliff_episodes" => self.cliff_episodes = within(1, crate::limits::MAX_EPISODES)?,
             _ => {
-                return Err(config_err(
-                    &format!("--set {key}"),
-                    format!("is not a scale parameter; keys: {}", Self::KEYS.join(", ")),
-                ));
+                return Err(config_err(&name, format!("is not a scale parameter; keys: {}", Self::KEYS.join(", "))));
             }
         }
         Ok(())

@@ -332,7 +332,7 @@ impl GaussianModel {
                 s[0] * f.d_std[k]
             })
             .collect();
-        let p_done = 1.0 / (1.0 + crate::nn::math::exp(-row[2 * dim]));
+        let p_done = termination_probability(row[2 * dim]);
         (mean, std, p_done)
     }
 
@@ -443,6 +443,12 @@ fn candle_loss(
     // Stable BCE with logits: max(z, 0) − z·t + log(1 + e^{−|z|}).
     let bce = (logit.relu()? - (&logit * &done)?)?.add(&(logit.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean(D::Minus1)?;
     Ok(((nll + bounds)? + bce)?)
+}
+
+/// `P(terminated)` from the termination head's logit, as planning decodes it (the
+/// vectorisable `exp` of [`crate::nn::math`]).
+fn termination_probability(logit: f32) -> f32 {
+    1.0 / (1.0 + crate::nn::math::exp(-logit))
 }
 
 fn sigmoid(x: f32) -> f32 {
@@ -559,7 +565,7 @@ impl Model for GaussianModel {
                 let x = &mut data[i * dim + k];
                 *x = (*x + delta).clamp(self.low[k], self.high[k]);
             }
-            let p_done = 1.0 / (1.0 + crate::nn::math::exp(-row[2 * dim]));
+            let p_done = termination_probability(row[2 * dim]);
             paths.terminated[i] = rng.random::<f32>() < p_done;
         }
         Ok(())
