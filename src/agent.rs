@@ -8,7 +8,7 @@ use std::sync::Arc;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Space, Task, Transition};
+use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Space, Task, Transition};
 use crate::error::{Error, Result, config_err};
 use crate::eval::{EvalResult, evaluate_env};
 use crate::io;
@@ -65,8 +65,12 @@ pub struct Snapshot {
 pub struct AgentSpec {
     /// The method.
     pub method: Method,
-    /// The delay `d`.
+    /// The delay `d` (under a random delay, its largest value).
     pub delay: usize,
+    /// AMDP's action slots (at least `delay`).
+    pub amdp_slots: usize,
+    /// Whether the delay is constant: the optimal AMDP is solved for constant delays only.
+    pub constant_delay: bool,
     /// The model kind.
     pub model: ModelKind,
     /// SMBS settings (α also weights the exact belief's std).
@@ -97,6 +101,10 @@ impl AgentSpec {
             |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
         match self.method {
             Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),
+            Method::OptimalAmdp if !self.constant_delay => Err(config_err(
+                "method",
+                "optimal-amdp is solved for constant delays; under a random delay use exact-belief or a learning method",
+            )),
             Method::OptimalAmdp => {
                 let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
                 let size = (table.n_actions() as f64).powi(self.delay as i32) * table.n_states() as f64;
@@ -168,7 +176,7 @@ impl Agent {
         let space = task.observation_space();
         let n_actions = task.num_actions();
         let state_dim = space.feature_dim();
-        let q_dim = if spec.method == Method::Amdp { state_dim + spec.delay * n_actions } else { state_dim };
+        let q_dim = if spec.method == Method::Amdp { state_dim + spec.amdp_slots * n_actions } else { state_dim };
         let q = if spec.method.learns() {
             Some(Ddqn::new(q_dim, n_actions, task.gamma(), spec.ddqn.clone(), rng)?)
         } else {
@@ -245,25 +253,24 @@ impl Agent {
         self.policy.act(info, learned, rng)
     }
 
-    /// Stores what one agent step revealed (Algorithm 2, line 9): the undelayed transition
-    /// for `q*` and the model, or the augmented one `(I_t, a_t, r_{t-d}, I_{t+1})` for AMDP.
-    pub fn observe(
-        &mut self,
-        info: &AugmentedState,
-        action: usize,
-        next_info: &AugmentedState,
-        tr: &Transition,
-    ) -> Result<()> {
+    /// Stores what one agent step revealed (Algorithm 2, line 9): each undelayed transition
+    /// for `q*` and the model, or the augmented one `(I_t, a_t, r, I_{t+1})` for AMDP.
+    pub fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()> {
         if self.q.is_none() {
             return Ok(());
         }
         if self.spec.method == Method::Amdp {
             let (dim, n) = (self.space.feature_dim(), self.n_actions);
-            amdp_features(info, dim, n, &mut self.feat);
-            amdp_features(next_info, dim, n, &mut self.next_feat);
-            self.replay.push(&self.feat, action, tr.reward, &self.next_feat, tr.terminated);
+            amdp_features(info, dim, n, &mut self.feat)?;
+            amdp_features(&step.state, dim, n, &mut self.next_feat)?;
+            self.replay.push(&self.feat, action, step.reward, &self.next_feat, step.terminated);
             return Ok(());
         }
+        step.transitions.iter().try_for_each(|tr| self.observe_transition(tr))
+    }
+
+    /// Stores one undelayed transition.
+    fn observe_transition(&mut self, tr: &Transition) -> Result<()> {
         tr.state.write_features(&mut self.feat);
         tr.next_state.write_features(&mut self.next_feat);
         self.replay.push(&self.feat, tr.action, tr.reward, &self.next_feat, tr.terminated);
@@ -381,11 +388,11 @@ impl Agent {
     pub fn evaluate(
         &mut self,
         task: &Arc<dyn Task>,
-        delay: DelayConfig,
+        delay: &DelayConfig,
         steps: usize,
         seed: u64,
     ) -> Result<EvalResult> {
-        let env = Delayed::new(crate::env::wrap(task.clone()), delay)?;
+        let env = Delayed::new(crate::env::wrap(task.clone()), delay.clone())?;
         let mut act = |info: &AugmentedState, rng: &mut Rng| self.act(info, rng);
         evaluate_env(env, task.gamma(), steps, seed, &mut act)
     }

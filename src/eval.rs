@@ -40,10 +40,14 @@ pub fn evaluate_env<E: Env>(
     for _ in 0..steps {
         let a = act(&info, &mut plan_rng)?;
         let out = env.step(a)?;
-        total += out.reward;
-        ret += out.reward;
-        disc += discount * out.reward;
-        discount *= gamma;
+        // Discount in the environment's time: one factor per revealed transition, so a
+        // random delay that releases several at once (or none) does not skew the return.
+        for tr in &out.transitions {
+            total += tr.reward;
+            ret += tr.reward;
+            disc += discount * tr.reward;
+            discount *= gamma;
+        }
         info = if out.terminated || out.truncated {
             rets.push(ret);
             discs.push(disc);

@@ -15,7 +15,7 @@
 //! assert_eq!(info.pending_actions.len(), 5); // I_t = (s_{t-5}, a_{t-5..t-1})
 //! let step = delayed.step(2).unwrap();
 //! // What arrived is the undelayed transition of the oldest pending action.
-//! assert_eq!(step.transition.action, info.pending_actions[0]);
+//! assert_eq!(step.transitions[0].action, info.pending_actions[0]);
 //! ```
 
 #![warn(missing_docs)]

@@ -39,6 +39,10 @@ pub enum Stream {
     Planning = 5,
     /// Evaluation episodes.
     Eval = 6,
+    /// A random observation delay (`env::DelayProcess`).
+    ObservationDelay = 7,
+    /// A random action delay.
+    ActionDelay = 8,
 }
 
 /// A generator for `seed` on the given stream.

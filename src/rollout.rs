@@ -43,9 +43,11 @@ pub fn rollout(
             let mut discount = 1.0;
             loop {
                 let step = env.step(policy.act(n, &mut rng))?;
-                stats.ret += step.reward;
-                stats.discounted += discount * step.reward;
-                discount *= gamma;
+                for tr in &step.transitions {
+                    stats.ret += tr.reward;
+                    stats.discounted += discount * tr.reward;
+                    discount *= gamma;
+                }
                 stats.length += 1;
                 if step.terminated || step.truncated {
                     stats.terminated = step.terminated;

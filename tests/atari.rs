@@ -201,7 +201,7 @@ fn delay_wrapper_on_an_atari_game_shows_the_state_d_steps_late() {
         assert_eq!(pixels(&s.state.state), pixels(&states[t + 1]), "step {t}");
         assert_eq!(s.reward, rewards[t]);
         assert_eq!(s.state.pending_actions, applied[t + 1..t + 1 + d].to_vec());
-        assert_eq!(s.transition.action, applied[t]);
+        assert_eq!(s.transitions.iter().map(|tr| tr.action).collect::<Vec<_>>(), [applied[t]]);
     }
 }
 

@@ -236,7 +236,7 @@ fn without_sticky_actions_smbs_values_the_delayed_q_state() {
     let net = NatureCnn::new(game.num_actions(), 0, &mut seeded(2, Stream::Init)).unwrap();
     let q = CnnQ { net: &net };
     let state = game.initial_state(&mut seeded(0, Stream::Env));
-    let info = AugmentedState { state: state.clone(), pending_actions: vec![2, 3, 2, 4, 1] };
+    let info = AugmentedState::new(state.clone(), vec![2, 3, 2, 4, 1]);
     let scores = Smbs::new(SmbsConfig { m: 5, alpha: 0.0 })
         .unwrap()
         .scores(&info, &model, &q, &mut seeded(0, Stream::Planning))

@@ -1,6 +1,6 @@
 //! Delay-wrapper invariants (docs/design.md §1), as property tests against the bare environment.
 
-use delayrl::env::{DelayConfig, Delayed, Env, Obs, QueueFill, Transition};
+use delayrl::env::{DelayConfig, DelayProcess, Delayed, Env, Obs, QueueFill, Transition};
 use delayrl::envs::{self, TASKS};
 use proptest::prelude::*;
 
@@ -13,6 +13,12 @@ struct Seen {
     terminated: bool,
     truncated: bool,
     transition: Transition,
+}
+
+/// The one transition a step under a constant delay reveals.
+fn one(transitions: &[Transition]) -> Transition {
+    assert_eq!(transitions.len(), 1, "a constant delay reveals one transition a step");
+    transitions[0].clone()
 }
 
 /// Runs the agent's `actions` through a delayed env until the episode ends (or the actions
@@ -30,7 +36,7 @@ fn delayed_run(name: &str, r: f64, cfg: DelayConfig, seed: u64, actions: &[usize
             reward: s.reward,
             terminated: s.terminated,
             truncated: s.truncated,
-            transition: s.transition,
+            transition: one(&s.transitions),
         });
         if end {
             assert!(env.step(0).is_err(), "no step after the end is seen");
@@ -135,7 +141,7 @@ proptest! {
         let name = TASKS[t].name;
         let obs_delay = split % (d + 1);
         let all_action = DelayConfig::constant(d);
-        let split_cfg = DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
+        let split_cfg = DelayConfig::new(DelayProcess::Constant(obs_delay), DelayProcess::Constant(d - obs_delay));
         prop_assert_eq!(delayed_run(name, r, all_action, seed, &actions), delayed_run(name, r, split_cfg, seed, &actions));
     }
 }
@@ -219,7 +225,7 @@ mod atari {
             (name, actions) in game_and_actions(), d in 1..8usize, split in 0..8usize, seed in 0..1000u64
         ) {
             let obs_delay = split % (d + 1);
-            let split_cfg = DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
+            let split_cfg = DelayConfig::new(DelayProcess::Constant(obs_delay), DelayProcess::Constant(d - obs_delay));
             prop_assert_eq!(
                 delayed_run(name, 0.2, DelayConfig::constant(d), seed, &actions),
                 delayed_run(name, 0.2, split_cfg, seed, &actions)
@@ -251,8 +257,8 @@ fn step_into_with_reused_buffers_gives_the_stream_of_fresh_ones() {
         }
         for (d, obs_delay) in [(0, 0), (4, 0), (4, 2)] {
             let cfg =
-                DelayConfig { action_delay: d - obs_delay, observation_delay: obs_delay, fill: QueueFill::Random };
-            let mut a = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg).unwrap();
+                DelayConfig::new(DelayProcess::Constant(obs_delay), DelayProcess::Constant(d - obs_delay));
+            let mut a = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg.clone()).unwrap();
             let mut b = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg).unwrap();
             assert_eq!(a.reset(Some(5)), b.reset(Some(5)));
             let mut out = DelayedStep::default();

@@ -16,7 +16,7 @@ fn all_augmented(n_states: usize, n_actions: usize, d: usize) -> impl Iterator<I
     (0..n_states).flat_map(move |s| {
         (0..queues).map(move |q| {
             let pending = (0..d).map(|k| (q / n_actions.pow((d - 1 - k) as u32)) % n_actions).collect();
-            AugmentedState { state: Obs::Discrete(s), pending_actions: pending }
+            AugmentedState::new(Obs::Discrete(s), pending)
         })
     })
 }
@@ -64,10 +64,10 @@ fn smbs_mean_q_converges_to_the_exact_belief() {
     let mut rng = seeded(3, Stream::Planning);
     let mut scratch = Scratch::default();
     for trial in 0..12 {
-        let info = AugmentedState {
-            state: Obs::Discrete([0, 9, 27, 44, 50, 58][trial % 6]),
-            pending_actions: (0..5).map(|_| rng.random_range(0..4)).collect(),
-        };
+        let info = AugmentedState::new(
+            Obs::Discrete([0, 9, 27, 44, 50, 58][trial % 6]),
+            (0..5).map(|_| rng.random_range(0..4)).collect(),
+        );
         let sampled = smbs.scores(&info, &model, &q_star, &mut rng).unwrap();
         let (mean, std, _) = exact.scores(&info, &q_star, &mut scratch).unwrap();
         for a in 0..4 {
@@ -194,7 +194,7 @@ fn smbs_freezes_terminated_paths_at_q_zero() {
     let lake = Arc::new(FrozenLake::new(0.0).unwrap());
     let q = TableQ { n_actions: 4, q: vec![1.0; 64 * 4] };
     let mut smbs = Smbs::new(SmbsConfig { m: 5, alpha: 0.3 }).unwrap();
-    let info = AugmentedState { state: Obs::Discrete(62), pending_actions: vec![2, 1] };
+    let info = AugmentedState::new(Obs::Discrete(62), vec![2, 1]);
     let scores = smbs.scores(&info, &TrueModel::new(lake), &q, &mut seeded(0, Stream::Planning)).unwrap();
     assert_eq!(scores.mean, vec![0.0; 4]);
     assert_eq!(scores.std, vec![0.0; 4]);

@@ -5,6 +5,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
+use delayrl::env::DelayProcess;
 use delayrl::policy::Method;
 use delayrl::sweep::{GridFile, RunRow, setting_stats};
 use delayrl::train::{TrainConfig, train};
@@ -13,7 +14,7 @@ fn quick(method: Method, seed: u64) -> TrainConfig {
     TrainConfig {
         env: "stormy-road".into(),
         r: Some(0.05),
-        delay: 3,
+        delay: DelayProcess::Constant(3),
         method,
         seed,
         steps: 6000,
@@ -63,7 +64,7 @@ fn config_errors_name_the_key() {
             .contains("optimal-amdp")
     );
     assert!(
-        err(TrainConfig { method: Method::OptimalAmdp, delay: 12, ..quick(Method::Smbs, 0) })
+        err(TrainConfig { method: Method::OptimalAmdp, delay: DelayProcess::Constant(12), ..quick(Method::Smbs, 0) })
             .contains("max_amdp_states")
     );
     let unknown = TrainConfig::from_toml("stepz = 3\n", "run.toml").unwrap_err().to_string();

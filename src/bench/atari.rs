@@ -61,7 +61,7 @@ pub fn bench_smbs(game: &str, m: usize, d: usize, workers: usize, decisions: usi
     let pending: Vec<usize> = (0..d).map(|k| k % task.num_actions()).collect();
     let t = Instant::now();
     for _ in 0..decisions {
-        let info = AugmentedState { state: state.clone(), pending_actions: pending.clone() };
+        let info = AugmentedState::new(state.clone(), pending.clone());
         let a = smbs.act(&info, &model, &q, &mut rng)?;
         let out = task.transition(&state, a, &mut env_rng)?;
         state = if out.terminated { task.initial_state(&mut env_rng) } else { out.next };

@@ -191,9 +191,9 @@ pub fn bench_smbs(m: usize, alpha: f64, delays: &[usize], decisions: usize) -> R
     let mut out = vec![];
     for &d in delays {
         let infos: Vec<AugmentedState> = (0..256)
-            .map(|_| AugmentedState {
-                state: Obs::Vector((0..4).map(|_| rng.random_range(-0.1..0.1)).collect()),
-                pending_actions: (0..d).map(|_| rng.random_range(0..2)).collect(),
+            .map(|_| {
+                let state = Obs::Vector((0..4).map(|_| rng.random_range(-0.1..0.1)).collect());
+                AugmentedState::new(state, (0..d).map(|_| rng.random_range(0..2)).collect())
             })
             .collect();
         let mut rates = vec![];

@@ -14,14 +14,20 @@
 //! puts the whole delay on the action side.
 //!
 //! Each arrival carries the undelayed transition `(s, a, r, s', terminated)` it reveals,
-//! which is exactly what Algorithm 2 learns from. Random delays would attach an arrival
-//! time to each queued item instead of a fixed queue length; the two queues are where that
-//! change goes.
+//! which is exactly what Algorithm 2 learns from.
+//!
+//! Delays may also vary from step to step: [`DelayConfig`] holds a [`DelayProcess`] for
+//! each side. When either varies, the wrapper runs the engine of the `varying` module
+//! (in-order delivery of observations, newest-landed-wins with hold for actions; its docs
+//! and docs/design.md §1.4 give the exact rules); with both constant it runs the two fixed
+//! queues below, which that engine reproduces bit for bit.
 
 use std::collections::VecDeque;
 
 use rand::RngExt;
 
+use super::delay_process::{DelayProcess, Timestamps};
+use super::varying::Varying;
 use super::{Env, EnvError, Obs};
 use crate::rng::{Rng, Stream, seeded};
 
@@ -69,29 +75,61 @@ impl std::fmt::Display for QueueFill {
     }
 }
 
-/// Delay settings. The agent-visible delay is `action_delay + observation_delay`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+/// Delay settings: how long actions and observations spend in flight, the fill, and what
+/// the agent is told. With both processes constant the agent-visible delay is their sum.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DelayConfig {
     /// Steps an action waits before it reaches the environment.
-    pub action_delay: usize,
+    pub action: DelayProcess,
     /// Steps a result waits before it reaches the agent.
-    pub observation_delay: usize,
-    /// How the `d` pending actions are chosen at reset.
+    pub observation: DelayProcess,
+    /// How the pending actions are chosen at reset.
     pub fill: QueueFill,
+    /// Whether the agent is told each observation's timestamp (only random delays hide
+    /// anything: a constant delay is known).
+    pub timestamps: Timestamps,
 }
 
 impl DelayConfig {
     /// A constant delay of `d` steps with a random queue fill.
     pub fn constant(d: usize) -> Self {
-        Self { action_delay: d, observation_delay: 0, fill: QueueFill::Random }
+        Self::new(DelayProcess::Constant(0), DelayProcess::Constant(d))
+    }
+    /// Observation and action delays from their processes, with a random fill and revealed
+    /// timestamps.
+    pub fn new(observation: DelayProcess, action: DelayProcess) -> Self {
+        Self { action, observation, fill: QueueFill::Random, timestamps: Timestamps::Revealed }
+    }
+    /// The delay of `observation` and `action` processes as the agent meets it: when both
+    /// are constant, their sum on the action side (the fast path; every split of a constant
+    /// delay gives the agent the same stream), otherwise the two processes as given.
+    pub fn of(observation: DelayProcess, action: DelayProcess, timestamps: Timestamps) -> Self {
+        match (&observation, &action) {
+            (DelayProcess::Constant(o), DelayProcess::Constant(a)) => Self::constant(o.saturating_add(*a)),
+            _ => Self::new(observation, action).with_timestamps(timestamps),
+        }
     }
     /// The same delay with another queue fill.
     pub fn with_fill(self, fill: QueueFill) -> Self {
         Self { fill, ..self }
     }
-    /// The total delay `d` the agent experiences.
+    /// The same delay with another timestamp mode.
+    pub fn with_timestamps(self, timestamps: Timestamps) -> Self {
+        Self { timestamps, ..self }
+    }
+    /// The total delay `d`; under random delays its largest value, the most pending
+    /// actions the agent can hold.
     pub fn total(&self) -> usize {
-        self.action_delay + self.observation_delay
+        self.action.max().saturating_add(self.observation.max())
+    }
+    /// `(action, observation)` delays when both are declared [`DelayProcess::Constant`]:
+    /// the wrapper's fixed-queue path. A random process of zero variance (`uniform:5:5`)
+    /// runs the varying engine, which must then give the same stream.
+    pub fn constant_split(&self) -> Option<(usize, usize)> {
+        match (&self.action, &self.observation) {
+            (DelayProcess::Constant(a), DelayProcess::Constant(o)) => Some((*a, *o)),
+            _ => None,
+        }
     }
 }
 
@@ -118,8 +156,21 @@ pub struct Transition {
 pub struct AugmentedState {
     /// `s_{t-d}`, the latest observed state.
     pub state: Obs,
-    /// `a_{t-d}, …, a_{t-1}`, oldest first; always `d` long.
+    /// `a_{t-d}, …, a_{t-1}`, oldest first: the actions sent after the one last seen
+    /// applied. `d` long under a constant delay; under a random one its length is the age,
+    /// or, with hidden timestamps, a window of the last `max d` actions sent.
     pub pending_actions: Vec<usize>,
+    /// The effective delay `d_t` of this step: the number of pending actions, when the
+    /// agent knows it (always under a constant delay; under a random one, when timestamps
+    /// are revealed). `None` with hidden timestamps.
+    pub age: Option<usize>,
+}
+
+impl AugmentedState {
+    /// `(s, pending)` with its age known: `pending.len()`.
+    pub fn new(state: Obs, pending_actions: Vec<usize>) -> Self {
+        Self { state, age: Some(pending_actions.len()), pending_actions }
+    }
 }
 
 /// One agent step of a [`Delayed`] environment. The default is an empty buffer for
@@ -134,8 +185,18 @@ pub struct DelayedStep {
     pub terminated: bool,
     /// The underlying episode was truncated (seen `d` steps late).
     pub truncated: bool,
-    /// The undelayed transition `(s_{t-d}, a_{t-d}, r_{t-d}, s_{t-d+1})` this step revealed.
-    pub transition: Transition,
+    /// The undelayed transitions this step revealed, oldest first: under a constant delay
+    /// exactly one, `(s_{t-d}, a_{t-d}, r_{t-d}, s_{t-d+1})`; under a random one none, one
+    /// or several (in-order delivery releases a late packet's successors with it).
+    /// `reward` is the sum of theirs.
+    pub transitions: Vec<Transition>,
+}
+
+impl DelayedStep {
+    /// The newest transition revealed, if any.
+    pub fn transition(&self) -> Option<&Transition> {
+        self.transitions.last()
+    }
 }
 
 impl Default for Transition {
@@ -147,7 +208,7 @@ impl Default for Transition {
 
 impl Default for AugmentedState {
     fn default() -> Self {
-        Self { state: Obs::Discrete(0), pending_actions: vec![] }
+        Self { state: Obs::Discrete(0), pending_actions: vec![], age: Some(0) }
     }
 }
 
@@ -171,12 +232,15 @@ pub struct Delayed<E> {
     /// The action count, read once: asking the task is three dynamic calls a step.
     n_actions: usize,
     scratch: super::Step,
+    /// The engine for delays that vary, when one does; the fields above serve constant
+    /// delays.
+    varying: Option<Box<Varying>>,
 }
 
 impl<E: Env> Delayed<E> {
     /// Wraps `env`. A fixed fill action must be a valid action.
     pub fn new(env: E, cfg: DelayConfig) -> Result<Self, EnvError> {
-        let d = cfg.action_delay.saturating_add(cfg.observation_delay);
+        let d = cfg.total();
         if d > crate::limits::MAX_DELAY {
             return Err(EnvError::DelayTooLarge { d, max: crate::limits::MAX_DELAY });
         }
@@ -186,6 +250,7 @@ impl<E: Env> Delayed<E> {
             return Err(EnvError::FillOutOfRange { action: k, n: env.num_actions() });
         }
         let (observed, n_actions) = (env.obs().clone(), env.num_actions());
+        let varying = cfg.constant_split().is_none().then(|| Box::new(Varying::new(&cfg, observed.clone())));
         Ok(Self {
             env,
             cfg,
@@ -199,10 +264,11 @@ impl<E: Env> Delayed<E> {
             spare: vec![],
             n_actions,
             scratch: super::Step::default(),
+            varying,
         })
     }
 
-    /// The total delay `d`.
+    /// The total delay `d` (under random delays, its largest value).
     pub fn delay(&self) -> usize {
         self.cfg.total()
     }
@@ -228,15 +294,20 @@ impl<E: Env> Delayed<E> {
         }
         self.observed = self.env.reset(seed);
         let n = self.env.num_actions();
-        let d = self.cfg.total();
+        let d = self.varying.as_ref().map_or(self.cfg.total(), |v| v.fill_len());
         let fill: Vec<usize> = (0..d).map(|_| self.cfg.fill.act(n, &mut self.fill_rng)).collect();
+        if let Some(v) = &mut self.varying {
+            return v.reset(&mut self.env, self.observed.clone(), &fill, seed);
+        }
+        let (action_delay, observation_delay) = self.cfg.constant_split().expect("constant without the varying engine");
         self.pending = fill.iter().copied().collect();
         self.arrivals.clear();
         self.env_done = false;
         self.live = true;
         // The observation delay means the first `observation_delay` fill actions have
         // already reached the environment; their results are still on their way.
-        let (applied, queued) = fill.split_at(self.cfg.observation_delay);
+        let (applied, queued) = fill.split_at(observation_delay);
+        debug_assert_eq!(queued.len(), action_delay);
         for &a in applied {
             if !self.env_done {
                 // Cannot fail: the environment was just reset and fill actions are in range.
@@ -257,12 +328,15 @@ impl<E: Env> Delayed<E> {
     /// [`Delayed::step`] into a caller's `out`: the same result, reusing `out`'s buffers
     /// and recycling the queue's, so that a step allocates nothing once warm.
     pub fn step_into(&mut self, action: usize, out: &mut DelayedStep) -> Result<(), EnvError> {
-        if !self.live {
+        if !self.varying.as_ref().map_or(self.live, |v| v.live()) {
             return Err(EnvError::NeedsReset);
         }
         if action >= self.n_actions {
             // The task names itself in the error; only this cold path asks it.
             self.env.task().check_action(action)?;
+        }
+        if let Some(v) = &mut self.varying {
+            return v.step_into(&mut self.env, action, out);
         }
         self.action_queue.push_back(action);
         let reaching_env = self.action_queue.pop_front().expect("queue holds the sent action");
@@ -281,7 +355,14 @@ impl<E: Env> Delayed<E> {
         }
         self.write_augmented_state(&mut out.state);
         (out.reward, out.terminated, out.truncated) = (transition.reward, transition.terminated, transition.truncated);
-        std::mem::swap(&mut out.transition, &mut transition);
+        out.transitions.truncate(1);
+        match out.transitions.first_mut() {
+            Some(slot) => std::mem::swap(slot, &mut transition),
+            None => {
+                out.transitions.push(transition);
+                return Ok(());
+            }
+        }
         // `out`'s old transition becomes a spare buffer for a later arrival; a caller that
         // passes fresh buffers would grow the pool without the bound.
         if self.spare.len() <= self.cfg.total() {
@@ -293,13 +374,17 @@ impl<E: Env> Delayed<E> {
     /// The agent's current information `I_t`.
     pub fn augmented_state(&self) -> AugmentedState {
         let mut out = AugmentedState::default();
-        self.write_augmented_state(&mut out);
+        match &self.varying {
+            Some(v) => v.write_state(&mut out),
+            None => self.write_augmented_state(&mut out),
+        }
         out
     }
 
-    /// [`Delayed::augmented_state`] into a caller's buffer.
+    /// The constant path's `I_t` into a caller's buffer.
     fn write_augmented_state(&self, out: &mut AugmentedState) {
         out.state.clone_from(&self.observed);
+        out.age = Some(self.pending.len());
         out.pending_actions.clear();
         let (front, back) = self.pending.as_slices();
         out.pending_actions.extend_from_slice(front);

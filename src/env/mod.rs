@@ -9,13 +9,16 @@
 //!   A task never knows it is delayed or time-limited.
 
 mod delay;
+pub mod delay_process;
 pub mod space;
 mod table;
 mod time_limit;
+mod varying;
 
 use std::sync::Arc;
 
 pub use delay::{AugmentedState, DelayConfig, Delayed, DelayedStep, QueueFill, Transition};
+pub use delay_process::{DelayProcess, DelaySampler, Timestamps};
 pub use space::{Dtype, Frames, Obs, Space, scale_pixels};
 pub use table::{TableEntry, TransitionTable};
 pub use time_limit::TimeLimit;

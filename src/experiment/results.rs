@@ -4,6 +4,7 @@ use std::path::Path;
 
 use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{Experiment, ReproRow, ScaleParams, progress};
+use crate::env::DelayProcess;
 use crate::envs;
 use crate::error::{Result, config_err};
 use crate::policy::Method;
@@ -28,7 +29,7 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
             for &r in rs {
                 for seed in 0..params.seeds {
                     let id = format!("env={env},delay={delay},method={method},r={},seed={seed}", toml::Value::Float(r));
-                    let config = TrainConfig { env: env.into(), r: Some(r), delay, method, seed, ..params.base() };
+                    let config = TrainConfig { env: env.into(), r: Some(r), delay: DelayProcess::Constant(delay), method, seed, ..params.base() };
                     config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
                     runs.push(Run { id, config });
                 }

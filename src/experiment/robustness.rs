@@ -56,7 +56,7 @@ fn seed_config(params: &ScaleParams, seed: u64) -> Result<TrainConfig> {
         env: "stormy-road".into(),
         method: Method::Smbs,
         r: Some(R),
-        delay: DELAY,
+        delay: crate::env::DelayProcess::Constant(DELAY),
         seed,
         ..params.base()
     };
@@ -98,7 +98,7 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         for (label, idx) in [("Q1", i1), ("Q2", i2)] {
             agent.restore(last)?;
             agent.restore_q(&snaps[idx].1)?;
-            let e = agent.evaluate(&task, cfg.delay_config(), cfg.final_eval_steps, seed.wrapping_add(77))?;
+            let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, seed.wrapping_add(77))?;
             evals.push((method, label.to_string(), e));
         }
     }

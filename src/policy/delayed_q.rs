@@ -17,7 +17,7 @@ pub fn delayed_q_action(
     scratch: &mut Scratch,
 ) -> Result<usize> {
     let mut state = info.state.clone();
-    for &a in &info.pending_actions {
+    for &a in super::rollout_actions(info, Method::DelayedQ)? {
         let step = model.most_likely(&state, a)?;
         if step.terminated {
             return Ok(0);

@@ -109,7 +109,7 @@ impl ExactBelief {
         let mut probs = vec![0.0; n];
         probs[s0] = 1.0;
         let mut ended = 0.0;
-        for &a in &info.pending_actions {
+        for &a in super::rollout_actions(info, super::Method::ExactBelief)? {
             let mut next = vec![0.0; n];
             for (s, &p) in probs.iter().enumerate().filter(|(_, p)| **p > 0.0) {
                 for e in self.table.row(s, a) {

@@ -128,6 +128,20 @@ impl<'a> Learned<'a> {
     }
 }
 
+/// The pending actions to roll from `info.state`, or an error naming `method` when the
+/// agent was not told which they are (hidden timestamps under a random delay): planners
+/// roll exactly the actions sent since the observed state, so they need its age.
+pub fn rollout_actions(info: &AugmentedState, method: Method) -> Result<&[usize]> {
+    match info.age {
+        Some(age) if age == info.pending_actions.len() => Ok(&info.pending_actions),
+        Some(age) => Err(mismatch(format!("age {age} disagrees with {} pending actions", info.pending_actions.len()))),
+        None => Err(config_err(
+            "timestamps",
+            format!("{method} rolls the actions sent since the observed state and needs revealed timestamps; amdp and oblivious act without them"),
+        )),
+    }
+}
+
 /// A delayed policy: chooses `a_t` from `I_t = (s_{t-d}, a_{t-d}, …, a_{t-1})`, without
 /// exploration, drawing any randomness it needs from `rng`.
 pub trait DelayedPolicy: Send {
@@ -184,7 +198,7 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
     Ok(match method {
         Method::Smbs => Box::new(Smbs::new(spec.smbs.clone())?),
         Method::DelayedQ => Box::new(DelayedQ::default()),
-        Method::Amdp => Box::new(Amdp::default()),
+        Method::Amdp => Box::new(Amdp::new(task.observation_space().feature_dim())),
         Method::Oblivious => Box::new(Oblivious::default()),
         Method::Random => Box::new(RandomPolicy { n_actions: task.num_actions() }),
         Method::ExactBelief => {

@@ -102,7 +102,7 @@ impl Smbs {
         let m = self.cfg.m;
         // Planning: roll the pending actions through μ, all M paths at once.
         let mut paths = Paths::replicate(&info.state, m);
-        for &a in &info.pending_actions {
+        for &a in super::rollout_actions(info, super::Method::Smbs)? {
             if paths.terminated.iter().all(|&t| t) {
                 break;
             }

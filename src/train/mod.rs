@@ -22,7 +22,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, AgentSpec, ModelKind, Snapshot};
-use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, QueueFill, Task};
+use crate::env::{AugmentedState, DelayConfig, DelayProcess, Delayed, DelayedStep, QueueFill, Task, Timestamps};
 use crate::envs;
 use crate::error::{Result, config_err};
 use crate::eval::EvalResult;
@@ -40,8 +40,23 @@ pub struct TrainConfig {
     pub env: String,
     /// The task's randomness parameter (`None`: the task's default).
     pub r: Option<f64>,
-    /// Delay `d` in steps.
-    pub delay: usize,
+    /// Delay `d` in steps (`delay = 5`), or a random observation delay as a string
+    /// (`delay = "uniform:3:7"`; the forms are in `env::delay_process`). A constant delay is
+    /// the same whichever side it is on, so a constant one goes on the action side as
+    /// before.
+    pub delay: DelayProcess,
+    /// A delay of the actions on their way to the environment (default 0), in the same
+    /// forms.
+    #[serde(skip_serializing_if = "is_zero_delay")]
+    pub action_delay: DelayProcess,
+    /// Whether the agent is told each observation's timestamp under a random delay.
+    #[serde(skip_serializing_if = "is_revealed")]
+    pub timestamps: Timestamps,
+    /// AMDP's action slots: the largest number of pending actions its network takes
+    /// (default: the largest delay of this config). Set it above the training delay to
+    /// evaluate the network under longer delays.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub amdp_slots: Option<usize>,
     /// How the pending actions are filled at reset.
     pub fill: QueueFill,
     /// The method.
@@ -81,7 +96,10 @@ impl Default for TrainConfig {
         Self {
             env: "frozen-lake".into(),
             r: None,
-            delay: 5,
+            delay: DelayProcess::Constant(5),
+            action_delay: DelayProcess::Constant(0),
+            timestamps: Timestamps::Revealed,
+            amdp_slots: None,
             fill: QueueFill::Random,
             method: Method::Smbs,
             seed: 0,
@@ -121,14 +139,27 @@ impl TrainConfig {
 
     /// The delay settings.
     pub fn delay_config(&self) -> DelayConfig {
-        DelayConfig::constant(self.delay).with_fill(self.fill)
+        DelayConfig::of(self.delay.clone(), self.action_delay.clone(), self.timestamps).with_fill(self.fill)
+    }
+
+    /// The largest total delay, the most pending actions an agent can hold; the `delay`
+    /// of the run's summary.
+    pub fn max_delay(&self) -> usize {
+        self.delay_config().total()
+    }
+
+    /// AMDP's action slots.
+    pub fn slots(&self) -> usize {
+        self.amdp_slots.unwrap_or(0).max(self.max_delay())
     }
 
     /// The agent this config builds.
     pub fn agent_spec(&self) -> AgentSpec {
         AgentSpec {
             method: self.method,
-            delay: self.delay,
+            delay: self.max_delay(),
+            amdp_slots: self.slots(),
+            constant_delay: self.delay_config().constant_split().is_some(),
             model: self.model,
             smbs: self.smbs.clone(),
             ddqn: self.ddqn.clone(),
@@ -148,7 +179,10 @@ impl TrainConfig {
                 "Atari games train with the Nature CNN: use `delayrl reproduce --only atari` (this command's networks are MLPs)",
             ));
         }
-        limits::at_most("delay", self.delay, limits::MAX_DELAY)?;
+        limits::at_most("delay", self.max_delay(), limits::MAX_DELAY)?;
+        if let Some(slots) = self.amdp_slots {
+            limits::at_most("amdp_slots", slots, limits::MAX_DELAY)?;
+        }
         for (key, v) in [
             ("steps", self.steps),
             ("eval_every", self.eval_every),
@@ -186,7 +220,7 @@ impl TrainConfig {
     /// copy), the Gaussian model, a minibatch's activations, and SMBS's paths.
     pub fn memory_estimate(&self, task: &dyn Task) -> (f64, &'static str) {
         let (dim, n) = (task.observation_space().feature_dim() as f64, task.num_actions() as f64);
-        let q_dim = if self.method == Method::Amdp { dim + self.delay as f64 * n } else { dim };
+        let q_dim = if self.method == Method::Amdp { dim + self.slots() as f64 * n } else { dim };
         let learns = self.method.learns();
         let q = &self.ddqn;
         let widest = |h: &[usize]| h.iter().copied().max().unwrap_or(0) as f64;
@@ -397,7 +431,7 @@ pub fn train_with(
     // Evaluation episodes come from their own seed, the same for every checkpoint.
     let eval_seed = cfg.eval_seed();
     let (delay, eval_steps) = (cfg.delay_config(), cfg.eval_steps);
-    let mut evaluate = |agent: &mut Agent, _: usize| agent.evaluate(&task, delay, eval_steps, eval_seed);
+    let mut evaluate = |agent: &mut Agent, _: usize| agent.evaluate(&task, &delay, eval_steps, eval_seed);
     let schedule = cfg.schedule();
     let outcome =
         training_loop::run(&mut agent, &mut env, &schedule, cfg.seed, dir.as_ref(), progress, &mut evaluate, on_eval);
@@ -413,13 +447,13 @@ pub fn train_with(
 
     // The protocol's final evaluation of the best policy.
     let final_start = Instant::now();
-    let eval = agent.evaluate(&task, cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
+    let eval = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
     let final_s = final_start.elapsed().as_secs_f64();
     let updates = agent.ddqn().map_or(0, |q| q.updates());
     let summary = RunSummary {
         eval: Some(eval),
         decisions_per_sec: cfg.final_eval_steps as f64 / final_s,
-        ..RunSummary::of_run(&cfg.env, cfg.r.expect("resolved"), cfg.delay, cfg.method, cfg.seed).with_loop(
+        ..RunSummary::of_run(&cfg.env, cfg.r.expect("resolved"), cfg.max_delay(), cfg.method, cfg.seed).with_loop(
             schedule.steps,
             &outcome,
             updates,
@@ -446,7 +480,7 @@ fn record_divergence(dir: &RunDir, cfg: &TrainConfig, e: &crate::error::Error) -
     dir.write_summary(&RunSummary {
         steps: cfg.steps,
         status: RunStatus::Diverged(e.to_string()),
-        ..RunSummary::of_run(&cfg.env, cfg.r.unwrap_or(f64::NAN), cfg.delay, cfg.method, cfg.seed)
+        ..RunSummary::of_run(&cfg.env, cfg.r.unwrap_or(f64::NAN), cfg.max_delay(), cfg.method, cfg.seed)
     })
 }
 
@@ -470,7 +504,7 @@ pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
     }
     let cfg: TrainConfig = run.read_complete_config()?;
     let (cfg_r, path) = (cfg.r.unwrap_or(f64::NAN), run.file(RunDir::CONFIG));
-    if (cfg.env.as_str(), cfg_r.to_bits(), cfg.delay, cfg.method, cfg.seed)
+    if (cfg.env.as_str(), cfg_r.to_bits(), cfg.max_delay(), cfg.method, cfg.seed)
         != (summary.env.as_str(), summary.r.to_bits(), summary.delay, summary.method, summary.seed)
     {
         return Err(crate::error::format_err(
@@ -480,7 +514,7 @@ pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
                 cfg.method,
                 cfg.env,
                 cfg_r,
-                cfg.delay,
+                cfg.max_delay(),
                 cfg.seed,
                 summary.method,
                 summary.env,
@@ -503,7 +537,7 @@ impl Learner for Agent {
         Agent::act(self, info, rng)
     }
     fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()> {
-        Agent::observe(self, info, action, &step.state, &step.transition)
+        Agent::observe(self, info, action, step)
     }
     fn train_q(&mut self, rng: &mut Rng) -> Result<()> {
         Agent::train_q(self, rng)
@@ -529,4 +563,12 @@ impl Learner for Agent {
     fn save(&self, dir: &RunDir) -> Result<()> {
         Agent::save(self, dir.path())
     }
+}
+
+fn is_zero_delay(d: &DelayProcess) -> bool {
+    *d == DelayProcess::Constant(0)
+}
+
+fn is_revealed(t: &Timestamps) -> bool {
+    *t == Timestamps::Revealed
 }

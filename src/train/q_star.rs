@@ -66,7 +66,7 @@ impl TrainQConfig {
         let as_run = super::TrainConfig {
             env: self.env.clone(),
             r: Some(self.r),
-            delay: 0,
+            delay: crate::env::DelayProcess::Constant(0),
             method: Method::Oblivious,
             ddqn: self.ddqn.clone(),
             ..super::TrainConfig::default()
@@ -169,6 +169,8 @@ pub fn train_q_on(
     let spec = AgentSpec {
         method: Method::Oblivious,
         delay: 0,
+        amdp_slots: 0,
+        constant_delay: true,
         model: ModelKind::Auto,
         smbs: SmbsConfig::default(),
         ddqn: cfg.ddqn.clone(),

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use delayrl::env::QueueFill;
+use delayrl::env::{DelayProcess, QueueFill, Timestamps};
 
 /// Control under delayed feedback: SMBS, Delayed-Q and AMDP on delayed tasks.
 #[derive(Parser)]
@@ -86,9 +86,17 @@ pub struct RolloutArgs {
     /// The task's randomness parameter (its default when omitted).
     #[arg(long, allow_negative_numbers = true)]
     pub r: Option<f64>,
-    /// Delay d in steps.
-    #[arg(long, default_value_t = 5)]
-    pub delay: usize,
+    /// Delay of the observations: `N` steps, or random: `uniform:A:B`, `table:P0,P1,...`,
+    /// `markov:MEAN:P`, `markov:START:P:LO:HI`.
+    #[arg(long, default_value = "5")]
+    pub delay: DelayProcess,
+    /// Delay of the actions on their way to the environment, in the same forms.
+    #[arg(long, default_value = "0")]
+    pub action_delay: DelayProcess,
+    /// Under a random delay, whether the agent is told each observation's time:
+    /// `revealed` or `hidden`.
+    #[arg(long, default_value = "revealed")]
+    pub timestamps: Timestamps,
     /// `random` or `fixed:K`.
     #[arg(long, default_value = "random")]
     pub policy: QueueFill,
@@ -171,9 +179,17 @@ pub struct TrainArgs {
     /// The task's randomness parameter.
     #[arg(long, allow_negative_numbers = true)]
     pub r: Option<f64>,
-    /// Delay d.
+    /// Delay d: `N` steps, or a random observation delay (`uniform:A:B`,
+    /// `table:P0,P1,...`, `markov:MEAN:P`, `markov:START:P:LO:HI`).
     #[arg(long)]
-    pub delay: Option<usize>,
+    pub delay: Option<DelayProcess>,
+    /// Delay of the actions on their way to the environment, in the same forms.
+    #[arg(long)]
+    pub action_delay: Option<DelayProcess>,
+    /// Under a random delay, whether the agent is told each observation's time:
+    /// `revealed` or `hidden`.
+    #[arg(long)]
+    pub timestamps: Option<Timestamps>,
     /// smbs, delayed-q, amdp, exact-belief, oblivious, optimal-amdp or random.
     #[arg(long)]
     pub method: Option<String>,
@@ -194,7 +210,7 @@ pub struct TrainArgs {
     pub force: bool,
     /// Redo the unfinished run at --out (killed before its summary.json) from its own
     /// config.toml; no other run settings may be given.
-    #[arg(long, conflicts_with_all = ["config", "env", "r", "delay", "method", "seed", "steps", "set"])]
+    #[arg(long, conflicts_with_all = ["config", "env", "r", "delay", "action_delay", "timestamps", "method", "seed", "steps", "set"])]
     pub resume: bool,
 }
 
@@ -210,6 +226,16 @@ pub struct EvalArgs {
     /// `train` printed are reproduced).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Evaluate under this observation delay instead of the run's own (same forms as
+    /// `train --delay`).
+    #[arg(long)]
+    pub delay: Option<DelayProcess>,
+    /// Evaluate under this action delay instead of the run's own.
+    #[arg(long)]
+    pub action_delay: Option<DelayProcess>,
+    /// Evaluate with these timestamps instead of the run's own.
+    #[arg(long)]
+    pub timestamps: Option<Timestamps>,
 }
 
 /// The arguments of `delayrl sweep`.

@@ -11,7 +11,7 @@ use delayrl::sweep;
 use delayrl::train::q_star::{TrainQConfig, evaluate_greedy, load_q};
 use delayrl::train::{RunDir, load_run};
 
-use delayrl::env::{DelayConfig, QueueFill};
+use delayrl::env::{DelayConfig, DelayProcess, QueueFill, Timestamps};
 use delayrl::envs::{self, TASKS};
 use delayrl::rollout;
 use delayrl::stats::mean_std;
@@ -68,11 +68,12 @@ fn envs() -> Result<()> {
 }
 
 fn rollout(a: RolloutArgs) -> Result<()> {
-    let RolloutArgs { env, r, delay, policy, fill, episodes, seed } = a;
-    let stats =
-        rollout::rollout(&env, r, DelayConfig::constant(delay).with_fill(fill), policy, episodes as usize, seed)?;
+    let RolloutArgs { env, r, delay, action_delay, timestamps, policy, fill, episodes, seed } = a;
+    let cfg = DelayConfig::of(delay.clone(), action_delay.clone(), timestamps).with_fill(fill);
+    let stats = rollout::rollout(&env, r, cfg, policy, episodes as usize, seed)?;
     let (param, default) = envs::param(&env)?;
-    println!("env={env} {param}={} delay={delay} policy={policy} fill={fill} seed={seed}", r.unwrap_or(default));
+    let sides = if action_delay == DelayProcess::Constant(0) { String::new() } else { format!(" action-delay={action_delay}") };
+    println!("env={env} {param}={} delay={delay}{sides} policy={policy} fill={fill} seed={seed}", r.unwrap_or(default));
     println!("{:>7} {:>10} {:>11} {:>7}  end", "episode", "return", "discounted", "length");
     for (i, s) in stats.iter().enumerate() {
         let end = if s.terminated { "terminated" } else { "truncated" };
@@ -156,11 +157,12 @@ fn eval_q(a: EvalQArgs) -> Result<()> {
 }
 
 fn train(a: TrainArgs) -> Result<()> {
-    let TrainArgs { config, env, r, delay, method, seed, steps, set, out, force, resume } = a;
+    let TrainArgs { config, env, r, delay, action_delay, timestamps, method, seed, steps, set, out, force, resume } = a;
     let cfg = if resume {
         RunDir::resume(&out)?
     } else {
-        let cfg = train_settings(config.as_deref(), env, r, delay, method, seed, steps, &set)?;
+        let delays = DelayFlags { delay, action_delay, timestamps };
+        let cfg = train_settings(config.as_deref(), env, r, delays, method, seed, steps, &set)?;
         let dir = if force { RunDir::replace(&out)? } else { RunDir::create(&out)? };
         dir.write_config(&cfg.resolved()?)?;
         cfg
@@ -190,13 +192,29 @@ fn train(a: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// The delay flags of `train`.
+struct DelayFlags {
+    delay: Option<DelayProcess>,
+    action_delay: Option<DelayProcess>,
+    timestamps: Option<Timestamps>,
+}
+
+/// A delay flag as a config value: an integer for a constant, the string form otherwise
+/// (as `TrainConfig` writes them).
+fn delay_value(flag: &str, d: &DelayProcess) -> Result<toml::Value> {
+    Ok(match d {
+        DelayProcess::Constant(n) => int_value(flag, *n as u64)?,
+        other => toml::Value::String(other.to_string()),
+    })
+}
+
 /// The run config from the TOML file, the flags and the `--set`s, validated.
 #[allow(clippy::too_many_arguments)]
 fn train_settings(
     config: Option<&std::path::Path>,
     env: Option<String>,
     r: Option<f64>,
-    delay: Option<usize>,
+    delays: DelayFlags,
     method: Option<String>,
     seed: Option<u64>,
     steps: Option<usize>,
@@ -209,8 +227,15 @@ fn train_settings(
     if let Some(v) = r {
         flags.push(("r", toml::Value::Float(v)));
     }
-    if let Some(v) = delay {
-        flags.push(("delay", int_value("--delay", v as u64)?));
+    if let Some(v) = &delays.delay {
+        flags.push(("delay", delay_value("--delay", v)?));
+    }
+    if let Some(v) = &delays.action_delay {
+        flags.push(("action_delay", delay_value("--action-delay", v)?));
+    }
+    if let Some(v) = delays.timestamps {
+        let name = if v == Timestamps::Hidden { "hidden" } else { "revealed" };
+        flags.push(("timestamps", toml::Value::String(name.into())));
     }
     if let Some(v) = method {
         // Named here, so an unknown method is an error about --method, not about a config key.
@@ -227,13 +252,18 @@ fn train_settings(
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
-    let EvalArgs { dir, steps, seed } = a;
-    let (cfg, mut agent) = load_run(&dir)?;
+    let EvalArgs { dir, steps, seed, delay, action_delay, timestamps } = a;
+    let (mut cfg, mut agent) = load_run(&dir)?;
     let steps = steps.unwrap_or(cfg.final_eval_steps);
     let seed = seed.unwrap_or(cfg.final_eval_seed());
-    let e = agent.evaluate(&cfg.task()?, cfg.delay_config(), steps, seed)?;
+    cfg.delay = delay.unwrap_or(cfg.delay);
+    cfg.action_delay = action_delay.unwrap_or(cfg.action_delay);
+    cfg.timestamps = timestamps.unwrap_or(cfg.timestamps);
+    let e = agent.evaluate(&cfg.task()?, &cfg.delay_config(), steps, seed)?;
+    let sides =
+        if cfg.action_delay == DelayProcess::Constant(0) { String::new() } else { format!(" action-delay={}", cfg.action_delay) };
     println!(
-        "{} {} d={}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
+        "{} {} d={}{sides}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
         cfg.method, cfg.env, cfg.delay, e.steps, e.episodes, e.mean_return, e.mean_discounted, e.reward_per_step
     );
     Ok(())

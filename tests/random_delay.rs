@@ -1,0 +1,314 @@
+//! Random delays (docs/design.md §1.4): the delay processes, the varying engine of the delay
+//! wrapper against the bare environment, and the planners under it.
+
+use std::process::Command;
+use std::sync::Arc;
+
+use delayrl::env::{
+    AugmentedState, DelayConfig, DelayProcess, DelaySampler, Delayed, DelayedStep, Env, Obs, Task, Timestamps,
+    Transition,
+};
+use delayrl::envs::{self, FrozenLake};
+use delayrl::model::TrueModel;
+use delayrl::policy::{ExactBelief, Scratch, Smbs, SmbsConfig, amdp_features, value_iteration};
+use delayrl::rng::{RngExt, Stream, seeded};
+use proptest::prelude::*;
+
+fn p(s: &str) -> DelayProcess {
+    s.parse().unwrap()
+}
+
+/// Pearson's chi-square of `counts` against `probs` (cells of zero probability must be
+/// empty, else the statistic is infinite).
+fn chi_square(counts: &[usize], probs: &[f64]) -> f64 {
+    let n: usize = counts.iter().sum();
+    counts
+        .iter()
+        .zip(probs)
+        .map(|(&c, &q)| {
+            let want = q * n as f64;
+            if want == 0.0 { if c == 0 { 0.0 } else { f64::INFINITY } } else { (c as f64 - want).powi(2) / want }
+        })
+        .sum()
+}
+
+/// The 0.999 quantile of chi-square with `df` degrees of freedom (Wilson–Hilferty), so a
+/// correct sampler fails one seed in a thousand and these fixed seeds pass for good.
+fn chi_square_critical(df: usize) -> f64 {
+    let (k, z) = (df as f64, 3.090_232);
+    k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3)
+}
+
+#[test]
+fn the_forms_parse_print_and_refuse_with_one_line_naming_them() {
+    for s in ["5", "uniform:3:7", "table:0.25,0.5,0.25", "markov:5:0.2", "markov:4:0.1:2:9"] {
+        assert_eq!(p(s).to_string(), s);
+    }
+    assert_eq!(p("constant:4"), DelayProcess::Constant(4));
+    assert_eq!(p("markov:5:0.2"), DelayProcess::Markov { start: 5, p: 0.2, lo: 0, hi: 10 });
+    assert_eq!((p("uniform:3:7").min(), p("uniform:3:7").max()), (3, 7));
+    assert!((p("uniform:3:7").mean() - 5.0).abs() < 1e-12);
+    assert!((p("markov:5:0.2").mean() - 5.0).abs() < 1e-12, "the walk's stationary law is uniform on 0..=10");
+    assert_eq!(p("uniform:4:4").constant(), Some(4));
+    assert_eq!(p("uniform:3:4").constant(), None);
+    for bad in ["", "x", "uniform:7:3", "uniform:3", "table:0.5,0.4", "table:-1,2", "markov:5:1.5", "markov:5:0.2:6:9", "1001", "-1"] {
+        let e = bad.parse::<DelayProcess>().unwrap_err();
+        assert!(!e.contains('\n'), "{bad}: {e}");
+        assert!(e.contains(bad) || e.contains("sum") || e.contains("reversed") || e.contains("limit") || e.contains("outside") || e.contains("finite"), "{bad}: {e}");
+    }
+    assert!("x".parse::<DelayProcess>().unwrap_err().contains("uniform:A:B"), "the error names the forms");
+}
+
+#[test]
+fn the_empirical_distribution_of_delays_matches_the_declared_one() {
+    for (spec, thin) in [("uniform:3:7", 1), ("table:0.1,0,0.2,0.3,0.4", 1), ("markov:5:0.2", 40), ("markov:3:0.5:1:6", 20)] {
+        let process = p(spec);
+        let mut sampler = DelaySampler::new(process.clone(), Stream::ObservationDelay);
+        sampler.reset(Some(11));
+        let mut counts = vec![0; process.max() + 1];
+        // The Markov walk's draws are correlated; every `thin`-th one is nearly independent.
+        for i in 0..40_000 * thin {
+            let d = sampler.draw();
+            assert!((process.min()..=process.max()).contains(&d), "{spec}: {d}");
+            if i % thin == 0 {
+                counts[d] += 1;
+            }
+        }
+        let probs = process.probabilities();
+        let df = probs.iter().filter(|&&q| q > 0.0).count() - 1;
+        let stat = chi_square(&counts, &probs);
+        assert!(stat < chi_square_critical(df), "{spec}: chi-square {stat:.1} on {df} df; counts {counts:?}");
+    }
+    // The walk tries a move with the declared probability, by one step; at a bound (1/11 of
+    // the time each, under the uniform stationary law) half the tries stay, so it moves on
+    // p · (1 − 1/11) of the steps.
+    let mut walk = DelaySampler::new(p("markov:5:0.2"), Stream::ActionDelay);
+    walk.reset(Some(3));
+    let draws: Vec<usize> = (0..50_000).map(|_| walk.draw()).collect();
+    assert_eq!(draws[0], 5, "the walk starts at its start");
+    let moves = draws.windows(2).filter(|w| w[0] != w[1]).count() as f64 / 49_999.0;
+    assert!(draws.windows(2).all(|w| w[0].abs_diff(w[1]) <= 1));
+    assert!((moves - 0.2 * 10.0 / 11.0).abs() < 0.006, "moved on {moves:.4} of the steps");
+}
+
+/// Every step of two wrappers under the same seed and actions.
+fn same_stream(task: &str, a: DelayConfig, b: DelayConfig, seed: u64, actions: &[usize]) -> Result<(), TestCaseError> {
+    let mut x = Delayed::new(envs::make(task, None).unwrap(), a).unwrap();
+    let mut y = Delayed::new(envs::make(task, None).unwrap(), b).unwrap();
+    prop_assert_eq!(x.reset(Some(seed)), y.reset(Some(seed)));
+    for (i, &act) in actions.iter().enumerate() {
+        let (sx, sy) = (x.step(act).unwrap(), y.step(act).unwrap());
+        prop_assert_eq!(&sx, &sy, "{} step {}", task, i);
+        if sx.terminated || sx.truncated {
+            prop_assert_eq!(x.reset(None), y.reset(None));
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// A process of zero variance runs the varying engine; it must give the constant
+    /// wrapper's stream bit for bit, on either side and split any way.
+    #[test]
+    fn a_zero_variance_process_equals_the_constant_wrapper_bit_for_bit(
+        task in prop::sample::select(vec!["frozen-lake", "stormy-road", "cartpole", "cliff", "puddle-world"]),
+        obs in 0usize..4, act in 0usize..4, seed in 0u64..1000,
+        form in 0usize..3,
+        actions in prop::collection::vec(0usize..2, 300),
+    ) {
+        let zero = |d: usize| match form {
+            0 => DelayProcess::Uniform { lo: d, hi: d },
+            1 => DelayProcess::Markov { start: d, p: 0.0, lo: 0, hi: 2 * d },
+            _ => DelayProcess::Table((0..=d).map(|k| if k == d { 1.0 } else { 0.0 }).collect()),
+        };
+        same_stream(task, DelayConfig::new(zero(obs), zero(act)), DelayConfig::constant(obs + act), seed, &actions)?;
+    }
+
+    /// Under random delays with revealed timestamps, against the bare environment: the
+    /// revealed transitions chain from `x_0` and are the bare environment's own under the
+    /// applied actions; the held observation is the newest revealed state (the true state
+    /// of its timestamp); the age is the number of pending actions, within the process's
+    /// bounds; the pending actions are exactly those sent after the observed state.
+    #[test]
+    fn every_observation_the_agent_holds_is_the_true_state_of_its_timestamp(
+        task in prop::sample::select(vec!["frozen-lake", "stormy-road", "cartpole", "cliff"]),
+        obs in prop::sample::select(vec!["uniform:0:4", "uniform:2:6", "markov:3:0.3", "table:0.5,0,0,0.5"]),
+        e in 0usize..3, seed in 0u64..1000,
+        actions in prop::collection::vec(0usize..4, 400),
+    ) {
+        let n = envs::make(task, None).unwrap().num_actions();
+        let process = p(obs);
+        let cfg = DelayConfig::new(process.clone(), DelayProcess::Constant(e));
+        let mut env = Delayed::new(envs::make(task, None).unwrap(), cfg).unwrap();
+        let first = env.reset(Some(seed));
+        // Sent so far, fill first; with a constant action delay each applies once, in order.
+        let mut sent = first.pending_actions.clone();
+        prop_assert_eq!(sent.len(), process.max() + e);
+        let mut revealed: Vec<Transition> = vec![];
+        let mut held = first.state.clone();
+        for &a in &actions {
+            let a = a % n;
+            let s = env.step(a).unwrap();
+            sent.push(a);
+            for tr in &s.transitions {
+                prop_assert_eq!(&tr.state, &held, "transitions chain from x_0");
+                prop_assert_eq!(tr.action, sent[revealed.len()], "applied in the order sent");
+                held = tr.next_state.clone();
+                revealed.push(tr.clone());
+            }
+            prop_assert_eq!(&s.state.state, &held, "the agent holds the newest revealed state");
+            prop_assert_eq!(s.reward, s.transitions.iter().map(|t| t.reward).sum::<f64>());
+            let age = s.state.age.unwrap();
+            prop_assert_eq!(age, s.state.pending_actions.len());
+            prop_assert!((process.min() + e..=process.max() + e).contains(&age), "age {} outside the bounds", age);
+            prop_assert_eq!(&s.state.pending_actions[..], &sent[revealed.len()..], "pending: sent after the observed state");
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        // The bare environment under the applied actions gives the same transitions.
+        let mut bare = envs::make(task, None).unwrap();
+        let mut state = bare.reset(Some(seed));
+        prop_assert_eq!(&state, &first.state);
+        for tr in &revealed {
+            let step = bare.step(tr.action).unwrap();
+            prop_assert_eq!(&tr.state, &state);
+            prop_assert_eq!((&tr.next_state, tr.reward, tr.terminated, tr.truncated), (&step.obs, step.reward, step.terminated, step.truncated));
+            state = step.obs;
+        }
+    }
+
+    /// Random action delays: the environment applies the newest-sent action that has
+    /// landed. Action `a_v` (send index `n + v`, after `n = H + max E` fills) lands within
+    /// `[v + H + min E, v + H + max E]`, so the action applied at step `τ` has a send index
+    /// in `[τ, τ + max E − min E]`, never older than the one before (hold repeats it).
+    #[test]
+    fn random_action_delays_apply_the_newest_landed_action_in_order(
+        spec in prop::sample::select(vec!["uniform:0:3", "uniform:1:2", "markov:2:0.5"]),
+        obs in 0usize..3, seed in 0u64..1000,
+        actions in prop::collection::vec(0usize..4, 300),
+    ) {
+        let process = p(spec);
+        let cfg = DelayConfig::new(DelayProcess::Constant(obs), process.clone());
+        let mut env = Delayed::new(envs::make("frozen-lake", Some(0.0)).unwrap(), cfg).unwrap();
+        let first = env.reset(Some(seed));
+        let mut sent = first.pending_actions.clone();
+        let mut applied = vec![];
+        for &a in &actions {
+            let s = env.step(a).unwrap();
+            sent.push(a);
+            applied.extend(s.transitions.iter().map(|t| t.action));
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        // Is there a non-decreasing choice of send indices j_τ in the windows with
+        // sent[j_τ] = applied[τ]? Track the smallest feasible j at each step.
+        let spread = process.max() - process.min();
+        let mut low = 0;
+        for (tau, &u) in applied.iter().enumerate() {
+            let j = (tau.max(low)..=tau + spread).find(|&j| j < sent.len() && sent[j] == u);
+            prop_assert!(j.is_some(), "step {}: {} is not the newest landed action; sent {:?}, applied {:?}", tau, u, sent, applied);
+            low = j.unwrap();
+        }
+    }
+}
+
+#[test]
+fn hidden_timestamps_show_a_window_and_no_age_and_planners_say_they_need_them() {
+    let cfg = DelayConfig::new(p("uniform:1:4"), DelayProcess::Constant(1)).with_timestamps(Timestamps::Hidden);
+    let mut env = Delayed::new(envs::make("frozen-lake", None).unwrap(), cfg).unwrap();
+    let mut info = env.reset(Some(2));
+    for k in 0..50 {
+        assert_eq!((info.age, info.pending_actions.len()), (None, 5), "step {k}");
+        let s = env.step(k % 4).unwrap();
+        assert_eq!(s.state.pending_actions, [&info.pending_actions[1..], &[k % 4][..]].concat(), "the window slides");
+        if s.terminated || s.truncated {
+            break;
+        }
+        info = s.state;
+    }
+    let lake: Arc<dyn Task> = Arc::new(FrozenLake::new(0.1).unwrap());
+    let q = value_iteration(&lake.table().unwrap(), lake.gamma(), 1e-9);
+    let mut smbs = Smbs::new(SmbsConfig { m: 4, alpha: 0.0 }).unwrap();
+    let e = smbs.act(&info, &TrueModel::new(lake), &q, &mut seeded(0, Stream::Planning)).unwrap_err().to_string();
+    assert!(e.contains("timestamps") && e.contains("revealed"), "{e}");
+}
+
+#[test]
+fn amdp_pads_fewer_pending_actions_with_a_zero_mask_and_refuses_more_than_its_slots() {
+    let info = AugmentedState::new(Obs::Discrete(2), vec![1, 0]);
+    let mut x = vec![9.0; 4 + 3 * 2];
+    amdp_features(&info, 4, 2, &mut x).unwrap();
+    assert_eq!(x, [0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+    let long = AugmentedState::new(Obs::Discrete(2), vec![1, 0, 1, 1]);
+    let e = amdp_features(&long, 4, 2, &mut x).unwrap_err().to_string();
+    assert!(e.contains("4 pending actions") && e.contains("3 action slots"), "{e}");
+}
+
+/// SMBS's sample mean converges to the exact belief's, over the variable-length pending
+/// actions a random delay gives (the exact belief propagates the same actions exactly).
+#[test]
+fn smbs_with_large_m_matches_the_exact_belief_under_random_delays() {
+    let lake = Arc::new(FrozenLake::new(0.1).unwrap());
+    let table = lake.table().unwrap();
+    let q_star = value_iteration(&table, lake.gamma(), 1e-12);
+    let exact = ExactBelief::new(table, 0.0);
+    let model = TrueModel::new(lake);
+    let mut smbs = Smbs::new(SmbsConfig { m: 20_000, alpha: 0.0 }).unwrap();
+    let (mut rng, mut scratch) = (seeded(5, Stream::Planning), Scratch::default());
+    let cfg = DelayConfig::new(p("uniform:1:7"), DelayProcess::Constant(0));
+    let mut env = Delayed::new(envs::make("frozen-lake", Some(0.1)).unwrap(), cfg).unwrap();
+    let mut info = env.reset(Some(4));
+    let (mut lengths, mut agree) = (std::collections::BTreeSet::new(), 0);
+    for step in 0..40 {
+        lengths.insert(info.pending_actions.len());
+        let sampled = smbs.scores(&info, &model, &q_star, &mut rng).unwrap();
+        let (mean, std, _) = exact.scores(&info, &q_star, &mut scratch).unwrap();
+        // Four standard errors of a mean of M = 20,000 futures.
+        let se: Vec<f64> = std.iter().map(|s| 4.0 * s / (20_000f64).sqrt() + 1e-9).collect();
+        for a in 0..4 {
+            let err = (sampled.mean[a] - mean[a]).abs();
+            assert!(err < se[a], "step {step} {info:?} a={a}: {} vs {} (4 s.e. {})", sampled.mean[a], mean[a], se[a]);
+        }
+        let best = delayrl::stats::argmax(&mean);
+        let clear = (0..4).filter(|&a| a != best).all(|a| mean[best] - mean[a] > se[a] + se[best]);
+        if clear {
+            assert_eq!(delayrl::stats::argmax(&sampled.score), best, "step {step}: the action, where the gap is clear");
+            agree += 1;
+        }
+        let out: DelayedStep = env.step(rng.random_range(0..4)).unwrap();
+        info = if out.terminated || out.truncated { env.reset(None) } else { out.state };
+    }
+    assert!(lengths.len() >= 4, "the random delay gave pending lengths {lengths:?}");
+    assert!(agree >= 10, "only {agree} decisions had a clear gap");
+}
+
+fn delayrl_cli(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_delayrl")).args(args).output().unwrap();
+    (out.status.code().unwrap_or(-1), String::from_utf8(out.stdout).unwrap(), String::from_utf8(out.stderr).unwrap())
+}
+
+#[test]
+fn the_cli_takes_random_delays_and_refuses_bad_specs_in_one_line() {
+    for flags in [&["--delay", "uniform:3:7"][..], &["--delay", "markov:5:0.2", "--action-delay", "uniform:0:2"], &["--delay", "table:0.5,0.5", "--timestamps", "hidden"]] {
+        let mut args = vec!["rollout", "--env", "frozen-lake", "--episodes", "3"];
+        args.extend_from_slice(flags);
+        let (code, out, err) = delayrl_cli(&args);
+        assert_eq!(code, 0, "{args:?}: {err}");
+        assert!(out.contains(&format!("delay={}", flags[1])), "{out}");
+        assert!(out.contains("mean return"), "{out}");
+    }
+    for bad in [&["--delay", "uniform:7:3"][..], &["--delay", "gauss:5"], &["--action-delay", "markov:5"], &["--timestamps", "sometimes"]] {
+        let mut args = vec!["rollout", "--env", "frozen-lake"];
+        args.extend_from_slice(bad);
+        let (code, out, err) = delayrl_cli(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(out.is_empty());
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    }
+    let (_, _, err) = delayrl_cli(&["rollout", "--env", "frozen-lake", "--delay", "gauss:5"]);
+    assert!(err.contains("uniform:A:B") && err.contains("markov:MEAN:P"), "the error names the forms: {err}");
+}
