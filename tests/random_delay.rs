@@ -180,6 +180,18 @@ proptest! {
         }
     }
 
+    /// The wrapper against the reference model of its declared rules, both sides random.
+    #[test]
+    fn the_wrapper_follows_the_declared_rules_step_by_step(
+        task in prop::sample::select(vec!["frozen-lake", "stormy-road", "cartpole"]),
+        obs in prop::sample::select(vec!["0", "uniform:0:4", "markov:3:0.4", "table:0.2,0,0.5,0.3"]),
+        act in prop::sample::select(vec!["0", "2", "uniform:0:3", "markov:2:0.5"]),
+        seed in 0u64..1000,
+        actions in prop::collection::vec(0usize..4, 300),
+    ) {
+        reference_matches(task, p(obs), p(act), seed, &actions)?;
+    }
+
     /// Random action delays: the environment applies the newest-sent action that has
     /// landed. Action `a_v` (send index `n + v`, after `n = H + max E` fills) lands within
     /// `[v + H + min E, v + H + max E]`, so the action applied at step `τ` has a send index
@@ -214,6 +226,55 @@ proptest! {
             low = j.unwrap();
         }
     }
+}
+
+/// The declared rules, written out independently: delays drawn from each side's own stream
+/// (one observation delay per environment step, one action delay per agent step), actions
+/// applied newest-landed-first with hold, observations released in order at
+/// `A_k = max(A_{k-1}, k + D_k, H + 1)`. The wrapper must match it step by step: which
+/// action each transition applied, and how many transitions each agent step revealed.
+fn reference_matches(task: &str, obs: DelayProcess, act: DelayProcess, seed: u64, actions: &[usize]) -> Result<(), TestCaseError> {
+    let mut env = Delayed::new(envs::make(task, None).unwrap(), DelayConfig::new(obs.clone(), act.clone())).unwrap();
+    let n_actions = env.num_actions();
+    let first = env.reset(Some(seed));
+    // The wrapper: the actions applied, in environment time, and the count revealed by
+    // the end of each agent step.
+    let (mut applied, mut revealed_by, mut sent_actions) = (vec![], vec![], vec![]);
+    for &a in actions {
+        let a = a % n_actions;
+        sent_actions.push(a);
+        let s = env.step(a).unwrap();
+        applied.extend(s.transitions.iter().map(|t| t.action));
+        revealed_by.push(applied.len());
+        if s.terminated || s.truncated {
+            break;
+        }
+    }
+    // The reference.
+    let h = obs.max();
+    let mut obs_d = DelaySampler::new(obs.clone(), Stream::ObservationDelay);
+    let mut act_d = DelaySampler::new(act.clone(), Stream::ActionDelay);
+    obs_d.reset(Some(seed));
+    act_d.reset(Some(seed));
+    let n_fill = first.pending_actions.len();
+    prop_assert_eq!(n_fill, h + act.max());
+    // (action, lands) in send order: the fills land one per step from 0; a_w, sent at
+    // clock w + H, lands E_w later.
+    let mut sent: Vec<(usize, usize)> = first.pending_actions.iter().enumerate().map(|(j, &a)| (a, j)).collect();
+    sent.extend(sent_actions.iter().enumerate().map(|(w, &a)| (a, w + h + act_d.draw())));
+    let mut release = vec![0usize];
+    for tau in 0..applied.len() {
+        let sent_by_then = n_fill + (tau + 1).saturating_sub(h);
+        let newest = sent[..sent_by_then].iter().rposition(|&(_, lands)| lands <= tau).expect("some action has landed");
+        prop_assert_eq!(applied[tau], sent[newest].0, "environment step {}: not the newest landed action", tau);
+        let k = tau + 1;
+        release.push(release[k - 1].max(k + obs_d.draw()).max(h + 1));
+    }
+    for (w, &count) in revealed_by.iter().enumerate() {
+        let due = release[1..].iter().filter(|&&r| r <= w + h + 1).count();
+        prop_assert_eq!(count, due, "agent step {}: transitions revealed so far", w);
+    }
+    Ok(())
 }
 
 #[test]

@@ -196,7 +196,9 @@ impl Varying {
         let s = &self.scratch;
         self.env_done = s.terminated || s.truncated;
         let delay = self.obs_delay.draw();
-        self.last_release = self.last_release.max(self.clock + delay).max(self.lead + 1);
+        // Delivery is checked from the agent's first step on (`c = H + 1`), so a release
+        // due earlier lands there: that is the `H + 1` of the rule.
+        self.last_release = self.last_release.max(self.clock + delay);
         self.in_flight.push_back(InFlight {
             release: self.last_release,
             applied,
