@@ -249,3 +249,37 @@ fn a_changed_scale_parameter_redoes_the_runs_and_a_repeat_skips_them() {
     assert!(reproduce(&opts(&["steps=0"])).is_err());
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// Delay-robustness rows: per seed, each method's statistic at d = 5 is `base`, and under
+/// every wider setting `base − drop(method) + noise`.
+fn robustness_rows(drop: impl Fn(Method) -> f64) -> Vec<ReproRow> {
+    use delayrl::experiment::delay_robustness::{METHODS, SETTINGS, TASKS};
+    let mut rows = vec![];
+    for (env, r) in TASKS {
+        for m in METHODS {
+            for seed in 0..5u64 {
+                let noise = [0.3, -0.2, 0.1, -0.4, 0.2][seed as usize];
+                for (k, (_, spec)) in SETTINGS.iter().enumerate() {
+                    let v = if k == 0 { 100.0 + noise } else { 100.0 - drop(m) + noise * (k as f64) };
+                    let mut x = row(env, r, 5, m, seed, v);
+                    (x.experiment, x.variant, x.mean_discounted) = (Experiment::DelayRobustness, spec.to_string(), v);
+                    rows.push(x);
+                }
+            }
+        }
+    }
+    rows
+}
+
+#[test]
+fn delay_robustness_verdicts_follow_the_drops_both_ways() {
+    let smbs_robust = robustness_rows(|m| if m == Method::Smbs { 1.0 } else { 20.0 });
+    for id in ["dr-smbs-degrades-less-than-dq", "dr-smbs-degrades-less-than-amdp", "dr-variance-costs-every-method"] {
+        assert_eq!(verdict(&smbs_robust, id), Verdict::Holds, "{id}");
+    }
+    let smbs_fragile = robustness_rows(|m| if m == Method::Smbs { 20.0 } else { 1.0 });
+    assert_eq!(verdict(&smbs_fragile, "dr-smbs-degrades-less-than-dq"), Verdict::DoesNotHold);
+    assert_eq!(verdict(&smbs_fragile, "dr-smbs-degrades-less-than-amdp"), Verdict::DoesNotHold);
+    let no_cost = robustness_rows(|_| -5.0);
+    assert_eq!(verdict(&no_cost, "dr-variance-costs-every-method"), Verdict::DoesNotHold, "a gain is a reversal");
+}

@@ -260,6 +260,7 @@ pub fn claims(rows: &[ReproRow]) -> Vec<Claim> {
     out.push(q_robustness(rows));
     out.extend(cliff(rows));
     out.push(optimum_gap(rows));
+    out.extend(delay_robustness(rows));
     out.extend(atari(rows));
     out
 }
@@ -632,6 +633,66 @@ fn atari(rows: &[ReproRow]) -> Vec<Claim> {
             "paper",
             "Atari: SMBS scores no less than Delayed-Q in most (game, d) settings",
             (verdict, evidence),
+        ),
+    ]
+}
+
+/// Per-seed drops of the compared statistic from the constant training delay to `spec`:
+/// the same trained run evaluated twice, so the drop is paired by seed.
+fn drops(rows: &[ReproRow], env: &str, m: Method, spec: &str) -> Vec<f64> {
+    use super::delay_robustness::{SETTINGS, values};
+    let (base, wide) = (values(rows, env, m, SETTINGS[0].1), values(rows, env, m, spec));
+    if base.len() != wide.len() {
+        return vec![];
+    }
+    base.iter().zip(&wide).map(|(b, w)| b - w).collect()
+}
+
+/// Delay robustness (ours): SMBS's return drops less than Delayed-Q's and AMDP's when the
+/// delay varies widely around the training delay; and a widely varying delay costs every
+/// method something.
+fn delay_robustness(rows: &[ReproRow]) -> Vec<Claim> {
+    use super::delay_robustness::{METHODS, SETTINGS, TASKS};
+    let wide = [SETTINGS[2], SETTINGS[3]];
+    let less_than = |other: Method| {
+        let mut parts = vec![];
+        for (env, _) in TASKS {
+            for (label, spec) in wide {
+                let part = above(&drops(rows, env, other, spec), &drops(rows, env, Method::Smbs, spec));
+                parts.push((format!("{env} {label}: {other} drop − smbs drop"), part));
+            }
+        }
+        all(&parts)
+    };
+    let mut hurts = vec![];
+    for (env, _) in TASKS {
+        for m in METHODS {
+            let (label, spec) = SETTINGS[2];
+            hurts.push((format!("{env} {m} {label}"), above_zero(&drops(rows, env, m, spec))));
+        }
+    }
+    let e = Experiment::DelayRobustness;
+    vec![
+        claim(
+            e,
+            "dr-smbs-degrades-less-than-dq",
+            "ours",
+            "Trained at d = 5, SMBS loses less than Delayed-Q when the delay varies over [1, 9] (uniform or Markov)",
+            less_than(Method::DelayedQ),
+        ),
+        claim(
+            e,
+            "dr-smbs-degrades-less-than-amdp",
+            "ours",
+            "Trained at d = 5, SMBS loses less than AMDP when the delay varies over [1, 9] (uniform or Markov)",
+            less_than(Method::Amdp),
+        ),
+        claim(
+            e,
+            "dr-variance-costs-every-method",
+            "ours",
+            "Every method trained at d = 5 scores lower under a delay uniform on [1, 9] than at the constant d = 5",
+            all(&hurts),
         ),
     ]
 }

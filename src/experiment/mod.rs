@@ -15,6 +15,7 @@
 pub mod atari;
 pub mod claims;
 mod cliff;
+pub mod delay_robustness;
 pub mod plot;
 mod report;
 mod results;
@@ -257,18 +258,21 @@ pub enum Experiment {
     CliffRisk,
     /// Normalised scores against the optimal AMDP (ours).
     OptimumGap,
+    /// Trained at d = 5, evaluated under random delays (ours).
+    DelayRobustness,
     /// The Atari games (feature `atari`, only when named).
     Atari,
 }
 
 impl Experiment {
     /// Every experiment, in report order.
-    pub const ALL: [Experiment; 6] = [
+    pub const ALL: [Experiment; 7] = [
         Experiment::Results,
         Experiment::QRobustness,
         Experiment::CliffPaths,
         Experiment::CliffRisk,
         Experiment::OptimumGap,
+        Experiment::DelayRobustness,
         Experiment::Atari,
     ];
     /// The name used by `--only` and in `runs.csv`.
@@ -279,6 +283,7 @@ impl Experiment {
             Experiment::CliffPaths => "cliff-paths",
             Experiment::CliffRisk => "cliff-risk",
             Experiment::OptimumGap => "optimum-gap",
+            Experiment::DelayRobustness => "delay-robustness",
             Experiment::Atari => "atari",
         }
     }
@@ -477,6 +482,9 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     }
     if wanted(Experiment::OptimumGap) {
         timed("optimum-gap", &mut || results::run_gap(&params, &opts.out, opts.jobs))?;
+    }
+    if wanted(Experiment::DelayRobustness) {
+        timed("delay-robustness", &mut || delay_robustness::run(&params, &opts.out, opts.jobs))?;
     }
     #[cfg(feature = "atari")]
     if wanted(Experiment::Atari) {

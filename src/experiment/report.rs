@@ -37,6 +37,7 @@ pub fn write(
     robustness_section(w, rows);
     cliff_section(w, rows);
     gap_section(w, rows);
+    delay_robustness_section(w, rows);
     let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Atari).collect();
     #[cfg(feature = "atari")]
     if !atari.is_empty() {
@@ -223,6 +224,39 @@ fn gap_section(w: &mut String, rows: &[ReproRow]) {
             }
         }
     }
+}
+
+/// Delay robustness: each method's compared statistic per task and evaluation delay.
+fn delay_robustness_section(w: &mut String, rows: &[ReproRow]) {
+    use super::delay_robustness::{METHODS, SETTINGS, TASKS, optimum, tabular, values};
+    if !rows.iter().any(|r| r.experiment == Experiment::DelayRobustness) {
+        return;
+    }
+    let _ = writeln!(w, "## Robustness to the delay distribution (ours)\n\n![delay robustness](figures/delay_robustness.png)\n");
+    let _ = writeln!(
+        w,
+        "Each method is trained at the constant d = 5 (AMDP with 9 padded action slots), then its best policy is evaluated under the observation delays below, with revealed timestamps and in-order delivery (docs/design.md §1.4). The statistic is the discounted return on Frozen Lake and the return elsewhere, mean ± std over seeds; on the tabular tasks the parenthesis is the gap to the optimal AMDP at d = 5 by the same protocol (the optimum under the random delays themselves is not computed). Markov[1,9] is a walk that starts at 5 and moves by ±1 with probability 0.2 a step.\n"
+    );
+    let _ = writeln!(w, "| task | method | {} |\n|---|---|{}", SETTINGS.map(|s| s.0).join(" | "), "---|".repeat(SETTINGS.len()));
+    for (env, _) in TASKS {
+        for m in METHODS {
+            let cells: Vec<String> = SETTINGS
+                .iter()
+                .map(|&(_, spec)| {
+                    let v = values(rows, env, m, spec);
+                    match optimum(rows, env).filter(|_| tabular(env)) {
+                        Some(opt) => format!("{} (gap {:.3})", pm(&v), opt - mean_std(v.iter().copied()).0),
+                        None => pm(&v),
+                    }
+                })
+                .collect();
+            let _ = writeln!(w, "| {env} | {m} | {} |", cells.join(" | "));
+        }
+        if let Some(opt) = optimum(rows, env).filter(|_| tabular(env)) {
+            let _ = writeln!(w, "| {env} | optimal-amdp (d = 5) | {opt:.3} | | | |");
+        }
+    }
+    let _ = writeln!(w);
 }
 
 #[cfg(feature = "atari")]
