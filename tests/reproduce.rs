@@ -10,7 +10,7 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     let out = std::env::temp_dir().join(format!("delayrl-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let found = reproduce(&ReproOptions::new(Scale::Tiny, &out)).unwrap();
-    assert_eq!(found.len(), 15);
+    assert_eq!(found.len(), 18);
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     for exp in [
         Experiment::Results,
@@ -18,6 +18,7 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         Experiment::CliffPaths,
         Experiment::CliffRisk,
         Experiment::OptimumGap,
+        Experiment::DelayRobustness,
     ] {
         assert!(rows.iter().any(|r| r.experiment == exp), "no {exp} rows");
     }
@@ -26,8 +27,11 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
+    // 3 tasks × 3 methods × 2 seeds × 4 evaluation delays, and the optimal AMDP once per
+    // tabular task.
+    assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::DelayRobustness).count(), 74);
     assert!(rows.iter().all(|r| r.mean_return.is_finite() && r.episodes >= 1));
-    for fig in ["results", "q_robustness", "q_robustness_returns", "cliff_paths", "cliff_risk", "optimum_gap"] {
+    for fig in ["results", "q_robustness", "q_robustness_returns", "cliff_paths", "cliff_risk", "optimum_gap", "delay_robustness"] {
         let png = std::fs::read(out.join("figures").join(format!("{fig}.png"))).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{fig}.png is a PNG");
         assert!(png.len() > 5_000, "{fig}.png has content");
