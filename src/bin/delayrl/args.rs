@@ -179,17 +179,9 @@ pub struct TrainArgs {
     /// The task's randomness parameter.
     #[arg(long, allow_negative_numbers = true)]
     pub r: Option<f64>,
-    /// Delay d: `N` steps, or a random observation delay (`uniform:A:B`,
-    /// `table:P0,P1,...`, `markov:MEAN:P`, `markov:START:P:LO:HI`).
-    #[arg(long)]
-    pub delay: Option<DelayProcess>,
-    /// Delay of the actions on their way to the environment, in the same forms.
-    #[arg(long)]
-    pub action_delay: Option<DelayProcess>,
-    /// Under a random delay, whether the agent is told each observation's time:
-    /// `revealed` or `hidden`.
-    #[arg(long)]
-    pub timestamps: Option<Timestamps>,
+    /// The delay.
+    #[command(flatten)]
+    pub delays: DelayFlags,
     /// smbs, delayed-q, amdp, exact-belief, oblivious, optimal-amdp or random.
     #[arg(long)]
     pub method: Option<String>,
@@ -226,14 +218,23 @@ pub struct EvalArgs {
     /// `train` printed are reproduced).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Evaluate under this observation delay instead of the run's own (same forms as
-    /// `train --delay`).
+    /// Evaluate under another delay than the run's own.
+    #[command(flatten)]
+    pub delays: DelayFlags,
+}
+
+/// The delay flags of `train` and `eval` (for `eval`, replacing the run's own).
+#[derive(Args)]
+pub struct DelayFlags {
+    /// Delay d: `N` steps, or a random observation delay (`uniform:A:B`,
+    /// `table:P0,P1,...`, `markov:MEAN:P`, `markov:START:P:LO:HI`).
     #[arg(long)]
     pub delay: Option<DelayProcess>,
-    /// Evaluate under this action delay instead of the run's own.
+    /// Delay of the actions on their way to the environment, in the same forms.
     #[arg(long)]
     pub action_delay: Option<DelayProcess>,
-    /// Evaluate with these timestamps instead of the run's own.
+    /// Under a random delay, whether the agent is told each observation's time:
+    /// `revealed` or `hidden`.
     #[arg(long)]
     pub timestamps: Option<Timestamps>,
 }

@@ -157,11 +157,10 @@ fn eval_q(a: EvalQArgs) -> Result<()> {
 }
 
 fn train(a: TrainArgs) -> Result<()> {
-    let TrainArgs { config, env, r, delay, action_delay, timestamps, method, seed, steps, set, out, force, resume } = a;
+    let TrainArgs { config, env, r, delays, method, seed, steps, set, out, force, resume } = a;
     let cfg = if resume {
         RunDir::resume(&out)?
     } else {
-        let delays = DelayFlags { delay, action_delay, timestamps };
         let cfg = train_settings(config.as_deref(), env, r, delays, method, seed, steps, &set)?;
         let dir = if force { RunDir::replace(&out)? } else { RunDir::create(&out)? };
         dir.write_config(&cfg.resolved()?)?;
@@ -190,13 +189,6 @@ fn train(a: TrainArgs) -> Result<()> {
         s.decisions_per_sec
     );
     Ok(())
-}
-
-/// The delay flags of `train`.
-struct DelayFlags {
-    delay: Option<DelayProcess>,
-    action_delay: Option<DelayProcess>,
-    timestamps: Option<Timestamps>,
 }
 
 /// A delay flag as a config value: an integer for a constant, the string form otherwise
@@ -252,7 +244,7 @@ fn train_settings(
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
-    let EvalArgs { dir, steps, seed, delay, action_delay, timestamps } = a;
+    let EvalArgs { dir, steps, seed, delays: DelayFlags { delay, action_delay, timestamps } } = a;
     let (mut cfg, mut agent) = load_run(&dir)?;
     let steps = steps.unwrap_or(cfg.final_eval_steps);
     let seed = seed.unwrap_or(cfg.final_eval_seed());
