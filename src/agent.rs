@@ -69,8 +69,8 @@ pub struct AgentSpec {
     pub delay: usize,
     /// AMDP's action slots (at least `delay`).
     pub amdp_slots: usize,
-    /// Whether the delay is constant: the optimal AMDP is solved for constant delays only.
-    pub constant_delay: bool,
+    /// The delay itself (the optimal AMDP is solved for it).
+    pub delays: DelayConfig,
     /// The model kind.
     pub model: ModelKind,
     /// SMBS settings (α also weights the exact belief's std).
@@ -101,10 +101,11 @@ impl AgentSpec {
             |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
         match self.method {
             Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),
-            Method::OptimalAmdp if !self.constant_delay => Err(config_err(
-                "method",
-                "optimal-amdp is solved for constant delays; under a random delay use exact-belief or a learning method",
-            )),
+            Method::OptimalAmdp if self.delays.constant_split().is_none() => {
+                let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
+                crate::policy::random_amdp_size(table.n_states(), table.n_actions(), &self.delays, self.max_amdp_states)
+                    .map(|_| ())
+            }
             Method::OptimalAmdp => {
                 let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
                 let size = (table.n_actions() as f64).powi(self.delay as i32) * table.n_states() as f64;
@@ -188,7 +189,12 @@ impl Agent {
             None
         };
         let policy_spec =
-            PolicySpec { delay: spec.delay, smbs: spec.smbs.clone(), max_amdp_states: spec.max_amdp_states };
+            PolicySpec {
+                delay: spec.delay,
+                smbs: spec.smbs.clone(),
+                max_amdp_states: spec.max_amdp_states,
+                delays: spec.delays.clone(),
+            };
         let policy = crate::policy::build(spec.method, &policy_spec, task.as_ref())?;
         let mut agent = Self {
             replay: Replay::new(q_dim, if q.is_some() { spec.ddqn.buffer_size } else { 1 }),

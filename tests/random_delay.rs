@@ -373,3 +373,81 @@ fn the_cli_takes_random_delays_and_refuses_bad_specs_in_one_line() {
     let (_, _, err) = delayrl_cli(&["rollout", "--env", "frozen-lake", "--delay", "gauss:5"]);
     assert!(err.contains("uniform:A:B") && err.contains("markov:MEAN:P"), "the error names the forms: {err}");
 }
+
+/// Under a zero-variance delay the information-state solver is the constant AMDP's value
+/// iteration: the same Q-values on every augmented state.
+#[test]
+fn the_optimal_policy_under_a_zero_variance_delay_is_the_constant_amdp() {
+    use delayrl::policy::{solve_amdp, solve_random_amdp};
+    for (task, d) in [("stormy-road", 2), ("frozen-lake", 2), ("stormy-road", 0)] {
+        let t = envs::make_task(task, Some(0.1)).unwrap();
+        let table = t.table().unwrap();
+        let constant = solve_amdp(&table, t.gamma(), d, 1e-11, 1_000_000).unwrap();
+        let cfg = DelayConfig::new(DelayProcess::Uniform { lo: d, hi: d }, DelayProcess::Constant(0));
+        let random = solve_random_amdp(&table, t.gamma(), &cfg, 1e-11, 1_000_000).unwrap();
+        let na = table.n_actions();
+        for s in 0..table.n_states() {
+            for code in 0..na.pow(d as u32) {
+                let pending = (0..d).map(|k| (code / na.pow((d - 1 - k) as u32)) % na).collect();
+                let info = AugmentedState::new(Obs::Discrete(s), pending);
+                let (a, b) = (constant.q_values(&info).unwrap(), random.q_values(&info).unwrap());
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-8, "{task} d={d} {info:?}: {a:?} vs {b:?}");
+                }
+            }
+        }
+    }
+}
+
+/// The solver's value of each episode's first information state is what following its
+/// policy in the real wrapper returns (discounted in environment time): the wrapper's
+/// in-order delivery and the solver's arrival hazards describe the same process.
+#[test]
+fn the_optimal_policys_value_is_what_it_earns_in_the_wrapper_under_random_delays() {
+    use delayrl::policy::solve_random_amdp;
+    for (task, obs, act) in [("stormy-road", "uniform:1:3", 0), ("stormy-road", "table:0.5,0,0.5", 1), ("frozen-lake", "uniform:0:2", 0)] {
+        let t = envs::make_task(task, Some(0.1)).unwrap();
+        let table = t.table().unwrap();
+        let cfg = DelayConfig::new(p(obs), DelayProcess::Constant(act));
+        let sol = solve_random_amdp(&table, t.gamma(), &cfg, 1e-10, 5_000_000).unwrap();
+        let mut env = Delayed::new(envs::make(task, Some(0.1)).unwrap(), cfg).unwrap();
+        let mut diffs = vec![];
+        for episode in 0..1_500u64 {
+            let mut info = env.reset(Some(episode));
+            let predicted = sol.q_values(&info).unwrap().into_iter().fold(f64::MIN, f64::max);
+            let (mut ret, mut discount) = (0.0, 1.0);
+            loop {
+                let s = env.step(sol.act(&info).unwrap()).unwrap();
+                for tr in &s.transitions {
+                    ret += discount * tr.reward;
+                    discount *= t.gamma();
+                }
+                if s.terminated || s.truncated {
+                    break;
+                }
+                info = s.state;
+            }
+            diffs.push(ret - predicted);
+        }
+        let n = diffs.len() as f64;
+        let mean = diffs.iter().sum::<f64>() / n;
+        let se = (diffs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+        assert!(mean.abs() < 4.0 * se + 1e-3, "{task} {obs} E={act}: earned − predicted = {mean:.4} ± {se:.4}");
+    }
+}
+
+#[test]
+fn the_optimal_policy_refuses_what_it_cannot_solve_in_one_line() {
+    use delayrl::policy::solve_random_amdp;
+    let t = envs::make_task("frozen-lake", Some(0.1)).unwrap();
+    let table = t.table().unwrap();
+    for (cfg, needle) in [
+        (DelayConfig::new(p("markov:3:0.2"), DelayProcess::Constant(0)), "i.i.d."),
+        (DelayConfig::new(p("uniform:1:3"), p("uniform:0:1")), "constant action delay"),
+        (DelayConfig::new(p("uniform:1:3"), DelayProcess::Constant(0)).with_timestamps(Timestamps::Hidden), "revealed"),
+        (DelayConfig::new(p("uniform:1:9"), DelayProcess::Constant(0)), "max_amdp_states"),
+    ] {
+        let e = solve_random_amdp(&table, t.gamma(), &cfg, 1e-9, 5_000_000).unwrap_err().to_string();
+        assert!(e.contains(needle) && !e.contains('\n'), "{e}");
+    }
+}

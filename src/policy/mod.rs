@@ -18,6 +18,7 @@
 pub mod amdp;
 pub mod delayed_q;
 pub mod exact;
+pub mod random_amdp;
 pub mod smbs;
 
 use serde::{Deserialize, Serialize};
@@ -32,6 +33,7 @@ use crate::rng::{Rng, RngExt};
 pub use amdp::{Amdp, amdp_features};
 pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
 pub use exact::{AmdpSolution, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
+pub use random_amdp::{RandomAmdpSolution, random_amdp_size, solve_random_amdp};
 pub use smbs::{Smbs, SmbsConfig};
 
 /// How a delayed agent chooses its action.
@@ -188,6 +190,8 @@ pub struct PolicySpec {
     pub smbs: SmbsConfig,
     /// Refuse the optimal AMDP above this many augmented states.
     pub max_amdp_states: usize,
+    /// The delay the optimal AMDP is solved for: a constant `delay`, or a random one.
+    pub delays: crate::env::DelayConfig,
 }
 
 /// The policy of `method` on `task`: the one place methods are dispatched. The optimal
@@ -209,7 +213,11 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
         }
         Method::OptimalAmdp => {
             let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
-            Box::new(solve_amdp(&table, task.gamma(), spec.delay, 1e-9, spec.max_amdp_states)?)
+            if spec.delays.constant_split().is_some() {
+                Box::new(solve_amdp(&table, task.gamma(), spec.delay, 1e-9, spec.max_amdp_states)?)
+            } else {
+                Box::new(solve_random_amdp(&table, task.gamma(), &spec.delays, 1e-9, spec.max_amdp_states)?)
+            }
         }
     })
 }

@@ -159,7 +159,7 @@ impl TrainConfig {
             method: self.method,
             delay: self.max_delay(),
             amdp_slots: self.slots(),
-            constant_delay: self.delay_config().constant_split().is_some(),
+            delays: self.delay_config(),
             model: self.model,
             smbs: self.smbs.clone(),
             ddqn: self.ddqn.clone(),

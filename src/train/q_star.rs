@@ -170,7 +170,7 @@ pub fn train_q_on(
         method: Method::Oblivious,
         delay: 0,
         amdp_slots: 0,
-        constant_delay: true,
+        delays: DelayConfig::constant(0),
         model: ModelKind::Auto,
         smbs: SmbsConfig::default(),
         ddqn: cfg.ddqn.clone(),

@@ -1,0 +1,210 @@
+//! The optimal policy under a random observation delay (issue 15; docs/design.md §1.4), by
+//! value iteration on the true table.
+//!
+//! With i.i.d. observation delays `D` (uniform or a table), in-order delivery and revealed
+//! timestamps, the agent's information `(s_k, pending)` is a Markov state: given that
+//! `x_{k+1}` has not arrived by clock `c`, only its own delay is constrained
+//! (`D_{k+1} ≥ age`), and the packets behind it are unconstrained. So within a step the
+//! packets arrive one after another: the first pending one with probability
+//! `P(D = a) / P(D ≥ a)`, each later one with `P(D ≤ a')`, where `a` is the observation's
+//! age (`pending − E`, `E` the constant action delay) when that packet is next in line. Each
+//! arrival reveals one environment step: its reward counts undiscounted and what follows is
+//! discounted by γ (environment time, as the evaluation discounts).
+//!
+//! Two tables over `(s, pending)` of every length up to `max D + E`: `V`, the value when
+//! the agent decides, and `U`, the value in the middle of a step after at least one
+//! arrival. A Markov delay is not i.i.d., and its state would have to enter the table; it
+//! is refused, as is a random action delay.
+
+use super::{DelayedPolicy, Learned};
+use crate::env::{AugmentedState, DelayConfig, DelayProcess, Timestamps, TransitionTable};
+use crate::error::{Result, config_err, mismatch};
+use crate::rng::Rng;
+use crate::stats::argmax;
+
+/// The solved information-state MDP. See the module docs.
+#[derive(Clone, Debug)]
+pub struct RandomAmdpSolution {
+    table: TransitionTable,
+    gamma: f64,
+    /// `P(D = k)`.
+    probs: Vec<f64>,
+    action_delay: usize,
+    /// The longest pending list, `max D + E`.
+    longest: usize,
+    /// Where each length's block starts.
+    offsets: Vec<usize>,
+    v: Vec<f64>,
+    u: Vec<f64>,
+}
+
+/// The number of `(s, pending)` states of every length up to `longest`, if it fits a usize.
+fn count(ns: usize, na: usize, longest: usize) -> Option<Vec<usize>> {
+    let mut offsets = vec![0usize];
+    let mut block = ns;
+    for _ in 0..=longest {
+        let next = offsets.last()?.checked_add(block)?;
+        offsets.push(next);
+        block = block.checked_mul(na)?;
+    }
+    Some(offsets)
+}
+
+impl RandomAmdpSolution {
+    fn na(&self) -> usize {
+        self.table.n_actions()
+    }
+    fn index(&self, len: usize, s: usize, code: usize) -> usize {
+        self.offsets[len] + s * self.na().pow(len as u32) + code
+    }
+    /// The probability that the next packet in line arrives now, with `len` actions
+    /// pending behind the held state, when it is the step's first (`first`) or a later one.
+    ///
+    /// The packet in line, `x_{k+1}`, was sent `len − 1 − E` clock steps before now (the
+    /// last `E` pending actions have not reached the environment); with fewer than `E + 1`
+    /// pending it does not exist yet.
+    fn hazard(&self, len: usize, first: bool) -> f64 {
+        let Some(age) = len.checked_sub(1 + self.action_delay) else {
+            return 0.0;
+        };
+        let p = |k: usize| self.probs.get(k).copied().unwrap_or(0.0);
+        if first {
+            let tail: f64 = self.probs.iter().skip(age).sum();
+            if tail <= 0.0 { 1.0 } else { p(age) / tail }
+        } else {
+            self.probs.iter().take(age + 1).sum()
+        }
+    }
+    /// One arrival from `s` with pending `code` of length `len`: the oldest action's reward,
+    /// then γ·U of the shorter list.
+    fn arrive(&self, len: usize, s: usize, code: usize) -> f64 {
+        let rest = self.na().pow(len as u32 - 1);
+        let (oldest, tail) = (code / rest, code % rest);
+        self.table
+            .row(s, oldest)
+            .iter()
+            .map(|e| e.prob * (e.reward + if e.terminated { 0.0 } else { self.gamma * self.u[self.index(len - 1, e.next, tail)] }))
+            .sum()
+    }
+    /// `Q(s, pending, a)`: append `a`; the first packet arrives with its hazard, else the
+    /// agent decides again with the longer list.
+    fn q_at(&self, len: usize, s: usize, code: usize, a: usize) -> f64 {
+        let (longer, longer_code) = (len + 1, code * self.na() + a);
+        let h = self.hazard(longer, true);
+        let wait = if h < 1.0 && longer <= self.longest { self.v[self.index(longer, s, longer_code)] } else { 0.0 };
+        h * self.arrive(longer, s, longer_code) + (1.0 - h) * wait
+    }
+
+    /// `Q(I_t, ·)` for revealed timestamps.
+    pub fn q_values(&self, info: &AugmentedState) -> Result<Vec<f64>> {
+        let (ns, na, len) = (self.table.n_states(), self.na(), info.pending_actions.len());
+        let s = info.state.index().filter(|&s| s < ns).ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))?;
+        if info.age.is_none() {
+            return Err(config_err("timestamps", "the optimal policy under a random delay needs revealed timestamps"));
+        }
+        if len > self.longest || len < self.action_delay || info.pending_actions.iter().any(|&a| a >= na) {
+            return Err(mismatch(format!(
+                "pending actions {:?} do not fit the solved delay (between {} and {} pending)",
+                info.pending_actions, self.action_delay, self.longest
+            )));
+        }
+        let code = info.pending_actions.iter().fold(0, |acc, &a| acc * na + a);
+        Ok((0..na).map(|a| self.q_at(len, s, code, a)).collect())
+    }
+    /// The optimal action.
+    pub fn act(&self, info: &AugmentedState) -> Result<usize> {
+        Ok(argmax(&self.q_values(info)?))
+    }
+}
+
+impl DelayedPolicy for RandomAmdpSolution {
+    fn act(&mut self, info: &AugmentedState, _: Learned<'_>, _: &mut Rng) -> Result<usize> {
+        RandomAmdpSolution::act(self, info)
+    }
+}
+
+/// The `(observation delay, constant action delay)` the solver takes from `delays`, and the
+/// number of states it would need; an error naming what it cannot solve or the count over
+/// `max_states`.
+pub fn random_amdp_size(
+    n_states: usize,
+    n_actions: usize,
+    delays: &DelayConfig,
+    max_states: usize,
+) -> Result<(DelayProcess, usize, usize)> {
+    let Some(action_delay) = delays.action.constant() else {
+        return Err(config_err(
+            "action_delay",
+            "the optimal policy is solved for a constant action delay; under a random one the landing times would have to enter its state",
+        ));
+    };
+    let observation = &delays.observation;
+    if delays.timestamps == Timestamps::Hidden {
+        return Err(config_err("timestamps", "the optimal policy under a random delay is solved for revealed timestamps"));
+    }
+    if matches!(observation, DelayProcess::Markov { .. }) && observation.constant().is_none() {
+        return Err(config_err(
+            "delay",
+            "the optimal policy is solved for i.i.d. delays (constant, uniform, table); a Markov delay's state would have to enter its table",
+        ));
+    }
+    let longest = observation.max().saturating_add(action_delay);
+    let total = count(n_states, n_actions, longest).map(|o| o[longest + 1]);
+    match total {
+        Some(total) if total <= max_states => Ok((observation.clone(), action_delay, total)),
+        Some(total) => Err(config_err(
+            "max_amdp_states",
+            format!(
+                "the optimal policy under this delay needs {total} information states (|S| = {n_states}, up to {n_actions}^{longest} pending lists), above the limit of {max_states}; raise max_amdp_states or narrow the delay"
+            ),
+        )),
+        None => Err(config_err("delay", format!("the optimal policy with up to {longest} pending actions is too large to count"))),
+    }
+}
+
+/// Solves the information-state MDP of `table` under `delays` (an i.i.d. observation delay,
+/// a constant action delay, revealed timestamps), by Gauss–Seidel value iteration to `tol`.
+/// Refuses anything else, and more than `max_states` states (naming the count).
+pub fn solve_random_amdp(
+    table: &TransitionTable,
+    gamma: f64,
+    delays: &DelayConfig,
+    tol: f64,
+    max_states: usize,
+) -> Result<RandomAmdpSolution> {
+    let (ns, na) = (table.n_states(), table.n_actions());
+    let (observation, action_delay, total) = random_amdp_size(ns, na, delays, max_states)?;
+    let longest = observation.max() + action_delay;
+    let offsets = count(ns, na, longest).expect("counted above");
+    let mut sol = RandomAmdpSolution {
+        table: table.clone(),
+        gamma,
+        probs: observation.probabilities(),
+        action_delay,
+        longest,
+        offsets,
+        v: vec![0.0; total],
+        u: vec![0.0; total],
+    };
+    loop {
+        let mut change = 0.0f64;
+        for len in 0..=longest {
+            let hazard = sol.hazard(len, false);
+            for s in 0..ns {
+                for code in 0..na.pow(len as u32) {
+                    let i = sol.index(len, s, code);
+                    let arrive = if hazard > 0.0 { sol.arrive(len, s, code) } else { 0.0 };
+                    let u = hazard * arrive + (1.0 - hazard) * sol.v[i];
+                    change = change.max((u - sol.u[i]).abs());
+                    sol.u[i] = u;
+                    let best = (0..na).map(|a| sol.q_at(len, s, code, a)).fold(f64::MIN, f64::max);
+                    change = change.max((best - sol.v[i]).abs());
+                    sol.v[i] = best;
+                }
+            }
+        }
+        if change < tol {
+            return Ok(sol);
+        }
+    }
+}
