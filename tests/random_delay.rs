@@ -451,3 +451,33 @@ fn the_optimal_policy_refuses_what_it_cannot_solve_in_one_line() {
         assert!(e.contains(needle) && !e.contains('\n'), "{e}");
     }
 }
+
+/// The solver's arrival hazards against the wrapper: how many transitions a step reveals,
+/// given how many actions were pending, follows the law the solver plans with (chi-square
+/// per pending length, Holm-free: every length must pass at 0.999).
+#[test]
+fn the_solvers_arrival_law_is_the_wrappers() {
+    use delayrl::policy::solve_random_amdp;
+    let t = envs::make_task("stormy-road", Some(0.1)).unwrap();
+    let table = t.table().unwrap();
+    for (obs, act) in [("uniform:1:3", 0), ("table:0.5,0,0.5", 1), ("uniform:0:4", 0), ("table:0.1,0.2,0.3,0.4", 2)] {
+        let cfg = DelayConfig::new(p(obs), DelayProcess::Constant(act));
+        let sol = solve_random_amdp(&table, t.gamma(), &cfg, 1e-6, 5_000_000).unwrap();
+        let mut env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg).unwrap();
+        let longest = p(obs).max() + act;
+        let mut counts = vec![vec![0usize; longest + 2]; longest + 1];
+        let mut rng = seeded(9, Stream::Policy);
+        let mut info = env.reset(Some(1));
+        for _ in 0..60_000 {
+            let s = env.step(rng.random_range(0..4)).unwrap();
+            counts[info.pending_actions.len()][s.transitions.len()] += 1;
+            info = if s.terminated || s.truncated { env.reset(None) } else { s.state };
+        }
+        for (len, row) in counts.iter().enumerate().filter(|(_, r)| r.iter().sum::<usize>() >= 500) {
+            let law = sol.arrival_distribution(len);
+            let df = law.iter().filter(|&&q| q > 0.0).count().saturating_sub(1).max(1);
+            let stat = chi_square(row, &law);
+            assert!(stat < chi_square_critical(df), "{obs} E={act}, {len} pending: counts {row:?} vs law {law:?} (chi-square {stat:.1})");
+        }
+    }
+}

@@ -95,6 +95,22 @@ impl RandomAmdpSolution {
         h * self.arrive(longer, s, longer_code) + (1.0 - h) * wait
     }
 
+    /// The model's law of the number of transitions one agent step reveals when `len`
+    /// actions are pending before it: `P(m)` for `m = 0..=len + 1`. A test holds it against
+    /// what the wrapper does.
+    pub fn arrival_distribution(&self, len: usize) -> Vec<f64> {
+        let longer = len + 1;
+        let mut out = vec![0.0; longer + 1];
+        let mut reach = self.hazard(longer, true); // P(m ≥ 1)
+        out[0] = 1.0 - reach;
+        for j in 1..=longer {
+            let more = self.hazard(longer - j, false);
+            out[j] = reach * (1.0 - more);
+            reach *= more;
+        }
+        out
+    }
+
     /// `Q(I_t, ·)` for revealed timestamps.
     pub fn q_values(&self, info: &AugmentedState) -> Result<Vec<f64>> {
         let (ns, na, len) = (self.table.n_states(), self.na(), info.pending_actions.len());
