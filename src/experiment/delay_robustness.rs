@@ -5,12 +5,11 @@
 //! observation side with revealed timestamps, so SMBS and Delayed-Q roll exactly the
 //! actions sent since the observed state, and AMDP reads them in its 9 padded slots.
 //!
-//! On the tabular tasks the report also gives each method's gap to the optimal AMDP at the
-//! constant d = 5, evaluated by the same protocol (a gap, not a ratio: Stormy Road's
-//! returns change sign). The optimum under the random delays
-//! themselves is not computed: with in-order delivery the age of the held observation is
-//! not Markov in `(s, age, pending)` (it depends on the arrival times still in flight), so
-//! its value iteration needs those times in the state (docs/design.md §5).
+//! On the tabular tasks the report also gives each method's gap to the optimal policy
+//! under the same delay, evaluated by the same protocol (a gap, not a ratio: Stormy Road's
+//! returns change sign), where it is computed: at d = 5 (`solve_amdp`) and under U[3, 7]
+//! (`solve_random_amdp`, i.i.d. delays). Under U[1, 9] its table would exceed
+//! `max_amdp_states`, and the Markov walk is not i.i.d., so those columns have no optimum.
 
 use std::path::Path;
 
@@ -18,6 +17,7 @@ use super::plot::{BarPanel, BarSeries, Bars, method_color, save};
 use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::env::DelayProcess;
 use crate::error::{Result, config_err};
+use crate::eval::EvalResult;
 use crate::policy::Method;
 use crate::stats::mean_std;
 use crate::sweep::{Run, run_sweep};
@@ -31,6 +31,8 @@ pub const METHODS: [Method; 3] = [Method::Smbs, Method::DelayedQ, Method::Amdp];
 pub const TRAIN_DELAY: usize = 5;
 /// AMDP's action slots: the largest evaluation delay.
 pub const SLOTS: usize = 9;
+/// The evaluation delays under which the optimal policy is solved (tabular tasks).
+pub const SOLVED: [&str; 2] = ["5", "uniform:3:7"];
 /// The evaluation delays, by growing variance: `(label, spec)`.
 pub const SETTINGS: [(&str, &str); 4] =
     [("d=5", "5"), ("U[3,7]", "uniform:3:7"), ("U[1,9]", "uniform:1:9"), ("Markov[1,9]", "markov:5:0.2:1:9")];
@@ -51,9 +53,9 @@ pub fn values(rows: &[ReproRow], env: &str, method: Method, spec: &str) -> Vec<f
     v.into_iter().map(super::claims::compared).collect()
 }
 
-/// The optimal AMDP's compared statistic at the constant training delay (tabular tasks).
-pub fn optimum(rows: &[ReproRow], env: &str) -> Option<f64> {
-    let v = values(rows, env, Method::OptimalAmdp, SETTINGS[0].1);
+/// The optimal policy's compared statistic under the delay `spec`, where it was solved.
+pub fn optimum(rows: &[ReproRow], env: &str, spec: &str) -> Option<f64> {
+    let v = values(rows, env, Method::OptimalAmdp, spec);
     (!v.is_empty()).then(|| mean_std(v).0)
 }
 
@@ -61,47 +63,73 @@ pub fn optimum(rows: &[ReproRow], env: &str) -> Option<f64> {
 /// the figure.
 pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let mut runs = vec![];
+    let parse = |spec: &str| spec.parse::<DelayProcess>().map_err(|e| config_err("delay", e));
     for (env, r) in TASKS {
-        let methods: Vec<Method> =
-            METHODS.iter().copied().chain(tabular(env).then_some(Method::OptimalAmdp)).collect();
-        for method in methods {
-            for seed in 0..if method.learns() { params.seeds } else { 1 } {
-                let id = format!("env={env},method={method},seed={seed}");
-                let config = TrainConfig {
-                    env: env.into(),
-                    r: Some(r),
-                    delay: DelayProcess::Constant(TRAIN_DELAY),
-                    amdp_slots: (method == Method::Amdp).then_some(SLOTS),
-                    method,
-                    seed,
-                    ..params.base()
-                };
-                config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
-                runs.push(Run { id, config });
-            }
+        // The learners at d = 5, then the optimal policy under each delay it is solved for.
+        let mut grid: Vec<(Method, &str, u64)> =
+            METHODS.iter().flat_map(|&m| (0..params.seeds).map(move |seed| (m, SETTINGS[0].1, seed))).collect();
+        // The tiny scale (the tests') solves d = 5 only: the U[3,7] tables take a minute.
+        let solved = if params.scale == super::Scale::Tiny { &SOLVED[..1] } else { &SOLVED[..] };
+        if tabular(env) {
+            grid.extend(solved.iter().map(|&spec| (Method::OptimalAmdp, spec, 0)));
+        }
+        for (method, spec, seed) in grid {
+            // The first optimal run keeps the id it had before U[3,7] was solved, so its
+            // cached directory stays valid.
+            let id = match method {
+                Method::OptimalAmdp if spec != SETTINGS[0].1 => format!("env={env},method={method},delay={spec}"),
+                _ => format!("env={env},method={method},seed={seed}"),
+            };
+            let config = TrainConfig {
+                env: env.into(),
+                r: Some(r),
+                delay: parse(spec)?,
+                amdp_slots: (method == Method::Amdp).then_some(SLOTS),
+                method,
+                seed,
+                ..params.base()
+            };
+            config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
+            runs.push(Run { id, config });
         }
     }
     let dir = out.join("delay-robustness");
     let bar = progress(runs.len() as u64, "delay-robust");
     let trained = run_sweep(&runs, &dir, jobs, &bar)?;
     bar.finish_and_clear();
-    // Each finished run, evaluated under each setting; the optimal AMDP only at the
-    // constant delay it is solved for.
-    let jobs_list: Vec<(&crate::sweep::RunRow, &str)> = trained
+    // Each learner, evaluated under each setting; the optimal policy under the delay it is
+    // solved for.
+    let jobs_list: Vec<(&crate::sweep::RunRow, String)> = trained
         .iter()
         .flat_map(|row| {
-            let n = if row.method == Method::OptimalAmdp { 1 } else { SETTINGS.len() };
-            SETTINGS[..n].iter().map(move |&(_, spec)| (row, spec))
+            let own = runs.iter().find(|r| r.id == row.id).map(|r| r.config.delay.to_string());
+            let specs: Vec<String> = match (row.method, own) {
+                (Method::OptimalAmdp, Some(own)) => vec![own],
+                _ => SETTINGS.iter().map(|s| s.1.to_string()).collect(),
+            };
+            specs.into_iter().map(move |spec| (row, spec))
         })
         .collect();
     let bar = progress(jobs_list.len() as u64, "evaluations");
     let rows = crate::par::map(
         &jobs_list,
         jobs,
-        |&(row, spec)| -> Result<ReproRow> {
-            let (mut cfg, mut agent) = load_run(&dir.join("runs").join(&row.id))?;
-            cfg.delay = spec.parse().map_err(|e: String| config_err("delay", e))?;
-            let e = agent.evaluate(&cfg.task()?, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
+        |(row, spec)| -> Result<ReproRow> {
+            // The optimal policy's own final evaluation is this one (same delay, steps and
+            // seed); loading it would solve its table again.
+            let e = if row.method == Method::OptimalAmdp {
+                EvalResult {
+                    mean_return: row.mean_return,
+                    mean_discounted: row.mean_discounted,
+                    reward_per_step: row.reward_per_step,
+                    episodes: row.episodes,
+                    steps: row.final_eval_steps,
+                }
+            } else {
+                let (mut cfg, mut agent) = load_run(&dir.join("runs").join(&row.id))?;
+                cfg.delay = spec.parse().map_err(|e: String| config_err("delay", e))?;
+                agent.evaluate(&cfg.task()?, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?
+            };
             Ok(ReproRow {
                 experiment: Experiment::DelayRobustness,
                 id: format!("{},eval={spec}", row.id),
@@ -117,7 +145,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 m: row.m,
                 fill: row.fill.clone(),
                 config: row.config.clone(),
-                variant: spec.into(),
+                variant: spec.clone(),
                 mean_return: e.mean_return,
                 std_return: f64::NAN,
                 mean_discounted: e.mean_discounted,

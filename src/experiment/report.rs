@@ -228,14 +228,14 @@ fn gap_section(w: &mut String, rows: &[ReproRow]) {
 
 /// Delay robustness: each method's compared statistic per task and evaluation delay.
 fn delay_robustness_section(w: &mut String, rows: &[ReproRow]) {
-    use super::delay_robustness::{METHODS, SETTINGS, TASKS, optimum, tabular, values};
+    use super::delay_robustness::{METHODS, SETTINGS, TASKS, optimum, values};
     if !rows.iter().any(|r| r.experiment == Experiment::DelayRobustness) {
         return;
     }
     let _ = writeln!(w, "## Robustness to the delay distribution (ours)\n\n![delay robustness](figures/delay_robustness.png)\n");
     let _ = writeln!(
         w,
-        "Each method is trained at the constant d = 5 (AMDP with 9 padded action slots), then its best policy is evaluated under the observation delays below, with revealed timestamps and in-order delivery (docs/design.md §1.4). The statistic is the discounted return on Frozen Lake and the return elsewhere, mean ± std over seeds; on the tabular tasks the parenthesis is the gap to the optimal AMDP at d = 5 by the same protocol (the optimum under the random delays themselves is not computed). Markov[1,9] is a walk that starts at 5 and moves by ±1 with probability 0.2 a step.\n"
+        "Each method is trained at the constant d = 5 (AMDP with 9 padded action slots), then its best policy is evaluated under the observation delays below, with revealed timestamps and in-order delivery (docs/design.md §1.4). The statistic is the discounted return on Frozen Lake and the return elsewhere, mean ± std over seeds; on the tabular tasks the parenthesis is the gap to the optimal policy under the same delay, by the same protocol, where it is solved: at d = 5 and under U[3,7] (i.i.d.; docs/design.md §1.4). Under U[1,9] its table exceeds `max_amdp_states`, and the Markov walk is not i.i.d. Markov[1,9] is a walk that starts at 5 and moves by ±1 with probability 0.2 a step.\n"
     );
     let _ = writeln!(w, "| task | method | {} |\n|---|---|{}", SETTINGS.map(|s| s.0).join(" | "), "---|".repeat(SETTINGS.len()));
     for (env, _) in TASKS {
@@ -244,7 +244,7 @@ fn delay_robustness_section(w: &mut String, rows: &[ReproRow]) {
                 .iter()
                 .map(|&(_, spec)| {
                     let v = values(rows, env, m, spec);
-                    match optimum(rows, env).filter(|_| tabular(env)) {
+                    match optimum(rows, env, spec) {
                         Some(opt) => format!("{} (gap {:.3})", pm(&v), opt - mean_std(v.iter().copied()).0),
                         None => pm(&v),
                     }
@@ -252,8 +252,10 @@ fn delay_robustness_section(w: &mut String, rows: &[ReproRow]) {
                 .collect();
             let _ = writeln!(w, "| {env} | {m} | {} |", cells.join(" | "));
         }
-        if let Some(opt) = optimum(rows, env).filter(|_| tabular(env)) {
-            let _ = writeln!(w, "| {env} | optimal-amdp (d = 5) | {opt:.3} | | | |");
+        let solved: Vec<String> =
+            SETTINGS.iter().map(|&(_, spec)| optimum(rows, env, spec).map_or("—".into(), |o| format!("{o:.3}"))).collect();
+        if solved.iter().any(|s| s != "—") {
+            let _ = writeln!(w, "| {env} | optimal | {} |", solved.join(" | "));
         }
     }
     let _ = writeln!(w);

@@ -34,6 +34,10 @@ pub struct RandomAmdpSolution {
     longest: usize,
     /// Where each length's block starts.
     offsets: Vec<usize>,
+    /// `|A|^len` for every length, read on every backup.
+    powers: Vec<usize>,
+    /// The hazards of every length, first and later: `(first, next)`.
+    hazards: Vec<(f64, f64)>,
     v: Vec<f64>,
     u: Vec<f64>,
 }
@@ -55,7 +59,7 @@ impl RandomAmdpSolution {
         self.table.n_actions()
     }
     fn index(&self, len: usize, s: usize, code: usize) -> usize {
-        self.offsets[len] + s * self.na().pow(len as u32) + code
+        self.offsets[len] + s * self.powers[len] + code
     }
     /// The probability that the next packet in line arrives now, with `len` actions
     /// pending behind the held state, when it is the step's first (`first`) or a later one.
@@ -78,7 +82,7 @@ impl RandomAmdpSolution {
     /// One arrival from `s` with pending `code` of length `len`: the oldest action's reward,
     /// then γ·U of the shorter list.
     fn arrive(&self, len: usize, s: usize, code: usize) -> f64 {
-        let rest = self.na().pow(len as u32 - 1);
+        let rest = self.powers[len - 1];
         let (oldest, tail) = (code / rest, code % rest);
         self.table
             .row(s, oldest)
@@ -90,7 +94,7 @@ impl RandomAmdpSolution {
     /// agent decides again with the longer list.
     fn q_at(&self, len: usize, s: usize, code: usize, a: usize) -> f64 {
         let (longer, longer_code) = (len + 1, code * self.na() + a);
-        let h = self.hazard(longer, true);
+        let h = self.hazards[longer].0;
         let wait = if h < 1.0 && longer <= self.longest { self.v[self.index(longer, s, longer_code)] } else { 0.0 };
         h * self.arrive(longer, s, longer_code) + (1.0 - h) * wait
     }
@@ -199,13 +203,16 @@ pub fn solve_random_amdp(
         action_delay,
         longest,
         offsets,
+        powers: (0..=longest + 1).map(|l| na.pow(l as u32)).collect(),
+        hazards: vec![],
         v: vec![0.0; total],
         u: vec![0.0; total],
     };
+    sol.hazards = (0..=longest + 1).map(|l| (sol.hazard(l, true), sol.hazard(l, false))).collect();
     loop {
         let mut change = 0.0f64;
         for len in 0..=longest {
-            let hazard = sol.hazard(len, false);
+            let hazard = sol.hazards[len].1;
             for s in 0..ns {
                 for code in 0..na.pow(len as u32) {
                     let i = sol.index(len, s, code);
