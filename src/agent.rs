@@ -188,13 +188,12 @@ impl Agent {
         } else {
             None
         };
-        let policy_spec =
-            PolicySpec {
-                delay: spec.delay,
-                smbs: spec.smbs.clone(),
-                max_amdp_states: spec.max_amdp_states,
-                delays: spec.delays.clone(),
-            };
+        let policy_spec = PolicySpec {
+            delay: spec.delay,
+            smbs: spec.smbs.clone(),
+            max_amdp_states: spec.max_amdp_states,
+            delays: spec.delays.clone(),
+        };
         let policy = crate::policy::build(spec.method, &policy_spec, task.as_ref())?;
         let mut agent = Self {
             replay: Replay::new(q_dim, if q.is_some() { spec.ddqn.buffer_size } else { 1 }),

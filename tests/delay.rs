@@ -256,8 +256,7 @@ fn step_into_with_reused_buffers_gives_the_stream_of_fresh_ones() {
             }
         }
         for (d, obs_delay) in [(0, 0), (4, 0), (4, 2)] {
-            let cfg =
-                DelayConfig::new(DelayProcess::Constant(obs_delay), DelayProcess::Constant(d - obs_delay));
+            let cfg = DelayConfig::new(DelayProcess::Constant(obs_delay), DelayProcess::Constant(d - obs_delay));
             let mut a = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg.clone()).unwrap();
             let mut b = Delayed::new(delayrl::envs::make(t.name, None).unwrap(), cfg).unwrap();
             assert_eq!(a.reset(Some(5)), b.reset(Some(5)));

@@ -51,17 +51,38 @@ fn the_forms_parse_print_and_refuse_with_one_line_naming_them() {
     assert!((p("markov:5:0.2").mean() - 5.0).abs() < 1e-12, "the walk's stationary law is uniform on 0..=10");
     assert_eq!(p("uniform:4:4").constant(), Some(4));
     assert_eq!(p("uniform:3:4").constant(), None);
-    for bad in ["", "x", "uniform:7:3", "uniform:3", "table:0.5,0.4", "table:-1,2", "markov:5:1.5", "markov:5:0.2:6:9", "1001", "-1"] {
+    for bad in [
+        "",
+        "x",
+        "uniform:7:3",
+        "uniform:3",
+        "table:0.5,0.4",
+        "table:-1,2",
+        "markov:5:1.5",
+        "markov:5:0.2:6:9",
+        "1001",
+        "-1",
+    ] {
         let e = bad.parse::<DelayProcess>().unwrap_err();
         assert!(!e.contains('\n'), "{bad}: {e}");
-        assert!(e.contains(bad) || e.contains("sum") || e.contains("reversed") || e.contains("limit") || e.contains("outside") || e.contains("finite"), "{bad}: {e}");
+        assert!(
+            e.contains(bad)
+                || e.contains("sum")
+                || e.contains("reversed")
+                || e.contains("limit")
+                || e.contains("outside")
+                || e.contains("finite"),
+            "{bad}: {e}"
+        );
     }
     assert!("x".parse::<DelayProcess>().unwrap_err().contains("uniform:A:B"), "the error names the forms");
 }
 
 #[test]
 fn the_empirical_distribution_of_delays_matches_the_declared_one() {
-    for (spec, thin) in [("uniform:3:7", 1), ("table:0.1,0,0.2,0.3,0.4", 1), ("markov:5:0.2", 40), ("markov:3:0.5:1:6", 20)] {
+    for (spec, thin) in
+        [("uniform:3:7", 1), ("table:0.1,0,0.2,0.3,0.4", 1), ("markov:5:0.2", 40), ("markov:3:0.5:1:6", 20)]
+    {
         let process = p(spec);
         let mut sampler = DelaySampler::new(process.clone(), Stream::ObservationDelay);
         sampler.reset(Some(11));
@@ -233,7 +254,13 @@ proptest! {
 /// applied newest-landed-first with hold, observations released in order at
 /// `A_k = max(A_{k-1}, k + D_k, H + 1)`. The wrapper must match it step by step: which
 /// action each transition applied, and how many transitions each agent step revealed.
-fn reference_matches(task: &str, obs: DelayProcess, act: DelayProcess, seed: u64, actions: &[usize]) -> Result<(), TestCaseError> {
+fn reference_matches(
+    task: &str,
+    obs: DelayProcess,
+    act: DelayProcess,
+    seed: u64,
+    actions: &[usize],
+) -> Result<(), TestCaseError> {
     let mut env = Delayed::new(envs::make(task, None).unwrap(), DelayConfig::new(obs.clone(), act.clone())).unwrap();
     let n_actions = env.num_actions();
     let first = env.reset(Some(seed));
@@ -263,10 +290,10 @@ fn reference_matches(task: &str, obs: DelayProcess, act: DelayProcess, seed: u64
     let mut sent: Vec<(usize, usize)> = first.pending_actions.iter().enumerate().map(|(j, &a)| (a, j)).collect();
     sent.extend(sent_actions.iter().enumerate().map(|(w, &a)| (a, w + h + act_d.draw())));
     let mut release = vec![0usize];
-    for tau in 0..applied.len() {
+    for (tau, &u) in applied.iter().enumerate() {
         let sent_by_then = n_fill + (tau + 1).saturating_sub(h);
         let newest = sent[..sent_by_then].iter().rposition(|&(_, lands)| lands <= tau).expect("some action has landed");
-        prop_assert_eq!(applied[tau], sent[newest].0, "environment step {}: not the newest landed action", tau);
+        prop_assert_eq!(u, sent[newest].0, "environment step {}: not the newest landed action", tau);
         let k = tau + 1;
         release.push(release[k - 1].max(k + obs_d.draw()).max(h + 1));
     }
@@ -354,7 +381,11 @@ fn delayrl_cli(args: &[&str]) -> (i32, String, String) {
 
 #[test]
 fn the_cli_takes_random_delays_and_refuses_bad_specs_in_one_line() {
-    for flags in [&["--delay", "uniform:3:7"][..], &["--delay", "markov:5:0.2", "--action-delay", "uniform:0:2"], &["--delay", "table:0.5,0.5", "--timestamps", "hidden"]] {
+    for flags in [
+        &["--delay", "uniform:3:7"][..],
+        &["--delay", "markov:5:0.2", "--action-delay", "uniform:0:2"],
+        &["--delay", "table:0.5,0.5", "--timestamps", "hidden"],
+    ] {
         let mut args = vec!["rollout", "--env", "frozen-lake", "--episodes", "3"];
         args.extend_from_slice(flags);
         let (code, out, err) = delayrl_cli(&args);
@@ -362,7 +393,12 @@ fn the_cli_takes_random_delays_and_refuses_bad_specs_in_one_line() {
         assert!(out.contains(&format!("delay={}", flags[1])), "{out}");
         assert!(out.contains("mean return"), "{out}");
     }
-    for bad in [&["--delay", "uniform:7:3"][..], &["--delay", "gauss:5"], &["--action-delay", "markov:5"], &["--timestamps", "sometimes"]] {
+    for bad in [
+        &["--delay", "uniform:7:3"][..],
+        &["--delay", "gauss:5"],
+        &["--action-delay", "markov:5"],
+        &["--timestamps", "sometimes"],
+    ] {
         let mut args = vec!["rollout", "--env", "frozen-lake"];
         args.extend_from_slice(bad);
         let (code, out, err) = delayrl_cli(&args);
@@ -405,7 +441,9 @@ fn the_optimal_policy_under_a_zero_variance_delay_is_the_constant_amdp() {
 #[test]
 fn the_optimal_policys_value_is_what_it_earns_in_the_wrapper_under_random_delays() {
     use delayrl::policy::solve_random_amdp;
-    for (task, obs, act) in [("stormy-road", "uniform:1:3", 0), ("stormy-road", "table:0.5,0,0.5", 1), ("frozen-lake", "uniform:0:2", 0)] {
+    for (task, obs, act) in
+        [("stormy-road", "uniform:1:3", 0), ("stormy-road", "table:0.5,0,0.5", 1), ("frozen-lake", "uniform:0:2", 0)]
+    {
         let t = envs::make_task(task, Some(0.1)).unwrap();
         let table = t.table().unwrap();
         let cfg = DelayConfig::new(p(obs), DelayProcess::Constant(act));
@@ -477,7 +515,10 @@ fn the_solvers_arrival_law_is_the_wrappers() {
             let law = sol.arrival_distribution(len);
             let df = law.iter().filter(|&&q| q > 0.0).count().saturating_sub(1).max(1);
             let stat = chi_square(row, &law);
-            assert!(stat < chi_square_critical(df), "{obs} E={act}, {len} pending: counts {row:?} vs law {law:?} (chi-square {stat:.1})");
+            assert!(
+                stat < chi_square_critical(df),
+                "{obs} E={act}, {len} pending: counts {row:?} vs law {law:?} (chi-square {stat:.1})"
+            );
         }
     }
 }

@@ -31,7 +31,15 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     // tabular task.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::DelayRobustness).count(), 74);
     assert!(rows.iter().all(|r| r.mean_return.is_finite() && r.episodes >= 1));
-    for fig in ["results", "q_robustness", "q_robustness_returns", "cliff_paths", "cliff_risk", "optimum_gap", "delay_robustness"] {
+    for fig in [
+        "results",
+        "q_robustness",
+        "q_robustness_returns",
+        "cliff_paths",
+        "cliff_risk",
+        "optimum_gap",
+        "delay_robustness",
+    ] {
         let png = std::fs::read(out.join("figures").join(format!("{fig}.png"))).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{fig}.png is a PNG");
         assert!(png.len() > 5_000, "{fig}.png has content");

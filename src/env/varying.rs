@@ -115,7 +115,13 @@ impl Varying {
 
     /// Starts an episode from `x_0 = first` with the `fill` actions, running the
     /// environment `H` steps ahead.
-    pub(super) fn reset<E: Env>(&mut self, env: &mut E, first: Obs, fill: &[usize], seed: Option<u64>) -> AugmentedState {
+    pub(super) fn reset<E: Env>(
+        &mut self,
+        env: &mut E,
+        first: Obs,
+        fill: &[usize],
+        seed: Option<u64>,
+    ) -> AugmentedState {
         self.obs_delay.reset(seed);
         self.action_delay.reset(seed);
         (self.clock, self.n_sent, self.last_release, self.seen_applied) = (0, 0, 0, None);
@@ -139,7 +145,12 @@ impl Varying {
     }
 
     /// One agent step: send `action`, run the environment one step, deliver what is due.
-    pub(super) fn step_into<E: Env>(&mut self, env: &mut E, action: usize, out: &mut DelayedStep) -> Result<(), EnvError> {
+    pub(super) fn step_into<E: Env>(
+        &mut self,
+        env: &mut E,
+        action: usize,
+        out: &mut DelayedStep,
+    ) -> Result<(), EnvError> {
         if !self.live {
             return Err(EnvError::NeedsReset);
         }

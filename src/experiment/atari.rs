@@ -337,7 +337,12 @@ fn evaluate_item(
 ) -> Result<EvalResult> {
     let (g, n) = (game.game(), game.num_actions());
     let missing = || Error::Missing { what: format!("{g}: a trained network"), dir: out.display().to_string() };
-    let spec = PolicySpec { delay: d, smbs: SmbsConfig { m: sc.m, alpha: 0.0 }, max_amdp_states: 0, delays: crate::env::DelayConfig::constant(d) };
+    let spec = PolicySpec {
+        delay: d,
+        smbs: SmbsConfig { m: sc.m, alpha: 0.0 },
+        max_amdp_states: 0,
+        delays: crate::env::DelayConfig::constant(d),
+    };
     let g = sc.games.iter().copied().find(|x| *x == g).ok_or_else(missing)?;
     if method == Method::Amdp {
         let (net, _) = load_run(&TrainItem { game: g, amdp_delay: Some(d) }.dir(out), n, d * n)?.ok_or_else(missing)?;

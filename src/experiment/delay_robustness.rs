@@ -47,7 +47,9 @@ pub fn tabular(env: &str) -> bool {
 pub fn values(rows: &[ReproRow], env: &str, method: Method, spec: &str) -> Vec<f64> {
     let mut v: Vec<&ReproRow> = rows
         .iter()
-        .filter(|x| x.experiment == Experiment::DelayRobustness && x.env == env && x.method == method && x.variant == spec)
+        .filter(|x| {
+            x.experiment == Experiment::DelayRobustness && x.env == env && x.method == method && x.variant == spec
+        })
         .collect();
     v.sort_by_key(|x| x.seed);
     v.into_iter().map(super::claims::compared).collect()
@@ -174,10 +176,7 @@ fn figure(rows: &[ReproRow], out: &Path) -> Result<()> {
                 .map(|&m| BarSeries {
                     label: m.name().into(),
                     color: method_color(m),
-                    values: SETTINGS
-                        .iter()
-                        .map(|&(_, spec)| mean_std(values(rows, env, m, spec)))
-                        .collect(),
+                    values: SETTINGS.iter().map(|&(_, spec)| mean_std(values(rows, env, m, spec))).collect(),
                 })
                 .collect();
             let what = if env == "frozen-lake" { "discounted return" } else { "return" };

@@ -232,12 +232,20 @@ fn delay_robustness_section(w: &mut String, rows: &[ReproRow]) {
     if !rows.iter().any(|r| r.experiment == Experiment::DelayRobustness) {
         return;
     }
-    let _ = writeln!(w, "## Robustness to the delay distribution (ours)\n\n![delay robustness](figures/delay_robustness.png)\n");
+    let _ = writeln!(
+        w,
+        "## Robustness to the delay distribution (ours)\n\n![delay robustness](figures/delay_robustness.png)\n"
+    );
     let _ = writeln!(
         w,
         "Each method is trained at the constant d = 5 (AMDP with 9 padded action slots), then its best policy is evaluated under the observation delays below, with revealed timestamps and in-order delivery (docs/design.md §1.4). The statistic is the discounted return on Frozen Lake and the return elsewhere, mean ± std over seeds; on the tabular tasks the parenthesis is the gap to the optimal policy under the same delay, by the same protocol, where it is solved: at d = 5 and under U[3,7] (i.i.d.; docs/design.md §1.4). Under U[1,9] its table exceeds `max_amdp_states`, and the Markov walk is not i.i.d. Markov[1,9] is a walk that starts at 5 and moves by ±1 with probability 0.2 a step.\n"
     );
-    let _ = writeln!(w, "| task | method | {} |\n|---|---|{}", SETTINGS.map(|s| s.0).join(" | "), "---|".repeat(SETTINGS.len()));
+    let _ = writeln!(
+        w,
+        "| task | method | {} |\n|---|---|{}",
+        SETTINGS.map(|s| s.0).join(" | "),
+        "---|".repeat(SETTINGS.len())
+    );
     for (env, _) in TASKS {
         for m in METHODS {
             let cells: Vec<String> = SETTINGS
@@ -252,8 +260,10 @@ fn delay_robustness_section(w: &mut String, rows: &[ReproRow]) {
                 .collect();
             let _ = writeln!(w, "| {env} | {m} | {} |", cells.join(" | "));
         }
-        let solved: Vec<String> =
-            SETTINGS.iter().map(|&(_, spec)| optimum(rows, env, spec).map_or("—".into(), |o| format!("{o:.3}"))).collect();
+        let solved: Vec<String> = SETTINGS
+            .iter()
+            .map(|&(_, spec)| optimum(rows, env, spec).map_or("—".into(), |o| format!("{o:.3}")))
+            .collect();
         if solved.iter().any(|s| s != "—") {
             let _ = writeln!(w, "| {env} | optimal | {} |", solved.join(" | "));
         }

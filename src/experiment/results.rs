@@ -29,7 +29,14 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
             for &r in rs {
                 for seed in 0..params.seeds {
                     let id = format!("env={env},delay={delay},method={method},r={},seed={seed}", toml::Value::Float(r));
-                    let config = TrainConfig { env: env.into(), r: Some(r), delay: DelayProcess::Constant(delay), method, seed, ..params.base() };
+                    let config = TrainConfig {
+                        env: env.into(),
+                        r: Some(r),
+                        delay: DelayProcess::Constant(delay),
+                        method,
+                        seed,
+                        ..params.base()
+                    };
                     config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
                     runs.push(Run { id, config });
                 }

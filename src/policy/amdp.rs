@@ -61,7 +61,10 @@ impl DelayedPolicy for Amdp {
             .ok_or_else(|| config_err("method", format!("{} needs its augmented network", Method::Amdp)))?;
         let (width, n) = (net.input_dim(), net.output_dim());
         if width < self.state_dim {
-            return Err(config_err("delay", format!("AMDP's network takes {width} inputs, fewer than the state's {}", self.state_dim)));
+            return Err(config_err(
+                "delay",
+                format!("AMDP's network takes {width} inputs, fewer than the state's {}", self.state_dim),
+            ));
         }
         self.x.resize(width, 0.0);
         amdp_features(info, self.state_dim, n, &mut self.x)?;

@@ -139,7 +139,9 @@ pub fn rollout_actions(info: &AugmentedState, method: Method) -> Result<&[usize]
         Some(age) => Err(mismatch(format!("age {age} disagrees with {} pending actions", info.pending_actions.len()))),
         None => Err(config_err(
             "timestamps",
-            format!("{method} rolls the actions sent since the observed state and needs revealed timestamps; amdp and oblivious act without them"),
+            format!(
+                "{method} rolls the actions sent since the observed state and needs revealed timestamps; amdp and oblivious act without them"
+            ),
         )),
     }
 }

@@ -87,7 +87,11 @@ impl RandomAmdpSolution {
         self.table
             .row(s, oldest)
             .iter()
-            .map(|e| e.prob * (e.reward + if e.terminated { 0.0 } else { self.gamma * self.u[self.index(len - 1, e.next, tail)] }))
+            .map(|e| {
+                e.prob
+                    * (e.reward
+                        + if e.terminated { 0.0 } else { self.gamma * self.u[self.index(len - 1, e.next, tail)] })
+            })
             .sum()
     }
     /// `Q(s, pending, a)`: append `a`; the first packet arrives with its hazard, else the
@@ -107,9 +111,9 @@ impl RandomAmdpSolution {
         let mut out = vec![0.0; longer + 1];
         let mut reach = self.hazard(longer, true); // P(m ≥ 1)
         out[0] = 1.0 - reach;
-        for j in 1..=longer {
+        for (j, slot) in out.iter_mut().enumerate().skip(1) {
             let more = self.hazard(longer - j, false);
-            out[j] = reach * (1.0 - more);
+            *slot = reach * (1.0 - more);
             reach *= more;
         }
         out
@@ -118,7 +122,11 @@ impl RandomAmdpSolution {
     /// `Q(I_t, ·)` for revealed timestamps.
     pub fn q_values(&self, info: &AugmentedState) -> Result<Vec<f64>> {
         let (ns, na, len) = (self.table.n_states(), self.na(), info.pending_actions.len());
-        let s = info.state.index().filter(|&s| s < ns).ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))?;
+        let s = info
+            .state
+            .index()
+            .filter(|&s| s < ns)
+            .ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))?;
         if info.age.is_none() {
             return Err(config_err("timestamps", "the optimal policy under a random delay needs revealed timestamps"));
         }
@@ -160,7 +168,10 @@ pub fn random_amdp_size(
     };
     let observation = &delays.observation;
     if delays.timestamps == Timestamps::Hidden {
-        return Err(config_err("timestamps", "the optimal policy under a random delay is solved for revealed timestamps"));
+        return Err(config_err(
+            "timestamps",
+            "the optimal policy under a random delay is solved for revealed timestamps",
+        ));
     }
     if matches!(observation, DelayProcess::Markov { .. }) && observation.constant().is_none() {
         return Err(config_err(
@@ -178,7 +189,10 @@ pub fn random_amdp_size(
                 "the optimal policy under this delay needs {total} information states (|S| = {n_states}, up to {n_actions}^{longest} pending lists), above the limit of {max_states}; raise max_amdp_states or narrow the delay"
             ),
         )),
-        None => Err(config_err("delay", format!("the optimal policy with up to {longest} pending actions is too large to count"))),
+        None => Err(config_err(
+            "delay",
+            format!("the optimal policy with up to {longest} pending actions is too large to count"),
+        )),
     }
 }
 

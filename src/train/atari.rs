@@ -88,7 +88,12 @@ impl AtariLearner {
         let mut init = seeded(cfg.seed, Stream::Init);
         let (online, target) = (NatureCnn::new(n, d * n, &mut init)?, NatureCnn::new(n, d * n, &mut init)?);
         let method = if cfg.amdp { Method::Amdp } else { Method::Oblivious };
-        let spec = PolicySpec { delay: d, smbs: SmbsConfig::default(), max_amdp_states: 0, delays: crate::env::DelayConfig::constant(d) };
+        let spec = PolicySpec {
+            delay: d,
+            smbs: SmbsConfig::default(),
+            max_amdp_states: 0,
+            delays: crate::env::DelayConfig::constant(d),
+        };
         Ok(Self {
             dqn: Ddqn::from_networks(online, target, game.gamma(), cfg.ddqn.clone())?,
             replay: FrameReplay::new(cfg.ddqn.buffer_size.min(cfg.steps.max(1)), d),
@@ -170,7 +175,12 @@ pub fn train(
     let mut env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
     let mut eval_seed = seeded(cfg.seed, Stream::Eval);
     let method = if cfg.amdp { Method::Amdp } else { Method::Oblivious };
-    let spec = PolicySpec { delay: cfg.delay, smbs: SmbsConfig::default(), max_amdp_states: 0, delays: crate::env::DelayConfig::constant(cfg.delay) };
+    let spec = PolicySpec {
+        delay: cfg.delay,
+        smbs: SmbsConfig::default(),
+        max_amdp_states: 0,
+        delays: crate::env::DelayConfig::constant(cfg.delay),
+    };
     let mut evaluate =
         |l: &mut AtariLearner, _: usize| evaluate(game, method, l.q(), None, &spec, cfg.eval_steps, eval_seed.random());
     let schedule = Schedule::q_only(cfg.steps, cfg.ddqn.clone(), cfg.eval_every);
