@@ -8,7 +8,7 @@ use std::sync::Arc;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Space, Task, Transition};
+use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Space, Task, Timestamps, Transition};
 use crate::error::{Error, Result, config_err};
 use crate::eval::{EvalResult, evaluate_env};
 use crate::io;
@@ -99,6 +99,16 @@ impl AgentSpec {
         }
         let tabular =
             |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
+        let rolls = matches!(self.method, Method::Smbs | Method::DelayedQ | Method::ExactBelief | Method::OptimalAmdp);
+        if rolls && self.delays.timestamps == Timestamps::Hidden && self.delays.constant_split().is_none() {
+            return Err(config_err(
+                "timestamps",
+                format!(
+                    "{} rolls the actions sent since the observed state and needs revealed timestamps; amdp and oblivious act without them",
+                    self.method
+                ),
+            ));
+        }
         match self.method {
             Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),
             Method::OptimalAmdp if self.delays.constant_split().is_none() => {

@@ -70,6 +70,30 @@ fn oversized_and_malformed_inputs_are_one_line_exit_2_and_write_nothing() {
         (vec!["reproduce", "--scale", "tiny", "--set", "steps=-1"], "--set steps"),
         (vec!["reproduce", "--scale", "tiny", "--set", "m=18446744073709551615"], "--set m"),
         (vec!["reproduce", "--scale", "tiny", "--set", "steps"], "KEY=VALUE"),
+        (vec!["train", "--env", "frozen-lake", "--delay", "table:0.5,0.5", "--timestamps", "hidden"], "timestamps"),
+        (
+            vec!["train", "--env", "frozen-lake", "--delay", "uniform:1:9", "--method", "optimal-amdp"],
+            "max_amdp_states",
+        ),
+        (vec!["train", "--env", "frozen-lake", "--delay", "markov:3:0.2", "--method", "optimal-amdp"], "i.i.d."),
+        (
+            vec![
+                "train",
+                "--env",
+                "frozen-lake",
+                "--delay",
+                "2",
+                "--action-delay",
+                "uniform:0:1",
+                "--method",
+                "optimal-amdp",
+            ],
+            "action delay",
+        ),
+        (vec!["train", "--env", "frozen-lake", "--delay", "uniform:7:3"], "uniform:7:3"),
+        (vec!["train", "--env", "frozen-lake", "--set", "delay=\"gauss:1\""], "is not a delay"),
+        (vec!["train", "--env", "frozen-lake", "--set", "amdp_slots=100000"], "amdp_slots"),
+        (vec!["eval", "/nonexistent/run", "--delay", "uniform:1"], "uniform:1"),
     ];
     for (k, (args, needle)) in cases.iter().enumerate() {
         let out = dir.join(format!("out{k}"));

@@ -122,6 +122,21 @@ impl DelayConfig {
     pub fn total(&self) -> usize {
         self.action.max().saturating_add(self.observation.max())
     }
+    /// The delay in the command line's words: the total `d` when constant, else the
+    /// observation delay, then `+action=…` and `,hidden` where they apply.
+    pub fn describe(&self) -> String {
+        if let Some((a, o)) = self.constant_split() {
+            return (a + o).to_string();
+        }
+        let mut out = self.observation.to_string();
+        if self.action != DelayProcess::Constant(0) {
+            out.push_str(&format!("+action={}", self.action));
+        }
+        if self.timestamps == Timestamps::Hidden {
+            out.push_str(",hidden");
+        }
+        out
+    }
     /// `(action, observation)` delays when both are declared [`DelayProcess::Constant`]:
     /// the wrapper's fixed-queue path. A random process of zero variance (`uniform:5:5`)
     /// runs the varying engine, which must then give the same stream.

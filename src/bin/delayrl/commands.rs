@@ -177,7 +177,7 @@ fn train(a: TrainArgs) -> Result<()> {
         s.method,
         s.env,
         s.r,
-        s.delay,
+        cfg.delay_config().describe(),
         s.seed,
         s.best_step,
         e.steps,
