@@ -522,3 +522,66 @@ fn the_solvers_arrival_law_is_the_wrappers() {
         }
     }
 }
+
+/// The hidden-timestamp filter is calibrated: over many steps, the posterior mass it puts on
+/// each pending count adds up to how often that count is the true one (read from a twin
+/// wrapper with revealed timestamps, which sees the identical stream), and its belief over
+/// the state the next action meets adds up to how often each state is the true one.
+#[test]
+fn the_hidden_timestamp_filter_is_calibrated_against_the_true_age_and_state() {
+    use delayrl::policy::HiddenBelief;
+    for (task, obs, act) in [("frozen-lake", "uniform:0:3", 0), ("stormy-road", "table:0.3,0.3,0,0.4", 0), ("frozen-lake", "uniform:1:3", 1)] {
+        let t = envs::make_task(task, Some(0.1)).unwrap();
+        let cfg = DelayConfig::new(p(obs), DelayProcess::Constant(act));
+        let mut hidden = Delayed::new(envs::make(task, Some(0.1)).unwrap(), cfg.clone().with_timestamps(Timestamps::Hidden)).unwrap();
+        let mut revealed = Delayed::new(envs::make(task, Some(0.1)).unwrap(), cfg.clone()).unwrap();
+        let mut filter = HiddenBelief::new(t.table().unwrap(), &cfg, 0.0).unwrap();
+        let window = p(obs).max() + act;
+        let (mut mass, mut count, mut var) = (vec![0.0; window + 1], vec![0.0; window + 1], vec![0.0; window + 1]);
+        let n_states = t.table().unwrap().n_states();
+        let (mut s_mass, mut s_count, mut s_var) = (vec![0.0; n_states], vec![0.0; n_states], vec![0.0; n_states]);
+        let mut rng = seeded(4, Stream::Policy);
+        let (mut info, mut truth) = (hidden.reset(Some(2)), revealed.reset(Some(2)));
+        filter.reset(&info).unwrap();
+        let mut sharp = 0.0;
+        for _ in 0..20_000 {
+            let l = truth.age.unwrap();
+            for (k, &a) in filter.ages().iter().enumerate() {
+                (mass[k], var[k]) = (mass[k] + a, var[k] + a * (1.0 - a));
+            }
+            count[l] += 1.0;
+            sharp += filter.ages()[l];
+            let (belief, ended) = filter.belief().unwrap();
+            if act == 0 && ended == 0.0 {
+                // With no action delay the next action meets the environment's state now.
+                let now = hidden.inner().obs().index().unwrap();
+                for (s, &b) in belief.iter().enumerate() {
+                    (s_mass[s], s_var[s]) = (s_mass[s] + b, s_var[s] + b * (1.0 - b));
+                }
+                s_count[now] += 1.0;
+            }
+            let a = rng.random_range(0..4);
+            let (h, r) = (hidden.step(a).unwrap(), revealed.step(a).unwrap());
+            assert_eq!((&h.state.state, &h.transitions), (&r.state.state, &r.transitions), "the twins see one stream");
+            if h.terminated || h.truncated {
+                (info, truth) = (hidden.reset(None), revealed.reset(None));
+                filter.reset(&info).unwrap();
+            } else {
+                (info, truth) = (h.state, r.state);
+                filter.update(&info).unwrap();
+            }
+        }
+        for k in 0..=window {
+            assert!((mass[k] - count[k]).abs() <= 4.0 * var[k].sqrt() + 2.0, "{task} {obs} E={act}: L={k}: posterior mass {:.1}, true {}", mass[k], count[k]);
+        }
+        for s in 0..n_states {
+            assert!((s_mass[s] - s_count[s]).abs() <= 4.0 * s_var[s].sqrt() + 2.0, "{task} {obs}: state {s}: belief mass {:.1}, true {}", s_mass[s], s_count[s]);
+        }
+        // The emissions inform it: the true count gets more than its prior share.
+        let prior_sharpness: f64 = {
+            let total: f64 = count.iter().sum();
+            count.iter().map(|c| (c / total).powi(2)).sum::<f64>() * total
+        };
+        assert!(sharp > prior_sharpness, "{task} {obs}: the filter is no sharper ({sharp:.0}) than the marginal ({prior_sharpness:.0})");
+    }
+}

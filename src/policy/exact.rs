@@ -98,6 +98,23 @@ impl ExactBelief {
         Self { table, alpha }
     }
 
+    /// The table it propagates with.
+    pub fn table(&self) -> &TransitionTable {
+        &self.table
+    }
+
+    /// One step of a state distribution under action `a`; the mass that terminates is
+    /// dropped.
+    pub fn step_distribution(&self, probs: &[f64], a: usize) -> Vec<f64> {
+        let mut next = vec![0.0; probs.len()];
+        for (s, &p) in probs.iter().enumerate().filter(|(_, p)| **p > 0.0) {
+            for e in self.table.row(s, a).iter().filter(|e| !e.terminated) {
+                next[e.next] += p * e.prob;
+            }
+        }
+        next
+    }
+
     /// Propagates `I_t`'s observed state through its pending actions.
     pub fn belief(&self, info: &AugmentedState) -> Result<Belief> {
         let n = self.table.n_states();

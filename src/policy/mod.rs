@@ -18,6 +18,7 @@
 pub mod amdp;
 pub mod delayed_q;
 pub mod exact;
+pub mod hidden_belief;
 pub mod random_amdp;
 pub mod smbs;
 
@@ -33,7 +34,8 @@ use crate::rng::{Rng, RngExt};
 pub use amdp::{Amdp, amdp_features};
 pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
 pub use exact::{AmdpSolution, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
-pub use random_amdp::{RandomAmdpSolution, random_amdp_size, solve_random_amdp};
+pub use hidden_belief::HiddenBelief;
+pub use random_amdp::{ArrivalLaw, RandomAmdpSolution, random_amdp_size, solve_random_amdp};
 pub use smbs::{Smbs, SmbsConfig};
 
 /// How a delayed agent chooses its action.

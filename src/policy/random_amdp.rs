@@ -22,13 +22,81 @@ use crate::error::{Result, config_err, mismatch};
 use crate::rng::Rng;
 use crate::stats::argmax;
 
+/// How packets arrive under an i.i.d. observation delay with in-order delivery and a
+/// constant action delay: the hazards of the module docs. The solver plans with it and the
+/// hidden-timestamp filter (`policy::hidden_belief`) infers the age with it.
+#[derive(Clone, Debug)]
+pub struct ArrivalLaw {
+    /// `P(D = k)`.
+    probs: Vec<f64>,
+    action_delay: usize,
+}
+
+impl ArrivalLaw {
+    /// The law of `delays`, or an error naming what it does not cover (a Markov delay, a
+    /// random action delay).
+    pub fn new(delays: &DelayConfig) -> Result<Self> {
+        let Some(action_delay) = delays.action.constant() else {
+            return Err(config_err(
+                "action_delay",
+                "the exact references are solved for a constant action delay; under a random one the landing times would have to enter their state",
+            ));
+        };
+        let observation = &delays.observation;
+        if matches!(observation, DelayProcess::Markov { .. }) && observation.constant().is_none() {
+            return Err(config_err(
+                "delay",
+                "the exact references are solved for i.i.d. delays (constant, uniform, table); a Markov delay's state would have to enter their table",
+            ));
+        }
+        Ok(Self { probs: observation.probabilities(), action_delay })
+    }
+    /// The most pending actions, `max D + E`.
+    pub fn longest(&self) -> usize {
+        self.probs.len() - 1 + self.action_delay
+    }
+    /// The probability that the next packet in line arrives now, with `len` actions
+    /// pending behind the held state, when it is the step's first (`first`) or a later one.
+    ///
+    /// The packet in line, `x_{k+1}`, was sent `len − 1 − E` clock steps before now (the
+    /// last `E` pending actions have not reached the environment); with fewer than `E + 1`
+    /// pending it does not exist yet.
+    pub fn hazard(&self, len: usize, first: bool) -> f64 {
+        let Some(age) = len.checked_sub(1 + self.action_delay) else {
+            return 0.0;
+        };
+        let p = |k: usize| self.probs.get(k).copied().unwrap_or(0.0);
+        if first {
+            let tail: f64 = self.probs.iter().skip(age).sum();
+            if tail <= 0.0 { 1.0 } else { p(age) / tail }
+        } else {
+            self.probs.iter().take(age + 1).sum()
+        }
+    }
+    /// The model's law of the number of transitions one agent step reveals when `len`
+    /// actions are pending before it: `P(m)` for `m = 0..=len + 1`. A test holds it against
+    /// what the wrapper does.
+    pub fn arrival_distribution(&self, len: usize) -> Vec<f64> {
+        let longer = len + 1;
+        let mut out = vec![0.0; longer + 1];
+        let mut reach = self.hazard(longer, true); // P(m ≥ 1)
+        out[0] = 1.0 - reach;
+        for (j, slot) in out.iter_mut().enumerate().skip(1) {
+            let more = self.hazard(longer - j, false);
+            *slot = reach * (1.0 - more);
+            reach *= more;
+        }
+        out
+    }
+
+}
+
 /// The solved information-state MDP. See the module docs.
 #[derive(Clone, Debug)]
 pub struct RandomAmdpSolution {
     table: TransitionTable,
     gamma: f64,
-    /// `P(D = k)`.
-    probs: Vec<f64>,
+    law: ArrivalLaw,
     action_delay: usize,
     /// The longest pending list, `max D + E`.
     longest: usize,
@@ -61,24 +129,6 @@ impl RandomAmdpSolution {
     fn index(&self, len: usize, s: usize, code: usize) -> usize {
         self.offsets[len] + s * self.powers[len] + code
     }
-    /// The probability that the next packet in line arrives now, with `len` actions
-    /// pending behind the held state, when it is the step's first (`first`) or a later one.
-    ///
-    /// The packet in line, `x_{k+1}`, was sent `len − 1 − E` clock steps before now (the
-    /// last `E` pending actions have not reached the environment); with fewer than `E + 1`
-    /// pending it does not exist yet.
-    fn hazard(&self, len: usize, first: bool) -> f64 {
-        let Some(age) = len.checked_sub(1 + self.action_delay) else {
-            return 0.0;
-        };
-        let p = |k: usize| self.probs.get(k).copied().unwrap_or(0.0);
-        if first {
-            let tail: f64 = self.probs.iter().skip(age).sum();
-            if tail <= 0.0 { 1.0 } else { p(age) / tail }
-        } else {
-            self.probs.iter().take(age + 1).sum()
-        }
-    }
     /// One arrival from `s` with pending `code` of length `len`: the oldest action's reward,
     /// then γ·U of the shorter list.
     fn arrive(&self, len: usize, s: usize, code: usize) -> f64 {
@@ -104,19 +154,9 @@ impl RandomAmdpSolution {
     }
 
     /// The model's law of the number of transitions one agent step reveals when `len`
-    /// actions are pending before it: `P(m)` for `m = 0..=len + 1`. A test holds it against
-    /// what the wrapper does.
+    /// actions are pending before it ([`ArrivalLaw::arrival_distribution`]).
     pub fn arrival_distribution(&self, len: usize) -> Vec<f64> {
-        let longer = len + 1;
-        let mut out = vec![0.0; longer + 1];
-        let mut reach = self.hazard(longer, true); // P(m ≥ 1)
-        out[0] = 1.0 - reach;
-        for (j, slot) in out.iter_mut().enumerate().skip(1) {
-            let more = self.hazard(longer - j, false);
-            *slot = reach * (1.0 - more);
-            reach *= more;
-        }
-        out
+        self.law.arrival_distribution(len)
     }
 
     /// `Q(I_t, ·)` for revealed timestamps.
@@ -213,7 +253,7 @@ pub fn solve_random_amdp(
     let mut sol = RandomAmdpSolution {
         table: table.clone(),
         gamma,
-        probs: observation.probabilities(),
+        law: ArrivalLaw::new(delays)?,
         action_delay,
         longest,
         offsets,
@@ -222,7 +262,7 @@ pub fn solve_random_amdp(
         v: vec![0.0; total],
         u: vec![0.0; total],
     };
-    sol.hazards = (0..=longest + 1).map(|l| (sol.hazard(l, true), sol.hazard(l, false))).collect();
+    sol.hazards = (0..=longest + 1).map(|l| (sol.law.hazard(l, true), sol.law.hazard(l, false))).collect();
     loop {
         let mut change = 0.0f64;
         for len in 0..=longest {
