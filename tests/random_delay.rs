@@ -530,10 +530,16 @@ fn the_solvers_arrival_law_is_the_wrappers() {
 #[test]
 fn the_hidden_timestamp_filter_is_calibrated_against_the_true_age_and_state() {
     use delayrl::policy::HiddenBelief;
-    for (task, obs, act) in [("frozen-lake", "uniform:0:3", 0), ("stormy-road", "table:0.3,0.3,0,0.4", 0), ("frozen-lake", "uniform:1:3", 1)] {
+    for (task, obs, act) in [
+        ("frozen-lake", "uniform:0:3", 0),
+        ("stormy-road", "table:0.3,0.3,0,0.4", 0),
+        ("frozen-lake", "uniform:1:3", 1),
+    ] {
         let t = envs::make_task(task, Some(0.1)).unwrap();
         let cfg = DelayConfig::new(p(obs), DelayProcess::Constant(act));
-        let mut hidden = Delayed::new(envs::make(task, Some(0.1)).unwrap(), cfg.clone().with_timestamps(Timestamps::Hidden)).unwrap();
+        let mut hidden =
+            Delayed::new(envs::make(task, Some(0.1)).unwrap(), cfg.clone().with_timestamps(Timestamps::Hidden))
+                .unwrap();
         let mut revealed = Delayed::new(envs::make(task, Some(0.1)).unwrap(), cfg.clone()).unwrap();
         let mut filter = HiddenBelief::new(t.table().unwrap(), &cfg, 0.0).unwrap();
         let window = p(obs).max() + act;
@@ -572,16 +578,29 @@ fn the_hidden_timestamp_filter_is_calibrated_against_the_true_age_and_state() {
             }
         }
         for k in 0..=window {
-            assert!((mass[k] - count[k]).abs() <= 4.0 * var[k].sqrt() + 2.0, "{task} {obs} E={act}: L={k}: posterior mass {:.1}, true {}", mass[k], count[k]);
+            assert!(
+                (mass[k] - count[k]).abs() <= 4.0 * var[k].sqrt() + 2.0,
+                "{task} {obs} E={act}: L={k}: posterior mass {:.1}, true {}",
+                mass[k],
+                count[k]
+            );
         }
         for s in 0..n_states {
-            assert!((s_mass[s] - s_count[s]).abs() <= 4.0 * s_var[s].sqrt() + 2.0, "{task} {obs}: state {s}: belief mass {:.1}, true {}", s_mass[s], s_count[s]);
+            assert!(
+                (s_mass[s] - s_count[s]).abs() <= 4.0 * s_var[s].sqrt() + 2.0,
+                "{task} {obs}: state {s}: belief mass {:.1}, true {}",
+                s_mass[s],
+                s_count[s]
+            );
         }
         // The emissions inform it: the true count gets more than its prior share.
         let prior_sharpness: f64 = {
             let total: f64 = count.iter().sum();
             count.iter().map(|c| (c / total).powi(2)).sum::<f64>() * total
         };
-        assert!(sharp > prior_sharpness, "{task} {obs}: the filter is no sharper ({sharp:.0}) than the marginal ({prior_sharpness:.0})");
+        assert!(
+            sharp > prior_sharpness,
+            "{task} {obs}: the filter is no sharper ({sharp:.0}) than the marginal ({prior_sharpness:.0})"
+        );
     }
 }

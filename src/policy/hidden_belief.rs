@@ -49,7 +49,10 @@ impl HiddenBelief {
             )));
         }
         let n = self.exact_states();
-        info.state.index().filter(|&s| s < n).ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))
+        info.state
+            .index()
+            .filter(|&s| s < n)
+            .ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))
     }
     fn exact_states(&self) -> usize {
         self.exact.table().n_states()

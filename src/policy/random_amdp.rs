@@ -88,7 +88,6 @@ impl ArrivalLaw {
         }
         out
     }
-
 }
 
 /// The solved information-state MDP. See the module docs.
