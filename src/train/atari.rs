@@ -6,7 +6,7 @@
 //!   augmented state (frames + one-hot pending actions) and the transitions are augmented
 //!   ones; without, the delay should be 0 and the result is the undelayed `q*` that SMBS and
 //!   Delayed-Q plan with.
-//! - [`evaluate`] runs a method's [`DelayedPolicy`](crate::policy::DelayedPolicy) by the
+//! - [`evaluate`] runs a method's [`DelayedPolicy`] by the
 //!   evaluation protocol.
 //!
 //! Departure from Algorithm 2, for compute (ours): `q*` is trained once per game without
