@@ -101,10 +101,15 @@ impl AgentSpec {
             |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
         let rolls = matches!(self.method, Method::Smbs | Method::DelayedQ | Method::ExactBelief | Method::OptimalAmdp);
         if rolls && self.delays.timestamps == Timestamps::Hidden && self.delays.constant_split().is_none() {
+            let why = if self.method == Method::OptimalAmdp {
+                "is solved over the age of the held observation"
+            } else {
+                "rolls the actions sent since the observed state"
+            };
             return Err(config_err(
                 "timestamps",
                 format!(
-                    "{} rolls the actions sent since the observed state and needs revealed timestamps; amdp and oblivious act without them",
+                    "{} {why} and needs revealed timestamps; amdp, oblivious and random act without them",
                     self.method
                 ),
             ));

@@ -103,6 +103,13 @@ impl GridFile {
                 return Err(config_err("grid", format!("two runs share the id {id}")));
             }
             let config = config_from_table(table, &format!("run {id}"))?;
+            if config.delay_config().constant_split().is_none() {
+                // Its rows and settings key on the integer delay, which would merge processes.
+                return Err(config_err(
+                    &format!("run {id}"),
+                    "sweep grids take constant delays; train a random delay with `delayrl train --delay ...` and compare with `delayrl eval RUN --delay ...`",
+                ));
+            }
             runs.push(Run { id, config });
         }
         Ok(runs)

@@ -604,3 +604,26 @@ fn the_hidden_timestamp_filter_is_calibrated_against_the_true_age_and_state() {
         );
     }
 }
+
+/// An episode that ends during the reset's warm-up (CartPole under random fill actions ends
+/// within 30 steps) is seen as late under `uniform:30:30` as under the constant 30: the
+/// clock runs on through the warm-up.
+#[test]
+fn an_episode_ending_in_the_warm_up_is_seen_on_time() {
+    let actions = vec![0usize; 100];
+    let mut ended_in_warm_up = 0;
+    for seed in 0..20 {
+        let run = |cfg: DelayConfig| {
+            let mut env = Delayed::new(envs::make("cartpole", None).unwrap(), cfg).unwrap();
+            env.reset(Some(seed));
+            actions.iter().position(|&a| {
+                let s = env.step(a).unwrap();
+                s.terminated || s.truncated
+            })
+        };
+        let constant = run(DelayConfig::constant(30));
+        assert_eq!(run(DelayConfig::new(p("uniform:30:30"), DelayProcess::Constant(0))), constant, "seed {seed}");
+        ended_in_warm_up += usize::from(constant.is_some_and(|l| l < 30));
+    }
+    assert!(ended_in_warm_up >= 10, "only {ended_in_warm_up} of 20 episodes ended during the fill");
+}

@@ -94,6 +94,22 @@ fn oversized_and_malformed_inputs_are_one_line_exit_2_and_write_nothing() {
         (vec!["train", "--env", "frozen-lake", "--set", "delay=\"gauss:1\""], "is not a delay"),
         (vec!["train", "--env", "frozen-lake", "--set", "amdp_slots=100000"], "amdp_slots"),
         (vec!["eval", "/nonexistent/run", "--delay", "uniform:1"], "uniform:1"),
+        (
+            vec![
+                "train",
+                "--env",
+                "stormy-road",
+                "--delay",
+                "uniform:1:3",
+                "--method",
+                "amdp",
+                "--set",
+                "amdp_slots=2",
+            ],
+            "amdp_slots",
+        ),
+        (vec!["train", "--env", "stormy-road", "--method", "smbs", "--set", "amdp_slots=9"], "amdp only"),
+        (vec!["train", "--env", "stormy-road", "--set", "delay=-3"], "negative"),
     ];
     for (k, (args, needle)) in cases.iter().enumerate() {
         let out = dir.join(format!("out{k}"));

@@ -125,11 +125,14 @@ impl DelayProcess {
                     return Err("a delay table needs probabilities that are finite and >= 0".into());
                 }
                 let sum: f64 = p.iter().sum();
-                if (sum - 1.0).abs() > 1e-6 {
-                    return Err(format!("the delay table's probabilities sum to {sum}, not 1"));
+                if (sum - 1.0).abs() > 1e-3 {
+                    return Err(format!("the delay table's probabilities sum to {sum:.6}, not 1 (within 0.001)"));
                 }
             }
             Self::Markov { start, p, lo, hi } => {
+                if lo > hi {
+                    return Err(format!("the Markov delay's range {lo}..={hi} has its bounds reversed"));
+                }
                 if !(0.0..=1.0).contains(p) {
                     return Err(format!("the Markov delay's move probability {p} is outside [0, 1]"));
                 }
@@ -149,6 +152,7 @@ impl DelayProcess {
 impl FromStr for DelayProcess {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
         let bad = || format!("'{s}' is not a delay; {FORMS}");
         let int = |x: &str| x.trim().parse::<usize>().map_err(|_| bad());
         let parts: Vec<&str> = s.split(':').collect();
@@ -156,20 +160,31 @@ impl FromStr for DelayProcess {
             [n] | ["constant", n] => Self::Constant(int(n)?),
             ["uniform", a, b] => Self::Uniform { lo: int(a)?, hi: int(b)? },
             ["table", probs] => Self::Table(
-                probs.split(',').map(|x| x.trim().parse::<f64>().map_err(|_| bad())).collect::<Result<_, _>>()?,
+                probs
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>().map(|v| v + 0.0).map_err(|_| bad()))
+                    .collect::<Result<Vec<f64>, _>>()
+                    .map(normalised)?,
             ),
             ["markov", m, p] => {
                 let m = int(m)?;
                 let hi = m.checked_mul(2).ok_or_else(bad)?;
-                Self::Markov { start: m, p: p.parse().map_err(|_| bad())?, lo: 0, hi }
+                Self::Markov { start: m, p: p.trim().parse().map_err(|_| bad())?, lo: 0, hi }
             }
             ["markov", m, p, lo, hi] => {
-                Self::Markov { start: int(m)?, p: p.parse().map_err(|_| bad())?, lo: int(lo)?, hi: int(hi)? }
+                Self::Markov { start: int(m)?, p: p.trim().parse().map_err(|_| bad())?, lo: int(lo)?, hi: int(hi)? }
             }
             _ => return Err(bad()),
         };
         process.check()
     }
+}
+
+/// A table that sums to 1 within the parse tolerance, scaled to sum to 1 exactly (a
+/// table that sums to anything else is left for `check` to refuse).
+fn normalised(p: Vec<f64>) -> Vec<f64> {
+    let sum: f64 = p.iter().sum();
+    if (sum - 1.0).abs() <= 1e-3 && sum > 0.0 { p.into_iter().map(|x| x / sum).collect() } else { p }
 }
 
 impl fmt::Display for DelayProcess {
@@ -208,19 +223,29 @@ impl serde::Serialize for DelayProcess {
 
 impl<'de> serde::Deserialize<'de> for DelayProcess {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(serde::Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            Int(u64),
-            Text(String),
+        struct Visit;
+        impl serde::de::Visitor<'_> for Visit {
+            type Value = DelayProcess;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "a delay: a non-negative integer, or a string ({FORMS})")
+            }
+            fn visit_u64<E: serde::de::Error>(self, n: u64) -> Result<DelayProcess, E> {
+                usize::try_from(n)
+                    .map_err(|_| format!("delay {n} is too large"))
+                    .and_then(|n| DelayProcess::Constant(n).check())
+                    .map_err(E::custom)
+            }
+            fn visit_i64<E: serde::de::Error>(self, n: i64) -> Result<DelayProcess, E> {
+                match u64::try_from(n) {
+                    Ok(n) => self.visit_u64(n),
+                    Err(_) => Err(E::custom(format!("delay {n} is negative; {FORMS}"))),
+                }
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<DelayProcess, E> {
+                s.parse().map_err(E::custom)
+            }
         }
-        match Raw::deserialize(d)? {
-            Raw::Int(n) => usize::try_from(n)
-                .map_err(|_| format!("delay {n} is too large"))
-                .and_then(|n| DelayProcess::Constant(n).check())
-                .map_err(serde::de::Error::custom),
-            Raw::Text(s) => s.parse().map_err(serde::de::Error::custom),
-        }
+        d.deserialize_any(Visit)
     }
 }
 

@@ -73,7 +73,7 @@ pub enum EnvError {
         n: usize,
     },
     /// The delay is above [`MAX_DELAY`](crate::limits::MAX_DELAY).
-    #[error("delay: {d} is above the limit of {max} steps")]
+    #[error("delay: the largest total delay (observation + action) {d} is above the limit of {max} steps")]
     DelayTooLarge {
         /// The delay asked for.
         d: usize,

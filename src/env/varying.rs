@@ -134,7 +134,10 @@ impl Varying {
             self.send(a, j);
         }
         for _ in 0..self.lead {
-            if !self.env_done {
+            if self.env_done {
+                // The clock runs on after an end during the warm-up too.
+                self.clock += 1;
+            } else {
                 // Cannot fail: the environment was just reset and fill actions are in range.
                 let _ = self.apply(env);
             }

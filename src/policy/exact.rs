@@ -255,10 +255,14 @@ impl AmdpSolution {
             .filter(|&s| s < ns)
             .ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))?;
         if info.pending_actions.len() != self.delay || info.pending_actions.iter().any(|&a| a >= na) {
-            return Err(mismatch(format!(
-                "pending actions {:?} do not fit delay {}",
-                info.pending_actions, self.delay
-            )));
+            return Err(config_err(
+                "delay",
+                format!(
+                    "{} pending actions do not fit the constant delay {} this optimal policy was solved for: evaluate it under that delay (--delay/--action-delay)",
+                    info.pending_actions.len(),
+                    self.delay
+                ),
+            ));
         }
         let queue = queue_index(&info.pending_actions, na);
         Ok((0..na).map(|a| self.q_at(s, queue, a)).collect())

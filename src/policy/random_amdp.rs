@@ -170,10 +170,15 @@ impl RandomAmdpSolution {
             return Err(config_err("timestamps", "the optimal policy under a random delay needs revealed timestamps"));
         }
         if len > self.longest || len < self.action_delay || info.pending_actions.iter().any(|&a| a >= na) {
-            return Err(mismatch(format!(
-                "pending actions {:?} do not fit the solved delay (between {} and {} pending)",
-                info.pending_actions, self.action_delay, self.longest
-            )));
+            return Err(config_err(
+                "delay",
+                format!(
+                    "{} pending actions do not fit the delay this optimal policy was solved for (between {} and {} pending): evaluate it under that delay (--delay/--action-delay)",
+                    info.pending_actions.len(),
+                    self.action_delay,
+                    self.longest
+                ),
+            ));
         }
         let code = info.pending_actions.iter().fold(0, |acc, &a| acc * na + a);
         Ok((0..na).map(|a| self.q_at(len, s, code, a)).collect())

@@ -182,6 +182,18 @@ impl TrainConfig {
         limits::at_most("delay", self.max_delay(), limits::MAX_DELAY)?;
         if let Some(slots) = self.amdp_slots {
             limits::at_most("amdp_slots", slots, limits::MAX_DELAY)?;
+            if self.method != Method::Amdp {
+                return Err(config_err("amdp_slots", format!("applies to method amdp only, not {}", self.method)));
+            }
+            if slots < self.max_delay() {
+                return Err(config_err(
+                    "amdp_slots",
+                    format!(
+                        "{slots} is below the largest delay {}: AMDP needs a slot for every pending action",
+                        self.max_delay()
+                    ),
+                ));
+            }
         }
         for (key, v) in [
             ("steps", self.steps),

@@ -69,12 +69,11 @@ fn envs() -> Result<()> {
 
 fn rollout(a: RolloutArgs) -> Result<()> {
     let RolloutArgs { env, r, delay, action_delay, timestamps, policy, fill, episodes, seed } = a;
-    let cfg = DelayConfig::of(delay.clone(), action_delay.clone(), timestamps).with_fill(fill);
+    let cfg = DelayConfig::of(delay, action_delay, timestamps).with_fill(fill);
+    let label = cfg.describe();
     let stats = rollout::rollout(&env, r, cfg, policy, episodes as usize, seed)?;
     let (param, default) = envs::param(&env)?;
-    let sides =
-        if action_delay == DelayProcess::Constant(0) { String::new() } else { format!(" action-delay={action_delay}") };
-    println!("env={env} {param}={} delay={delay}{sides} policy={policy} fill={fill} seed={seed}", r.unwrap_or(default));
+    println!("env={env} {param}={} delay={label} policy={policy} fill={fill} seed={seed}", r.unwrap_or(default));
     println!("{:>7} {:>10} {:>11} {:>7}  end", "episode", "return", "discounted", "length");
     for (i, s) in stats.iter().enumerate() {
         let end = if s.terminated { "terminated" } else { "truncated" };
@@ -253,14 +252,16 @@ fn eval(a: EvalArgs) -> Result<()> {
     cfg.action_delay = action_delay.unwrap_or(cfg.action_delay);
     cfg.timestamps = timestamps.unwrap_or(cfg.timestamps);
     let e = agent.evaluate(&cfg.task()?, &cfg.delay_config(), steps, seed)?;
-    let sides = if cfg.action_delay == DelayProcess::Constant(0) {
-        String::new()
-    } else {
-        format!(" action-delay={}", cfg.action_delay)
-    };
     println!(
-        "{} {} d={}{sides}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
-        cfg.method, cfg.env, cfg.delay, e.steps, e.episodes, e.mean_return, e.mean_discounted, e.reward_per_step
+        "{} {} d={}: {} steps, {} episodes: return {:.3}, discounted {:.4}, per step {:.4}",
+        cfg.method,
+        cfg.env,
+        cfg.delay_config().describe(),
+        e.steps,
+        e.episodes,
+        e.mean_return,
+        e.mean_discounted,
+        e.reward_per_step
     );
     Ok(())
 }
