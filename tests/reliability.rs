@@ -110,6 +110,7 @@ fn oversized_and_malformed_inputs_are_one_line_exit_2_and_write_nothing() {
         ),
         (vec!["train", "--env", "stormy-road", "--method", "smbs", "--set", "amdp_slots=9"], "amdp only"),
         (vec!["train", "--env", "stormy-road", "--set", "delay=-3"], "negative"),
+        (vec!["train", "--resume"], "no config.toml"),
     ];
     for (k, (args, needle)) in cases.iter().enumerate() {
         let out = dir.join(format!("out{k}"));

@@ -70,6 +70,15 @@ impl RunDir {
     /// config.toml is kept). A finished run is refused.
     pub fn resume(path: &Path) -> Result<TrainConfig> {
         let dir = Self::open(path);
+        if !path.join("config.toml").is_file() {
+            return Err(config_err(
+                "--resume",
+                format!(
+                    "{} holds no run to resume (no config.toml); start one with `delayrl train --out`",
+                    path.display()
+                ),
+            ));
+        }
         if dir.is_finished() {
             return Err(config_err(
                 "--resume",
