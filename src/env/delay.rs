@@ -309,7 +309,8 @@ impl<E: Env> Delayed<E> {
         }
         self.observed = self.env.reset(seed);
         let n = self.env.num_actions();
-        let d = self.varying.as_ref().map_or(self.cfg.total(), |v| v.fill_len());
+        // Both engines fill `max E + max D` actions (the varying one's window).
+        let d = self.cfg.total();
         let fill: Vec<usize> = (0..d).map(|_| self.cfg.fill.act(n, &mut self.fill_rng)).collect();
         if let Some(v) = &mut self.varying {
             return v.reset(&mut self.env, self.observed.clone(), &fill, seed);

@@ -108,11 +108,6 @@ impl Varying {
         self.live
     }
 
-    /// How many fill actions a reset needs.
-    pub(super) fn fill_len(&self) -> usize {
-        self.window
-    }
-
     /// Starts an episode from `x_0 = first` with the `fill` actions, running the
     /// environment `H` steps ahead.
     pub(super) fn reset<E: Env>(
@@ -134,13 +129,8 @@ impl Varying {
             self.send(a, j);
         }
         for _ in 0..self.lead {
-            if self.env_done {
-                // The clock runs on after an end during the warm-up too.
-                self.clock += 1;
-            } else {
-                // Cannot fail: the environment was just reset and fill actions are in range.
-                let _ = self.apply(env);
-            }
+            // Cannot fail: the environment was just reset and fill actions are in range.
+            let _ = self.advance(env);
         }
         let mut out = AugmentedState::default();
         self.write_state(&mut out);
@@ -159,12 +149,7 @@ impl Varying {
         }
         let lands = self.clock + self.action_delay.draw();
         self.send(action, lands);
-        if self.env_done {
-            // The clock runs on after the end, so the last packets still arrive on time.
-            self.clock += 1;
-        } else {
-            self.apply(env)?;
-        }
+        self.advance(env)?;
         out.transitions.clear();
         (out.reward, out.terminated, out.truncated) = (0.0, false, false);
         while self.in_flight.front().is_some_and(|f| f.release <= self.clock) {
@@ -194,9 +179,15 @@ impl Varying {
         }
     }
 
-    /// Applies the newest-sent action that has landed by `c` (or holds the last one), and
-    /// puts the transition in flight.
-    fn apply<E: Env>(&mut self, env: &mut E) -> Result<(), EnvError> {
+    /// One tick of the environment clock: applies the newest-sent action that has landed by
+    /// `c` (or holds the last one) and puts the transition in flight. After the episode's
+    /// end the clock still runs, in the warm-up as in a step, so the last packets arrive on
+    /// time.
+    fn advance<E: Env>(&mut self, env: &mut E) -> Result<(), EnvError> {
+        if self.env_done {
+            self.clock += 1;
+            return Ok(());
+        }
         if let Some(newest) = self.landing.iter().rposition(|l| l.lands <= self.clock) {
             let l = self.landing[newest];
             self.held = (l.sent, l.action);
