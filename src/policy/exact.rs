@@ -223,7 +223,7 @@ pub struct AmdpSolution {
 }
 
 /// Encodes a queue `a_1..a_d` (oldest first, most significant) as an index.
-fn queue_index(actions: &[usize], na: usize) -> usize {
+pub(super) fn queue_index(actions: &[usize], na: usize) -> usize {
     actions.iter().fold(0, |acc, &a| acc * na + a)
 }
 

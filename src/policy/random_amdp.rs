@@ -96,9 +96,6 @@ pub struct RandomAmdpSolution {
     table: TransitionTable,
     gamma: f64,
     law: ArrivalLaw,
-    action_delay: usize,
-    /// The longest pending list, `max D + E`.
-    longest: usize,
     /// Where each length's block starts.
     offsets: Vec<usize>,
     /// `|A|^len` for every length, read on every backup.
@@ -148,7 +145,8 @@ impl RandomAmdpSolution {
     fn q_at(&self, len: usize, s: usize, code: usize, a: usize) -> f64 {
         let (longer, longer_code) = (len + 1, code * self.na() + a);
         let h = self.hazards[longer].0;
-        let wait = if h < 1.0 && longer <= self.longest { self.v[self.index(longer, s, longer_code)] } else { 0.0 };
+        let wait =
+            if h < 1.0 && longer <= self.law.longest() { self.v[self.index(longer, s, longer_code)] } else { 0.0 };
         h * self.arrive(longer, s, longer_code) + (1.0 - h) * wait
     }
 
@@ -169,18 +167,19 @@ impl RandomAmdpSolution {
         if info.age.is_none() {
             return Err(config_err("timestamps", "the optimal policy under a random delay needs revealed timestamps"));
         }
-        if len > self.longest || len < self.action_delay || info.pending_actions.iter().any(|&a| a >= na) {
+        let (fewest, most) = (self.law.action_delay, self.law.longest());
+        if len > most || len < fewest || info.pending_actions.iter().any(|&a| a >= na) {
             return Err(config_err(
                 "delay",
                 format!(
                     "{} pending actions do not fit the delay this optimal policy was solved for (between {} and {} pending): evaluate it under that delay (--delay/--action-delay)",
                     info.pending_actions.len(),
-                    self.action_delay,
-                    self.longest
+                    fewest,
+                    most
                 ),
             ));
         }
-        let code = info.pending_actions.iter().fold(0, |acc, &a| acc * na + a);
+        let code = super::exact::queue_index(&info.pending_actions, na);
         Ok((0..na).map(|a| self.q_at(len, s, code, a)).collect())
     }
     /// The optimal action.
@@ -195,38 +194,26 @@ impl DelayedPolicy for RandomAmdpSolution {
     }
 }
 
-/// The `(observation delay, constant action delay)` the solver takes from `delays`, and the
-/// number of states it would need; an error naming what it cannot solve or the count over
-/// `max_states`.
+/// The arrival law the solver takes from `delays` and the number of states it would need;
+/// an error naming what it cannot solve (hidden timestamps, or what [`ArrivalLaw::new`]
+/// refuses) or the count over `max_states`.
 pub fn random_amdp_size(
     n_states: usize,
     n_actions: usize,
     delays: &DelayConfig,
     max_states: usize,
-) -> Result<(DelayProcess, usize, usize)> {
-    let Some(action_delay) = delays.action.constant() else {
-        return Err(config_err(
-            "action_delay",
-            "the optimal policy is solved for a constant action delay; under a random one the landing times would have to enter its state",
-        ));
-    };
-    let observation = &delays.observation;
+) -> Result<(ArrivalLaw, usize)> {
     if delays.timestamps == Timestamps::Hidden {
         return Err(config_err(
             "timestamps",
             "the optimal policy under a random delay is solved for revealed timestamps",
         ));
     }
-    if matches!(observation, DelayProcess::Markov { .. }) && observation.constant().is_none() {
-        return Err(config_err(
-            "delay",
-            "the optimal policy is solved for i.i.d. delays (constant, uniform, table); a Markov delay's state would have to enter its table",
-        ));
-    }
-    let longest = observation.max().saturating_add(action_delay);
+    let law = ArrivalLaw::new(delays)?;
+    let longest = law.longest();
     let total = count(n_states, n_actions, longest).map(|o| o[longest + 1]);
     match total {
-        Some(total) if total <= max_states => Ok((observation.clone(), action_delay, total)),
+        Some(total) if total <= max_states => Ok((law, total)),
         Some(total) => Err(config_err(
             "max_amdp_states",
             format!(
@@ -251,15 +238,13 @@ pub fn solve_random_amdp(
     max_states: usize,
 ) -> Result<RandomAmdpSolution> {
     let (ns, na) = (table.n_states(), table.n_actions());
-    let (observation, action_delay, total) = random_amdp_size(ns, na, delays, max_states)?;
-    let longest = observation.max() + action_delay;
+    let (law, total) = random_amdp_size(ns, na, delays, max_states)?;
+    let longest = law.longest();
     let offsets = count(ns, na, longest).expect("counted above");
     let mut sol = RandomAmdpSolution {
         table: table.clone(),
         gamma,
-        law: ArrivalLaw::new(delays)?,
-        action_delay,
-        longest,
+        law,
         offsets,
         powers: (0..=longest + 1).map(|l| na.pow(l as u32)).collect(),
         hazards: vec![],
