@@ -99,20 +99,9 @@ impl AgentSpec {
         }
         let tabular =
             |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
-        let rolls = matches!(self.method, Method::Smbs | Method::DelayedQ | Method::ExactBelief | Method::OptimalAmdp);
-        if rolls && self.delays.timestamps == Timestamps::Hidden && self.delays.constant_split().is_none() {
-            let why = if self.method == Method::OptimalAmdp {
-                "is solved over the age of the held observation"
-            } else {
-                "rolls the actions sent since the observed state"
-            };
-            return Err(config_err(
-                "timestamps",
-                format!(
-                    "{} {why} and needs revealed timestamps; amdp, oblivious and random act without them",
-                    self.method
-                ),
-            ));
+        let hidden = self.delays.timestamps == Timestamps::Hidden && self.delays.constant_split().is_none();
+        if hidden && crate::policy::plans_on_age(self.method) {
+            return Err(crate::policy::hidden_timestamps_refusal(self.method));
         }
         match self.method {
             Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),

@@ -139,13 +139,28 @@ pub fn rollout_actions(info: &AugmentedState, method: Method) -> Result<&[usize]
     match info.age {
         Some(age) if age == info.pending_actions.len() => Ok(&info.pending_actions),
         Some(age) => Err(mismatch(format!("age {age} disagrees with {} pending actions", info.pending_actions.len()))),
-        None => Err(config_err(
-            "timestamps",
-            format!(
-                "{method} rolls the actions sent since the observed state and needs revealed timestamps; amdp and oblivious act without them"
-            ),
-        )),
+        None => Err(hidden_timestamps_refusal(method)),
     }
+}
+
+/// Whether `method` needs revealed timestamps under a random delay: every method that
+/// plans along the pending actions or over their number.
+pub fn plans_on_age(method: Method) -> bool {
+    matches!(method, Method::Smbs | Method::DelayedQ | Method::ExactBelief | Method::OptimalAmdp)
+}
+
+/// The one-line refusal of `method` under hidden timestamps, when the config is checked
+/// and when a policy meets an information state without its age.
+pub fn hidden_timestamps_refusal(method: Method) -> crate::error::Error {
+    let why = if method == Method::OptimalAmdp {
+        "is solved over the age of the held observation"
+    } else {
+        "rolls the actions sent since the observed state"
+    };
+    config_err(
+        "timestamps",
+        format!("{method} {why} and needs revealed timestamps; amdp, oblivious and random act without them"),
+    )
 }
 
 /// A delayed policy: chooses `a_t` from `I_t = (s_{t-d}, a_{t-d}, …, a_{t-1})`, without

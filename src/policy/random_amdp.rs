@@ -165,7 +165,7 @@ impl RandomAmdpSolution {
             .filter(|&s| s < ns)
             .ok_or_else(|| mismatch(format!("state {} is not in the table", info.state)))?;
         if info.age.is_none() {
-            return Err(config_err("timestamps", "the optimal policy under a random delay needs revealed timestamps"));
+            return Err(super::hidden_timestamps_refusal(super::Method::OptimalAmdp));
         }
         let (fewest, most) = (self.law.action_delay, self.law.longest());
         if len > most || len < fewest || info.pending_actions.iter().any(|&a| a >= na) {
