@@ -103,13 +103,17 @@ impl ExactBelief {
         &self.table
     }
 
-    /// One step of a state distribution under action `a`; the mass that terminates is
-    /// dropped.
-    pub fn step_distribution(&self, probs: &[f64], a: usize) -> Vec<f64> {
+    /// One step of a state distribution under action `a`: the mass that terminates is
+    /// added to `ended`, the rest is the next distribution.
+    pub fn step_distribution(&self, probs: &[f64], a: usize, ended: &mut f64) -> Vec<f64> {
         let mut next = vec![0.0; probs.len()];
         for (s, &p) in probs.iter().enumerate().filter(|(_, p)| **p > 0.0) {
-            for e in self.table.row(s, a).iter().filter(|e| !e.terminated) {
-                next[e.next] += p * e.prob;
+            for e in self.table.row(s, a) {
+                if e.terminated {
+                    *ended += p * e.prob;
+                } else {
+                    next[e.next] += p * e.prob;
+                }
             }
         }
         next
@@ -127,17 +131,7 @@ impl ExactBelief {
         probs[s0] = 1.0;
         let mut ended = 0.0;
         for &a in super::rollout_actions(info, super::Method::ExactBelief)? {
-            let mut next = vec![0.0; n];
-            for (s, &p) in probs.iter().enumerate().filter(|(_, p)| **p > 0.0) {
-                for e in self.table.row(s, a) {
-                    if e.terminated {
-                        ended += p * e.prob;
-                    } else {
-                        next[e.next] += p * e.prob;
-                    }
-                }
-            }
-            probs = next;
+            probs = self.step_distribution(&probs, a, &mut ended);
         }
         Ok(Belief { probs, ended })
     }

@@ -80,11 +80,12 @@ impl HiddenBelief {
             // window, then the one just sent.
             let mut pending = self.last_window[self.window - len..].to_vec();
             pending.push(sent);
-            let mut here = vec![0.0; self.exact_states()];
+            let (mut here, mut ended) = (vec![0.0; self.exact_states()], 0.0);
             here[self.held] = 1.0;
             for (m, q) in self.law.arrival_distribution(len).into_iter().enumerate() {
                 if m > 0 {
-                    here = self.exact.step_distribution(&here, pending[m - 1]);
+                    // Ended paths cannot be the held state of a live episode.
+                    here = self.exact.step_distribution(&here, pending[m - 1], &mut ended);
                 }
                 let likelihood = if m == 0 { if y == self.held { 1.0 } else { 0.0 } } else { here[y] };
                 if q > 0.0 && likelihood > 0.0 {
