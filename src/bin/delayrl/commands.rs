@@ -11,7 +11,7 @@ use delayrl::sweep;
 use delayrl::train::q_star::{TrainQConfig, evaluate_greedy, load_q};
 use delayrl::train::{RunDir, load_run};
 
-use delayrl::env::{DelayConfig, DelayProcess, QueueFill, Timestamps};
+use delayrl::env::{DelayConfig, QueueFill};
 use delayrl::envs::{self, TASKS};
 use delayrl::rollout;
 use delayrl::stats::mean_std;
@@ -191,13 +191,10 @@ fn train(a: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// A delay flag as a config value: an integer for a constant, the string form otherwise
-/// (as `TrainConfig` writes them).
-fn delay_value(flag: &str, d: &DelayProcess) -> Result<toml::Value> {
-    Ok(match d {
-        DelayProcess::Constant(n) => int_value(flag, *n as u64)?,
-        other => toml::Value::String(other.to_string()),
-    })
+/// A flag's value as the config value `TrainConfig` itself would write (a constant delay as
+/// an integer, any other form as its string, timestamps by name).
+fn config_value(flag: &str, v: &impl serde::Serialize) -> Result<toml::Value> {
+    toml::Value::try_from(v).map_err(|e| anyhow::anyhow!("{flag}: {e}"))
 }
 
 /// The run config from the TOML file, the flags and the `--set`s, validated.
@@ -220,14 +217,13 @@ fn train_settings(
         flags.push(("r", toml::Value::Float(v)));
     }
     if let Some(v) = &delays.delay {
-        flags.push(("delay", delay_value("--delay", v)?));
+        flags.push(("delay", config_value("--delay", v)?));
     }
     if let Some(v) = &delays.action_delay {
-        flags.push(("action_delay", delay_value("--action-delay", v)?));
+        flags.push(("action_delay", config_value("--action-delay", v)?));
     }
-    if let Some(v) = delays.timestamps {
-        let name = if v == Timestamps::Hidden { "hidden" } else { "revealed" };
-        flags.push(("timestamps", toml::Value::String(name.into())));
+    if let Some(v) = &delays.timestamps {
+        flags.push(("timestamps", config_value("--timestamps", v)?));
     }
     if let Some(v) = method {
         // Named here, so an unknown method is an error about --method, not about a config key.
