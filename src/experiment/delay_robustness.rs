@@ -99,40 +99,15 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     let bar = progress(runs.len() as u64, "delay-robust");
     let trained = run_sweep(&runs, &dir, jobs, &bar)?;
     bar.finish_and_clear();
-    // Each learner, evaluated under each setting; the optimal policy under the delay it is
-    // solved for.
-    let jobs_list: Vec<(&crate::sweep::RunRow, String)> = trained
-        .iter()
-        .flat_map(|row| {
-            let own = runs.iter().find(|r| r.id == row.id).map(|r| r.config.delay.to_string());
-            let specs: Vec<String> = match (row.method, own) {
-                (Method::OptimalAmdp, Some(own)) => vec![own],
-                _ => SETTINGS.iter().map(|s| s.1.to_string()).collect(),
-            };
-            specs.into_iter().map(move |spec| (row, spec))
-        })
-        .collect();
-    let bar = progress(jobs_list.len() as u64, "evaluations");
-    let rows = crate::par::map(
-        &jobs_list,
+    // Each learner, loaded once and evaluated under each setting; the optimal policy under
+    // the delay it is solved for, whose own final evaluation is that one (same delay, steps
+    // and seed): loading it would solve its table again.
+    let bar = progress(runs.len() as u64, "evaluations");
+    let evaluated = crate::par::map(
+        &trained,
         jobs,
-        |(row, spec)| -> Result<ReproRow> {
-            // The optimal policy's own final evaluation is this one (same delay, steps and
-            // seed); loading it would solve its table again.
-            let e = if row.method == Method::OptimalAmdp {
-                EvalResult {
-                    mean_return: row.mean_return,
-                    mean_discounted: row.mean_discounted,
-                    reward_per_step: row.reward_per_step,
-                    episodes: row.episodes,
-                    steps: row.final_eval_steps,
-                }
-            } else {
-                let (mut cfg, mut agent) = load_run(&dir.join("runs").join(&row.id))?;
-                cfg.delay = spec.parse().map_err(|e: String| config_err("delay", e))?;
-                agent.evaluate(&cfg.task()?, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?
-            };
-            Ok(ReproRow {
+        |row| -> Result<Vec<ReproRow>> {
+            let as_row = |spec: &str, e: EvalResult| ReproRow {
                 experiment: Experiment::DelayRobustness,
                 id: format!("{},eval={spec}", row.id),
                 env: row.env.clone(),
@@ -147,19 +122,40 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 m: row.m,
                 fill: row.fill.clone(),
                 config: row.config.clone(),
-                variant: spec.clone(),
+                variant: spec.into(),
                 mean_return: e.mean_return,
                 std_return: f64::NAN,
                 mean_discounted: e.mean_discounted,
                 reward_per_step: e.reward_per_step,
                 episodes: e.episodes,
                 cliff_distance: f64::NAN,
-            })
+            };
+            if row.method == Method::OptimalAmdp {
+                let own = runs.iter().find(|r| r.id == row.id).map(|r| r.config.delay.to_string());
+                let own = own.ok_or_else(|| config_err("delay-robustness", format!("no run {}", row.id)))?;
+                let e = EvalResult {
+                    mean_return: row.mean_return,
+                    mean_discounted: row.mean_discounted,
+                    reward_per_step: row.reward_per_step,
+                    episodes: row.episodes,
+                    steps: row.final_eval_steps,
+                };
+                return Ok(vec![as_row(&own, e)]);
+            }
+            let (mut cfg, mut agent) = load_run(&dir.join("runs").join(&row.id))?;
+            let task = cfg.task()?;
+            SETTINGS
+                .iter()
+                .map(|&(_, spec)| {
+                    cfg.delay = parse(spec)?;
+                    let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
+                    Ok(as_row(spec, e))
+                })
+                .collect()
         },
         || bar.inc(1),
-    )
-    .into_iter()
-    .collect::<Result<Vec<_>>>()?;
+    );
+    let rows: Vec<ReproRow> = evaluated.into_iter().collect::<Result<Vec<_>>>()?.into_iter().flatten().collect();
     bar.finish_and_clear();
     figure(&rows, out)?;
     Ok(rows)
