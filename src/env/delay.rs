@@ -207,13 +207,6 @@ pub struct DelayedStep {
     pub transitions: Vec<Transition>,
 }
 
-impl DelayedStep {
-    /// The newest transition revealed, if any.
-    pub fn transition(&self) -> Option<&Transition> {
-        self.transitions.last()
-    }
-}
-
 impl Default for Transition {
     fn default() -> Self {
         let empty = Obs::Discrete(0);
