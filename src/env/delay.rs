@@ -293,6 +293,12 @@ impl<E: Env> Delayed<E> {
     pub fn inner(&self) -> &E {
         &self.env
     }
+    /// The wrapped environment, mutably: for an adapter's own bookkeeping (the Python
+    /// bindings keep their object stores there). Stepping or resetting it directly
+    /// desynchronises the wrapper.
+    pub fn inner_mut(&mut self) -> &mut E {
+        &mut self.env
+    }
 
     /// Starts an episode: resets the environment, fills the `d` pending actions, and returns
     /// `I_d = (s_0, a_0, …, a_{d-1})` (Algorithm 2, line 5).

@@ -36,7 +36,7 @@ pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
 pub use exact::{AmdpSolution, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
 pub use hidden_belief::HiddenBelief;
 pub use random_amdp::{ArrivalLaw, RandomAmdpSolution, random_amdp_size, solve_random_amdp};
-pub use smbs::{Smbs, SmbsConfig};
+pub use smbs::{Smbs, SmbsConfig, SmbsScores};
 
 /// How a delayed agent chooses its action.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
