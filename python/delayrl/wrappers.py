@@ -11,7 +11,7 @@ from ._spaces import check_seed
 Delay = Union[int, str]
 
 
-class Delayed(gym.Wrapper):
+class Delayed(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """``env`` with its actions delayed ``action_delay`` steps on their way in and its
     results (observation, reward, termination, info) ``obs_delay`` steps on their way out.
 
@@ -37,7 +37,10 @@ class Delayed(gym.Wrapper):
         fill: Any = "random",
         timestamps: str = "revealed",
     ):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, obs_delay=obs_delay, action_delay=action_delay, fill=fill, timestamps=timestamps
+        )
+        gym.Wrapper.__init__(self, env)
         space = env.action_space
         if isinstance(space, gym.spaces.Discrete):
             discrete = (int(space.n), int(space.start))
