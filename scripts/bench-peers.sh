@@ -2,7 +2,7 @@
 # delayrl against the tools users would otherwise pick, measured in this run on this
 # machine, one thread each. The peers install into a virtualenv of their own (never a test
 # dependency); their scripts come from ../shared/peers (or $PEERS_DIR).
-#   scripts/bench-peers.sh [env|dqn|smbs|ale|all] [STEPS]
+#   scripts/bench-peers.sh [env|dqn|smbs|ale|python|all] [STEPS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-env}
@@ -65,4 +65,13 @@ if [ "$what" = ale ] || [ "$what" = all ]; then
   theirs=$(echo "$peer" | sed -n 's/.*obs_type=grayscale.*median=\([0-9]*\) agent-steps.*/\1/p')
   mine=$(echo "$ours" | sed -n 's/.*; \([0-9]*\) agent steps\/s).*/\1/p')
   echo "Freeway agent steps/s (frameskip 4, sticky; ours also max-pools, resizes to 84x84, stacks 4 and delays by 5): delayrl $(ratio "$mine" "$theirs") (ale-py grayscale)"
+fi
+
+if [ "$what" = python ] || [ "$what" = all ]; then
+  # Our wheel into the peers' virtualenv, beside Gymnasium 1.4.
+  "$venv/bin/pip" install -q maturin
+  rm -rf target/pywheel-bench
+  (cd python && "../$venv/bin/maturin" build --release --quiet --out ../target/pywheel-bench)
+  "$venv/bin/pip" install -q --no-deps --force-reinstall target/pywheel-bench/delayrl-*.whl
+  "$venv/bin/python" scripts/bench_python.py "$steps"
 fi

@@ -17,9 +17,19 @@ if [ ! -x "$venv/bin/pytest" ] || [ ! -x "$venv/bin/maturin" ]; then
     "$venv/bin/pip" install --quiet "maturin>=1.9,<2" "gymnasium>=1.0,<2" "numpy>=1.21" "pytest>=7"
 fi
 [ -x target/release/delayrl ] || echo "test-python: target/release/delayrl is not built; the CLI comparisons will be skipped"
-rm -rf target/wheels
-(cd python && "../$venv/bin/maturin" build --release --quiet --out ../target/wheels)
-"$venv/bin/pip" install --quiet --no-deps --force-reinstall target/wheels/delayrl-*.whl
+# With ALE prepared (scripts/setup-ale.sh, which the README's test command runs first),
+# the wheel carries the Atari games and their tests run too.
+features=()
+ale="${DELAYRL_ALE_DIR:-${HOME:-/root}/.cache/delayrl/ale-0.12.1}"
+if [ -d "$ale/lib" ] && [ -d "$ale/roms" ]; then
+    features=(--features atari)
+else
+    echo "test-python: ALE is not prepared (bash scripts/setup-ale.sh); building without Atari"
+fi
+out=target/pywheel
+rm -rf "$out"
+(cd python && "../$venv/bin/maturin" build --release --quiet "${features[@]}" --out "../$out")
+"$venv/bin/pip" install --quiet --no-deps --force-reinstall "$out"/delayrl-*.whl
 # From the repository root, so that `python/delayrl` (without its compiled core) is not
 # on the path ahead of the installed wheel.
 DELAYRL_BIN="$PWD/target/release/delayrl" "$venv/bin/pytest" -q python/tests "$@"

@@ -104,3 +104,14 @@ def test_render_ansi_draws_the_true_grid():
     env.reset(seed=0)
     picture = env.render()
     assert isinstance(picture, str) and "G" in picture
+
+
+@pytest.mark.skipif(not delayrl._core.ATARI, reason="the wheel was built without Atari (bash scripts/setup-ale.sh)")
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_an_atari_game_is_a_checked_gymnasium_env_with_image_observations():
+    env = delayrl.make("atari-freeway", delay=2)
+    assert env.observation_space.shape == (4, 84, 84) and env.observation_space.dtype == np.uint8
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    obs2, *_ = env.step(1)
+    assert obs2.dtype == np.uint8 and len(info["pending_actions"]) == 2

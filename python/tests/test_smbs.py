@@ -37,8 +37,17 @@ def test_python_callables_give_the_native_planners_scores(name, r):
         _, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             _, info = env.reset()
-    # The loop calls the model once per pending action, with the live paths only.
-    assert max(calls) == 40 and min(calls) >= 0
+    # From every state, including those next to a terminal one, so that paths end
+    # mid-plan and the live-path bookkeeping is exercised.
+    rng = np.random.default_rng(0)
+    for state in range(q.shape[0]):
+        info = {"delayed_obs": state, "pending_actions": list(rng.integers(0, q.shape[1], size=6)), "age": 6}
+        a = python.scores(info, model, q_fn)
+        b = native.scores(info, native_model, native_q)
+        for key in ("mean", "std", "score"):
+            np.testing.assert_array_equal(a[key], b[key])
+    # The model is called with the live paths only: some calls saw fewer than M.
+    assert max(calls) == 40 and min(calls) < 40
 
 
 def test_statistics_match_a_numpy_recomputation_on_vector_states():
