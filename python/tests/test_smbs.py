@@ -8,8 +8,8 @@ from delayrl import SMBS, TableQ, TrueModel
 from delayrl.references import q_star
 
 
-@pytest.mark.parametrize("name,r", [("frozen-lake", 0.3), ("stormy-road", 0.15), ("cliff", 0.1)])
-def test_python_callables_give_the_native_planners_scores(name, r):
+@pytest.mark.parametrize("name,r,ends", [("frozen-lake", 0.3, True), ("stormy-road", 0.15, False), ("cliff", 0.1, True)])
+def test_python_callables_give_the_native_planners_scores(name, r, ends):
     """The same model and Q, once as Python callables and once run natively, give
     bit-identical statistics from the same seed."""
     native_model, q = TrueModel(name, r), q_star(name, r)
@@ -46,8 +46,9 @@ def test_python_callables_give_the_native_planners_scores(name, r):
         b = native.scores(info, native_model, native_q)
         for key in ("mean", "std", "score"):
             np.testing.assert_array_equal(a[key], b[key])
-    # The model is called with the live paths only: some calls saw fewer than M.
-    assert max(calls) == 40 and min(calls) < 40
+    # The model is called with the live paths only: where paths can end (Stormy Road's
+    # episodes only time out), some calls saw fewer than M.
+    assert max(calls) == 40 and (min(calls) < 40) == ends
 
 
 def test_statistics_match_a_numpy_recomputation_on_vector_states():
