@@ -370,13 +370,13 @@ impl DelayedAdapter {
     }
 
     /// The largest total delay.
-    fn delay(&self) -> usize {
-        self.inner.lock().expect("not poisoned").delayed.delay()
+    fn delay(&self) -> PyResult<usize> {
+        Ok(crate::lock(&self.inner)?.delayed.delay())
     }
 
     /// The delay in the command line's words.
-    fn describe_delay(&self) -> String {
-        self.inner.lock().expect("not poisoned").delayed.config().describe()
+    fn describe_delay(&self) -> PyResult<String> {
+        Ok(crate::lock(&self.inner)?.delayed.config().describe())
     }
 
     /// Resets the wrapped environment with `seed` and fills the pending actions:
@@ -384,7 +384,7 @@ impl DelayedAdapter {
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(&self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         guard(|| {
-            let mut inner = self.inner.lock().expect("not poisoned");
+            let mut inner = crate::lock(&self.inner)?;
             let state = inner.delayed.reset(seed);
             if let Some(e) = inner.adapter().error.take() {
                 return Err(e);
@@ -396,7 +396,7 @@ impl DelayedAdapter {
     /// Sends `action`: `(observation, reward, terminated, truncated, info)`.
     fn step<'py>(&self, py: Python<'py>, action: Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
         guard(|| {
-            let mut guard = self.inner.lock().expect("not poisoned");
+            let mut guard = crate::lock(&self.inner)?;
             let inner = &mut *guard;
             let token = inner.adapter().send(&action)?;
             let mut out = std::mem::take(&mut inner.out);

@@ -108,7 +108,7 @@ impl Policy {
             if age.is_some() {
                 info.age = age;
             }
-            let mut inner = self.inner.lock().expect("not poisoned");
+            let mut inner = crate::lock(&self.inner)?;
             let (agent, rng) = &mut *inner;
             agent.act(&info, rng).map_err(chain_err)
         })
@@ -477,7 +477,7 @@ impl Planner {
                 &callable_q
             }
         };
-        let mut inner = self.inner.lock().expect("not poisoned");
+        let mut inner = crate::lock(&self.inner)?;
         let (smbs, rng) = &mut *inner;
         smbs.scores(&info, model_ref, q_ref, rng).map_err(|e| raised.take().unwrap_or_else(|| chain_err(e)))
     }

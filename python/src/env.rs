@@ -136,14 +136,14 @@ impl CoreEnv {
     /// `(observation space, agent observation space or None, number of actions, max delay)`.
     /// The second is the augmented box's size when `observation = "augmented"`.
     fn spaces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        let inner = self.inner.lock().expect("not poisoned");
+        let inner = crate::lock(&self.inner)?;
         let augmented = inner.augmented.then(|| inner.features.len());
         (space_to_py(py, &inner.space)?, augmented, inner.n_actions, inner.env.delay()).into_pyobject(py)
     }
 
     /// The delay in the command line's words (`5`, `uniform:3:7+action=1,hidden`).
-    fn describe_delay(&self) -> String {
-        self.inner.lock().expect("not poisoned").env.config().describe()
+    fn describe_delay(&self) -> PyResult<String> {
+        Ok(crate::lock(&self.inner)?.env.config().describe())
     }
 
     /// The task's name.
@@ -153,15 +153,15 @@ impl CoreEnv {
     }
 
     /// The task's discount factor.
-    fn gamma(&self) -> f64 {
-        self.inner.lock().expect("not poisoned").env.inner().task().gamma()
+    fn gamma(&self) -> PyResult<f64> {
+        Ok(crate::lock(&self.inner)?.env.inner().task().gamma())
     }
 
     /// Starts an episode: `(observation, info)`.
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(&self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         guard(|| {
-            let mut inner = self.inner.lock().expect("not poisoned");
+            let mut inner = crate::lock(&self.inner)?;
             let state = inner.env.reset(seed);
             let info = info_dict(py, &state, &[], &inner.space)?;
             Ok((inner.observation(py, &state)?, info))
@@ -171,7 +171,7 @@ impl CoreEnv {
     /// Sends `action`: `(observation, reward, terminated, truncated, info)`.
     fn step<'py>(&self, py: Python<'py>, action: usize) -> PyResult<Bound<'py, PyTuple>> {
         guard(|| {
-            let mut guard = self.inner.lock().expect("not poisoned");
+            let mut guard = crate::lock(&self.inner)?;
             let inner = &mut *guard;
             inner.env.step_into(action, &mut inner.out).map_err(env_err)?;
             let out = std::mem::take(&mut inner.out);
@@ -184,7 +184,7 @@ impl CoreEnv {
     }
 
     /// A text picture of the true current state, for grid tasks (the agent does not see it).
-    fn render(&self) -> Option<String> {
-        self.inner.lock().expect("not poisoned").env.inner().render()
+    fn render(&self) -> PyResult<Option<String>> {
+        Ok(crate::lock(&self.inner)?.env.inner().render())
     }
 }

@@ -38,6 +38,20 @@ pub(crate) fn guard<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
     }
 }
 
+/// Takes an object's lock without blocking. A second thread that calls in while the first
+/// is inside (perhaps in the user's Python code, with the GIL released) gets an error
+/// instead of a deadlock; a lock poisoned by a caught panic says the object is unusable.
+pub(crate) fn lock<T>(m: &std::sync::Mutex<T>) -> PyResult<std::sync::MutexGuard<'_, T>> {
+    m.try_lock().map_err(|e| match e {
+        std::sync::TryLockError::WouldBlock => {
+            PyRuntimeError::new_err("this delayrl object is in use by another call (another thread, or a callback into it)")
+        }
+        std::sync::TryLockError::Poisoned(_) => PyRuntimeError::new_err(
+            "this delayrl object was left inconsistent by an earlier internal error; create a new one",
+        ),
+    })
+}
+
 /// A core error as Python's `ValueError`, with the command line's one-line message.
 pub(crate) fn value_err(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(format!("{e}").replace('\n', " "))
@@ -75,9 +89,16 @@ pub(crate) fn env_err(e: delayrl::env::EnvError) -> PyErr {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("ATARI", cfg!(feature = "atari"))?;
+    m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     env::register(m)?;
     adapter::register(m)?;
     vector::register(m)?;
     agents::register(m)?;
     Ok(())
+}
+
+/// Panics inside [`guard`]: the test that a Rust panic reaches Python as a `RuntimeError`.
+#[pyfunction]
+fn _panic_for_tests() -> PyResult<()> {
+    guard(|| panic!("a deliberate panic"))
 }

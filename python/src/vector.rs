@@ -191,7 +191,7 @@ impl CoreVectorEnv {
 
     /// `(single observation space, number of actions, max delay)`.
     fn spaces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        let inner = self.inner.lock().expect("not poisoned");
+        let inner = crate::lock(&self.inner)?;
         (space_to_py(py, &inner.space)?, inner.n_actions, inner.subs[0].env.delay()).into_pyobject(py)
     }
 
@@ -200,7 +200,7 @@ impl CoreVectorEnv {
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(&self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         guard(|| {
-            let mut guard = self.inner.lock().expect("not poisoned");
+            let mut guard = crate::lock(&self.inner)?;
             let inner: &mut Inner = &mut guard;
             py.detach(|| {
                 inner.each(|i, sub| {
@@ -219,7 +219,7 @@ impl CoreVectorEnv {
     /// truncated, info)`.
     fn step<'py>(&self, py: Python<'py>, actions: PyReadonlyArray1<'py, i64>) -> PyResult<Bound<'py, PyTuple>> {
         guard(|| {
-            let mut guard = self.inner.lock().expect("not poisoned");
+            let mut guard = crate::lock(&self.inner)?;
             let inner: &mut Inner = &mut guard;
             let actions = actions.as_slice()?.to_vec();
             if actions.len() != inner.subs.len() {

@@ -85,3 +85,30 @@ def test_agents_refuse_bad_configs_and_missing_runs(tmp_path):
         delayrl.load(tmp_path / "nothing-here")
     with pytest.raises(ValueError, match="missing.toml: No such file"):
         delayrl.train(str(tmp_path / "missing.toml"))
+
+
+def test_a_rust_panic_is_a_runtime_error_not_a_crash():
+    with pytest.raises(RuntimeError, match="delayrl internal error .*a deliberate panic"):
+        delayrl._core._panic_for_tests()
+
+
+def test_a_callback_into_the_env_it_serves_is_an_error_not_a_deadlock():
+    import gymnasium as gym
+
+    from delayrl.wrappers import Delayed
+
+    class Reentrant(gym.Env):
+        observation_space = gym.spaces.Discrete(2)
+        action_space = gym.spaces.Discrete(2)
+
+        def reset(self, *, seed=None, options=None):
+            return 0, {}
+
+        def step(self, action):
+            outer.step(0)  # steps the wrapper that is stepping us
+            return 0, 0.0, False, False, {}
+
+    outer = Delayed(Reentrant(), obs_delay=1)
+    outer.reset(seed=0)
+    with pytest.raises(RuntimeError, match="in use by another call"):
+        outer.step(0)
