@@ -7,7 +7,9 @@
 //! - [`env`]: delayrl's tasks behind the delay wrapper (`delayrl.make`).
 //! - [`adapter`]: the same wrapper around any Python environment (`delayrl.wrappers`).
 //! - [`vector`]: many delayed tasks stepped in Rust threads (`delayrl.vector`).
-//! - [`agents`]: training, loading, SMBS over Python callables, and the exact references.
+//! - [`agents`]: training and loading runs.
+//! - [`planner`]: SMBS over Python callables.
+//! - [`references`]: the exact belief and optimal policies of the tabular tasks.
 //!
 //! Every entry point runs inside [`guard`], so a Rust panic reaches Python as a
 //! `RuntimeError`, never as a crash.
@@ -16,6 +18,8 @@ mod adapter;
 mod agents;
 mod convert;
 mod env;
+mod planner;
+mod references;
 mod vector;
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -43,9 +47,9 @@ pub(crate) fn guard<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
 /// instead of a deadlock; a lock poisoned by a caught panic says the object is unusable.
 pub(crate) fn lock<T>(m: &std::sync::Mutex<T>) -> PyResult<std::sync::MutexGuard<'_, T>> {
     m.try_lock().map_err(|e| match e {
-        std::sync::TryLockError::WouldBlock => {
-            PyRuntimeError::new_err("this delayrl object is in use by another call (another thread, or a callback into it)")
-        }
+        std::sync::TryLockError::WouldBlock => PyRuntimeError::new_err(
+            "this delayrl object is in use by another call (another thread, or a callback into it)",
+        ),
         std::sync::TryLockError::Poisoned(_) => PyRuntimeError::new_err(
             "this delayrl object was left inconsistent by an earlier internal error; create a new one",
         ),
@@ -94,6 +98,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     adapter::register(m)?;
     vector::register(m)?;
     agents::register(m)?;
+    planner::register(m)?;
+    references::register(m)?;
     Ok(())
 }
 
