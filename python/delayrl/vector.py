@@ -1,6 +1,5 @@
 """Many delayed tasks as one Gymnasium ``VectorEnv``, stepped in Rust threads."""
 
-import os
 from typing import Optional, Union
 
 import gymnasium as gym
@@ -40,10 +39,8 @@ class DelayedVectorEnv(gym.vector.VectorEnv):
         fill="random",
         timestamps: str = "revealed",
         max_episode_steps: Optional[int] = None,
-        threads: Optional[int] = None,
+        threads: int = 1,
     ):
-        if threads is None:
-            threads = max(1, min(num_envs, os.cpu_count() or 1))
         self._core = _core.CoreVectorEnv(
             name, num_envs, r, delay, action_delay, fill, timestamps, max_episode_steps, threads
         )
@@ -67,5 +64,8 @@ class DelayedVectorEnv(gym.vector.VectorEnv):
 
 def make(name: str, num_envs: int, **kwargs) -> DelayedVectorEnv:
     """``num_envs`` delayed copies of task ``name``; keywords as :func:`delayrl.make`,
-    plus ``threads`` (default: one per core, at most ``num_envs``)."""
+    plus ``threads`` (default 1). A classic task's step takes a fraction of a microsecond,
+    less than starting a thread, so more threads paid nothing measurable even at 1,024
+    sub-environments on the 2-core machine (``scripts/bench_python.py``); they are there
+    for results that must not depend on them, and for heavier tasks."""
     return DelayedVectorEnv(name, num_envs, **kwargs)
