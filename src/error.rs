@@ -76,6 +76,16 @@ pub enum Error {
         /// The holder's process id, as it wrote it.
         pid: String,
     },
+    /// A sweep run elsewhere (on Slurm) has runs that are not finished yet.
+    #[error("{missing} of {total} runs are not finished in {dir}")]
+    Incomplete {
+        /// Runs without a finished result.
+        missing: usize,
+        /// Runs in the grid.
+        total: usize,
+        /// The sweep directory.
+        dir: String,
+    },
     /// Something an experiment needs is missing from its output directory.
     #[error("{what} is missing from {dir}")]
     Missing {
@@ -103,6 +113,7 @@ impl Error {
             | Error::Plot { .. }
             | Error::Emulator(_)
             | Error::RunsFailed { .. }
+            | Error::Incomplete { .. }
             | Error::Diverged { .. }
             | Error::Locked { .. } => 1,
         }

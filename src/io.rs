@@ -86,7 +86,23 @@ pub struct DirLock {
 /// first. Refused with [`Error::Locked`] naming the holder's PID while another process
 /// holds it.
 pub fn lock_dir(dir: &Path) -> Result<DirLock> {
-    use std::io::{Read, Seek, Write};
+    use std::io::{Seek, Write};
+    let (mut file, path) = flock_dir(dir, libc::LOCK_EX)?;
+    file.set_len(0).and_then(|_| file.rewind()).map_err(|e| io_err(&path, e))?;
+    write!(file, "{}", std::process::id()).map_err(|e| io_err(&path, e))?;
+    Ok(DirLock { _file: file })
+}
+
+/// Takes `dir`'s lock *shared*, beside other shared holders: what each Slurm array task
+/// of a sweep holds, so that a local `sweep` (which takes it exclusively) cannot write the
+/// same runs meanwhile. Refused with [`Error::Locked`] while an exclusive holder has it.
+pub fn lock_dir_shared(dir: &Path) -> Result<DirLock> {
+    Ok(DirLock { _file: flock_dir(dir, libc::LOCK_SH)?.0 })
+}
+
+/// Opens `dir/.lock` and flocks it with `op` without blocking.
+fn flock_dir(dir: &Path, op: libc::c_int) -> Result<(std::fs::File, std::path::PathBuf)> {
+    use std::io::Read;
     use std::os::fd::AsRawFd;
     create_dir(dir)?;
     let path = dir.join(".lock");
@@ -98,13 +114,11 @@ pub fn lock_dir(dir: &Path) -> Result<DirLock> {
         .open(&path)
         .map_err(|e| io_err(&path, e))?;
     // SAFETY: flock on a descriptor we own; it is released when the file is closed.
-    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+    if unsafe { libc::flock(file.as_raw_fd(), op | libc::LOCK_NB) } != 0 {
         let mut pid = String::new();
         let _ = file.read_to_string(&mut pid);
         let pid = if pid.trim().is_empty() { "unknown".into() } else { pid.trim().to_string() };
         return Err(Error::Locked { dir: dir.display().to_string(), pid });
     }
-    file.set_len(0).and_then(|_| file.rewind()).map_err(|e| io_err(&path, e))?;
-    write!(file, "{}", std::process::id()).map_err(|e| io_err(&path, e))?;
-    Ok(DirLock { _file: file })
+    Ok((file, path))
 }

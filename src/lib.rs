@@ -39,6 +39,7 @@ pub mod policy;
 pub mod q;
 pub mod rng;
 pub mod rollout;
+pub mod slurm;
 pub mod stats;
 pub mod sweep;
 pub mod train;

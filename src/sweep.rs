@@ -33,7 +33,7 @@ use crate::policy::Method;
 use crate::train::{RunDir, RunStatus, RunSummary, TrainConfig, train};
 
 /// A parsed grid file.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GridFile {
     /// Keys shared by every run.
@@ -187,17 +187,17 @@ impl RunRow {
 /// `out/runs.csv`. Returns the rows of the finished runs, in grid order.
 pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::ProgressBar) -> Result<Vec<RunRow>> {
     let _lock = io::lock_dir(out)?;
-    let dir = out.join("runs");
-    io::create_dir(&dir)?;
+    io::create_dir(&out.join("runs"))?;
     // A finished run is reused only for the config that made it; any other is (re)done.
     let (mut pending, mut changed) = (vec![], 0);
     for run in runs {
-        let run_dir = RunDir::open(&dir.join(&run.id));
-        if !run_dir.is_finished() {
-            pending.push(run);
-        } else if !run_dir.config_matches(&run.config.resolved()?) {
-            changed += 1;
-            pending.push(run);
+        match run_state(run, out)? {
+            RunState::Finished => {}
+            RunState::Changed => {
+                changed += 1;
+                pending.push(run);
+            }
+            RunState::Missing => pending.push(run),
         }
     }
     eprintln!(
@@ -208,18 +208,7 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
     );
     progress.set_length(runs.len() as u64);
     progress.set_position((runs.len() - pending.len()) as u64);
-    let outcomes = crate::par::map(
-        &pending,
-        jobs,
-        |run| -> Result<()> {
-            // A directory without a summary is a run killed midway: start it afresh.
-            let run_dir = RunDir::recreate(&dir.join(&run.id))?;
-            run_dir.write_config(&run.config.resolved()?)?;
-            train(&run.config, Some(run_dir.path()), &indicatif::ProgressBar::hidden())?;
-            Ok(())
-        },
-        || progress.inc(1),
-    );
+    let outcomes = crate::par::map(&pending, jobs, |run| train_run(run, out), || progress.inc(1));
     let failures: Vec<String> =
         pending.iter().zip(outcomes).filter_map(|(run, r)| r.err().map(|e| format!("{}: {e}", run.id))).collect();
     let rows = collect_rows(runs, out)?;
@@ -229,12 +218,45 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
     Ok(rows)
 }
 
-/// Reads the finished runs' summaries and writes `out/runs.csv` in grid order.
+/// Where a run of a sweep stands in `out/runs/<id>/`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunState {
+    /// Finished, by the config it has now.
+    Finished,
+    /// Finished, but by another config: to be redone.
+    Changed,
+    /// Not run, or killed midway (no summary).
+    Missing,
+}
+
+/// The state of `run` in the sweep directory `out`.
+pub fn run_state(run: &Run, out: &Path) -> Result<RunState> {
+    let run_dir = RunDir::open(&out.join("runs").join(&run.id));
+    Ok(if !run_dir.is_finished() {
+        RunState::Missing
+    } else if run_dir.config_matches(&run.config.resolved()?) {
+        RunState::Finished
+    } else {
+        RunState::Changed
+    })
+}
+
+/// Trains `run` into `out/runs/<id>/` from scratch (a directory without a summary is a run
+/// killed midway), writing its resolved config first and its summary last.
+pub fn train_run(run: &Run, out: &Path) -> Result<()> {
+    let run_dir = RunDir::recreate(&out.join("runs").join(&run.id))?;
+    run_dir.write_config(&run.config.resolved()?)?;
+    train(&run.config, Some(run_dir.path()), &indicatif::ProgressBar::hidden())?;
+    Ok(())
+}
+
+/// Reads the summaries of the runs finished by their current config and writes
+/// `out/runs.csv` in grid order.
 pub fn collect_rows(runs: &[Run], out: &Path) -> Result<Vec<RunRow>> {
     let (mut rows, mut diverged) = (vec![], vec![]);
     for run in runs {
         let run_dir = RunDir::open(&out.join("runs").join(&run.id));
-        if run_dir.is_finished() {
+        if run_state(run, out)? == RunState::Finished {
             let summary = run_dir.read_summary()?;
             match summary.status {
                 RunStatus::Finished => rows.push(RunRow::new(run, &summary)?),

@@ -60,8 +60,20 @@ pub enum Command {
     /// rerun and unfinished ones redone. OUT/runs.csv (one row per finished run, grid order)
     /// and OUT/settings.csv (top-4 mean and mean ± std over seeds per setting) are written
     /// at the end.
+    ///
+    /// On a Slurm cluster, --slurm submits the grid as a job array instead (one task per
+    /// --runs-per-task runs; OUT must be on a filesystem every node sees), and --collect
+    /// builds the CSVs from whatever has finished and prints the command that resubmits
+    /// the rest (--only-missing).
     #[command(verbatim_doc_comment)]
     Sweep(SweepArgs),
+    /// One array task of `sweep --slurm`: trains its runs of the grid into OUT/runs/.
+    ///
+    /// Task INDEX trains runs [N·INDEX, N·(INDEX+1)) of the grid in grid order, with N =
+    /// --runs-per-task; finished runs are skipped, each run is locked while it trains, and a
+    /// failure is recorded in OUT/slurm/failed/<id>.txt. The sbatch script of `sweep --slurm`
+    /// calls it; run it by hand to redo one task.
+    SweepTask(SweepTaskArgs),
     /// Reproduce the paper: every experiment as data (runs.csv), figures (PNG and SVG) and
     /// report.md, resumably.
     Reproduce(ReproduceArgs),
@@ -253,6 +265,41 @@ pub struct SweepArgs {
     /// Override a base key for every run: `--set steps=20000`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Submit the grid to Slurm as a job array (with `sbatch`) instead of running it here.
+    #[arg(long, conflicts_with = "collect")]
+    pub slurm: bool,
+    /// Write the sbatch script (OUT/slurm/sweep.sbatch) without submitting it.
+    #[arg(long, conflicts_with = "collect")]
+    pub slurm_dry_run: bool,
+    /// Runs per array task.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub runs_per_task: u64,
+    /// Options for sbatch, e.g. `--slurm-opt "--partition=cpu --time=02:00:00 --mem=4G"`.
+    #[arg(long, value_name = "OPTIONS", allow_hyphen_values = true)]
+    pub slurm_opt: Vec<String>,
+    /// With --slurm: submit only the array tasks that have an unfinished run.
+    #[arg(long)]
+    pub only_missing: bool,
+    /// Build runs.csv and settings.csv from the finished runs of a Slurm sweep, and list
+    /// what is missing or failed.
+    #[arg(long)]
+    pub collect: bool,
+}
+
+/// The arguments of `delayrl sweep-task`.
+#[derive(Args)]
+pub struct SweepTaskArgs {
+    /// The grid file (the snapshot `sweep --slurm` wrote to OUT/slurm/).
+    pub grid: PathBuf,
+    /// The sweep's output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The array task's index ($SLURM_ARRAY_TASK_ID).
+    #[arg(long)]
+    pub index: u64,
+    /// Runs per array task, as submitted.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub runs_per_task: u64,
 }
 
 /// The arguments of `delayrl reproduce`.

@@ -29,6 +29,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
         Command::Sweep(a) => sweep(a),
+        Command::SweepTask(a) => sweep_task(a),
         Command::Reproduce(a) => reproduce(a),
         Command::BenchLearn(a) => bench_learn(a),
         Command::BenchSmbs(a) => bench_smbs(a),
@@ -263,10 +264,38 @@ fn eval(a: EvalArgs) -> Result<()> {
 }
 
 fn sweep(a: SweepArgs) -> Result<()> {
-    let SweepArgs { grid, out, jobs, set } = a;
+    let SweepArgs { grid, out, jobs, set, slurm, slurm_dry_run, runs_per_task, slurm_opt, only_missing, collect } = a;
     let mut file = sweep::GridFile::read(&grid)?;
     apply_sets(&mut file.base, &set)?;
     let runs = file.expand()?;
+    if collect {
+        return sweep_collect(&runs, &grid, &set, &out);
+    }
+    if slurm || slurm_dry_run {
+        let opts = delayrl::slurm::SlurmOptions::new(runs_per_task as usize, &slurm_opt)?;
+        let s = delayrl::slurm::submit(&file, &runs, &out, &opts, only_missing, slurm_dry_run)?;
+        match (&s.job, s.indices.is_empty()) {
+            (_, true) => println!("all {} runs are finished: nothing to submit", runs.len()),
+            (None, false) => println!(
+                "wrote {} ({} array tasks); submit it with: sbatch {}",
+                s.script.display(),
+                s.indices.len(),
+                s.script.display()
+            ),
+            (Some(job), false) => println!(
+                "submitted job {job}: {} array tasks for {} runs ({}); when it is done: delayrl sweep {} --out {} --collect",
+                s.indices.len(),
+                runs.len(),
+                s.script.display(),
+                grid.display(),
+                out.display()
+            ),
+        }
+        return Ok(());
+    }
+    if only_missing || !slurm_opt.is_empty() || runs_per_task != 1 {
+        anyhow::bail!("--only-missing, --slurm-opt and --runs-per-task go with --slurm (or --slurm-dry-run)");
+    }
     let bar = ProgressBar::new(runs.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs (eta {eta})")
@@ -296,6 +325,47 @@ fn sweep(a: SweepArgs) -> Result<()> {
             format!("{:.4} ± {:.4}", s.mean_discounted, s.std_discounted)
         );
     }
+    Ok(())
+}
+
+/// `sweep --collect`: the CSVs from what has finished, and what has not.
+fn sweep_collect(runs: &[sweep::Run], grid: &std::path::Path, set: &[String], out: &std::path::Path) -> Result<()> {
+    let c = delayrl::slurm::collect(runs, out)?;
+    io::write_csv(&out.join("settings.csv"), &sweep::setting_stats(&c.rows))?;
+    println!("{} of {} runs finished; wrote {}/runs.csv and settings.csv", c.rows.len(), runs.len(), out.display());
+    for (id, why) in &c.failed {
+        println!("failed: {id}: {why}");
+    }
+    match &c.sacct {
+        Some(states) => states.iter().for_each(|s| println!("sacct: {s}")),
+        None => println!("(sacct has no accounting here; failures come from {}/slurm/failed/)", out.display()),
+    }
+    if c.missing.is_empty() {
+        return Ok(());
+    }
+    println!("missing: {}", c.missing.join(" "));
+    println!("resubmit them with: {}", delayrl::slurm::resubmit_command(grid, set, out, c.options.as_ref()));
+    Err(delayrl::error::Error::Incomplete {
+        missing: c.missing.len(),
+        total: runs.len(),
+        dir: out.display().to_string(),
+    }
+    .into())
+}
+
+fn sweep_task(a: SweepTaskArgs) -> Result<()> {
+    let SweepTaskArgs { grid, out, index, runs_per_task } = a;
+    let runs = sweep::GridFile::read(&grid)?.expand()?;
+    let r = delayrl::slurm::run_task(&runs, &out, index as usize, runs_per_task as usize)?;
+    println!(
+        "task {index}: trained {} [{}], cached {} [{}], left to another task {} [{}]",
+        r.trained.len(),
+        r.trained.join(" "),
+        r.cached.len(),
+        r.cached.join(" "),
+        r.busy.len(),
+        r.busy.join(" ")
+    );
     Ok(())
 }
 

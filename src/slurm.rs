@@ -1,0 +1,366 @@
+//! Sweeps on a Slurm cluster: a grid becomes a job array, one array task per chunk of runs,
+//! each training into the same `OUT/runs/<id>/` layout as a local sweep.
+//!
+//! - [`submit`] snapshots the grid (`OUT/slurm/grid-<hash>.toml`), writes the sbatch script
+//!   (`OUT/slurm/sweep.sbatch`) and submits it with `sbatch`, unless asked for a dry run.
+//! - [`run_task`] is what an array task runs (`delayrl sweep-task`): its runs, each skipped
+//!   when finished by its current config, each under its own lock, so a requeued or
+//!   duplicated task never trains a run twice at once.
+//! - [`collect`] builds `runs.csv` from whatever has finished, and names what is missing,
+//!   what failed and the command that resubmits only those.
+//!
+//! The assumption is Slurm's usual one: `OUT` is on a filesystem that every node sees.
+//! Failures are recorded in `OUT/slurm/failed/<id>.txt` by the task itself, so `collect`
+//! needs no accounting database; `sacct` adds the array tasks' states where it has them.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result, config_err};
+use crate::io;
+use crate::sweep::{GridFile, Run, RunRow, RunState, run_state, train_run};
+
+/// Slurm's default `MaxArraySize` allows indices up to 1000.
+const MAX_ARRAY_TASKS: usize = 1001;
+
+/// How a sweep is cut into array tasks and what Slurm is told.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SlurmOptions {
+    /// Runs per array task (>= 1).
+    pub runs_per_task: usize,
+    /// Options passed to `sbatch` as they are (`--partition=cpu`, `--time=02:00:00`).
+    pub sbatch_options: Vec<String>,
+}
+
+impl SlurmOptions {
+    /// Options from `--runs-per-task` and the `--slurm-opt` strings (split on whitespace;
+    /// each piece must be an option).
+    pub fn new(runs_per_task: usize, slurm_opts: &[String]) -> Result<Self> {
+        if runs_per_task == 0 {
+            return Err(config_err("--runs-per-task", "must be >= 1"));
+        }
+        let sbatch_options: Vec<String> =
+            slurm_opts.iter().flat_map(|s| s.split_whitespace()).map(String::from).collect();
+        if let Some(bad) = sbatch_options.iter().find(|o| !o.starts_with('-')) {
+            return Err(config_err(
+                "--slurm-opt",
+                format!(
+                    "'{bad}' is not an sbatch option; write options as --name=value, e.g. --slurm-opt \"--partition=cpu --time=02:00:00\""
+                ),
+            ));
+        }
+        if let Some(bad) = sbatch_options.iter().find(|o| o.starts_with("--array") || o.starts_with("--output")) {
+            return Err(config_err("--slurm-opt", format!("{bad}: delayrl sets the array and the log files itself")));
+        }
+        Ok(Self { runs_per_task, sbatch_options })
+    }
+}
+
+/// What [`submit`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Submission {
+    /// The sbatch script written.
+    pub script: PathBuf,
+    /// The array indices submitted (empty: nothing left to run).
+    pub indices: Vec<usize>,
+    /// The job id, when submitted.
+    pub job: Option<String>,
+}
+
+/// The array task indices of `runs` cut into chunks of `runs_per_task`: all of them, or
+/// with `only_missing` those with a run not finished by its current config.
+pub fn task_indices(runs: &[Run], out: &Path, runs_per_task: usize, only_missing: bool) -> Result<Vec<usize>> {
+    let mut indices = vec![];
+    for (i, chunk) in runs.chunks(runs_per_task).enumerate() {
+        let mut missing = false;
+        for run in chunk {
+            missing |= run_state(run, out)? != RunState::Finished;
+        }
+        if missing || !only_missing {
+            indices.push(i);
+        }
+    }
+    Ok(indices)
+}
+
+/// `a-b` ranges of sorted indices, as `--array` takes them.
+fn array_spec(indices: &[usize]) -> String {
+    let mut parts: Vec<String> = vec![];
+    let mut i = 0;
+    while i < indices.len() {
+        let mut j = i;
+        while j + 1 < indices.len() && indices[j + 1] == indices[j] + 1 {
+            j += 1;
+        }
+        parts.push(if i == j { indices[i].to_string() } else { format!("{}-{}", indices[i], indices[j]) });
+        i = j + 1;
+    }
+    parts.join(",")
+}
+
+/// A word for a POSIX shell: single-quoted unless it is plainly safe.
+fn shell_word(text: &str) -> String {
+    if !text.is_empty() && text.chars().all(|c| c.is_ascii_alphanumeric() || "/._-=:,+@%".contains(c)) {
+        text.to_string()
+    } else {
+        format!("'{}'", text.replace('\'', r"'\''"))
+    }
+}
+
+/// Writes the grid snapshot and the sbatch script for `runs`, and submits it unless
+/// `dry_run`. Finished runs are never redone; when every run is finished nothing is
+/// submitted (resubmitting a finished array is a no-op).
+pub fn submit(
+    grid: &GridFile,
+    runs: &[Run],
+    out: &Path,
+    opts: &SlurmOptions,
+    only_missing: bool,
+    dry_run: bool,
+) -> Result<Submission> {
+    let slurm = out.join("slurm");
+    io::create_dir(&slurm.join("logs"))?;
+    let out_abs = std::fs::canonicalize(out).map_err(|err| Error::Io { path: out.display().to_string(), err })?;
+    let text = toml::to_string(grid).map_err(|e| config_err("grid", e))?;
+    let snapshot = out_abs.join("slurm").join(format!("grid-{}.toml", io::short_hash(&text)));
+    io::write_atomic(&snapshot, text.as_bytes())?;
+    io::write_json(&slurm.join("submit.json"), opts)?;
+    let script = slurm.join("sweep.sbatch");
+    let all_finished = task_indices(runs, out, opts.runs_per_task, true)?.is_empty();
+    let indices = if all_finished { vec![] } else { task_indices(runs, out, opts.runs_per_task, only_missing)? };
+    if indices.len() > MAX_ARRAY_TASKS || indices.last().is_some_and(|&i| i >= MAX_ARRAY_TASKS) {
+        return Err(config_err(
+            "--runs-per-task",
+            format!(
+                "{} runs in chunks of {} make array indices up to {}, above Slurm's default MaxArraySize ({MAX_ARRAY_TASKS}); raise --runs-per-task to {}",
+                runs.len(),
+                opts.runs_per_task,
+                runs.len().div_ceil(opts.runs_per_task) - 1,
+                runs.len().div_ceil(MAX_ARRAY_TASKS)
+            ),
+        ));
+    }
+    let exe = std::env::current_exe().map_err(|err| Error::Io { path: "the delayrl executable".into(), err })?;
+    let mut body = format!(
+        "#!/bin/bash\n# Written by `delayrl sweep --slurm`: array task i trains runs [{n}·i, {n}·(i+1)) of the grid\n# {grid}, into {out}/runs/<id>/. Resubmit the unfinished ones with --only-missing.\n",
+        n = opts.runs_per_task,
+        grid = snapshot.display(),
+        out = out_abs.display()
+    );
+    body.push_str("#SBATCH --job-name=delayrl-sweep\n");
+    body.push_str(&format!("#SBATCH --array={}\n", if indices.is_empty() { "0".into() } else { array_spec(&indices) }));
+    // Each run trains on one thread.
+    body.push_str("#SBATCH --cpus-per-task=1\n");
+    body.push_str(&format!("#SBATCH --output={}/slurm/logs/%A_%a.out\n", out_abs.display()));
+    for o in &opts.sbatch_options {
+        body.push_str(&format!("#SBATCH {o}\n"));
+    }
+    body.push_str("export RAYON_NUM_THREADS=1\n");
+    body.push_str(&format!(
+        "exec {} sweep-task {} --out {} --index \"$SLURM_ARRAY_TASK_ID\" --runs-per-task {}\n",
+        shell_word(&exe.display().to_string()),
+        shell_word(&snapshot.display().to_string()),
+        shell_word(&out_abs.display().to_string()),
+        opts.runs_per_task
+    ));
+    io::write_atomic(&script, body.as_bytes())?;
+    if dry_run || indices.is_empty() {
+        return Ok(Submission { script, indices, job: None });
+    }
+    let output = Command::new("sbatch").arg("--parsable").arg(&script).output().map_err(|err| {
+        config_err(
+            "--slurm",
+            format!("cannot run sbatch ({err}): is Slurm installed here? --slurm-dry-run writes the script without submitting"),
+        )
+    })?;
+    if !output.status.success() {
+        let why = String::from_utf8_lossy(&output.stderr).trim().replace('\n', " ");
+        return Err(Error::Io {
+            path: script.display().to_string(),
+            err: std::io::Error::other(format!("sbatch refused it: {why}")),
+        });
+    }
+    let job = String::from_utf8_lossy(&output.stdout).trim().split(';').next().unwrap_or_default().to_string();
+    let mut jobs = std::fs::read_to_string(slurm.join("jobs.txt")).unwrap_or_default();
+    jobs.push_str(&format!("{job} {} {}\n", opts.runs_per_task, array_spec(&indices)));
+    io::write_atomic(&slurm.join("jobs.txt"), jobs.as_bytes())?;
+    Ok(Submission { script, indices, job: Some(job) })
+}
+
+/// What one array task did with each of its runs.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TaskReport {
+    /// Trained now.
+    pub trained: Vec<String>,
+    /// Already finished by their config.
+    pub cached: Vec<String>,
+    /// Held by another task (a duplicate or requeued one), left to it.
+    pub busy: Vec<String>,
+}
+
+/// Array task `index`: trains its chunk of `runs` into `out`. Each run's failure is written
+/// to `out/slurm/failed/<id>.txt` (and cleared when the run later succeeds); any failure
+/// makes the task fail, after its other runs.
+pub fn run_task(runs: &[Run], out: &Path, index: usize, runs_per_task: usize) -> Result<TaskReport> {
+    if runs_per_task == 0 {
+        return Err(config_err("--runs-per-task", "must be >= 1"));
+    }
+    let tasks = runs.len().div_ceil(runs_per_task);
+    let chunk = runs.chunks(runs_per_task).nth(index).ok_or_else(|| {
+        config_err(
+            "--index",
+            format!(
+                "{index} is past the last array task: {} runs in chunks of {runs_per_task} make {tasks} tasks (0..={})",
+                runs.len(),
+                tasks.saturating_sub(1)
+            ),
+        )
+    })?;
+    // Shared with the other tasks; a local `sweep` on the same directory takes it exclusively.
+    let _shared = io::lock_dir_shared(out)?;
+    let (failed_dir, locks) = (out.join("slurm").join("failed"), out.join("slurm").join("locks"));
+    io::create_dir(&failed_dir)?;
+    let (mut report, mut failures) = (TaskReport::default(), vec![]);
+    for run in chunk {
+        if run_state(run, out)? == RunState::Finished {
+            report.cached.push(run.id.clone());
+            continue;
+        }
+        let _lock = match io::lock_dir(&locks.join(&run.id)) {
+            Ok(lock) => lock,
+            Err(Error::Locked { .. }) => {
+                report.busy.push(run.id.clone());
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        // Another task may have finished it between the check and the lock.
+        if run_state(run, out)? == RunState::Finished {
+            report.cached.push(run.id.clone());
+            continue;
+        }
+        let failed = failed_dir.join(format!("{}.txt", run.id));
+        match train_run(run, out) {
+            Ok(()) => {
+                let _ = std::fs::remove_file(&failed);
+                report.trained.push(run.id.clone());
+            }
+            Err(e) => {
+                io::write_atomic(&failed, format!("{e}\n").as_bytes())?;
+                failures.push(format!("{}: {e}", run.id));
+            }
+        }
+    }
+    if failures.is_empty() { Ok(report) } else { Err(Error::RunsFailed { failures }) }
+}
+
+/// What [`collect`] found.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Collection {
+    /// `runs.csv`'s rows: the runs finished by their config, in grid order.
+    pub rows: Vec<RunRow>,
+    /// Runs without a finished result, in grid order.
+    pub missing: Vec<String>,
+    /// Of those, the ones whose last attempt failed, with its error.
+    pub failed: Vec<(String, String)>,
+    /// Array task states from `sacct` that did not complete (`id: STATE`), where
+    /// accounting is available; `None` when it is not.
+    pub sacct: Option<Vec<String>>,
+    /// The options of the last submission (for the resubmit command).
+    pub options: Option<SlurmOptions>,
+}
+
+/// Builds `out/runs.csv` from the finished runs and names the missing and failed ones.
+pub fn collect(runs: &[Run], out: &Path) -> Result<Collection> {
+    let rows = crate::sweep::collect_rows(runs, out)?;
+    let mut c = Collection { rows, ..Collection::default() };
+    for run in runs {
+        if run_state(run, out)? != RunState::Finished {
+            c.missing.push(run.id.clone());
+            let failed = out.join("slurm").join("failed").join(format!("{}.txt", run.id));
+            if let Ok(why) = std::fs::read_to_string(&failed) {
+                c.failed.push((run.id.clone(), why.trim().to_string()));
+            }
+        }
+    }
+    c.options = io::read_json(&out.join("slurm").join("submit.json")).ok();
+    c.sacct = sacct_states(runs, out);
+    Ok(c)
+}
+
+/// The array tasks `sacct` reports as not completed, mapped to their runs; `None` without
+/// accounting (or without `sacct`).
+fn sacct_states(runs: &[Run], out: &Path) -> Option<Vec<String>> {
+    let jobs = std::fs::read_to_string(out.join("slurm").join("jobs.txt")).ok()?;
+    let mut states = vec![];
+    for line in jobs.lines() {
+        let mut parts = line.split_whitespace();
+        let (Some(job), Some(per_task)) = (parts.next(), parts.next().and_then(|n| n.parse::<usize>().ok())) else {
+            continue;
+        };
+        let output = Command::new("sacct").args(["-n", "-P", "-X", "--format=JobID,State", "-j", job]).output().ok()?;
+        if !output.status.success() {
+            return None;
+        }
+        for row in String::from_utf8_lossy(&output.stdout).lines() {
+            let Some((id, state)) = row.split_once('|') else { continue };
+            let Some(index) = id.split_once('_').and_then(|(_, i)| i.parse::<usize>().ok()) else { continue };
+            if state.starts_with("COMPLETED") || state.starts_with("RUNNING") || state.starts_with("PENDING") {
+                continue;
+            }
+            for run in runs.chunks(per_task.max(1)).nth(index).unwrap_or_default() {
+                states.push(format!("{}: {state} (job {id})", run.id));
+            }
+        }
+    }
+    Some(states)
+}
+
+/// The command that submits only the unfinished runs again, with the last submission's
+/// options; `grid` and `sets` as the user gave them.
+pub fn resubmit_command(grid: &Path, sets: &[String], out: &Path, options: Option<&SlurmOptions>) -> String {
+    let mut cmd = format!(
+        "delayrl sweep {} --out {}",
+        shell_word(&grid.display().to_string()),
+        shell_word(&out.display().to_string())
+    );
+    for s in sets {
+        cmd.push_str(&format!(" --set {}", shell_word(s)));
+    }
+    cmd.push_str(" --slurm --only-missing");
+    if let Some(o) = options {
+        cmd.push_str(&format!(" --runs-per-task {}", o.runs_per_task));
+        if !o.sbatch_options.is_empty() {
+            cmd.push_str(&format!(" --slurm-opt {}", shell_word(&o.sbatch_options.join(" "))));
+        }
+    }
+    cmd
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn array_specs_join_consecutive_indices() {
+        assert_eq!(array_spec(&[0, 1, 2, 5, 7, 8]), "0-2,5,7-8");
+        assert_eq!(array_spec(&[3]), "3");
+    }
+
+    #[test]
+    fn shell_words_quote_what_needs_it() {
+        assert_eq!(shell_word("/tmp/out-1"), "/tmp/out-1");
+        assert_eq!(shell_word("a b"), "'a b'");
+        assert_eq!(shell_word("it's"), r"'it'\''s'");
+    }
+
+    #[test]
+    fn slurm_options_refuse_non_options_and_the_array() {
+        assert!(SlurmOptions::new(1, &["--partition=cpu --time=01:00:00".into()]).is_ok());
+        assert!(SlurmOptions::new(1, &["cpu".into()]).unwrap_err().to_string().contains("not an sbatch option"));
+        assert!(SlurmOptions::new(1, &["--array=0-3".into()]).is_err());
+        assert!(SlurmOptions::new(0, &[]).is_err());
+    }
+}
