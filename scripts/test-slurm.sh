@@ -95,8 +95,9 @@ cmp "$work/local/runs.csv" "$work/b/runs.csv" || fail "runs.csv after the resubm
 echo "test-slurm: 3. a local sweep is refused while an array task holds the directory"
 out=$("$bin" sweep "$work/grid.toml" --out "$work/c" --slurm --set steps=20000 --slurm-opt "--time=00:10:00")
 job=$(job_of "$out")
+# A task holds the lock once it trains: its first run directory has a config.
 for _ in $(seq 1200); do
-    [ -n "$(squeue -h -j "$job" -t RUNNING 2>/dev/null)" ] && break
+    compgen -G "$work/c/runs/*/config.toml" >/dev/null && break
     sleep 0.25
 done
 rc=0
@@ -104,5 +105,21 @@ msg=$("$bin" sweep "$work/grid.toml" --out "$work/c" --set steps=20000 2>&1) || 
 scancel "$job"
 wait_job "$job"
 [ "$rc" = 1 ] && grep -q "is in use by process" <<<"$msg" || fail "a local sweep ran beside the array (exit $rc): $msg"
+
+echo "test-slurm: 4. reproduce --scale tiny --slurm against a local reproduction"
+"$bin" reproduce --scale tiny --out "$work/repro-local" >/dev/null 2>&1
+out=$("$bin" reproduce --scale tiny --out "$work/repro" --slurm --slurm-opt "--time=00:20:00")
+echo "$out" | sed 's/^/  /'
+final=$(sed -n 's/^reproduction: job \([0-9]*\) after them.*/\1/p' <<<"$out")
+[ -n "$final" ] || fail "no final reproduction job in: $out"
+wait_job "$final"
+cmp "$work/repro-local/runs.csv" "$work/repro/runs.csv" || fail "the Slurm reproduction's runs.csv differs from the local one's"
+# The final job trained none of the arrays' runs again.
+log=$(cat "$work/repro/slurm/logs/reproduce_$final.out")
+for exp in results optimum-gap delay-robustness; do
+    grep -q "$work/repro/$exp: [0-9]* runs cached, 0 redone: config changed, 0 to run" <<<"$log" ||
+        fail "the final job did not find $exp's runs cached: $log"
+done
+[ -s "$work/repro/report.md" ] || fail "no report.md"
 
 echo "test-slurm: passed"

@@ -1,8 +1,10 @@
 //! Sweeps on a Slurm cluster: a grid becomes a job array, one array task per chunk of runs,
 //! each training into the same `OUT/runs/<id>/` layout as a local sweep.
 //!
-//! - [`submit`] snapshots the grid (`OUT/slurm/grid-<hash>.toml`), writes the sbatch script
-//!   (`OUT/slurm/sweep.sbatch`) and submits it with `sbatch`, unless asked for a dry run.
+//! - [`submit`] snapshots the runs (`OUT/slurm/runs-<hash>.json`: each run's id and full
+//!   config), writes the sbatch script (`OUT/slurm/sweep.sbatch`) and submits it with
+//!   `sbatch`, unless asked for a dry run. `reproduce --slurm` submits each experiment's
+//!   runs the same way ([`submit_reproduce`]).
 //! - [`run_task`] is what an array task runs (`delayrl sweep-task`): its runs, each skipped
 //!   when finished by its current config, each under its own lock, so a requeued or
 //!   duplicated task never trains a run twice at once.
@@ -19,8 +21,10 @@ use std::process::Command;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, config_err};
+use crate::experiment::ReproOptions;
 use crate::io;
 use crate::sweep::{GridFile, Run, RunRow, RunState, run_state, train_run};
+use crate::train::TrainConfig;
 
 /// Slurm's default `MaxArraySize` allows indices up to 1000.
 const MAX_ARRAY_TASKS: usize = 1001;
@@ -109,23 +113,65 @@ fn shell_word(text: &str) -> String {
     }
 }
 
-/// Writes the grid snapshot and the sbatch script for `runs`, and submits it unless
+/// One run of a snapshot: what an array task trains.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct RunEntry {
+    id: String,
+    config: TrainConfig,
+}
+
+/// The runs an array task reads: a snapshot `submit` wrote (JSON), or a grid file (TOML),
+/// expanded as `sweep` expands it.
+pub fn read_runs(path: &Path) -> Result<Vec<Run>> {
+    if path.extension().is_some_and(|e| e == "toml") {
+        return GridFile::read(path)?.expand();
+    }
+    let entries: Vec<RunEntry> = io::read_json(path)?;
+    entries
+        .into_iter()
+        .map(|e| {
+            e.config.validate().map_err(|why| config_err(&format!("{}: run {}", path.display(), e.id), why))?;
+            Ok(Run { id: e.id, config: e.config })
+        })
+        .collect()
+}
+
+/// Writes the run snapshot for `runs` into `slurm_dir`; its name carries its hash, so a
+/// later submission never changes what a running task reads.
+fn write_runs(runs: &[Run], slurm_dir: &Path) -> Result<PathBuf> {
+    let entries: Vec<RunEntry> = runs.iter().map(|r| RunEntry { id: r.id.clone(), config: r.config.clone() }).collect();
+    let text = serde_json::to_string_pretty(&entries).map_err(|e| config_err("runs", e))?;
+    let path = slurm_dir.join(format!("runs-{}.json", io::short_hash(&text)));
+    io::write_atomic(&path, text.as_bytes())?;
+    Ok(path)
+}
+
+/// `sbatch --parsable` of `script` with `args` ahead of it: the job id.
+fn sbatch(script: &Path, args: &[String]) -> Result<String> {
+    let output = Command::new("sbatch").arg("--parsable").args(args).arg(script).output().map_err(|err| {
+        config_err(
+            "--slurm",
+            format!("cannot run sbatch ({err}): is Slurm installed here? --slurm-dry-run writes the script without submitting"),
+        )
+    })?;
+    if !output.status.success() {
+        let why = String::from_utf8_lossy(&output.stderr).trim().replace('\n', " ");
+        return Err(Error::Io {
+            path: script.display().to_string(),
+            err: std::io::Error::other(format!("sbatch refused it: {why}")),
+        });
+    }
+    Ok(String::from_utf8_lossy(&output.stdout).trim().split(';').next().unwrap_or_default().to_string())
+}
+
+/// Writes the run snapshot and the sbatch script for `runs`, and submits it unless
 /// `dry_run`. Finished runs are never redone; when every run is finished nothing is
 /// submitted (resubmitting a finished array is a no-op).
-pub fn submit(
-    grid: &GridFile,
-    runs: &[Run],
-    out: &Path,
-    opts: &SlurmOptions,
-    only_missing: bool,
-    dry_run: bool,
-) -> Result<Submission> {
+pub fn submit(runs: &[Run], out: &Path, opts: &SlurmOptions, only_missing: bool, dry_run: bool) -> Result<Submission> {
     let slurm = out.join("slurm");
     io::create_dir(&slurm.join("logs"))?;
     let out_abs = std::fs::canonicalize(out).map_err(|err| Error::Io { path: out.display().to_string(), err })?;
-    let text = toml::to_string(grid).map_err(|e| config_err("grid", e))?;
-    let snapshot = out_abs.join("slurm").join(format!("grid-{}.toml", io::short_hash(&text)));
-    io::write_atomic(&snapshot, text.as_bytes())?;
+    let snapshot = write_runs(runs, &out_abs.join("slurm"))?;
     io::write_json(&slurm.join("submit.json"), opts)?;
     let script = slurm.join("sweep.sbatch");
     let all_finished = task_indices(runs, out, opts.runs_per_task, true)?.is_empty();
@@ -144,9 +190,9 @@ pub fn submit(
     }
     let exe = std::env::current_exe().map_err(|err| Error::Io { path: "the delayrl executable".into(), err })?;
     let mut body = format!(
-        "#!/bin/bash\n# Written by `delayrl sweep --slurm`: array task i trains runs [{n}·i, {n}·(i+1)) of the grid\n# {grid}, into {out}/runs/<id>/. Resubmit the unfinished ones with --only-missing.\n",
+        "#!/bin/bash\n# Written by delayrl (`sweep --slurm`, `reproduce --slurm`): array task i trains runs\n# [{n}·i, {n}·(i+1)) of {runs}, into {out}/runs/<id>/.\n",
         n = opts.runs_per_task,
-        grid = snapshot.display(),
+        runs = snapshot.display(),
         out = out_abs.display()
     );
     body.push_str("#SBATCH --job-name=delayrl-sweep\n");
@@ -169,24 +215,76 @@ pub fn submit(
     if dry_run || indices.is_empty() {
         return Ok(Submission { script, indices, job: None });
     }
-    let output = Command::new("sbatch").arg("--parsable").arg(&script).output().map_err(|err| {
-        config_err(
-            "--slurm",
-            format!("cannot run sbatch ({err}): is Slurm installed here? --slurm-dry-run writes the script without submitting"),
-        )
-    })?;
-    if !output.status.success() {
-        let why = String::from_utf8_lossy(&output.stderr).trim().replace('\n', " ");
-        return Err(Error::Io {
-            path: script.display().to_string(),
-            err: std::io::Error::other(format!("sbatch refused it: {why}")),
-        });
-    }
-    let job = String::from_utf8_lossy(&output.stdout).trim().split(';').next().unwrap_or_default().to_string();
+    let job = sbatch(&script, &[])?;
     let mut jobs = std::fs::read_to_string(slurm.join("jobs.txt")).unwrap_or_default();
     jobs.push_str(&format!("{job} {} {}\n", opts.runs_per_task, array_spec(&indices)));
     io::write_atomic(&slurm.join("jobs.txt"), jobs.as_bytes())?;
     Ok(Submission { script, indices, job: Some(job) })
+}
+
+/// What `reproduce --slurm` submitted: one array per experiment that trains a sweep, then
+/// the reproduction itself as a job that waits for them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReproSubmission {
+    /// Each sweep experiment's name and array.
+    pub arrays: Vec<(String, Submission)>,
+    /// The final job's script.
+    pub script: PathBuf,
+    /// The final job's id, when submitted.
+    pub job: Option<String>,
+}
+
+/// Submits the reproduction: each chosen experiment that trains a sweep (results,
+/// optimum-gap, delay-robustness) as a job array of its unfinished runs into its own
+/// directory, then `delayrl reproduce` with the same options as a job that starts after
+/// them (`afterany`). That job finds their runs finished and cached, runs the rest (the
+/// q-robustness, Cliff and Atari experiments, and any run an array task could not
+/// finish), and writes the report, on `opts.jobs` CPUs.
+pub fn submit_reproduce(opts: &ReproOptions, slurm: &SlurmOptions, dry_run: bool) -> Result<ReproSubmission> {
+    let parts = crate::experiment::sweep_parts(opts)?;
+    io::create_dir(&opts.out.join("slurm").join("logs"))?;
+    let out_abs =
+        std::fs::canonicalize(&opts.out).map_err(|err| Error::Io { path: opts.out.display().to_string(), err })?;
+    let mut arrays = vec![];
+    for (experiment, dir, runs) in parts {
+        io::create_dir(&dir)?;
+        arrays.push((experiment.name().to_string(), submit(&runs, &dir, slurm, true, dry_run)?));
+    }
+    let exe = std::env::current_exe().map_err(|err| Error::Io { path: "the delayrl executable".into(), err })?;
+    let mut cmd = format!(
+        "{} reproduce --scale {} --out {} --jobs {}",
+        shell_word(&exe.display().to_string()),
+        opts.scale,
+        shell_word(&out_abs.display().to_string()),
+        opts.jobs
+    );
+    if !opts.only.is_empty() {
+        cmd.push_str(&format!(" --only {}", shell_word(&opts.only.join(","))));
+    }
+    if !opts.tasks.is_empty() {
+        cmd.push_str(&format!(" --tasks {}", shell_word(&opts.tasks.join(","))));
+    }
+    for kv in &opts.set {
+        cmd.push_str(&format!(" --set {}", shell_word(kv)));
+    }
+    let jobs: Vec<&str> = arrays.iter().filter_map(|(_, s)| s.job.as_deref()).collect();
+    let mut body = String::from(
+        "#!/bin/bash\n# Written by `delayrl reproduce --slurm`: the reproduction, after the experiments' arrays.\n",
+    );
+    body.push_str("#SBATCH --job-name=delayrl-reproduce\n");
+    body.push_str(&format!("#SBATCH --cpus-per-task={}\n", opts.jobs));
+    body.push_str(&format!("#SBATCH --output={}/slurm/logs/reproduce_%j.out\n", out_abs.display()));
+    if !jobs.is_empty() {
+        body.push_str(&format!("#SBATCH --dependency=afterany:{}\n", jobs.join(":")));
+    }
+    for o in &slurm.sbatch_options {
+        body.push_str(&format!("#SBATCH {o}\n"));
+    }
+    body.push_str(&format!("export RAYON_NUM_THREADS=1\nexec {cmd}\n"));
+    let script = opts.out.join("slurm").join("reproduce.sbatch");
+    io::write_atomic(&script, body.as_bytes())?;
+    let job = if dry_run { None } else { Some(sbatch(&script, &[])?) };
+    Ok(ReproSubmission { arrays, script, job })
 }
 
 /// What one array task did with each of its runs.

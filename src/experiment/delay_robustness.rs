@@ -61,9 +61,9 @@ pub fn optimum(rows: &[ReproRow], env: &str, spec: &str) -> Option<f64> {
     (!v.is_empty()).then(|| mean_std(v).0)
 }
 
-/// Trains the grid (cached by config), evaluates every run under every setting, and draws
-/// the figure.
-pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+/// The runs this experiment trains (into `OUT/delay-robustness/`): the learners at d = 5,
+/// and the optimal policy under each delay it is solved for.
+pub fn runs(params: &ScaleParams) -> Result<Vec<Run>> {
     let mut runs = vec![];
     let parse = |spec: &str| spec.parse::<DelayProcess>().map_err(|e| config_err("delay", e));
     for (env, r) in TASKS {
@@ -95,6 +95,14 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
             runs.push(Run { id, config });
         }
     }
+    Ok(runs)
+}
+
+/// Trains the grid (cached by config), evaluates every run under every setting, and draws
+/// the figure.
+pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+    let parse = |spec: &str| spec.parse::<DelayProcess>().map_err(|e| config_err("delay", e));
+    let runs = runs(params)?;
     let dir = out.join("delay-robustness");
     let bar = progress(runs.len() as u64, "delay-robust");
     let trained = run_sweep(&runs, &dir, jobs, &bar)?;

@@ -449,15 +449,39 @@ pub fn check_options(opts: &ReproOptions) -> Result<()> {
     Ok(())
 }
 
-fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
+/// Whether `--only` asks for experiment `e`. Atari takes hours at paper scale and needs the
+/// feature, so it runs only when named.
+fn wanted_by(opts: &ReproOptions) -> Result<impl Fn(Experiment) -> bool> {
     let only: Vec<Experiment> = opts
         .only
         .iter()
         .map(|o| o.parse())
         .collect::<std::result::Result<_, _>>()
         .map_err(|e| config_err("--only", e))?;
-    // Atari takes hours at paper scale and needs the feature, so it runs only when named.
-    let wanted = |e: Experiment| (only.is_empty() && e != Experiment::Atari) || only.contains(&e);
+    Ok(move |e: Experiment| (only.is_empty() && e != Experiment::Atari) || only.contains(&e))
+}
+
+/// The chosen experiments whose training is a sweep of runs, each with its directory (the
+/// `--out` of its sweep) and its runs: what `reproduce --slurm` submits as job arrays.
+pub fn sweep_parts(opts: &ReproOptions) -> Result<Vec<(Experiment, PathBuf, Vec<crate::sweep::Run>)>> {
+    check_options(opts)?;
+    let wanted = wanted_by(opts)?;
+    let params = opts.params()?;
+    let mut parts = vec![];
+    if wanted(Experiment::Results) {
+        parts.push((Experiment::Results, opts.out.join("results"), results::result_runs(&params, &opts.tasks)?));
+    }
+    if wanted(Experiment::OptimumGap) {
+        parts.push((Experiment::OptimumGap, opts.out.join("optimum-gap"), results::gap_runs(&params)?));
+    }
+    if wanted(Experiment::DelayRobustness) {
+        parts.push((Experiment::DelayRobustness, opts.out.join("delay-robustness"), delay_robustness::runs(&params)?));
+    }
+    Ok(parts)
+}
+
+fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
+    let wanted = wanted_by(opts)?;
     let params = opts.params()?;
     let start = Instant::now();
     let _lock = io::lock_dir(&opts.out)?;

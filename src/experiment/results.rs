@@ -79,14 +79,32 @@ pub fn task_rs(params: &ScaleParams, task: &str) -> Result<Vec<f64>> {
     Ok(envs::info(task)?.grid.iter().copied().take(params.r_values).collect())
 }
 
-/// Runs the results grid and draws its figure.
-pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String]) -> Result<Vec<ReproRow>> {
-    let tasks: Vec<&str> =
-        RESULT_TASKS.iter().copied().filter(|t| only_tasks.is_empty() || only_tasks.iter().any(|o| o == t)).collect();
+fn result_tasks(only_tasks: &[String]) -> Vec<&'static str> {
+    RESULT_TASKS.iter().copied().filter(|t| only_tasks.is_empty() || only_tasks.iter().any(|o| o == t)).collect()
+}
+
+/// The results grid's runs (into `OUT/results/`).
+pub fn result_runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
     let mut runs = vec![];
-    for &task in &tasks {
+    for task in result_tasks(only_tasks) {
         runs.extend(grid_runs(params, task, &task_rs(params, task)?, &params.delays, &METHODS)?);
     }
+    Ok(runs)
+}
+
+/// The optimum-gap grid's runs (into `OUT/optimum-gap/`).
+pub fn gap_runs(params: &ScaleParams) -> Result<Vec<Run>> {
+    let mut runs = vec![];
+    for task in GAP_TASKS {
+        runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_METHODS)?);
+    }
+    Ok(runs)
+}
+
+/// Runs the results grid and draws its figure.
+pub fn run_results(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String]) -> Result<Vec<ReproRow>> {
+    let tasks = result_tasks(only_tasks);
+    let runs = result_runs(params, only_tasks)?;
     let bar = progress(runs.len() as u64, "results");
     let rows = to_rows(Experiment::Results, run_sweep(&runs, &out.join("results"), jobs, &bar)?);
     bar.finish_and_clear();
@@ -160,10 +178,7 @@ pub fn gap_bounds(rows: &[ReproRow], env: &str, d: usize) -> (f64, f64) {
 
 /// Runs the optimum-gap grid and draws its figure.
 pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
-    let mut runs = vec![];
-    for task in GAP_TASKS {
-        runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_METHODS)?);
-    }
+    let runs = gap_runs(params)?;
     let bar = progress(runs.len() as u64, "optimum-gap");
     let rows = to_rows(Experiment::OptimumGap, run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?);
     bar.finish_and_clear();

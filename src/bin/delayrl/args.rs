@@ -289,7 +289,8 @@ pub struct SweepArgs {
 /// The arguments of `delayrl sweep-task`.
 #[derive(Args)]
 pub struct SweepTaskArgs {
-    /// The grid file (the snapshot `sweep --slurm` wrote to OUT/slurm/).
+    /// The runs: the snapshot `sweep --slurm` wrote (OUT/slurm/runs-<hash>.json), or a
+    /// grid file (.toml).
     pub grid: PathBuf,
     /// The sweep's output directory.
     #[arg(long)]
@@ -325,6 +326,20 @@ pub struct ReproduceArgs {
     /// Cached results made under other values are redone.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Submit to Slurm instead: each experiment's runs as a job array, then the
+    /// reproduction itself as a job after them (OUT on a filesystem every node sees).
+    #[arg(long)]
+    pub slurm: bool,
+    /// Write the sbatch scripts (OUT/*/slurm/sweep.sbatch, OUT/slurm/reproduce.sbatch)
+    /// without submitting them.
+    #[arg(long)]
+    pub slurm_dry_run: bool,
+    /// Runs per array task.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub runs_per_task: u64,
+    /// Options for sbatch, e.g. `--slurm-opt "--partition=cpu --time=12:00:00"`.
+    #[arg(long, value_name = "OPTIONS", allow_hyphen_values = true)]
+    pub slurm_opt: Vec<String>,
 }
 
 /// The arguments of `delayrl bench-learn`.

@@ -273,7 +273,7 @@ fn sweep(a: SweepArgs) -> Result<()> {
     }
     if slurm || slurm_dry_run {
         let opts = delayrl::slurm::SlurmOptions::new(runs_per_task as usize, &slurm_opt)?;
-        let s = delayrl::slurm::submit(&file, &runs, &out, &opts, only_missing, slurm_dry_run)?;
+        let s = delayrl::slurm::submit(&runs, &out, &opts, only_missing, slurm_dry_run)?;
         match (&s.job, s.indices.is_empty()) {
             (_, true) => println!("all {} runs are finished: nothing to submit", runs.len()),
             (None, false) => println!(
@@ -355,7 +355,7 @@ fn sweep_collect(runs: &[sweep::Run], grid: &std::path::Path, set: &[String], ou
 
 fn sweep_task(a: SweepTaskArgs) -> Result<()> {
     let SweepTaskArgs { grid, out, index, runs_per_task } = a;
-    let runs = sweep::GridFile::read(&grid)?.expand()?;
+    let runs = delayrl::slurm::read_runs(&grid)?;
     let r = delayrl::slurm::run_task(&runs, &out, index as usize, runs_per_task as usize)?;
     println!(
         "task {index}: trained {} [{}], cached {} [{}], left to another task {} [{}]",
@@ -370,9 +370,28 @@ fn sweep_task(a: SweepTaskArgs) -> Result<()> {
 }
 
 fn reproduce(a: ReproduceArgs) -> Result<()> {
-    let ReproduceArgs { scale, only, out, jobs, tasks, set } = a;
+    let ReproduceArgs { scale, only, out, jobs, tasks, set, slurm, slurm_dry_run, runs_per_task, slurm_opt } = a;
     let opts = delayrl::experiment::ReproOptions { scale, only, out: out.clone(), jobs: jobs as usize, tasks, set };
     delayrl::experiment::check_options(&opts)?;
+    if slurm || slurm_dry_run {
+        let slurm_opts = delayrl::slurm::SlurmOptions::new(runs_per_task as usize, &slurm_opt)?;
+        let s = delayrl::slurm::submit_reproduce(&opts, &slurm_opts, slurm_dry_run)?;
+        for (name, a) in &s.arrays {
+            match (&a.job, a.indices.is_empty()) {
+                (_, true) => println!("{name}: every run finished, no array"),
+                (Some(job), false) => println!("{name}: job {job}, {} array tasks", a.indices.len()),
+                (None, false) => println!("{name}: {} ({} array tasks)", a.script.display(), a.indices.len()),
+            }
+        }
+        match &s.job {
+            Some(job) => println!("reproduction: job {job} after them; its report: {}/report.md", out.display()),
+            None => println!("reproduction: {} (after the arrays)", s.script.display()),
+        }
+        return Ok(());
+    }
+    if runs_per_task != 1 || !slurm_opt.is_empty() {
+        anyhow::bail!("--slurm-opt and --runs-per-task go with --slurm (or --slurm-dry-run)");
+    }
     let params = opts.params()?;
     if opts.only.iter().any(|o| o != "atari") || opts.only.is_empty() {
         eprintln!("reproducing at scale {scale} into {}; shrunk: {}", out.display(), params.shrunk());
