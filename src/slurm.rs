@@ -454,6 +454,73 @@ mod tests {
         assert_eq!(shell_word("it's"), r"'it'\''s'");
     }
 
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("delayrl-slurm-unit-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    fn tiny(id: &str, method: crate::policy::Method) -> Run {
+        let config = TrainConfig {
+            env: "stormy-road".into(),
+            delay: crate::env::DelayProcess::Constant(2),
+            method,
+            steps: 300,
+            eval_every: 150,
+            eval_steps: 50,
+            final_eval_steps: 50,
+            ..TrainConfig::default()
+        };
+        Run { id: id.into(), config }
+    }
+
+    #[test]
+    fn a_failing_run_is_recorded_collected_and_cleared_once_it_succeeds() {
+        let out = scratch("failing");
+        let good = tiny("good", crate::policy::Method::DelayedQ);
+        // Valid to look at, refused when it trains: the task does not exist.
+        let mut bad = tiny("bad", crate::policy::Method::DelayedQ);
+        bad.config.env = "no-such-task".into();
+        let runs = vec![good.clone(), bad.clone()];
+        let err = run_task(&runs, &out, 0, 2).unwrap_err();
+        assert!(
+            matches!(err, Error::RunsFailed { ref failures } if failures.len() == 1 && failures[0].starts_with("bad: ")),
+            "{err}"
+        );
+        let c = collect(&runs, &out).unwrap();
+        assert_eq!(c.rows.len(), 1);
+        assert_eq!(c.missing, vec!["bad".to_string()]);
+        assert!(c.failed.len() == 1 && c.failed[0].1.contains("no-such-task"), "{:?}", c.failed);
+        // The resubmission trains only what is missing; a fixed run clears its record.
+        let fixed = vec![good, tiny("bad", crate::policy::Method::Smbs)];
+        assert_eq!(task_indices(&fixed, &out, 1, true).unwrap(), vec![1]);
+        let report = run_task(&fixed, &out, 0, 2).unwrap();
+        assert_eq!((report.cached, report.trained), (vec!["good".to_string()], vec!["bad".to_string()]));
+        let c = collect(&fixed, &out).unwrap();
+        assert!(c.missing.is_empty() && c.failed.is_empty() && c.rows.len() == 2);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn a_task_leaves_a_run_another_task_holds_and_a_local_sweep_is_refused_beside_tasks() {
+        let out = scratch("busy");
+        let runs = vec![tiny("a", crate::policy::Method::DelayedQ)];
+        // Another task holds run a's lock (as a requeued duplicate would).
+        let held = io::lock_dir(&out.join("slurm").join("locks").join("a")).unwrap();
+        let report = run_task(&runs, &out, 0, 1).unwrap();
+        assert_eq!(report.busy, vec!["a".to_string()]);
+        assert!(report.trained.is_empty());
+        drop(held);
+        // A task holds the directory shared: a local sweep's exclusive lock is refused.
+        let shared = io::lock_dir_shared(&out).unwrap();
+        assert!(matches!(io::lock_dir(&out), Err(Error::Locked { .. })));
+        assert!(io::lock_dir_shared(&out).is_ok(), "tasks share the directory");
+        drop(shared);
+        assert_eq!(run_task(&runs, &out, 0, 1).unwrap().trained, vec!["a".to_string()]);
+        assert!(matches!(run_task(&runs, &out, 1, 1), Err(Error::Config { .. })), "index past the last task");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
     #[test]
     fn slurm_options_refuse_non_options_and_the_array() {
         assert!(SlurmOptions::new(1, &["--partition=cpu --time=01:00:00".into()]).is_ok());

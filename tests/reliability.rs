@@ -342,3 +342,37 @@ fn a_finished_run_is_reused_only_for_the_config_that_made_it() {
     assert_ne!(col(&csv, "config"), col(&csv2, "config"), "the config hash changed");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn slurm_flags_are_checked_before_anything_is_written() {
+    let dir = scratch("slurm-flags");
+    let grid = dir.join("grid.toml");
+    std::fs::write(&grid, "[base]\nenv = \"stormy-road\"\nsteps = 300\n[grid]\nseed = [0, 1]\n").unwrap();
+    let out = dir.join("out");
+    let (g, o) = (s(&grid), s(&out));
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["sweep", g, "--out", o, "--slurm-dry-run", "--slurm-opt", "cpu"], "not an sbatch option"),
+        (vec!["sweep", g, "--out", o, "--slurm-dry-run", "--slurm-opt", "--array=0-3"], "--array"),
+        (vec!["sweep", g, "--out", o, "--only-missing"], "go with --slurm"),
+        (vec!["sweep", g, "--out", o, "--slurm", "--collect"], "--collect"),
+        (vec!["sweep", g, "--out", o, "--slurm", "--runs-per-task", "0"], "--runs-per-task"),
+        (vec!["sweep-task", g, "--out", o, "--index", "2"], "--index: 2 is past the last array task"),
+        (vec!["reproduce", "--scale", "tiny", "--out", o, "--slurm-opt", "--time=1"], "go with --slurm"),
+    ];
+    for (args, needle) in cases {
+        let (code, _, err) = delayrl(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: one line, got {err}");
+        assert!(err.contains(needle), "{args:?} should name {needle}: {err}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+    // A dry run writes the script and the snapshot, and submits nothing.
+    let (code, stdout, err) = delayrl(&["sweep", g, "--out", o, "--slurm-dry-run", "--runs-per-task", "2"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("(1 array tasks)"), "{stdout}");
+    let script = std::fs::read_to_string(out.join("slurm").join("sweep.sbatch")).unwrap();
+    assert!(
+        script.contains("#SBATCH --array=0\n") && script.contains("sweep-task") && script.contains("--runs-per-task 2")
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
