@@ -122,4 +122,18 @@ for exp in results optimum-gap delay-robustness; do
 done
 [ -s "$work/repro/report.md" ] || fail "no report.md"
 
+if "$bin" envs | grep -q "feature \`atari\`, built in"; then
+    echo "test-slurm: 5. reproduce --scale tiny --only atari --slurm (its network and evaluation arrays) against a local one"
+    "$bin" reproduce --scale tiny --only atari --out "$work/atari-local" >/dev/null 2>&1
+    out=$("$bin" reproduce --scale tiny --only atari --out "$work/atari" --slurm --slurm-opt "--time=00:20:00")
+    echo "$out" | sed 's/^/  /'
+    grep -q "^atari-eval: job [0-9]*, 6 array tasks" <<<"$out" || fail "no evaluation array: $out"
+    final=$(sed -n 's/^reproduction: job \([0-9]*\) after them.*/\1/p' <<<"$out")
+    wait_job "$final"
+    cmp "$work/atari-local/runs.csv" "$work/atari/runs.csv" || fail "the Slurm Atari runs.csv differs from the local one's"
+    [ "$(cat "$work/atari/atari/slurm/logs/"*.out | grep -c ': done$')" = 9 ] || fail "not every Atari item ran as its own task"
+else
+    echo "test-slurm: 5. SKIPPED: this binary has no Atari (the README's test command builds it with --features atari)"
+fi
+
 echo "test-slurm: passed"

@@ -164,6 +164,56 @@ fn sbatch(script: &Path, args: &[String]) -> Result<String> {
     Ok(String::from_utf8_lossy(&output.stdout).trim().split(';').next().unwrap_or_default().to_string())
 }
 
+/// The running `delayrl` binary as a shell word: array tasks run the same one.
+fn exe_word() -> Result<String> {
+    let exe = std::env::current_exe().map_err(|err| Error::Io { path: "the delayrl executable".into(), err })?;
+    Ok(shell_word(&exe.display().to_string()))
+}
+
+/// One sbatch script: a job array or a single job.
+struct Job<'a> {
+    name: &'a str,
+    /// What it does, for the script's comment.
+    about: &'a str,
+    /// The array indices, or `None` for a single job.
+    array: Option<&'a [usize]>,
+    cpus: usize,
+    /// Where its logs go.
+    logs: &'a Path,
+    /// Jobs it starts after (`afterany`).
+    after: &'a [String],
+    command: String,
+}
+
+impl Job<'_> {
+    fn script(&self, opts: &SlurmOptions) -> String {
+        let mut body =
+            format!("#!/bin/bash\n# Written by delayrl (`sweep --slurm`, `reproduce --slurm`): {}.\n", self.about);
+        body.push_str(&format!("#SBATCH --job-name={}\n", self.name));
+        match self.array {
+            Some(indices) => {
+                let spec = if indices.is_empty() { "0".into() } else { array_spec(indices) };
+                body.push_str(&format!("#SBATCH --array={spec}\n"));
+                body.push_str(&format!("#SBATCH --output={}/%A_%a.out\n", self.logs.display()));
+            }
+            None => body.push_str(&format!(
+                "#SBATCH --output={}/{}_%j.out\n",
+                self.logs.display(),
+                self.name.trim_start_matches("delayrl-")
+            )),
+        }
+        body.push_str(&format!("#SBATCH --cpus-per-task={}\n", self.cpus));
+        if !self.after.is_empty() {
+            body.push_str(&format!("#SBATCH --dependency=afterany:{}\n", self.after.join(":")));
+        }
+        for o in &opts.sbatch_options {
+            body.push_str(&format!("#SBATCH {o}\n"));
+        }
+        body.push_str(&format!("export RAYON_NUM_THREADS=1\nexec {}\n", self.command));
+        body
+    }
+}
+
 /// Writes the run snapshot and the sbatch script for `runs`, and submits it unless
 /// `dry_run`. Finished runs are never redone; when every run is finished nothing is
 /// submitted (resubmitting a finished array is a no-op).
@@ -188,29 +238,30 @@ pub fn submit(runs: &[Run], out: &Path, opts: &SlurmOptions, only_missing: bool,
             ),
         ));
     }
-    let exe = std::env::current_exe().map_err(|err| Error::Io { path: "the delayrl executable".into(), err })?;
-    let mut body = format!(
-        "#!/bin/bash\n# Written by delayrl (`sweep --slurm`, `reproduce --slurm`): array task i trains runs\n# [{n}·i, {n}·(i+1)) of {runs}, into {out}/runs/<id>/.\n",
+    let command = format!(
+        "{} sweep-task {} --out {} --index \"$SLURM_ARRAY_TASK_ID\" --runs-per-task {}",
+        exe_word()?,
+        shell_word(&snapshot.display().to_string()),
+        shell_word(&out_abs.display().to_string()),
+        opts.runs_per_task
+    );
+    let about = format!(
+        "array task i trains runs [{n}·i, {n}·(i+1)) of {runs},\n# into {out}/runs/<id>/",
         n = opts.runs_per_task,
         runs = snapshot.display(),
         out = out_abs.display()
     );
-    body.push_str("#SBATCH --job-name=delayrl-sweep\n");
-    body.push_str(&format!("#SBATCH --array={}\n", if indices.is_empty() { "0".into() } else { array_spec(&indices) }));
     // Each run trains on one thread.
-    body.push_str("#SBATCH --cpus-per-task=1\n");
-    body.push_str(&format!("#SBATCH --output={}/slurm/logs/%A_%a.out\n", out_abs.display()));
-    for o in &opts.sbatch_options {
-        body.push_str(&format!("#SBATCH {o}\n"));
-    }
-    body.push_str("export RAYON_NUM_THREADS=1\n");
-    body.push_str(&format!(
-        "exec {} sweep-task {} --out {} --index \"$SLURM_ARRAY_TASK_ID\" --runs-per-task {}\n",
-        shell_word(&exe.display().to_string()),
-        shell_word(&snapshot.display().to_string()),
-        shell_word(&out_abs.display().to_string()),
-        opts.runs_per_task
-    ));
+    let job = Job {
+        name: "delayrl-sweep",
+        about: &about,
+        array: Some(&indices),
+        cpus: 1,
+        logs: &out_abs.join("slurm").join("logs"),
+        after: &[],
+        command,
+    };
+    let body = job.script(opts);
     io::write_atomic(&script, body.as_bytes())?;
     if dry_run || indices.is_empty() {
         return Ok(Submission { script, indices, job: None });
@@ -250,10 +301,13 @@ pub fn submit_reproduce(opts: &ReproOptions, slurm: &SlurmOptions, dry_run: bool
         io::create_dir(&dir)?;
         arrays.push((experiment.name().to_string(), submit(&runs, &dir, slurm, true, dry_run)?));
     }
-    let exe = std::env::current_exe().map_err(|err| Error::Io { path: "the delayrl executable".into(), err })?;
+    #[cfg(feature = "atari")]
+    if opts.only.iter().any(|o| o == "atari") {
+        arrays.extend(submit_atari(opts, slurm, dry_run, &out_abs)?);
+    }
     let mut cmd = format!(
         "{} reproduce --scale {} --out {} --jobs {}",
-        shell_word(&exe.display().to_string()),
+        exe_word()?,
         opts.scale,
         shell_word(&out_abs.display().to_string()),
         opts.jobs
@@ -267,24 +321,64 @@ pub fn submit_reproduce(opts: &ReproOptions, slurm: &SlurmOptions, dry_run: bool
     for kv in &opts.set {
         cmd.push_str(&format!(" --set {}", shell_word(kv)));
     }
-    let jobs: Vec<&str> = arrays.iter().filter_map(|(_, s)| s.job.as_deref()).collect();
-    let mut body = String::from(
-        "#!/bin/bash\n# Written by `delayrl reproduce --slurm`: the reproduction, after the experiments' arrays.\n",
-    );
-    body.push_str("#SBATCH --job-name=delayrl-reproduce\n");
-    body.push_str(&format!("#SBATCH --cpus-per-task={}\n", opts.jobs));
-    body.push_str(&format!("#SBATCH --output={}/slurm/logs/reproduce_%j.out\n", out_abs.display()));
-    if !jobs.is_empty() {
-        body.push_str(&format!("#SBATCH --dependency=afterany:{}\n", jobs.join(":")));
-    }
-    for o in &slurm.sbatch_options {
-        body.push_str(&format!("#SBATCH {o}\n"));
-    }
-    body.push_str(&format!("export RAYON_NUM_THREADS=1\nexec {cmd}\n"));
+    let after: Vec<String> = arrays.iter().filter_map(|(_, s)| s.job.clone()).collect();
+    let logs = out_abs.join("slurm").join("logs");
+    let about = "the reproduction, after the experiments' arrays";
+    let job = Job {
+        name: "delayrl-reproduce",
+        about,
+        array: None,
+        cpus: opts.jobs,
+        logs: &logs,
+        after: &after,
+        command: cmd,
+    };
     let script = opts.out.join("slurm").join("reproduce.sbatch");
-    io::write_atomic(&script, body.as_bytes())?;
+    io::write_atomic(&script, job.script(slurm).as_bytes())?;
     let job = if dry_run { None } else { Some(sbatch(&script, &[])?) };
     Ok(ReproSubmission { arrays, script, job })
+}
+
+/// The Atari experiment's two arrays: its networks (one task per game's `q*` and AMDP at each
+/// delay), then its evaluations (one per game, delay and method) after them; each only for
+/// the items not done yet.
+#[cfg(feature = "atari")]
+fn submit_atari(
+    opts: &ReproOptions,
+    slurm: &SlurmOptions,
+    dry_run: bool,
+    out_abs: &Path,
+) -> Result<Vec<(String, Submission)>> {
+    use crate::experiment::atari::{Stage, pending_items};
+    let dir = out_abs.join("atari").join("slurm");
+    io::create_dir(&dir.join("logs"))?;
+    let mut arrays: Vec<(String, Submission)> = vec![];
+    for (stage, name) in [(Stage::Train, "train"), (Stage::Eval, "eval")] {
+        let (indices, _) = pending_items(opts.scale, &opts.out, stage)?;
+        let command = format!(
+            "{} atari-task --scale {} --out {} --stage {name} --index \"$SLURM_ARRAY_TASK_ID\"",
+            exe_word()?,
+            opts.scale,
+            shell_word(&out_abs.display().to_string())
+        );
+        // The evaluations wait for the networks.
+        let after: Vec<String> = arrays.iter().filter_map(|(_, s)| s.job.clone()).collect();
+        let about = format!("the Atari experiment's {name} stage, one item per array task");
+        let job = Job {
+            name: "delayrl-atari",
+            about: &about,
+            array: Some(&indices),
+            cpus: 1,
+            logs: &dir.join("logs"),
+            after: &after,
+            command,
+        };
+        let script = dir.join(format!("{name}.sbatch"));
+        io::write_atomic(&script, job.script(slurm).as_bytes())?;
+        let id = if dry_run || indices.is_empty() { None } else { Some(sbatch(&script, &[])?) };
+        arrays.push((format!("atari-{name}"), Submission { script, indices, job: id }));
+    }
+    Ok(arrays)
 }
 
 /// What one array task did with each of its runs.

@@ -210,8 +210,8 @@ fn game_of(games: &[Arc<AtariGame>], name: &str) -> Result<Arc<AtariGame>> {
     games.iter().find(|g| g.game() == name).cloned().ok_or_else(|| config_err("game", format!("{name} was not loaded")))
 }
 
-/// Stage one: every `q*` and AMDP network, `jobs` at a time; finished runs are kept.
-fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
+/// Stage one's items: per game `q*`, then AMDP at each delay.
+fn train_items(sc: &AtariScale) -> Vec<TrainItem> {
     let mut items = vec![];
     for &g in &sc.games {
         items.push(TrainItem { game: g, amdp_delay: None });
@@ -219,33 +219,48 @@ fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usiz
             items.push(TrainItem { game: g, amdp_delay: Some(d) });
         }
     }
+    items
+}
+
+/// Whether `item`'s network is trained by its current config.
+fn trained(sc: &AtariScale, out: &Path, item: &TrainItem) -> bool {
+    let dir = item.dir(out);
+    dir.is_finished() && dir.config_matches(&sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some()))
+}
+
+/// Trains one item's network unless it is trained by its config already.
+fn train_one(
+    sc: &AtariScale,
+    game: &Arc<AtariGame>,
+    out: &Path,
+    item: &TrainItem,
+    bar: &indicatif::ProgressBar,
+) -> Result<()> {
+    // A trained network is reused only for the config that trained it.
+    if trained(sc, out, item) {
+        bar.inc(sc.steps as u64);
+        return Ok(());
+    }
+    let cfg = sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some());
+    let dir = RunDir::recreate(item.dir(out).path())?;
+    dir.write_config(&cfg)?;
+    train(game, &cfg, Some(&dir), bar)?;
+    Ok(())
+}
+
+/// Stage one: every `q*` and AMDP network, `jobs` at a time; finished runs are kept.
+fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
+    let items = train_items(sc);
     let bar = progress((items.len() * sc.steps) as u64, "atari train");
-    let trained = crate::par::map(
-        &items,
-        jobs,
-        |item| -> Result<()> {
-            let game = game_of(games, item.game)?;
-            let dir = item.dir(out);
-            let cfg = sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some());
-            // A trained network is reused only for the config that trained it.
-            if dir.is_finished() && dir.config_matches(&cfg) {
-                bar.inc(sc.steps as u64);
-                return Ok(());
-            }
-            let dir = RunDir::recreate(dir.path())?;
-            dir.write_config(&cfg)?;
-            train(&game, &cfg, Some(&dir), &bar)?;
-            Ok(())
-        },
-        || {},
-    );
+    let trained =
+        crate::par::map(&items, jobs, |item| train_one(sc, &game_of(games, item.game)?, out, item, &bar), || {});
     bar.finish_and_clear();
     trained.into_iter().collect::<Result<Vec<()>>>()?;
     Ok(())
 }
 
-/// Stage two: each (game, d, method) evaluated by the protocol, cached as JSON.
-fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+/// Stage two's items: each (game, d, method).
+fn eval_items(sc: &AtariScale) -> Vec<(&'static str, usize, Method)> {
     let mut evals = vec![];
     for &g in &sc.games {
         for &d in &sc.delays {
@@ -254,6 +269,26 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
             }
         }
     }
+    evals
+}
+
+fn eval_path(out: &Path, g: &str, d: usize, method: Method) -> std::path::PathBuf {
+    out.join("atari").join(g).join(format!("eval-{method}-d{d}.json"))
+}
+
+/// The cached evaluation of `(g, d, method)` when the settings and networks that made it
+/// are the current ones.
+fn cached_eval(sc: &AtariScale, out: &Path, g: &str, d: usize, method: Method) -> Result<Option<EvalResult>> {
+    let key = eval_key(sc, d, method)?;
+    Ok(match crate::io::read_json::<EvalCache>(&eval_path(out, g, d, method)) {
+        Ok(c) if c.key == key => Some(c.result),
+        _ => None,
+    })
+}
+
+/// Stage two: each (game, d, method) evaluated by the protocol, cached as JSON.
+fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
+    let evals = eval_items(sc);
     // SMBS's rollouts take the cores the parallel evaluations leave.
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let workers = (cores / jobs).max(1);
@@ -263,17 +298,8 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
         jobs,
         |&(g, d, method)| -> Result<ReproRow> {
             let game = game_of(games, g)?;
-            let path = out.join("atari").join(g).join(format!("eval-{method}-d{d}.json"));
-            // An evaluation is reused only for the settings and the networks that made it.
             let key = eval_key(sc, d, method)?;
-            let res: EvalResult = match crate::io::read_json::<EvalCache>(&path) {
-                Ok(c) if c.key == key => c.result,
-                _ => {
-                    let result = evaluate_item(sc, &game, out, d, method, workers)?;
-                    crate::io::write_json(&path, &EvalCache { key: key.clone(), result })?;
-                    result
-                }
-            };
+            let res = eval_one(sc, &game, out, d, method, workers)?;
             Ok(ReproRow {
                 experiment: Experiment::Atari,
                 id: format!("game={g},delay={d},method={method}"),
@@ -302,6 +328,103 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
     );
     bar.finish_and_clear();
     results.into_iter().collect()
+}
+
+/// Evaluates `(game, d, method)` unless its evaluation is cached; an evaluation is reused
+/// only for the settings and the networks that made it.
+fn eval_one(
+    sc: &AtariScale,
+    game: &Arc<AtariGame>,
+    out: &Path,
+    d: usize,
+    method: Method,
+    workers: usize,
+) -> Result<EvalResult> {
+    if let Some(res) = cached_eval(sc, out, game.game(), d, method)? {
+        return Ok(res);
+    }
+    let result = evaluate_item(sc, game, out, d, method, workers)?;
+    crate::io::write_json(
+        &eval_path(out, game.game(), d, method),
+        &EvalCache { key: eval_key(sc, d, method)?, result },
+    )?;
+    Ok(result)
+}
+
+/// A stage of the Atari experiment, as Slurm runs it: one array task per item.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// The networks: per game `q*`, then AMDP at each delay.
+    Train,
+    /// The evaluations: per game, delay and method.
+    Eval,
+}
+
+impl std::str::FromStr for Stage {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "train" => Ok(Self::Train),
+            "eval" => Ok(Self::Eval),
+            _ => Err(format!("'{s}' is not a stage; use 'train' or 'eval'")),
+        }
+    }
+}
+
+/// The indices of `stage`'s items at `scale` that are not done (trained, or evaluated, by
+/// their current settings), and the number of items.
+pub fn pending_items(scale: Scale, out: &Path, stage: Stage) -> Result<(Vec<usize>, usize)> {
+    let sc = AtariScale::of(scale);
+    Ok(match stage {
+        Stage::Train => {
+            let items = train_items(&sc);
+            ((0..items.len()).filter(|&i| !trained(&sc, out, &items[i])).collect(), items.len())
+        }
+        Stage::Eval => {
+            let items = eval_items(&sc);
+            let mut pending = vec![];
+            for (i, &(g, d, m)) in items.iter().enumerate() {
+                if cached_eval(&sc, out, g, d, m)?.is_none() {
+                    pending.push(i);
+                }
+            }
+            (pending, items.len())
+        }
+    })
+}
+
+/// One item of `stage` (a Slurm array task): trains or evaluates it into `out/atari/`,
+/// under the item's own lock, so a duplicated task leaves it to the first. Single-threaded.
+pub fn run_item(scale: Scale, out: &Path, stage: Stage, index: usize) -> Result<()> {
+    let sc = AtariScale::of(scale);
+    let (name, game) = match stage {
+        Stage::Train => {
+            let items = train_items(&sc);
+            let item = items.get(index).ok_or_else(|| past_last(index, items.len()))?;
+            (format!("train-{index}"), item.game)
+        }
+        Stage::Eval => {
+            let items = eval_items(&sc);
+            let &(g, _, _) = items.get(index).ok_or_else(|| past_last(index, items.len()))?;
+            (format!("eval-{index}"), g)
+        }
+    };
+    let _lock = match crate::io::lock_dir(&out.join("atari").join("slurm").join("locks").join(&name)) {
+        Err(Error::Locked { .. }) => return Ok(()),
+        other => other?,
+    };
+    let game = Arc::new(AtariGame::new(game, AtariConfig::default())?);
+    match stage {
+        Stage::Train => train_one(&sc, &game, out, &train_items(&sc)[index], &indicatif::ProgressBar::hidden()),
+        Stage::Eval => {
+            let (_, d, method) = eval_items(&sc)[index];
+            eval_one(&sc, &game, out, d, method, 1).map(|_| ())
+        }
+    }
+}
+
+fn past_last(index: usize, n: usize) -> Error {
+    config_err("--index", format!("{index} is past the last item: this stage has {n} (0..={})", n.saturating_sub(1)))
 }
 
 /// A cached evaluation and the key of what made it.

@@ -74,6 +74,10 @@ pub enum Command {
     /// failure is recorded in OUT/slurm/failed/<id>.txt. The sbatch script of `sweep --slurm`
     /// calls it; run it by hand to redo one task.
     SweepTask(SweepTaskArgs),
+    /// One item of the Atari experiment (feature `atari`), as an array task of
+    /// `reproduce --slurm --only atari` runs it: stage `train` item i is a game's `q*` or
+    /// AMDP network, stage `eval` item i one (game, delay, method) evaluation.
+    AtariTask(AtariTaskArgs),
     /// Reproduce the paper: every experiment as data (runs.csv), figures (PNG and SVG) and
     /// report.md, resumably.
     Reproduce(ReproduceArgs),
@@ -301,6 +305,23 @@ pub struct SweepTaskArgs {
     /// Runs per array task, as submitted.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub runs_per_task: u64,
+}
+
+/// The arguments of `delayrl atari-task`.
+#[derive(Args)]
+pub struct AtariTaskArgs {
+    /// The scale of the reproduction.
+    #[arg(long, default_value = "quick")]
+    pub scale: delayrl::experiment::Scale,
+    /// The reproduction's output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// `train` or `eval`.
+    #[arg(long)]
+    pub stage: String,
+    /// The item's index ($SLURM_ARRAY_TASK_ID).
+    #[arg(long)]
+    pub index: u64,
 }
 
 /// The arguments of `delayrl reproduce`.

@@ -30,6 +30,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval(a),
         Command::Sweep(a) => sweep(a),
         Command::SweepTask(a) => sweep_task(a),
+        Command::AtariTask(a) => atari_task(a),
         Command::Reproduce(a) => reproduce(a),
         Command::BenchLearn(a) => bench_learn(a),
         Command::BenchSmbs(a) => bench_smbs(a),
@@ -367,6 +368,24 @@ fn sweep_task(a: SweepTaskArgs) -> Result<()> {
         r.busy.join(" ")
     );
     Ok(())
+}
+
+#[cfg(feature = "atari")]
+fn atari_task(a: AtariTaskArgs) -> Result<()> {
+    use delayrl::experiment::atari::{Stage, run_item};
+    let stage: Stage = a.stage.parse().map_err(|e| delayrl::error::config_err("--stage", e))?;
+    run_item(a.scale, &a.out, stage, a.index as usize)?;
+    println!("atari {} item {}: done", a.stage, a.index);
+    Ok(())
+}
+
+#[cfg(not(feature = "atari"))]
+fn atari_task(_: AtariTaskArgs) -> Result<()> {
+    Err(delayrl::error::config_err(
+        "atari-task",
+        "this binary was built without Atari: build it with --features atari (bash scripts/atari.sh)",
+    )
+    .into())
 }
 
 fn reproduce(a: ReproduceArgs) -> Result<()> {
