@@ -332,7 +332,7 @@ impl DelayedAdapter {
         fill_action: Option<Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         guard(|| {
-            let mut cfg: DelayConfig = delay_config(obs_delay, action_delay, fill, timestamps)?;
+            let mut cfg: DelayConfig = delay_config(Some(obs_delay), Some(action_delay), Some(fill), timestamps)?;
             let window = 4 * (cfg.total() + 2) + 64;
             let (actions, n) = match discrete {
                 Some((n, start)) => {

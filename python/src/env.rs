@@ -3,7 +3,10 @@
 
 use std::sync::Mutex;
 
-use delayrl::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Env, Space, TaskEnv, TimeLimit, Timestamps};
+use delayrl::env::{
+    AugmentedState, DelayConfig, DelayProcess, Delayed, DelayedStep, Env, QueueFill, Space, TaskEnv, TimeLimit,
+    Timestamps,
+};
 use delayrl::policy::amdp_features;
 use numpy::PyArray1;
 use pyo3::exceptions::PyValueError;
@@ -43,17 +46,20 @@ pub fn build(
     Delayed::new(env, cfg).map_err(env_err)
 }
 
-/// The delay settings from Python's arguments.
+/// The delay settings from Python's arguments: a missing delay is 0, a missing fill
+/// `"random"`.
 pub fn delay_config(
-    delay: &Bound<'_, PyAny>,
-    action_delay: &Bound<'_, PyAny>,
-    fill: &Bound<'_, PyAny>,
+    delay: Option<&Bound<'_, PyAny>>,
+    action_delay: Option<&Bound<'_, PyAny>>,
+    fill: Option<&Bound<'_, PyAny>>,
     timestamps: &str,
 ) -> PyResult<DelayConfig> {
-    let observation = delay_from_py(delay, "delay")?;
-    let action = delay_from_py(action_delay, "action_delay")?;
+    let or_zero =
+        |d: Option<&Bound<'_, PyAny>>, what| d.map_or(Ok(DelayProcess::Constant(0)), |d| delay_from_py(d, what));
+    let (observation, action) = (or_zero(delay, "delay")?, or_zero(action_delay, "action_delay")?);
     let timestamps: Timestamps = timestamps_from_py(timestamps)?;
-    Ok(DelayConfig::of(observation, action, timestamps).with_fill(fill_from_py(fill)?))
+    let fill = fill.map_or(Ok(QueueFill::Random), fill_from_py)?;
+    Ok(DelayConfig::of(observation, action, timestamps).with_fill(fill))
 }
 
 struct Inner {
@@ -91,7 +97,6 @@ impl CoreEnv {
     #[pyo3(signature = (name, r=None, delay=None, action_delay=None, fill=None, timestamps="revealed", max_episode_steps=None, observation="delayed"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        py: Python<'_>,
         name: &str,
         r: Option<f64>,
         delay: Option<&Bound<'_, PyAny>>,
@@ -102,14 +107,7 @@ impl CoreEnv {
         observation: &str,
     ) -> PyResult<Self> {
         guard(|| {
-            let zero = 0usize.into_pyobject(py)?.into_any();
-            let random = "random".into_pyobject(py)?.into_any();
-            let cfg = delay_config(
-                delay.unwrap_or(&zero),
-                action_delay.unwrap_or(&zero),
-                fill.unwrap_or(&random),
-                timestamps,
-            )?;
+            let cfg = delay_config(delay, action_delay, fill, timestamps)?;
             let augmented = match observation {
                 "delayed" => false,
                 "augmented" => true,

@@ -137,27 +137,32 @@ fn live_states<'py>(py: Python<'py>, states: &PathStates, live: &[usize]) -> PyR
     })
 }
 
+/// A callable's 1-D result as `n` values of `dtype`, or an error naming `what` it is and
+/// what it must be.
+fn column<T: numpy::Element + Copy>(
+    obj: &Bound<'_, PyAny>,
+    dtype: &str,
+    n: usize,
+    what: &str,
+    must: &str,
+) -> PyResult<Vec<T>> {
+    let arr = obj.py().import("numpy")?.call_method1("asarray", (obj, dtype))?;
+    let arr: numpy::PyReadonlyArray1<'_, T> =
+        arr.extract().map_err(|_| PyValueError::new_err(format!("model: the {what} must be {must}")))?;
+    let v = arr.as_slice()?.to_vec();
+    if v.len() != n {
+        return Err(PyValueError::new_err(format!("model: {} {what} returned for {n} states", v.len())));
+    }
+    Ok(v)
+}
+
 /// Writes a callable's next states back into the live paths.
 fn store_states(states: &mut PathStates, live: &[usize], next: &Bound<'_, PyAny>) -> PyResult<()> {
     let np = next.py().import("numpy")?;
     match states {
         PathStates::Discrete(s) => {
-            let arr = np.call_method1("asarray", (next, "int64"))?;
-            let arr: numpy::PyReadonlyArray1<'_, i64> = arr.extract().map_err(|_| {
-                PyValueError::new_err(format!(
-                    "model: next_states for {} discrete states must be a 1-D int array",
-                    live.len()
-                ))
-            })?;
-            let v = arr.as_slice()?;
-            if v.len() != live.len() {
-                return Err(PyValueError::new_err(format!(
-                    "model: {} next states returned for {} states",
-                    v.len(),
-                    live.len()
-                )));
-            }
-            for (&i, &x) in live.iter().zip(v) {
+            let v: Vec<i64> = column(next, "int64", live.len(), "next states", "a 1-D int array")?;
+            for (&i, &x) in live.iter().zip(&v) {
                 s[i] = usize::try_from(x)
                     .map_err(|_| PyValueError::new_err(format!("model: next state {x} is negative")))?;
             }
@@ -209,19 +214,8 @@ impl Model for CallableModel {
                 .extract()
                 .map_err(|_| PyTypeError::new_err("model: must return a pair (next_states, terminated)"))?;
             store_states(&mut paths.states, &live, &next)?;
-            let np = py.import("numpy")?;
-            let term = np.call_method1("asarray", (terminated, "bool"))?;
-            let term: numpy::PyReadonlyArray1<'_, bool> =
-                term.extract().map_err(|_| PyValueError::new_err("model: terminated must be a 1-D bool array"))?;
-            let term = term.as_slice()?;
-            if term.len() != live.len() {
-                return Err(PyValueError::new_err(format!(
-                    "model: {} terminated flags for {} states",
-                    term.len(),
-                    live.len()
-                )));
-            }
-            for (&i, &t) in live.iter().zip(term) {
+            let term: Vec<bool> = column(&terminated, "bool", live.len(), "terminated flags", "a 1-D bool array")?;
+            for (&i, &t) in live.iter().zip(&term) {
                 paths.terminated[i] = t;
             }
             Ok(())

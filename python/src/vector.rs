@@ -142,7 +142,6 @@ impl CoreVectorEnv {
     #[pyo3(signature = (name, num_envs, r=None, delay=None, action_delay=None, fill=None, timestamps="revealed", max_episode_steps=None, threads=1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        py: Python<'_>,
         name: &str,
         num_envs: usize,
         r: Option<f64>,
@@ -161,14 +160,7 @@ impl CoreVectorEnv {
                 return Err(PyValueError::new_err("threads: must be >= 1"));
             }
             delayrl::limits::at_most("num_envs", num_envs, 1 << 16).map_err(crate::chain_err)?;
-            let zero = 0usize.into_pyobject(py)?.into_any();
-            let random = "random".into_pyobject(py)?.into_any();
-            let cfg = delay_config(
-                delay.unwrap_or(&zero),
-                action_delay.unwrap_or(&zero),
-                fill.unwrap_or(&random),
-                timestamps,
-            )?;
+            let cfg = delay_config(delay, action_delay, fill, timestamps)?;
             let subs = (0..num_envs)
                 .map(|_| {
                     Ok(Sub {
