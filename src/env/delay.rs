@@ -243,6 +243,8 @@ pub struct Delayed<E> {
     /// The engine for delays that vary, when one does; the fields above serve constant
     /// delays.
     varying: Option<Box<Varying>>,
+    /// A constant delay with no observation part: the one-queue fast path.
+    action_side_only: bool,
 }
 
 impl<E: Env> Delayed<E> {
@@ -259,6 +261,7 @@ impl<E: Env> Delayed<E> {
         }
         let (observed, n_actions) = (env.obs().clone(), env.num_actions());
         let varying = cfg.constant_split().is_none().then(|| Box::new(Varying::new(&cfg, observed.clone())));
+        let action_side_only = cfg.constant_split().is_some_and(|(_, o)| o == 0);
         Ok(Self {
             env,
             cfg,
@@ -272,6 +275,7 @@ impl<E: Env> Delayed<E> {
             spare: vec![],
             n_actions,
             scratch: super::Step::default(),
+            action_side_only,
             varying,
         })
     }
@@ -353,6 +357,9 @@ impl<E: Env> Delayed<E> {
         if let Some(v) = &mut self.varying {
             return v.step_into(&mut self.env, action, out);
         }
+        if self.action_side_only {
+            return self.step_action_side(action, out);
+        }
         self.action_queue.push_back(action);
         let reaching_env = self.action_queue.pop_front().expect("queue holds the sent action");
         if !self.env_done {
@@ -383,6 +390,43 @@ impl<E: Env> Delayed<E> {
         if self.spare.len() <= self.cfg.total() {
             self.spare.push(transition);
         }
+        Ok(())
+    }
+
+    /// A constant delay entirely on the action side (what [`DelayConfig::constant`] builds):
+    /// the action reaching the environment is the oldest pending one, and its transition is
+    /// seen at once, so there is no arrival queue. It writes the transition straight into
+    /// `out`'s buffer; the stream is the general path's, bit for bit (the split-equivalence
+    /// property test compares them).
+    fn step_action_side(&mut self, action: usize, out: &mut DelayedStep) -> Result<(), EnvError> {
+        let reaching_env = match self.pending.pop_front() {
+            Some(oldest) => {
+                self.pending.push_back(action);
+                oldest
+            }
+            None => action,
+        };
+        out.transitions.truncate(1);
+        if out.transitions.is_empty() {
+            out.transitions.push(Transition::default());
+        }
+        let t = &mut out.transitions[0];
+        // Without an observation delay the environment is where the agent last saw it, so
+        // `s` is the observed state; `observed` takes the next one below.
+        std::mem::swap(&mut t.state, &mut self.observed);
+        if let Err(e) = self.env.step_into(reaching_env, &mut self.scratch) {
+            std::mem::swap(&mut t.state, &mut self.observed);
+            return Err(e);
+        }
+        t.action = reaching_env;
+        // The environment rewrites its step buffer every step, so the buffers can trade.
+        std::mem::swap(&mut t.next_state, &mut self.scratch.obs);
+        (t.reward, t.terminated, t.truncated) = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);
+        self.env_done = t.terminated || t.truncated;
+        self.live = !self.env_done;
+        self.observed.clone_from(&t.next_state);
+        (out.reward, out.terminated, out.truncated) = (t.reward, t.terminated, t.truncated);
+        self.write_augmented_state(&mut out.state);
         Ok(())
     }
 
