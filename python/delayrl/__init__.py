@@ -4,7 +4,8 @@ At decision time ``t`` a delayed agent sees the state ``s_{t-d}`` and the ``d`` 
 has sent since. This package gives Python the Rust core's exact delay semantics:
 
 - :func:`make`: delayrl's tasks (Stormy Road, Frozen Lake, CartPole, Puddle World,
-  Cliff) as Gymnasium environments behind the delay wrapper.
+  Cliff) as Gymnasium environments behind the delay wrapper, also registered with
+  Gymnasium as ``delayrl/<name>-v0``.
 - :class:`delayrl.wrappers.Delayed`: the same wrapper around any Gymnasium environment.
 - :func:`delayrl.vector.make`: many delayed tasks stepped in Rust threads.
 - :func:`train`, :func:`load`, :class:`SMBS`: agents, and SMBS planning with your own
@@ -15,11 +16,13 @@ Every semantic lives once, in the Rust core; these modules only translate.
 """
 
 from . import _core
-from ._env import DelayedEnv, env_names, make
+from ._env import DelayedEnv, env_names, make, register_envs
 from .agents import SMBS, Generator, Policy, TableQ, TrueModel, load, train
 from . import references, vector, wrappers
 
 __version__ = _core.__version__
+
+register_envs()
 
 __all__ = [
     "DelayedEnv",
@@ -31,6 +34,7 @@ __all__ = [
     "env_names",
     "load",
     "make",
+    "register_envs",
     "references",
     "train",
     "vector",

@@ -105,3 +105,13 @@ def make(
     ``"hidden"``), ``observation`` (``"delayed"`` or ``"augmented"``), ``render_mode``.
     """
     return DelayedEnv(name, r=r, delay=delay, fill=fill, max_episode_steps=max_episode_steps, **kwargs)
+
+
+def register_envs():
+    """Registers every classic task with Gymnasium as ``delayrl/<name>-v0`` (for example
+    ``gymnasium.make("delayrl/cartpole-v0", delay=5)``); ``import delayrl`` does it."""
+    for name in env_names():
+        env_id = f"delayrl/{name}-v0"
+        if env_id not in gym.registry:
+            # The task's own time limit is inside the core, so Gymnasium adds none.
+            gym.register(id=env_id, entry_point="delayrl._env:DelayedEnv", kwargs={"name": name})

@@ -115,3 +115,16 @@ def test_an_atari_game_is_a_checked_gymnasium_env_with_image_observations():
     obs, info = env.reset(seed=0)
     obs2, *_ = env.step(1)
     assert obs2.dtype == np.uint8 and len(info["pending_actions"]) == 2
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_tasks_are_registered_with_gymnasium():
+    import gymnasium as gym
+
+    env = gym.make("delayrl/frozen-lake-v0", delay=3, render_mode="ansi")
+    check_env(env.unwrapped)
+    obs, info = env.reset(seed=2)
+    assert len(info["pending_actions"]) == 3
+    bare = delayrl.make("frozen-lake", delay=3)
+    assert bare.reset(seed=2)[0] == obs
+    assert [e for e in gym.registry if e.startswith("delayrl/")] == [f"delayrl/{n}-v0" for n in delayrl.env_names()]
