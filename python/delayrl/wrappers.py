@@ -25,8 +25,7 @@ class Delayed(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``pending_actions`` (sent, effect not yet seen; oldest first), ``age`` and
     ``transitions``: each undelayed ``(state, action, reward, next_state, terminated,
     truncated, info)`` the step revealed, where ``info`` is the inner step's own.
-    ``reset``'s ``options`` are not passed on: the core resets the inner env with the
-    seed only.
+    ``reset``'s ``seed`` and ``options`` are passed on to the inner env.
     """
 
     def __init__(
@@ -67,7 +66,7 @@ class Delayed(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         seed = check_seed(seed)
-        return self._core.reset(seed)
+        return self._core.reset(seed, options)
 
     def step(self, action: Any):
         return self._core.step(action)

@@ -124,6 +124,8 @@ struct Adapter {
     current: Obs,
     /// The Python exception behind the last failed call, re-raised by the wrapper.
     error: Option<PyErr>,
+    /// The `options` of the next `reset`, passed on to the wrapped env.
+    options: Option<Py<PyAny>>,
 }
 
 impl Adapter {
@@ -200,7 +202,11 @@ impl Env for Adapter {
                 fill.clear();
             }
             let kwargs = PyDict::new(py);
+            let options = self.options.take();
             let result = kwargs.set_item("seed", seed).and_then(|_| {
+                if let Some(o) = &options {
+                    kwargs.set_item("options", o.bind(py))?;
+                }
                 let out = self.env.bind(py).call_method("reset", (), Some(&kwargs))?;
                 let (obs, info): (Bound<'_, PyAny>, Bound<'_, PyAny>) = out.extract()?;
                 Ok((obs, info))
@@ -363,6 +369,7 @@ impl DelayedAdapter {
                 observations: Window::new(0, window),
                 current: Obs::Discrete(usize::MAX),
                 error: None,
+                options: None,
             };
             let delayed = Delayed::new(adapter, cfg).map_err(env_err)?;
             Ok(Self { inner: Mutex::new(Inner { delayed, out: DelayedStep::default() }) })
@@ -379,12 +386,18 @@ impl DelayedAdapter {
         Ok(crate::lock(&self.inner)?.delayed.config().describe())
     }
 
-    /// Resets the wrapped environment with `seed` and fills the pending actions:
-    /// `(observation, info)`.
-    #[pyo3(signature = (seed=None))]
-    fn reset<'py>(&self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    /// Resets the wrapped environment with `seed` (and `options`, passed on) and fills the
+    /// pending actions: `(observation, info)`.
+    #[pyo3(signature = (seed=None, options=None))]
+    fn reset<'py>(
+        &self,
+        py: Python<'py>,
+        seed: Option<u64>,
+        options: Option<Bound<'py, PyAny>>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         guard(|| {
             let mut inner = crate::lock(&self.inner)?;
+            inner.adapter().options = options.map(Bound::unbind);
             let state = inner.delayed.reset(seed);
             if let Some(e) = inner.adapter().error.take() {
                 return Err(e);

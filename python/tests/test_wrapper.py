@@ -149,3 +149,17 @@ def test_errors_from_the_wrapped_env_surface_as_themselves():
     cart.reset(seed=0)
     with pytest.raises(ValueError, match=r"action 5 is out of range: the action space is Discrete\(2, start=0\)"):
         cart.step(5)
+
+
+def test_reset_options_reach_the_wrapped_env():
+    class Remember(Counter):
+        def reset(self, *, seed=None, options=None):
+            self.options = options
+            return super().reset(seed=seed)
+
+    inner = Remember()
+    env = Delayed(inner, obs_delay=2)
+    env.reset(seed=0, options={"start": 3})
+    assert inner.options == {"start": 3}
+    env.reset(seed=0)
+    assert inner.options is None
