@@ -102,7 +102,8 @@ IgnoreSystemd=yes
 CONF
 
 su -s /bin/sh munge -c "munged --force" 2>/dev/null || munged --force
-slurmctld
+# -c: start with an empty queue, not the jobs a previous start left behind.
+slurmctld -c
 slurmd
 for _ in $(seq 300); do
     if sinfo -h -o "%T" 2>/dev/null | grep -qx "idle"; then

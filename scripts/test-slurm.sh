@@ -17,7 +17,7 @@ fi
 bin=$PWD/target/release/delayrl
 work=$(mktemp -d /tmp/delayrl-slurm-test.XXXXXX)
 bash scripts/slurm-local.sh start
-trap 'scancel --quiet --name=delayrl-sweep 2>/dev/null || true; bash scripts/slurm-local.sh stop >/dev/null; rm -rf "$work"' EXIT
+trap 'scancel --quiet --user="$(id -un)" 2>/dev/null || true; bash scripts/slurm-local.sh stop >/dev/null; rm -rf "$work"' EXIT
 
 fail() { echo "test-slurm: FAILED: $*" >&2; exit 1; }
 trap 'echo "test-slurm: FAILED: line $LINENO: $BASH_COMMAND" >&2' ERR
@@ -52,7 +52,12 @@ echo "  $out"
 job=$(job_of "$out")
 [ -n "$job" ] || fail "no job id in: $out"
 grep -q -- '--time=00:10:00' "$work/a/slurm/sweep.sbatch" || fail "the --slurm-opt did not reach the script"
+collect_job=$(sed -n 's/.*; job \([0-9]*\) writes runs.csv after it;.*/\1/p' <<<"$out")
+[ -n "$collect_job" ] || fail "no dependent collect job in: $out"
 wait_job "$job"
+wait_job "$collect_job"
+# The dependent job wrote the CSVs by itself.
+cmp "$work/local/runs.csv" "$work/a/runs.csv" || fail "the collect job's runs.csv differs from the local sweep's"
 "$bin" sweep "$work/grid.toml" --out "$work/a" --collect >/dev/null || fail "collect reports missing runs"
 cmp "$work/local/runs.csv" "$work/a/runs.csv" || fail "runs.csv differs from the local sweep's"
 cmp "$work/local/settings.csv" "$work/a/settings.csv" || fail "settings.csv differs from the local sweep's"

@@ -71,6 +71,8 @@ pub struct Submission {
     pub indices: Vec<usize>,
     /// The job id, when submitted.
     pub job: Option<String>,
+    /// The dependent job that builds the CSVs once the array is done, when submitted.
+    pub collect_job: Option<String>,
 }
 
 /// The array task indices of `runs` cut into chunks of `runs_per_task`: all of them, or
@@ -217,7 +219,18 @@ impl Job<'_> {
 /// Writes the run snapshot and the sbatch script for `runs`, and submits it unless
 /// `dry_run`. Finished runs are never redone; when every run is finished nothing is
 /// submitted (resubmitting a finished array is a no-op).
-pub fn submit(runs: &[Run], out: &Path, opts: &SlurmOptions, only_missing: bool, dry_run: bool) -> Result<Submission> {
+///
+/// With `collect`, a job that runs `delayrl sweep SNAPSHOT --out OUT --collect` after the
+/// array (`afterany`) is written (`slurm/collect.sbatch`) and submitted with it, so the
+/// CSVs appear without anyone waiting for the array.
+pub fn submit(
+    runs: &[Run],
+    out: &Path,
+    opts: &SlurmOptions,
+    only_missing: bool,
+    dry_run: bool,
+    collect: bool,
+) -> Result<Submission> {
     let slurm = out.join("slurm");
     io::create_dir(&slurm.join("logs"))?;
     let out_abs = std::fs::canonicalize(out).map_err(|err| Error::Io { path: out.display().to_string(), err })?;
@@ -263,14 +276,37 @@ pub fn submit(runs: &[Run], out: &Path, opts: &SlurmOptions, only_missing: bool,
     };
     let body = job.script(opts);
     io::write_atomic(&script, body.as_bytes())?;
+    let collect_script = slurm.join("collect.sbatch");
+    let write_collect = |after: &[String]| -> Result<()> {
+        let command = format!(
+            "{} sweep {} --out {} --collect",
+            exe_word()?,
+            shell_word(&snapshot.display().to_string()),
+            shell_word(&out_abs.display().to_string())
+        );
+        let logs = out_abs.join("slurm").join("logs");
+        let about = "runs.csv and settings.csv, once the array is done";
+        let job = Job { name: "delayrl-collect", about, array: None, cpus: 1, logs: &logs, after, command };
+        io::write_atomic(&collect_script, job.script(opts).as_bytes())
+    };
     if dry_run || indices.is_empty() {
-        return Ok(Submission { script, indices, job: None });
+        if collect && !indices.is_empty() {
+            // Its dependency is the array's job id, known once that is submitted.
+            write_collect(&[])?;
+        }
+        return Ok(Submission { script, indices, job: None, collect_job: None });
     }
     let job = sbatch(&script, &[])?;
     let mut jobs = std::fs::read_to_string(slurm.join("jobs.txt")).unwrap_or_default();
     jobs.push_str(&format!("{job} {} {}\n", opts.runs_per_task, array_spec(&indices)));
     io::write_atomic(&slurm.join("jobs.txt"), jobs.as_bytes())?;
-    Ok(Submission { script, indices, job: Some(job) })
+    let collect_job = if collect {
+        write_collect(std::slice::from_ref(&job))?;
+        Some(sbatch(&collect_script, &[])?)
+    } else {
+        None
+    };
+    Ok(Submission { script, indices, job: Some(job), collect_job })
 }
 
 /// What `reproduce --slurm` submitted: one array per experiment that trains a sweep, then
@@ -299,7 +335,8 @@ pub fn submit_reproduce(opts: &ReproOptions, slurm: &SlurmOptions, dry_run: bool
     let mut arrays = vec![];
     for (experiment, dir, runs) in parts {
         io::create_dir(&dir)?;
-        arrays.push((experiment.name().to_string(), submit(&runs, &dir, slurm, true, dry_run)?));
+        // The final job collects them.
+        arrays.push((experiment.name().to_string(), submit(&runs, &dir, slurm, true, dry_run, false)?));
     }
     #[cfg(feature = "atari")]
     if opts.only.iter().any(|o| o == "atari") {
@@ -376,7 +413,7 @@ fn submit_atari(
         let script = dir.join(format!("{name}.sbatch"));
         io::write_atomic(&script, job.script(slurm).as_bytes())?;
         let id = if dry_run || indices.is_empty() { None } else { Some(sbatch(&script, &[])?) };
-        arrays.push((format!("atari-{name}"), Submission { script, indices, job: id }));
+        arrays.push((format!("atari-{name}"), Submission { script, indices, job: id, collect_job: None }));
     }
     Ok(arrays)
 }

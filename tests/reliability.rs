@@ -374,5 +374,8 @@ fn slurm_flags_are_checked_before_anything_is_written() {
     assert!(
         script.contains("#SBATCH --array=0\n") && script.contains("sweep-task") && script.contains("--runs-per-task 2")
     );
+    let collect = std::fs::read_to_string(out.join("slurm").join("collect.sbatch")).unwrap();
+    assert!(collect.contains("--collect") && !collect.contains("--dependency"), "{collect}");
+    assert!(stdout.contains("sbatch --dependency=afterany:$job"), "{stdout}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

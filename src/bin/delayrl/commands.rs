@@ -266,28 +266,45 @@ fn eval(a: EvalArgs) -> Result<()> {
 
 fn sweep(a: SweepArgs) -> Result<()> {
     let SweepArgs { grid, out, jobs, set, slurm, slurm_dry_run, runs_per_task, slurm_opt, only_missing, collect } = a;
-    let mut file = sweep::GridFile::read(&grid)?;
-    apply_sets(&mut file.base, &set)?;
-    let runs = file.expand()?;
+    // A run snapshot that `sweep --slurm` wrote (.json) stands for its grid.
+    let runs = if grid.extension().is_some_and(|e| e == "json") {
+        if !set.is_empty() {
+            anyhow::bail!(
+                "--set: {} is a run snapshot, whose configs are complete; --set goes with a grid file",
+                grid.display()
+            );
+        }
+        delayrl::slurm::read_runs(&grid)?
+    } else {
+        let mut file = sweep::GridFile::read(&grid)?;
+        apply_sets(&mut file.base, &set)?;
+        file.expand()?
+    };
     if collect {
         return sweep_collect(&runs, &grid, &set, &out);
     }
     if slurm || slurm_dry_run {
         let opts = delayrl::slurm::SlurmOptions::new(runs_per_task as usize, &slurm_opt)?;
-        let s = delayrl::slurm::submit(&runs, &out, &opts, only_missing, slurm_dry_run)?;
+        let s = delayrl::slurm::submit(&runs, &out, &opts, only_missing, slurm_dry_run, true)?;
         match (&s.job, s.indices.is_empty()) {
             (_, true) => println!("all {} runs are finished: nothing to submit", runs.len()),
-            (None, false) => println!(
-                "wrote {} ({} array tasks); submit it with: sbatch {}",
-                s.script.display(),
-                s.indices.len(),
-                s.script.display()
-            ),
+            (None, false) => {
+                let collect = s.script.with_file_name("collect.sbatch");
+                println!(
+                    "wrote {} ({} array tasks) and {}; submit them with: job=$(sbatch --parsable {}) && sbatch --dependency=afterany:$job {}",
+                    s.script.display(),
+                    s.indices.len(),
+                    collect.display(),
+                    s.script.display(),
+                    collect.display()
+                )
+            }
             (Some(job), false) => println!(
-                "submitted job {job}: {} array tasks for {} runs ({}); when it is done: delayrl sweep {} --out {} --collect",
+                "submitted job {job}: {} array tasks for {} runs ({}); job {} writes runs.csv after it; any time: delayrl sweep {} --out {} --collect",
                 s.indices.len(),
                 runs.len(),
                 s.script.display(),
+                s.collect_job.as_deref().unwrap_or("-"),
                 grid.display(),
                 out.display()
             ),
