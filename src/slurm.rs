@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result, config_err};
 use crate::experiment::ReproOptions;
 use crate::io;
-use crate::sweep::{GridFile, Run, RunRow, RunState, run_state, train_run};
+use crate::sweep::{GridFile, Run, RunRow, RunState, run_state, run_states, train_run};
 use crate::train::TrainConfig;
 
 /// Slurm's default `MaxArraySize` allows indices up to 1000.
@@ -75,20 +75,16 @@ pub struct Submission {
     pub collect_job: Option<String>,
 }
 
-/// The array task indices of `runs` cut into chunks of `runs_per_task`: all of them, or
-/// with `only_missing` those with a run not finished by its current config.
-pub fn task_indices(runs: &[Run], out: &Path, runs_per_task: usize, only_missing: bool) -> Result<Vec<usize>> {
-    let mut indices = vec![];
-    for (i, chunk) in runs.chunks(runs_per_task).enumerate() {
-        let mut missing = false;
-        for run in chunk {
-            missing |= run_state(run, out)? != RunState::Finished;
-        }
-        if missing || !only_missing {
-            indices.push(i);
-        }
-    }
-    Ok(indices)
+/// The array task indices of `runs` cut into chunks of `runs_per_task` that hold a run not
+/// finished by its current config.
+pub fn unfinished_tasks(runs: &[Run], out: &Path, runs_per_task: usize) -> Result<Vec<usize>> {
+    let states = run_states(runs, out)?;
+    Ok(states
+        .chunks(runs_per_task)
+        .enumerate()
+        .filter(|(_, chunk)| chunk.iter().any(|&s| s != RunState::Finished))
+        .map(|(i, _)| i)
+        .collect())
 }
 
 /// `a-b` ranges of sorted indices, as `--array` takes them.
@@ -148,9 +144,9 @@ fn write_runs(runs: &[Run], slurm_dir: &Path) -> Result<PathBuf> {
     Ok(path)
 }
 
-/// `sbatch --parsable` of `script` with `args` ahead of it: the job id.
-fn sbatch(script: &Path, args: &[String]) -> Result<String> {
-    let output = Command::new("sbatch").arg("--parsable").args(args).arg(script).output().map_err(|err| {
+/// `sbatch --parsable script`: the job id.
+fn sbatch(script: &Path) -> Result<String> {
+    let output = Command::new("sbatch").arg("--parsable").arg(script).output().map_err(|err| {
         config_err(
             "--slurm",
             format!("cannot run sbatch ({err}): is Slurm installed here? --slurm-dry-run writes the script without submitting"),
@@ -237,8 +233,14 @@ pub fn submit(
     let snapshot = write_runs(runs, &out_abs.join("slurm"))?;
     io::write_json(&slurm.join("submit.json"), opts)?;
     let script = slurm.join("sweep.sbatch");
-    let all_finished = task_indices(runs, out, opts.runs_per_task, true)?.is_empty();
-    let indices = if all_finished { vec![] } else { task_indices(runs, out, opts.runs_per_task, only_missing)? };
+    // Nothing is submitted once every run is finished; otherwise every task, or with
+    // `only_missing` the unfinished ones.
+    let unfinished = unfinished_tasks(runs, out, opts.runs_per_task)?;
+    let indices = if unfinished.is_empty() || only_missing {
+        unfinished
+    } else {
+        (0..runs.len().div_ceil(opts.runs_per_task)).collect()
+    };
     if indices.len() > MAX_ARRAY_TASKS || indices.last().is_some_and(|&i| i >= MAX_ARRAY_TASKS) {
         return Err(config_err(
             "--runs-per-task",
@@ -296,13 +298,13 @@ pub fn submit(
         }
         return Ok(Submission { script, indices, job: None, collect_job: None });
     }
-    let job = sbatch(&script, &[])?;
+    let job = sbatch(&script)?;
     let mut jobs = std::fs::read_to_string(slurm.join("jobs.txt")).unwrap_or_default();
     jobs.push_str(&format!("{job} {} {}\n", opts.runs_per_task, array_spec(&indices)));
     io::write_atomic(&slurm.join("jobs.txt"), jobs.as_bytes())?;
     let collect_job = if collect {
         write_collect(std::slice::from_ref(&job))?;
-        Some(sbatch(&collect_script, &[])?)
+        Some(sbatch(&collect_script)?)
     } else {
         None
     };
@@ -372,7 +374,7 @@ pub fn submit_reproduce(opts: &ReproOptions, slurm: &SlurmOptions, dry_run: bool
     };
     let script = opts.out.join("slurm").join("reproduce.sbatch");
     io::write_atomic(&script, job.script(slurm).as_bytes())?;
-    let job = if dry_run { None } else { Some(sbatch(&script, &[])?) };
+    let job = if dry_run { None } else { Some(sbatch(&script)?) };
     Ok(ReproSubmission { arrays, script, job })
 }
 
@@ -391,7 +393,7 @@ fn submit_atari(
     io::create_dir(&dir.join("logs"))?;
     let mut arrays: Vec<(String, Submission)> = vec![];
     for (stage, name) in [(Stage::Train, "train"), (Stage::Eval, "eval")] {
-        let (indices, _) = pending_items(opts.scale, &opts.out, stage)?;
+        let indices = pending_items(opts.scale, &opts.out, stage)?;
         let command = format!(
             "{} atari-task --scale {} --out {} --stage {name} --index \"$SLURM_ARRAY_TASK_ID\"",
             exe_word()?,
@@ -412,7 +414,7 @@ fn submit_atari(
         };
         let script = dir.join(format!("{name}.sbatch"));
         io::write_atomic(&script, job.script(slurm).as_bytes())?;
-        let id = if dry_run || indices.is_empty() { None } else { Some(sbatch(&script, &[])?) };
+        let id = if dry_run || indices.is_empty() { None } else { Some(sbatch(&script)?) };
         arrays.push((format!("atari-{name}"), Submission { script, indices, job: id, collect_job: None }));
     }
     Ok(arrays)
@@ -503,10 +505,11 @@ pub struct Collection {
 
 /// Builds `out/runs.csv` from the finished runs and names the missing and failed ones.
 pub fn collect(runs: &[Run], out: &Path) -> Result<Collection> {
-    let rows = crate::sweep::collect_rows(runs, out)?;
+    let states = run_states(runs, out)?;
+    let rows = crate::sweep::rows_of(runs, &states, out)?;
     let mut c = Collection { rows, ..Collection::default() };
-    for run in runs {
-        if run_state(run, out)? != RunState::Finished {
+    for (run, &state) in runs.iter().zip(&states) {
+        if state != RunState::Finished {
             c.missing.push(run.id.clone());
             let failed = out.join("slurm").join("failed").join(format!("{}.txt", run.id));
             if let Ok(why) = std::fs::read_to_string(&failed) {
@@ -624,7 +627,7 @@ mod tests {
         assert!(c.failed.len() == 1 && c.failed[0].1.contains("no-such-task"), "{:?}", c.failed);
         // The resubmission trains only what is missing; a fixed run clears its record.
         let fixed = vec![good, tiny("bad", crate::policy::Method::Smbs)];
-        assert_eq!(task_indices(&fixed, &out, 1, true).unwrap(), vec![1]);
+        assert_eq!(unfinished_tasks(&fixed, &out, 1).unwrap(), vec![1]);
         let report = run_task(&fixed, &out, 0, 2).unwrap();
         assert_eq!((report.cached, report.trained), (vec!["good".to_string()], vec!["bad".to_string()]));
         let c = collect(&fixed, &out).unwrap();

@@ -33,7 +33,7 @@ use crate::policy::Method;
 use crate::train::{RunDir, RunStatus, RunSummary, TrainConfig, train};
 
 /// A parsed grid file.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GridFile {
     /// Keys shared by every run.
@@ -250,13 +250,23 @@ pub fn train_run(run: &Run, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Every run's [`RunState`], in grid order.
+pub fn run_states(runs: &[Run], out: &Path) -> Result<Vec<RunState>> {
+    runs.iter().map(|run| run_state(run, out)).collect()
+}
+
 /// Reads the summaries of the runs finished by their current config and writes
 /// `out/runs.csv` in grid order.
 pub fn collect_rows(runs: &[Run], out: &Path) -> Result<Vec<RunRow>> {
+    rows_of(runs, &run_states(runs, out)?, out)
+}
+
+/// [`collect_rows`] with the runs' states already read (`states[i]` is `runs[i]`'s).
+pub fn rows_of(runs: &[Run], states: &[RunState], out: &Path) -> Result<Vec<RunRow>> {
     let (mut rows, mut diverged) = (vec![], vec![]);
-    for run in runs {
+    for (run, &state) in runs.iter().zip(states) {
         let run_dir = RunDir::open(&out.join("runs").join(&run.id));
-        if run_state(run, out)? == RunState::Finished {
+        if state == RunState::Finished {
             let summary = run_dir.read_summary()?;
             match summary.status {
                 RunStatus::Finished => rows.push(RunRow::new(run, &summary)?),

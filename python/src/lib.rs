@@ -63,7 +63,7 @@ pub(crate) fn value_err(e: impl std::fmt::Display) -> PyErr {
 
 /// An `anyhow`-style chain as one line, as the CLI prints it (`{e:#}`).
 pub(crate) fn chain_err(e: delayrl::error::Error) -> PyErr {
-    value_err(format!("{:#}", anyhow_like(&e)))
+    value_err(anyhow_like(&e))
 }
 
 fn anyhow_like(e: &delayrl::error::Error) -> String {

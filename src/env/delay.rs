@@ -422,8 +422,7 @@ impl<E: Env> Delayed<E> {
         // The environment rewrites its step buffer every step, so the buffers can trade.
         std::mem::swap(&mut t.next_state, &mut self.scratch.obs);
         (t.reward, t.terminated, t.truncated) = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);
-        self.env_done = t.terminated || t.truncated;
-        self.live = !self.env_done;
+        self.live = !(t.terminated || t.truncated);
         self.observed.clone_from(&t.next_state);
         (out.reward, out.terminated, out.truncated) = (t.reward, t.terminated, t.truncated);
         self.write_augmented_state(&mut out.state);

@@ -372,23 +372,22 @@ impl std::str::FromStr for Stage {
 }
 
 /// The indices of `stage`'s items at `scale` that are not done (trained, or evaluated, by
-/// their current settings), and the number of items.
-pub fn pending_items(scale: Scale, out: &Path, stage: Stage) -> Result<(Vec<usize>, usize)> {
+/// their current settings).
+pub fn pending_items(scale: Scale, out: &Path, stage: Stage) -> Result<Vec<usize>> {
     let sc = AtariScale::of(scale);
     Ok(match stage {
         Stage::Train => {
             let items = train_items(&sc);
-            ((0..items.len()).filter(|&i| !trained(&sc, out, &items[i])).collect(), items.len())
+            (0..items.len()).filter(|&i| !trained(&sc, out, &items[i])).collect()
         }
         Stage::Eval => {
-            let items = eval_items(&sc);
             let mut pending = vec![];
-            for (i, &(g, d, m)) in items.iter().enumerate() {
+            for (i, &(g, d, m)) in eval_items(&sc).iter().enumerate() {
                 if cached_eval(&sc, out, g, d, m)?.is_none() {
                     pending.push(i);
                 }
             }
-            (pending, items.len())
+            pending
         }
     })
 }
@@ -397,27 +396,24 @@ pub fn pending_items(scale: Scale, out: &Path, stage: Stage) -> Result<(Vec<usiz
 /// under the item's own lock, so a duplicated task leaves it to the first. Single-threaded.
 pub fn run_item(scale: Scale, out: &Path, stage: Stage, index: usize) -> Result<()> {
     let sc = AtariScale::of(scale);
-    let (name, game) = match stage {
+    // The item's lock, or `None` while another task holds it; then its game.
+    let start = |name: String, game: &str| -> Result<Option<(crate::io::DirLock, Arc<AtariGame>)>> {
+        match crate::io::lock_dir(&out.join("atari").join("slurm").join("locks").join(name)) {
+            Err(Error::Locked { .. }) => Ok(None),
+            lock => Ok(Some((lock?, Arc::new(AtariGame::new(game, AtariConfig::default())?)))),
+        }
+    };
+    match stage {
         Stage::Train => {
             let items = train_items(&sc);
             let item = items.get(index).ok_or_else(|| past_last(index, items.len()))?;
-            (format!("train-{index}"), item.game)
+            let Some((_lock, game)) = start(format!("train-{index}"), item.game)? else { return Ok(()) };
+            train_one(&sc, &game, out, item, &indicatif::ProgressBar::hidden())
         }
         Stage::Eval => {
             let items = eval_items(&sc);
-            let &(g, _, _) = items.get(index).ok_or_else(|| past_last(index, items.len()))?;
-            (format!("eval-{index}"), g)
-        }
-    };
-    let _lock = match crate::io::lock_dir(&out.join("atari").join("slurm").join("locks").join(&name)) {
-        Err(Error::Locked { .. }) => return Ok(()),
-        other => other?,
-    };
-    let game = Arc::new(AtariGame::new(game, AtariConfig::default())?);
-    match stage {
-        Stage::Train => train_one(&sc, &game, out, &train_items(&sc)[index], &indicatif::ProgressBar::hidden()),
-        Stage::Eval => {
-            let (_, d, method) = eval_items(&sc)[index];
+            let &(g, d, method) = items.get(index).ok_or_else(|| past_last(index, items.len()))?;
+            let Some((_lock, game)) = start(format!("eval-{index}"), g)? else { return Ok(()) };
             eval_one(&sc, &game, out, d, method, 1).map(|_| ())
         }
     }
