@@ -8,7 +8,9 @@ use std::sync::Arc;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, Space, Task, Timestamps, Transition};
+use crate::env::{
+    AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, QueueFill, Space, Task, Timestamps, Transition,
+};
 use crate::error::{Error, Result, config_err};
 use crate::eval::{EvalResult, evaluate_env};
 use crate::io;
@@ -56,6 +58,7 @@ impl LearnedModel {
 /// A deep copy of what an agent has learned, to keep the best policy.
 pub struct Snapshot {
     q: Option<Weights>,
+    fill_q: Option<Weights>,
     tabular: Option<TabularModel>,
     gaussian: Option<HashMap<String, Tensor>>,
 }
@@ -99,6 +102,16 @@ impl AgentSpec {
         }
         let tabular =
             |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
+        if self.delays.fill == QueueFill::Greedy && !self.method.learns() && task.table().is_none() {
+            return Err(config_err(
+                "fill",
+                format!(
+                    "'greedy' needs an undelayed q*: {} learns none, and {} has no table for the exact one; use 'random' or 'fixed:K'",
+                    self.method,
+                    task.name()
+                ),
+            ));
+        }
         let hidden = self.delays.timestamps == Timestamps::Hidden && self.delays.constant_split().is_none();
         if hidden && crate::policy::plans_on_age(self.method) {
             return Err(crate::policy::hidden_timestamps_refusal(self.method));
@@ -147,12 +160,26 @@ fn resolve_model(kind: ModelKind, space: &Space, task: &dyn Task) -> Result<Mode
     }
 }
 
+/// The undelayed `q*` behind the greedy fill ([`QueueFill::Greedy`]).
+enum FillQ {
+    /// The method's own `q*` (SMBS, Delayed-Q, the exact belief, the oblivious policy).
+    Own,
+    /// AMDP's Q-network reads augmented states, so AMDP learns an undelayed `q*` beside it
+    /// for the fill alone: from the same revealed transitions, with the same settings and
+    /// update schedule as the other methods' `q*`, so every method's fill is as good.
+    Beside(Box<Ddqn>, Replay),
+    /// A method that learns nothing fills from the exact `q*` of the task's table.
+    Exact(crate::policy::TableQ),
+}
+
 /// A delayed agent. See the module docs.
 pub struct Agent {
     spec: AgentSpec,
     space: Space,
     n_actions: usize,
     q: Option<Ddqn>,
+    /// The greedy fill's `q*`; `None` under other fills.
+    fill_q: Option<FillQ>,
     model: Option<LearnedModel>,
     policy: Box<dyn DelayedPolicy>,
     replay: Replay,
@@ -199,7 +226,20 @@ impl Agent {
             delays: spec.delays.clone(),
         };
         let policy = crate::policy::build(spec.method, &policy_spec, task.as_ref())?;
+        let fill_q = match (spec.delays.fill, spec.method) {
+            (QueueFill::Greedy, Method::Amdp) => Some(FillQ::Beside(
+                Box::new(Ddqn::new(state_dim, n_actions, task.gamma(), spec.ddqn.clone(), rng)?),
+                Replay::new(state_dim, spec.ddqn.buffer_size),
+            )),
+            (QueueFill::Greedy, m) if m.learns() => Some(FillQ::Own),
+            (QueueFill::Greedy, _) => {
+                let table = task.table().ok_or_else(|| config_err("fill", "'greedy' needs a q*"))?;
+                Some(FillQ::Exact(crate::policy::value_iteration(&table, task.gamma(), 1e-10)))
+            }
+            _ => None,
+        };
         let mut agent = Self {
+            fill_q,
             replay: Replay::new(q_dim, if q.is_some() { spec.ddqn.buffer_size } else { 1 }),
             spec,
             space,
@@ -273,6 +313,14 @@ impl Agent {
             amdp_features(info, dim, n, &mut self.feat)?;
             amdp_features(&step.state, dim, n, &mut self.next_feat)?;
             self.replay.push(&self.feat, action, step.reward, &self.next_feat, step.terminated);
+            if let Some(FillQ::Beside(_, replay)) = &mut self.fill_q {
+                for tr in &step.transitions {
+                    let (x, x2) = (&mut self.feat[..dim], &mut self.next_feat[..dim]);
+                    tr.state.write_features(x);
+                    tr.next_state.write_features(x2);
+                    replay.push(x, tr.action, tr.reward, x2, tr.terminated);
+                }
+            }
             return Ok(());
         }
         step.transitions.iter().try_for_each(|tr| self.observe_transition(tr))
@@ -305,6 +353,11 @@ impl Agent {
         {
             return Err(diverged("the Gaussian model"));
         }
+        if let Some(FillQ::Beside(q, _)) = &self.fill_q
+            && !q.q().all_finite()?
+        {
+            return Err(diverged("the fill's q"));
+        }
         Ok(())
     }
 
@@ -316,7 +369,30 @@ impl Agent {
             self.replay.sample_into(self.spec.ddqn.batch_size, rng, &mut self.batch);
             q.update(&self.batch)?;
         }
+        if let Some(FillQ::Beside(q, replay)) = &mut self.fill_q
+            && !replay.is_empty()
+        {
+            replay.sample_into(self.spec.ddqn.batch_size, rng, &mut self.batch);
+            q.update(&self.batch)?;
+        }
         Ok(())
+    }
+
+    /// The greedy fill's action on the true state `obs`: `argmax_a q*(obs, a)` of the fill's
+    /// `q*` (see [`FillQ`]); an error when the agent was built for another fill.
+    pub fn fill_action(&mut self, obs: &Obs) -> Result<usize> {
+        let net = match &self.fill_q {
+            Some(FillQ::Own) => self.q.as_ref().map(|q| q.q()),
+            Some(FillQ::Beside(q, _)) => Some(q.q()),
+            Some(FillQ::Exact(table)) => return Ok(crate::stats::argmax(table.row(index(obs)?))),
+            None => None,
+        };
+        let net = net.ok_or_else(|| config_err("fill", "the agent was not built for the greedy fill"))?;
+        let mut x = vec![0.0; self.space.feature_dim()];
+        obs.write_features(&mut x);
+        let mut out = vec![];
+        net.predict(&x, 1, &mut out, &mut crate::nn::Workspace::default());
+        Ok(crate::stats::argmax(&out))
     }
 
     /// One Gaussian-model update from the undelayed replay (other models learn by counting).
@@ -338,7 +414,11 @@ impl Agent {
             Some(LearnedModel::Gaussian(m)) => (None, Some(m.snapshot()?)),
             _ => (None, None),
         };
-        Ok(Snapshot { q, tabular, gaussian })
+        let fill_q = match &self.fill_q {
+            Some(FillQ::Beside(q, _)) => Some(q.q().weights()?),
+            _ => None,
+        };
+        Ok(Snapshot { q, fill_q, tabular, gaussian })
     }
 
     /// Restores a [`Agent::snapshot`].
@@ -355,6 +435,9 @@ impl Agent {
     /// Restores only the Q-network of a snapshot, keeping the current model.
     pub fn restore_q(&mut self, snap: &Snapshot) -> Result<()> {
         if let (Some(q), Some(w)) = (&mut self.q, &snap.q) {
+            q.q_mut().set_weights(w)?;
+        }
+        if let (Some(FillQ::Beside(q, _)), Some(w)) = (&mut self.fill_q, &snap.fill_q) {
             q.q_mut().set_weights(w)?;
         }
         Ok(())
@@ -382,6 +465,9 @@ impl Agent {
         if let Some(q) = &self.q {
             io::write_via_temp(&dir.join("q.safetensors"), |p| Ok(q.q().save(p)?))?;
         }
+        if let Some(FillQ::Beside(q, _)) = &self.fill_q {
+            io::write_via_temp(&dir.join("fill-q.safetensors"), |p| Ok(q.q().save(p)?))?;
+        }
         let model = dir.join("model.safetensors");
         match &self.model {
             Some(LearnedModel::Tabular(m)) => io::write_via_temp(&model, |p| m.save(p))?,
@@ -402,14 +488,20 @@ impl Agent {
         seed: u64,
     ) -> Result<EvalResult> {
         let env = Delayed::new(crate::env::wrap(task.clone()), delay.clone())?;
-        let mut act = |info: &AugmentedState, rng: &mut Rng| self.act(info, rng);
-        evaluate_env(env, task.gamma(), steps, seed, &mut act)
+        // The policy and the fill both consult the agent, one at a time.
+        let agent = std::cell::RefCell::new(self);
+        let mut act = |info: &AugmentedState, rng: &mut Rng| agent.borrow_mut().act(info, rng);
+        let mut fill = |s: &Obs| agent.borrow_mut().fill_action(s);
+        evaluate_env(env, task.gamma(), steps, seed, &mut act, &mut fill)
     }
 
     /// Reads what [`Agent::save`] wrote.
     pub fn load(&mut self, dir: &Path) -> Result<()> {
         if let Some(q) = &mut self.q {
             q.q_mut().load(&dir.join("q.safetensors"))?;
+        }
+        if let Some(FillQ::Beside(q, _)) = &mut self.fill_q {
+            q.q_mut().load(&dir.join("fill-q.safetensors"))?;
         }
         match &mut self.model {
             Some(LearnedModel::Tabular(m)) => m.load(&dir.join("model.safetensors"))?,

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::{AugmentedState, Delayed, Env};
+use crate::env::{AugmentedState, Delayed, Env, Obs};
 use crate::error::Result;
 use crate::rng::{Rng, RngExt, Stream, seeded};
 
@@ -21,22 +21,30 @@ pub struct EvalResult {
     pub episodes: usize,
     /// Agent steps run.
     pub steps: usize,
+    /// Of the episodes counted, those the fill alone decided: the environment's episode
+    /// ended before any action the policy chose had acted ([`Delayed::fill_decided`]).
+    /// Their returns say nothing about the policy.
+    #[serde(default)]
+    pub fill_decided: usize,
 }
 
 /// The protocol on any delayed environment and any policy `act`: `steps` agent steps from
 /// episodes seeded from `seed`, the policy drawing from its own `seed`-derived stream.
+/// Under the greedy fill, `fill(s)` picks each fill action on the true state
+/// ([`Delayed::reset_with`]); other fills never call it.
 pub fn evaluate_env<E: Env>(
     mut env: Delayed<E>,
     gamma: f64,
     steps: usize,
     seed: u64,
     act: &mut dyn FnMut(&AugmentedState, &mut Rng) -> Result<usize>,
+    fill: &mut dyn FnMut(&Obs) -> Result<usize>,
 ) -> Result<EvalResult> {
     let mut seeds = seeded(seed, Stream::Eval);
     let mut plan_rng = seeded(seed, Stream::Planning);
-    let mut info = env.reset(Some(seeds.random()));
+    let mut info = env.reset_with(Some(seeds.random()), fill)?;
     let (mut total, mut ret, mut disc, mut discount) = (0.0, 0.0, 0.0, 1.0);
-    let (mut rets, mut discs) = (vec![], vec![]);
+    let (mut rets, mut discs, mut fill_decided) = (vec![], vec![], 0);
     for _ in 0..steps {
         let a = act(&info, &mut plan_rng)?;
         let out = env.step(a)?;
@@ -51,8 +59,9 @@ pub fn evaluate_env<E: Env>(
         info = if out.terminated || out.truncated {
             rets.push(ret);
             discs.push(disc);
+            fill_decided += usize::from(env.fill_decided());
             (ret, disc, discount) = (0.0, 0.0, 1.0);
-            env.reset(Some(seeds.random()))
+            env.reset_with(Some(seeds.random()), fill)?
         } else {
             out.state
         };
@@ -68,5 +77,11 @@ pub fn evaluate_env<E: Env>(
         reward_per_step: total / steps.max(1) as f64,
         episodes: rets.len(),
         steps,
+        fill_decided,
     })
+}
+
+/// The `fill` of a policy with no undelayed `q*`: the greedy fill is refused.
+pub fn no_greedy_fill(what: &'static str) -> impl FnMut(&Obs) -> Result<usize> {
+    move |_| Err(crate::env::EnvError::NoQForGreedyFill { what }.into())
 }

@@ -34,6 +34,9 @@ pub fn rollout(
     if let QueueFill::Fixed(k) = policy {
         env.task().check_action(k)?;
     }
+    if policy == QueueFill::Greedy || delay.fill == QueueFill::Greedy {
+        return Err(EnvError::NoQForGreedyFill { what: "a blind rollout" });
+    }
     let mut env = Delayed::new(env, delay)?;
     let mut rng = seeded(seed, Stream::Policy);
     (0..episodes as u64)

@@ -155,6 +155,8 @@ pub struct RunRow {
     pub reward_per_step: f64,
     /// Final evaluation: episodes.
     pub episodes: usize,
+    /// Final evaluation: episodes that ended before any chosen action acted.
+    pub fill_decided: usize,
 }
 
 impl RunRow {
@@ -179,6 +181,7 @@ impl RunRow {
             mean_discounted: eval.mean_discounted,
             reward_per_step: eval.reward_per_step,
             episodes: eval.episodes,
+            fill_decided: eval.fill_decided,
         })
     }
 }

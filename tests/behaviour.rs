@@ -54,14 +54,18 @@ fn normalise(name: &str, text: &str) -> String {
         return serde_json::to_string_pretty(&v).unwrap() + "\n";
     }
     if name.ends_with(".csv") {
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-        let keep: Vec<usize> = (0..header.len()).filter(|&i| !CLOCK_KEYS.contains(&header[i])).collect();
-        let pick = |l: &str| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|&i| cells.get(i).copied().unwrap_or("")).collect::<Vec<_>>().join(",")
-        };
-        return std::iter::once(pick(&header.join(","))).chain(lines.map(pick)).map(|l| l + "\n").collect();
+        // Parsed as CSV: an id holds commas inside its quotes, so splitting lines on commas
+        // would shift every later column (and once cut the returns off the goldens).
+        let mut reader = csv::ReaderBuilder::new().has_headers(false).from_reader(text.as_bytes());
+        let records: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
+        let Some(header) = records.first() else { return String::new() };
+        let keep: Vec<usize> = (0..header.len()).filter(|&i| !CLOCK_KEYS.contains(&&header[i])).collect();
+        let mut writer = csv::Writer::from_writer(vec![]);
+        for r in &records {
+            assert_eq!(r.len(), header.len(), "{name}: a row of {} cells under a header of {}", r.len(), header.len());
+            writer.write_record(keep.iter().map(|&i| &r[i])).unwrap();
+        }
+        return String::from_utf8(writer.into_inner().unwrap()).unwrap();
     }
     // Reports and printed text: drop the lines that state times.
     text.lines()

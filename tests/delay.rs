@@ -276,3 +276,126 @@ fn step_into_with_reused_buffers_gives_the_stream_of_fresh_ones() {
         }
     }
 }
+
+#[test]
+fn fill_decided_marks_exactly_the_episodes_that_end_within_the_fill() {
+    // CartPole at d = 20 under a random fill: the pole often falls before the agent's first
+    // action reaches the cart. Each engine must flag exactly the episodes whose environment
+    // ran at most d steps, and all of them must agree on every episode.
+    let d = 20;
+    let configs = [
+        DelayConfig::constant(d),
+        DelayConfig::new(DelayProcess::Constant(d), DelayProcess::Constant(0)),
+        DelayConfig::new(DelayProcess::Uniform { lo: d, hi: d }, DelayProcess::Constant(0)),
+        DelayConfig::new(DelayProcess::Constant(0), DelayProcess::Uniform { lo: d, hi: d }),
+    ];
+    let mut flags: Vec<Vec<bool>> = vec![];
+    for cfg in configs {
+        let mut env = Delayed::new(envs::make("cartpole", Some(0.1)).unwrap(), cfg.clone()).unwrap();
+        let mut of_cfg = vec![];
+        for seed in 0..200u64 {
+            env.reset(Some(seed));
+            let mut env_steps = 0;
+            for t in 0.. {
+                let out = env.step(t % 2).unwrap();
+                env_steps += out.transitions.len();
+                if out.terminated || out.truncated {
+                    break;
+                }
+            }
+            assert_eq!(env.fill_decided(), env_steps <= d, "{cfg:?}, seed {seed}: {env_steps} environment steps");
+            of_cfg.push(env.fill_decided());
+        }
+        flags.push(of_cfg);
+    }
+    let decided = flags[0].iter().filter(|&&f| f).count();
+    assert!(decided > 20 && decided < 180, "both kinds of episode occur: {decided} of 200 decided by the fill");
+    assert!(flags.iter().all(|f| *f == flags[0]), "every engine flags the same episodes");
+}
+
+#[test]
+fn a_greedy_fill_chooses_on_the_true_states_and_a_constant_choice_is_the_fixed_fill() {
+    // `choose` sees exactly the bare environment's states x_0, x_1, … under its own choices,
+    // and a chooser that always answers K gives the agent the stream of the `fixed:K` fill,
+    // under a constant delay and under a varying one.
+    let d = 6;
+    let configs =
+        [DelayConfig::constant(d), DelayConfig::new(DelayProcess::Uniform { lo: 2, hi: 4 }, DelayProcess::Constant(2))];
+    for base in configs {
+        let seed = 11;
+        let mut greedy =
+            Delayed::new(envs::make("cartpole", Some(0.1)).unwrap(), base.clone().with_fill(QueueFill::Greedy))
+                .unwrap();
+        let mut fixed =
+            Delayed::new(envs::make("cartpole", Some(0.1)).unwrap(), base.clone().with_fill(QueueFill::Fixed(1)))
+                .unwrap();
+        let mut seen = vec![];
+        let first = greedy
+            .reset_with(Some(seed), &mut |s| {
+                seen.push(s.clone());
+                Ok(1)
+            })
+            .unwrap();
+        assert_eq!(first, fixed.reset(Some(seed)), "{base:?}: the reset");
+        let mut bare = envs::make("cartpole", Some(0.1)).unwrap();
+        let mut x = bare.reset(Some(seed));
+        for (j, s) in seen.iter().enumerate().take(base.observation.max()) {
+            assert_eq!(*s, x, "{base:?}: fill action {j} was chosen on the true x_{j}");
+            x = bare.step(1).unwrap().obs;
+        }
+        for t in 0.. {
+            let (a, b) = (greedy.step(t % 2).unwrap(), fixed.step(t % 2).unwrap());
+            assert_eq!(a, b, "{base:?}: step {t}");
+            if a.terminated || a.truncated {
+                break;
+            }
+        }
+    }
+    // Under a constant delay every one of the d fill actions meets its true state.
+    let mut env = Delayed::new(
+        envs::make("frozen-lake", Some(0.1)).unwrap(),
+        DelayConfig::constant(d).with_fill(QueueFill::Greedy),
+    )
+    .unwrap();
+    let mut calls = 0;
+    env.reset_with(Some(3), &mut |_| {
+        calls += 1;
+        Ok(2)
+    })
+    .unwrap();
+    assert_eq!(calls, d);
+    // A choice out of range is an error, not a panic.
+    let err = env.reset_with(Some(3), &mut |_| Ok(9)).unwrap_err().to_string();
+    assert!(err.contains('9'), "{err}");
+}
+
+#[test]
+fn a_greedy_fill_keeps_cartpole_up_until_the_first_chosen_action() {
+    // The purpose of the greedy fill: at d = 20 a random fill decides many CartPole
+    // episodes before the agent acts; a fill that balances on the true state decides none.
+    // A two-line controller stands in for q* here.
+    let d = 20;
+    let balance = |s: &Obs| match s {
+        Obs::Vector(x) => Ok(usize::from(x[2] + 0.5 * x[3] > 0.0)),
+        _ => unreachable!("cartpole states are vectors"),
+    };
+    let decided = |fill: QueueFill| {
+        let mut env =
+            Delayed::new(envs::make("cartpole", Some(0.1)).unwrap(), DelayConfig::constant(d).with_fill(fill)).unwrap();
+        (0..100u64)
+            .filter(|&seed| {
+                env.reset_with(Some(seed), &mut |s| balance(s)).unwrap();
+                for t in 0.. {
+                    let out = env.step(t % 2).unwrap();
+                    if out.terminated || out.truncated {
+                        break;
+                    }
+                }
+                env.fill_decided()
+            })
+            .count()
+    };
+    let (random, greedy) = (decided(QueueFill::Random), decided(QueueFill::Greedy));
+    assert!(random >= 20, "a random fill decides many episodes: {random} of 100");
+    assert_eq!(greedy, 0, "a balancing fill decides none");
+}

@@ -189,11 +189,15 @@ fn a_corrupt_summary_is_redone_with_a_warning_and_the_finished_runs_are_not() {
     let old = &after[4].0;
     let path = out.join("runs").join(old).join("summary.json");
     let text = std::fs::read_to_string(&path).unwrap();
-    assert!(text.contains("\"format\": 1"), "{text}");
-    std::fs::write(&path, text.replace("\"format\": 1", "\"format\": 0")).unwrap();
+    let current = format!("\"format\": {}", delayrl::train::FORMAT);
+    assert!(text.contains(&current), "{text}");
+    std::fs::write(&path, text.replace(&current, "\"format\": 0")).unwrap();
     let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out), "--jobs", "2"]);
     assert_eq!(code, 0, "{err}");
-    assert!(err.contains("layout version 0 (now 1)") && err.contains(old.as_str()), "{err}");
+    assert!(
+        err.contains(&format!("layout version 0 (now {})", delayrl::train::FORMAT)) && err.contains(old.as_str()),
+        "{err}"
+    );
     let again = common::finished_runs(&out);
     for ((id, t0), (_, t1)) in after.iter().zip(&again) {
         assert_eq!(id == old, t0 != t1, "{id}: only the old-format run is redone");

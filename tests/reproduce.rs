@@ -100,6 +100,7 @@ fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> Repr
         mean_discounted: ret / 10.0,
         reward_per_step: 0.0,
         episodes: 10,
+        fill_decided: 0,
         cliff_distance: f64::NAN,
     }
 }

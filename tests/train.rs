@@ -5,7 +5,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use delayrl::env::DelayProcess;
+use delayrl::env::{DelayProcess, Obs};
 use delayrl::policy::Method;
 use delayrl::sweep::{GridFile, RunRow, setting_stats};
 use delayrl::train::{TrainConfig, train};
@@ -105,6 +105,7 @@ fn grids_expand_in_order_and_the_statistics_follow_the_protocol() {
         mean_discounted: ret / 10.0,
         reward_per_step: 0.0,
         episodes: 1,
+        fill_decided: 0,
     };
     let stats = setting_stats(&[row(0, 1.0), row(1, 5.0), row(2, 3.0), row(3, 4.0), row(4, 2.0)]);
     assert_eq!(stats.len(), 1);
@@ -164,4 +165,66 @@ fn a_sweep_killed_after_k_runs_resumes_skipping_them_and_writes_the_same_runs_cs
         assert_eq!(std::fs::read_to_string(cut.join("runs.csv")).unwrap(), a, "k = {k}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_greedy_fill_trains_every_method_reloads_and_is_refused_without_a_q() {
+    use delayrl::env::QueueFill;
+    let dir = std::env::temp_dir().join(format!("delayrl-greedy-fill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cartpole = |method| TrainConfig {
+        env: "cartpole".into(),
+        delay: DelayProcess::Constant(10),
+        fill: QueueFill::Greedy,
+        steps: 1200,
+        eval_every: 600,
+        eval_steps: 300,
+        final_eval_steps: 400,
+        smbs: delayrl::policy::SmbsConfig { m: 4, ..Default::default() },
+        ddqn: delayrl::q::DdqnConfig { learning_starts: 300, ..Default::default() },
+        ..quick(method, 0)
+    };
+    for method in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
+        let out = dir.join(method.name());
+        let cfg = cartpole(method);
+        delayrl::train::RunDir::create(&out).unwrap().write_config(&cfg.resolved().unwrap()).unwrap();
+        let mut done = train(&cfg, Some(&out), &indicatif::ProgressBar::hidden()).unwrap();
+        let eval = done.summary.eval.unwrap();
+        assert!(eval.episodes > 0, "{method}");
+        // AMDP learns its fill's q* beside its augmented network, and checkpoints it.
+        assert_eq!(out.join("fill-q.safetensors").exists(), method == Method::Amdp, "{method}");
+        // The reloaded agent, fill included, evaluates to the same numbers.
+        let (cfg, mut agent) = delayrl::train::load_run(&out).unwrap();
+        let again =
+            agent.evaluate(&cfg.task().unwrap(), &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed());
+        assert_eq!(again.unwrap(), eval, "{method}");
+        // The fill's q* itself came back: the reloaded agent fills as the trained one on
+        // states where an untrained one would not.
+        let mut fresh = delayrl::agent::Agent::new(
+            cfg.task().unwrap(),
+            cfg.agent_spec(),
+            &mut delayrl::rng::seeded(cfg.seed, delayrl::rng::Stream::Init),
+        )
+        .unwrap();
+        let states: Vec<Obs> = (0..200)
+            .map(|i| {
+                let f = i as f64 / 200.0;
+                Obs::Vector(vec![0.1 - 0.2 * f, 0.5 * (f * 7.0).sin(), 0.2 * (f * 13.0).cos(), (f * 3.0).sin()])
+            })
+            .collect();
+        let fills = |a: &mut delayrl::agent::Agent| -> Vec<usize> {
+            states.iter().map(|s| a.fill_action(s).unwrap()).collect()
+        };
+        let trained = fills(&mut done.agent);
+        assert_eq!(fills(&mut agent), trained, "{method}: the reloaded fill");
+        assert_ne!(fills(&mut fresh), trained, "{method}: training changed the fill's choices");
+    }
+    // A method with no q* fills from the exact q* of a tabular task, and is refused on
+    // a continuous one.
+    let random_fl = TrainConfig { env: "frozen-lake".into(), fill: QueueFill::Greedy, ..quick(Method::Random, 0) };
+    assert!(train(&random_fl, None, &indicatif::ProgressBar::hidden()).is_ok());
+    let err = cartpole(Method::Random).validate().unwrap_err().to_string();
+    assert!(err.contains("fill") && err.contains("greedy") && err.contains("cartpole"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -119,7 +119,13 @@ pub fn fill_from_py(obj: &Bound<'_, PyAny>) -> PyResult<QueueFill> {
     let text: String = obj.extract().map_err(|_| {
         PyTypeError::new_err(format!("fill: expected 'random', 'fixed:K' or an int, got {}", type_name(obj)))
     })?;
-    text.parse().map_err(|e: String| PyValueError::new_err(format!("fill: {e}")))
+    match text.parse() {
+        // An environment has no q* to fill from; training does (`train(fill="greedy")`).
+        Ok(QueueFill::Greedy) => Err(PyValueError::new_err(
+            "fill: 'greedy' needs an undelayed q*, and an environment has none; use 'random', 'fixed:K' or an int (training takes fill='greedy')",
+        )),
+        other => other.map_err(|e: String| PyValueError::new_err(format!("fill: {e}"))),
+    }
 }
 
 /// `"revealed"` or `"hidden"`.

@@ -57,6 +57,9 @@ def test_bad_actions_and_calls_out_of_order():
         env.reset(seed=-3)
     with pytest.raises(ValueError, match="queue fill action 9"):
         delayrl.make("frozen-lake", delay=2, fill=9)
+    # An environment has no q* to fill greedily from; training does.
+    with pytest.raises(ValueError, match="'greedy' needs an undelayed q\\*"):
+        delayrl.make("cartpole", delay=2, fill="greedy")
     with pytest.raises(ValueError, match="observation: 'raw' is not a mode"):
         delayrl.make("frozen-lake", observation="raw")
     with pytest.raises(ValueError, match="max_episode_steps"):

@@ -41,13 +41,18 @@ pub enum QueueFill {
     Random,
     /// One fixed action.
     Fixed(usize),
+    /// Each fill action is the undelayed greedy `argmax_a q*(s_j, a)` on the true state it
+    /// meets, as in Derman et al.'s code: the agent's first decision then comes after `d`
+    /// sensible actions instead of `d` random ones. The `q*` comes from the learner, through
+    /// [`Delayed::reset_with`]; a plain [`Delayed::reset`] has none and fills at random.
+    Greedy,
 }
 
 impl QueueFill {
     /// The next action among `n_actions`.
     pub fn act(&self, n_actions: usize, rng: &mut Rng) -> usize {
         match self {
-            Self::Random => rng.random_range(0..n_actions),
+            Self::Random | Self::Greedy => rng.random_range(0..n_actions),
             Self::Fixed(k) => *k,
         }
     }
@@ -58,10 +63,11 @@ impl std::str::FromStr for QueueFill {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.split_once(':') {
             None if s == "random" => Ok(Self::Random),
+            None if s == "greedy" => Ok(Self::Greedy),
             Some(("fixed", k)) => {
                 k.parse().map(Self::Fixed).map_err(|_| format!("'{k}' in '{s}' is not an action index"))
             }
-            _ => Err(format!("'{s}' is not a policy; use 'random' or 'fixed:K'")),
+            _ => Err(format!("'{s}' is not a fill; use 'random', 'fixed:K' or 'greedy'")),
         }
     }
 }
@@ -71,6 +77,7 @@ impl std::fmt::Display for QueueFill {
         match self {
             Self::Random => write!(f, "random"),
             Self::Fixed(k) => write!(f, "fixed:{k}"),
+            Self::Greedy => write!(f, "greedy"),
         }
     }
 }
@@ -235,6 +242,8 @@ pub struct Delayed<E> {
     observed: Obs,
     env_done: bool,
     live: bool,
+    /// Environment steps applied since reset: the first `d` are the fill's.
+    env_steps: usize,
     /// Transition buffers to reuse, and the inner environment's step buffer.
     spare: Vec<Transition>,
     /// The action count, read once: asking the task is three dynamic calls a step.
@@ -261,7 +270,9 @@ impl<E: Env> Delayed<E> {
         }
         let (observed, n_actions) = (env.obs().clone(), env.num_actions());
         let varying = cfg.constant_split().is_none().then(|| Box::new(Varying::new(&cfg, observed.clone())));
-        let action_side_only = cfg.constant_split().is_some_and(|(_, o)| o == 0);
+        // The greedy fill runs the environment ahead at reset, so its transitions queue on
+        // the observation side: the general path.
+        let action_side_only = cfg.constant_split().is_some_and(|(_, o)| o == 0) && cfg.fill != QueueFill::Greedy;
         Ok(Self {
             env,
             cfg,
@@ -272,6 +283,7 @@ impl<E: Env> Delayed<E> {
             observed,
             env_done: true,
             live: false,
+            env_steps: 0,
             spare: vec![],
             n_actions,
             scratch: super::Step::default(),
@@ -316,13 +328,17 @@ impl<E: Env> Delayed<E> {
         let d = self.cfg.total();
         let fill: Vec<usize> = (0..d).map(|_| self.cfg.fill.act(n, &mut self.fill_rng)).collect();
         if let Some(v) = &mut self.varying {
-            return v.reset(&mut self.env, self.observed.clone(), &fill, seed);
+            let mut fill = fill.into_iter();
+            let mut choose = |_: &Obs| Ok(fill.next().unwrap_or(0));
+            // Cannot fail: the environment was just reset and the fill actions are in range.
+            return v.reset(&mut self.env, self.observed.clone(), &mut choose, seed).unwrap_or_else(|_| v.state());
         }
         let (action_delay, observation_delay) = self.cfg.constant_split().expect("constant without the varying engine");
         self.pending = fill.iter().copied().collect();
         self.arrivals.clear();
         self.env_done = false;
         self.live = true;
+        self.env_steps = 0;
         // The observation delay means the first `observation_delay` fill actions have
         // already reached the environment; their results are still on their way.
         let (applied, queued) = fill.split_at(observation_delay);
@@ -335,6 +351,58 @@ impl<E: Env> Delayed<E> {
         }
         self.action_queue = queued.iter().copied().collect();
         self.augmented_state()
+    }
+
+    /// Starts an episode under the greedy fill ([`QueueFill::Greedy`]): `choose(s_j)` picks
+    /// each of the `d` fill actions from the true state it meets, so the environment runs
+    /// them at once and the agent starts from `x_0` with the environment `d` steps ahead
+    /// (the observation-side view of the same delay, which the agent cannot tell apart,
+    /// §1). Under a varying delay the fill actions that land after the environment's lead
+    /// are chosen on the newest true state at reset. Other fills ignore `choose` and reset as [`Delayed::reset`] does. An action out
+    /// of range, or an error of `choose`, is returned and leaves the episode unstarted.
+    pub fn reset_with(
+        &mut self,
+        seed: Option<u64>,
+        choose: &mut dyn FnMut(&Obs) -> crate::error::Result<usize>,
+    ) -> crate::error::Result<AugmentedState> {
+        if self.cfg.fill != QueueFill::Greedy {
+            return Ok(self.reset(seed));
+        }
+        if let Some(seed) = seed {
+            self.fill_rng = seeded(seed, Stream::QueueFill);
+        }
+        self.live = false;
+        self.observed = self.env.reset(seed);
+        if let Some(v) = &mut self.varying {
+            let (n, task) = (self.n_actions, self.env.task().clone());
+            let mut checked = |obs: &Obs| {
+                let a = choose(obs)?;
+                if a >= n {
+                    task.check_action(a)?;
+                }
+                Ok(a)
+            };
+            return v.reset(&mut self.env, self.observed.clone(), &mut checked, seed);
+        }
+        self.pending.clear();
+        self.arrivals.clear();
+        self.action_queue.clear();
+        (self.env_done, self.env_steps) = (false, 0);
+        let mut last = 0;
+        for _ in 0..self.cfg.total() {
+            // After the environment's end the rest of the fill is never applied; it
+            // repeats the last choice.
+            if !self.env_done {
+                last = choose(self.env.obs())?;
+                if last >= self.n_actions {
+                    self.env.task().check_action(last)?;
+                }
+                self.apply(last)?;
+            }
+            self.pending.push_back(last);
+        }
+        self.live = true;
+        Ok(self.augmented_state())
     }
 
     /// Sends `a_t` and returns what arrives: `I_{t+1}`, `r_{t-d}` and the flags.
@@ -419,6 +487,7 @@ impl<E: Env> Delayed<E> {
             return Err(e);
         }
         t.action = reaching_env;
+        self.env_steps += 1;
         // The environment rewrites its step buffer every step, so the buffers can trade.
         std::mem::swap(&mut t.next_state, &mut self.scratch.obs);
         (t.reward, t.terminated, t.truncated) = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);
@@ -427,6 +496,18 @@ impl<E: Env> Delayed<E> {
         (out.reward, out.terminated, out.truncated) = (t.reward, t.terminated, t.truncated);
         self.write_augmented_state(&mut out.state);
         Ok(())
+    }
+
+    /// Whether the fill alone decided the episode: the environment's episode ended before
+    /// any action the agent chose had acted (within the `d` fill actions of a constant
+    /// delay; before the first chosen action landed under a varying one). Meaningful once
+    /// the agent has seen the end; an evaluation counts such episodes
+    /// ([`crate::eval::EvalResult::fill_decided`]), since no policy could change them.
+    pub fn fill_decided(&self) -> bool {
+        match &self.varying {
+            Some(v) => v.fill_decided(),
+            None => self.env_steps <= self.cfg.total(),
+        }
     }
 
     /// The agent's current information `I_t`.
@@ -453,6 +534,7 @@ impl<E: Env> Delayed<E> {
         let mut t = self.spare.pop().unwrap_or_default();
         t.state.clone_from(self.env.obs());
         self.env.step_into(action, &mut self.scratch)?;
+        self.env_steps += 1;
         self.env_done = self.scratch.terminated || self.scratch.truncated;
         t.action = action;
         t.next_state.clone_from(&self.scratch.obs);

@@ -72,6 +72,12 @@ pub enum EnvError {
         /// Number of actions.
         n: usize,
     },
+    /// The greedy fill ([`QueueFill::Greedy`]) was asked where no undelayed `q*` exists.
+    #[error("fill: 'greedy' needs an undelayed q*, and {what} has none; use 'random' or 'fixed:K'")]
+    NoQForGreedyFill {
+        /// What was asked to fill greedily.
+        what: &'static str,
+    },
     /// The delay is above [`MAX_DELAY`](crate::limits::MAX_DELAY).
     #[error("delay: the largest total delay (observation + action) {d} is above the limit of {max} steps")]
     DelayTooLarge {

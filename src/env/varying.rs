@@ -76,6 +76,8 @@ pub(super) struct Varying {
     seen_applied: Option<usize>,
     env_done: bool,
     live: bool,
+    /// Whether an action the agent chose (send index `window` on) has been applied.
+    chosen_applied: bool,
     scratch: super::Step,
 }
 
@@ -99,6 +101,7 @@ impl Varying {
             seen_applied: None,
             env_done: true,
             live: false,
+            chosen_applied: false,
             scratch: super::Step::default(),
         }
     }
@@ -108,15 +111,16 @@ impl Varying {
         self.live
     }
 
-    /// Starts an episode from `x_0 = first` with the `fill` actions, running the
-    /// environment `H` steps ahead.
+    /// Starts an episode from `x_0 = first`, running the environment `H` steps ahead under
+    /// the fill: `choose(s)` picks fill action `j` on the true state `x_j` it meets (the
+    /// ones landing after the lead, on `x_H`); a random or fixed fill ignores the state.
     pub(super) fn reset<E: Env>(
         &mut self,
         env: &mut E,
         first: Obs,
-        fill: &[usize],
+        choose: &mut dyn FnMut(&Obs) -> crate::error::Result<usize>,
         seed: Option<u64>,
-    ) -> AugmentedState {
+    ) -> crate::error::Result<AugmentedState> {
         self.obs_delay.reset(seed);
         self.action_delay.reset(seed);
         (self.clock, self.n_sent, self.last_release, self.seen_applied) = (0, 0, 0, None);
@@ -124,14 +128,21 @@ impl Varying {
         self.sent.clear();
         self.in_flight.clear();
         self.observed = first;
-        (self.env_done, self.live) = (false, true);
-        for (j, &a) in fill.iter().enumerate() {
+        (self.env_done, self.live, self.chosen_applied) = (false, true, false);
+        // Fill action `j` lands at `c = j`; sending each just before its tick gives the
+        // stream of sending them all first, since none lands before its own tick.
+        for j in 0..self.window {
+            let a = choose(env.obs())?;
             self.send(a, j);
+            if j < self.lead {
+                self.advance(env)?;
+            }
         }
-        for _ in 0..self.lead {
-            // Cannot fail: the environment was just reset and fill actions are in range.
-            let _ = self.advance(env);
-        }
+        Ok(self.state())
+    }
+
+    /// The agent's current information.
+    pub(super) fn state(&self) -> AugmentedState {
         let mut out = AugmentedState::default();
         self.write_state(&mut out);
         out
@@ -195,6 +206,7 @@ impl Varying {
             self.landing.drain(..=newest);
         }
         let (applied, action) = self.held;
+        self.chosen_applied |= applied >= self.window;
         let state = env.obs().clone();
         env.step_into(action, &mut self.scratch)?;
         self.clock += 1;
@@ -217,6 +229,11 @@ impl Varying {
             },
         });
         Ok(())
+    }
+
+    /// Whether the environment's episode ended with only fill actions applied.
+    pub(super) fn fill_decided(&self) -> bool {
+        !self.chosen_applied
     }
 
     pub(super) fn write_state(&self, out: &mut AugmentedState) {

@@ -321,6 +321,7 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
                 mean_discounted: res.mean_discounted,
                 reward_per_step: res.reward_per_step,
                 episodes: res.episodes,
+                fill_decided: res.fill_decided,
                 cliff_distance: f64::NAN,
             })
         },

@@ -201,6 +201,9 @@ fn to_rows(settings: &[Setting], params: &ScaleParams) -> Result<Vec<ReproRow>> 
                 mean_discounted: mean_std(s.discounted.iter().copied()).0,
                 reward_per_step: s.total_reward / s.steps.max(1) as f64,
                 episodes: s.returns.len(),
+                // The fill ("up") cannot end a Cliff episode: only the goal, 11 moves
+                // from the start, or the 200-step limit ends one.
+                fill_decided: 0,
                 cliff_distance: s.distance,
             })
         })

@@ -89,6 +89,7 @@ pub fn runs(params: &ScaleParams) -> Result<Vec<Run>> {
                 amdp_slots: (method == Method::Amdp).then_some(SLOTS),
                 method,
                 seed,
+                fill: super::default_fill(env),
                 ..params.base()
             };
             config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
@@ -136,6 +137,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 mean_discounted: e.mean_discounted,
                 reward_per_step: e.reward_per_step,
                 episodes: e.episodes,
+                fill_decided: e.fill_decided,
                 cliff_distance: f64::NAN,
             };
             if row.method == Method::OptimalAmdp {
@@ -147,6 +149,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                     reward_per_step: row.reward_per_step,
                     episodes: row.episodes,
                     steps: row.final_eval_steps,
+                    fill_decided: row.fill_decided,
                 };
                 return Ok(vec![as_row(&own, e)]);
             }

@@ -26,6 +26,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::env::QueueFill;
 use crate::error::{Result, config_err, format_err};
 use crate::io;
 use crate::policy::{Method, SmbsConfig};
@@ -243,6 +244,18 @@ impl ScaleParams {
     }
 }
 
+/// The pending-action fill each task's runs use, chosen so that no method's return is
+/// decided before its first action (the report measures it: "Episodes decided by the
+/// fill"). CartPole fills greedily from the run's `q*`, as Derman et al.'s code does: a
+/// random fill of 20 actions drops the pole before the agent acts in about 60% of
+/// episodes. The other tasks keep the random fill: Stormy Road never ends, Puddle World's
+/// goal is about 26 moves from its start, more than the largest delay, and Frozen
+/// Lake's is 14 moves away, which 20 random actions almost never make (the measured share
+/// in the report is the check).
+pub fn default_fill(env: &str) -> QueueFill {
+    if env == "cartpole" { QueueFill::Greedy } else { QueueFill::Random }
+}
+
 /// An experiment of `reproduce`: what `--only` names and the `experiment` column of
 /// `runs.csv` holds (kebab-case, as [`Experiment::name`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -350,6 +363,9 @@ pub struct ReproRow {
     pub reward_per_step: f64,
     /// Episodes evaluated.
     pub episodes: usize,
+    /// Of those, the episodes the pending-action fill alone decided: they ended before any
+    /// action the method chose had acted.
+    pub fill_decided: usize,
     /// Cliff: mean distance from the cliff row over visited states (NaN elsewhere).
     pub cliff_distance: f64,
 }

@@ -34,6 +34,7 @@ pub fn write(
     header(w, command, params, rows, timings, wall_s);
     claims_section(w, rows, claims);
     results_section(w, rows);
+    fill_section(w, rows);
     robustness_section(w, rows);
     cliff_section(w, rows);
     gap_section(w, rows);
@@ -153,6 +154,50 @@ fn results_section(w: &mut String, rows: &[ReproRow]) {
             let _ = writeln!(w);
         }
     }
+}
+
+/// Per task and delay, the share of final-evaluation episodes that the pending-action fill
+/// alone decided (they ended before any chosen action acted), per method: a return made of
+/// such episodes measures the fill, not the method.
+fn fill_section(w: &mut String, rows: &[ReproRow]) {
+    let res: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Results).collect();
+    if res.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        w,
+        "### Episodes decided by the fill
+
+The share of final-evaluation episodes, over all seeds, that ended before any action the method chose had acted: the fill's `d` pending actions alone decided them.
+
+| task | r | d | fill | {} |\n|---|---|---|---|{}",
+        METHODS.map(|m| m.to_string()).join(" | "),
+        "---|".repeat(METHODS.len())
+    );
+    let mut settings: Vec<(&str, f64, usize, &str)> = vec![];
+    for r in &res {
+        let key = (r.env.as_str(), r.r, r.delay, r.fill.as_str());
+        if !settings.contains(&key) {
+            settings.push(key);
+        }
+    }
+    for (env, r, d, fill) in settings {
+        let cells: Vec<String> = METHODS
+            .iter()
+            .map(|m| {
+                let of: Vec<&&ReproRow> =
+                    res.iter().filter(|x| x.env == env && x.r == r && x.delay == d && x.method == *m).collect();
+                let (decided, episodes) = of.iter().fold((0, 0), |(a, b), x| (a + x.fill_decided, b + x.episodes));
+                if episodes == 0 {
+                    "–".into()
+                } else {
+                    format!("{:.0}% of {episodes}", 100.0 * decided as f64 / episodes as f64)
+                }
+            })
+            .collect();
+        let _ = writeln!(w, "| {env} | {r} | {d} | {fill} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(w);
 }
 
 /// Q-robustness: the returns with Q1 and Q2 and their change, per method.

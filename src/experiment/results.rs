@@ -35,6 +35,7 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
                         delay: DelayProcess::Constant(delay),
                         method,
                         seed,
+                        fill: super::default_fill(env),
                         ..params.base()
                     };
                     config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
@@ -69,6 +70,7 @@ fn to_rows(experiment: Experiment, rows: Vec<RunRow>) -> Vec<ReproRow> {
             mean_discounted: r.mean_discounted,
             reward_per_step: r.reward_per_step,
             episodes: r.episodes,
+            fill_decided: r.fill_decided,
             cliff_distance: f64::NAN,
         })
         .collect()

@@ -180,6 +180,7 @@ fn to_rows(results: &[SeedResult]) -> Result<Vec<ReproRow>> {
             mean_discounted: e.mean_discounted,
             reward_per_step: e.reward_per_step,
             episodes: e.episodes,
+            fill_decided: e.fill_decided,
             cliff_distance: f64::NAN,
         }));
     }

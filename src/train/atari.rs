@@ -217,7 +217,7 @@ pub fn evaluate(
     let learned = Learned { q: Some(&q), model: model.map(|m| m as &dyn Model), augmented: Some(net) };
     let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
     let env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(spec.delay))?;
-    crate::eval::evaluate_env(env, 0.99, steps, seed, &mut act)
+    crate::eval::evaluate_env(env, 0.99, steps, seed, &mut act, &mut crate::eval::no_greedy_fill("the Atari pipeline"))
 }
 
 /// Loads a finished run written by [`train`], if there is one: its network and summary.

@@ -346,8 +346,9 @@ pub struct RunSummary {
 }
 
 /// The version of every cached result's layout (run directories, experiment caches); a
-/// cache of another version is redone.
-pub const FORMAT: u32 = 1;
+/// cache of another version is redone. 2: evaluations count the episodes the fill decided
+/// (a version-1 evaluation would read as none).
+pub const FORMAT: u32 = 2;
 
 /// How a run ended.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -559,6 +560,9 @@ impl Learner for Agent {
     }
     fn refresh(&mut self) -> Result<()> {
         self.refresh_belief()
+    }
+    fn fill_action(&mut self, obs: &crate::env::Obs) -> Result<usize> {
+        Agent::fill_action(self, obs)
     }
     fn check_finite(&self) -> Result<()> {
         self.check_finite()

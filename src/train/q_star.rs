@@ -111,6 +111,8 @@ impl From<EvalStats> for EvalResult {
             reward_per_step: e.total_reward / e.steps.max(1) as f64,
             episodes: e.episodes,
             steps: e.steps,
+            // Undelayed: there is no fill.
+            fill_decided: 0,
         }
     }
 }

@@ -39,6 +39,11 @@ pub trait Learner {
     fn train_model(&mut self, _rng: &mut Rng) -> Result<()> {
         Ok(())
     }
+    /// The greedy fill's action on the true state `obs` ([`crate::env::QueueFill::Greedy`]):
+    /// `argmax q*(obs, ·)` for learners with an undelayed `q*`; an error for the others.
+    fn fill_action(&mut self, _obs: &crate::env::Obs) -> Result<usize> {
+        crate::eval::no_greedy_fill("this learner")(_obs)
+    }
     /// Rebuilds what is derived from the learned parts (the exact belief's table).
     fn refresh(&mut self) -> Result<()> {
         Ok(())
@@ -185,7 +190,13 @@ pub fn run<L: Learner, E: Env>(
     let mut plan_rng = seeded(seed, Stream::Planning);
     let mut replay_rng = seeded(seed, Stream::Replay);
     let (mut curve, mut best, mut episodes): (Vec<CurveRow>, Best<L>, usize) = (vec![], None, 0);
-    let mut info = env.reset(Some(seed));
+    // A greedy fill explores as the agent does (ε-greedy): a fill that only ever took its
+    // own greedy actions would teach its q* nothing about the others.
+    let fill = |learner: &mut L, rng: &mut Rng, epsilon: f64, s: &crate::env::Obs| {
+        if rng.random::<f64>() < epsilon { Ok(rng.random_range(0..n_actions)) } else { learner.fill_action(s) }
+    };
+    let mut info =
+        env.reset_with(Some(seed), &mut |s| fill(learner, &mut explore_rng, ddqn.epsilon(0, schedule.steps), s))?;
     for step in 0..schedule.steps {
         // Act with the learner's own policy, plus ε-greedy (line 7).
         let epsilon = ddqn.epsilon(step, schedule.steps);
@@ -200,7 +211,7 @@ pub fn run<L: Learner, E: Env>(
         learner.observe(&info, action, &out)?;
         info = if out.terminated || out.truncated {
             episodes += 1;
-            env.reset(None)
+            env.reset_with(None, &mut |s| fill(learner, &mut explore_rng, epsilon, s))?
         } else {
             out.state
         };
