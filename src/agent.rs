@@ -102,7 +102,9 @@ impl AgentSpec {
         }
         let tabular =
             |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
-        if self.delays.fill == QueueFill::Greedy && !self.method.learns() && task.table().is_none() {
+        // Without a delay there is no fill to choose.
+        let greedy = self.delays.fill == QueueFill::Greedy && self.delays.total() > 0;
+        if greedy && !self.method.learns() && task.table().is_none() {
             return Err(config_err(
                 "fill",
                 format!(
@@ -226,7 +228,8 @@ impl Agent {
             delays: spec.delays.clone(),
         };
         let policy = crate::policy::build(spec.method, &policy_spec, task.as_ref())?;
-        let fill_q = match (spec.delays.fill, spec.method) {
+        let fill = if spec.delays.total() > 0 { spec.delays.fill } else { QueueFill::Random };
+        let fill_q = match (fill, spec.method) {
             (QueueFill::Greedy, Method::Amdp) => Some(FillQ::Beside(
                 Box::new(Ddqn::new(state_dim, n_actions, task.gamma(), spec.ddqn.clone(), rng)?),
                 Replay::new(state_dim, spec.ddqn.buffer_size),

@@ -105,6 +105,17 @@ fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> Repr
     }
 }
 
+/// Return-scale rows for `(env, r)`: random at d = 0 returning `random`, and `top` for
+/// `method` at delay `d` (5 seeds each, no noise).
+fn scale_rows(env: &str, r: f64, method: Method, d: usize, top: f64, random: f64) -> Vec<ReproRow> {
+    let mut rows = vec![];
+    for seed in 0..5 {
+        rows.push(ReproRow { experiment: Experiment::ReturnScale, ..row(env, r, 0, Method::Random, seed, random) });
+        rows.push(ReproRow { experiment: Experiment::ReturnScale, ..row(env, r, d, method, seed, top) });
+    }
+    rows
+}
+
 fn verdict(rows: &[ReproRow], id: &str) -> Verdict {
     claims(rows).into_iter().find(|c| c.id == id).unwrap().verdict
 }
@@ -148,6 +159,8 @@ fn verdicts_follow_the_numbers() {
         fl.push(row("frozen-lake", 0.1, 5, Method::DelayedQ, seed, 0.9 - w));
         fl.push(row("frozen-lake", 0.1, 5, Method::Amdp, seed, 0.5 + w));
     }
+    // Margin: 5% of the optimal AMDP's 0.1 (discounted) above random's 0.
+    fl.extend(scale_rows("frozen-lake", 0.1, Method::OptimalAmdp, 5, 1.0, 0.0));
     assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::Holds);
     assert_eq!(verdict(&fl, "frozen-lake-beat-amdp"), Verdict::Holds);
     for r in fl.iter_mut().filter(|r| r.method == Method::DelayedQ) {
@@ -185,6 +198,41 @@ fn verdicts_follow_the_numbers() {
 }
 
 #[test]
+fn the_equivalence_margin_is_five_percent_of_the_measured_return_scale() {
+    use delayrl::experiment::claims::return_scale;
+    // SMBS 0.003 above Delayed-Q in discounted return (Frozen Lake's statistic), tightly.
+    let mut fl = vec![];
+    for seed in 0..5 {
+        let w = 0.0005 * (seed as f64 - 2.0);
+        fl.push(row("frozen-lake", 0.1, 5, Method::Smbs, seed, 0.93 + w));
+        fl.push(row("frozen-lake", 0.1, 5, Method::DelayedQ, seed, 0.90 - w));
+    }
+    let with = |scale: Vec<ReproRow>| fl.iter().cloned().chain(scale).collect::<Vec<_>>();
+    // No references: no margin, so no verdict either way.
+    let claim = claims(&fl).into_iter().find(|c| c.id == "frozen-lake-smbs-like-dq").unwrap();
+    assert_eq!(claim.verdict, Verdict::Inconclusive);
+    assert!(claim.evidence.contains("no return-scale rows"), "{}", claim.evidence);
+    // A scale of 0.1 gives ±0.005, wide enough for 0.003: equivalent.
+    let wide = with(scale_rows("frozen-lake", 0.1, Method::OptimalAmdp, 5, 1.0, 0.0));
+    assert_eq!(return_scale(&wide, "frozen-lake", 0.1, 5).unwrap().margin(), 0.05 * 0.1);
+    assert_eq!(verdict(&wide, "frozen-lake-smbs-like-dq"), Verdict::Holds);
+    // A scale of 0.04 gives ±0.002: the same 0.003 is now a real difference.
+    let narrow = with(scale_rows("frozen-lake", 0.1, Method::OptimalAmdp, 5, 0.5, 0.1));
+    assert!((return_scale(&narrow, "frozen-lake", 0.1, 5).unwrap().margin() - 0.002).abs() < 1e-12);
+    assert_eq!(verdict(&narrow, "frozen-lake-smbs-like-dq"), Verdict::DoesNotHold);
+    // Where the optimal AMDP was not solved at this d, the undelayed optimum stands in; on
+    // a continuous task, the undelayed q*.
+    let at_zero = with(scale_rows("frozen-lake", 0.1, Method::OptimalAmdp, 0, 1.0, 0.0));
+    assert_eq!(return_scale(&at_zero, "frozen-lake", 0.1, 5).unwrap().source, "optimal AMDP at d = 0");
+    let pw = scale_rows("puddle-world", 0.01, Method::Oblivious, 0, -100.0, -1000.0);
+    let s = return_scale(&pw, "puddle-world", 0.01, 20).unwrap();
+    assert_eq!((s.source, s.margin()), ("undelayed q*", 45.0));
+    // A best return not above random's gives no margin.
+    let flat = with(scale_rows("frozen-lake", 0.1, Method::OptimalAmdp, 5, 0.0, 0.0));
+    assert_eq!(verdict(&flat, "frozen-lake-smbs-like-dq"), Verdict::Inconclusive);
+}
+
+#[test]
 fn the_declared_rules_hold_fail_and_stay_open_as_the_statistics_say() {
     let wiggle = |seed: u64, noise: f64| noise * (seed as f64 - 2.0);
     // "Similar" with equal means and large noise is open, not "holds".
@@ -193,6 +241,7 @@ fn the_declared_rules_hold_fail_and_stay_open_as_the_statistics_say() {
         fl.push(row("frozen-lake", 0.1, 5, Method::Smbs, seed, 0.5 + wiggle(seed, 0.3)));
         fl.push(row("frozen-lake", 0.1, 5, Method::DelayedQ, seed, 0.5 - wiggle(seed, 0.3)));
     }
+    fl.extend(scale_rows("frozen-lake", 0.1, Method::OptimalAmdp, 5, 1.0, 0.0));
     assert_eq!(verdict(&fl, "frozen-lake-smbs-like-dq"), Verdict::Inconclusive, "no power is no equivalence");
     // One seed per group: no variance estimate, no test.
     let one: Vec<ReproRow> = stormy(100.0, 90.0, 50.0, 1.0).into_iter().filter(|r| r.seed == 0).collect();
@@ -235,7 +284,11 @@ fn a_changed_scale_parameter_redoes_the_runs_and_a_repeat_skips_them() {
         set: set.iter().map(|s| s.to_string()).collect(),
         ..ReproOptions::new(Scale::Tiny, &out)
     };
-    let steps_of = || -> Vec<usize> { read_rows(&out.join("runs.csv")).unwrap().iter().map(|r| r.steps).collect() };
+    // The results rows (the return-scale references that learn nothing train 0 steps).
+    let steps_of = || -> Vec<usize> {
+        let rows = read_rows(&out.join("runs.csv")).unwrap();
+        rows.iter().filter(|r| r.experiment == Experiment::Results).map(|r| r.steps).collect()
+    };
     reproduce(&opts(&[])).unwrap();
     assert!(steps_of().iter().all(|&s| s == 300), "tiny trains 300 steps: {:?}", steps_of());
     let runs = out.join("results");

@@ -3,8 +3,9 @@
 //!
 //! Every test is two-sided at [`LEVEL`]. "A above B" is Welch's t-test (a mean over settings,
 //! or a paired difference, the one-sample t-test against 0); n = 1 in a group, or no
-//! variance at all, is always inconclusive. "Similar" is TOST equivalence within [`margin`] (5% of a declared return
-//! scale), and fails on a significant difference. A claim over several settings applies
+//! variance at all, is always inconclusive. "Similar" is TOST equivalence within 5% of a
+//! return scale ([`return_scale`]: the best computable return minus random's, from the
+//! return-scale rows), and fails on a significant difference. A claim over several settings applies
 //! Holm–Bonferroni: it holds when more than half of the settings are significant after
 //! correction and none is significantly reversed, and fails when one is.
 
@@ -120,8 +121,9 @@ fn above_zero(x: &[f64]) -> Part {
     directional(one_sample(x))
 }
 
-/// "A similar to B": equivalence within `±margin` by TOST (holds), a significant Welch
-/// difference (does not hold), or neither (inconclusive).
+/// "A similar to B": equivalence within `±margin` by TOST (holds), else a significant Welch
+/// difference (does not hold), else neither (inconclusive). Equivalence comes first: a
+/// difference that is real but inside the margin is what "similar" means.
 fn similar(a: &[f64], b: &[f64], margin: f64) -> Part {
     if a.is_empty() || b.is_empty() {
         return Part::untested("not run");
@@ -130,7 +132,7 @@ fn similar(a: &[f64], b: &[f64], margin: f64) -> Part {
         None => Part::untested("n < 2 in a group, or no variance: no test"),
         Some(t) => Part {
             support: tost_p(&t, margin),
-            against: t.p,
+            against: if tost_p(&t, margin) < LEVEL { 1.0 } else { t.p },
             evidence: format!(
                 "{:+.3} ± {:.3}, margin ±{margin:.3} (TOST p = {:.3}, difference p = {:.3})",
                 t.diff,
@@ -183,22 +185,67 @@ fn all(parts: &[(String, Part)]) -> (Verdict, String) {
     )
 }
 
-/// The scale of a task's undiscounted return that the equivalence margins are 5% of
-/// (ours, declared): Frozen Lake's return is the success indicator (scale 1); a Puddle World
-/// episode scores from about −1,000 (a time-out) to about 0; Cliff's returns span the
-/// cliff's −100.
-fn return_scale(env: &str) -> f64 {
-    match env {
-        "frozen-lake" => 1.0,
-        "puddle-world" => 1_000.0,
-        "cliff" => 100.0,
-        _ => f64::NAN,
+/// Cliff's return scale (ours, declared): its returns span the cliff's −100. The Cliff
+/// experiment runs SMBS alone, with no references to compute a scale from.
+const CLIFF_SCALE: f64 = 100.0;
+
+/// The equivalence margins are this share of a return scale.
+pub const MARGIN_SHARE: f64 = 0.05;
+
+/// The equivalence margin of the Cliff claim: 5% of [`CLIFF_SCALE`].
+pub fn cliff_margin() -> f64 {
+    MARGIN_SHARE * CLIFF_SCALE
+}
+
+/// A results setting's return scale: the best computable return minus random's, each the
+/// mean over seeds of the compared statistic ([`compared`]) in the return-scale rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReturnScale {
+    /// The best computable return.
+    pub top: f64,
+    /// What `top` is: the optimal AMDP at the setting's delay, the optimal AMDP at d = 0, or
+    /// the undelayed `q*`.
+    pub source: &'static str,
+    /// The random policy's return.
+    pub random: f64,
+}
+
+impl ReturnScale {
+    /// `MARGIN_SHARE × (top − random)`; NaN when the scale is not positive.
+    pub fn margin(&self) -> f64 {
+        let scale = self.top - self.random;
+        if scale > 0.0 { MARGIN_SHARE * scale } else { f64::NAN }
     }
 }
 
-/// The equivalence margin of a task: 5% of its return scale.
-pub fn margin(env: &str) -> f64 {
-    0.05 * return_scale(env)
+/// The return scale of the results setting `(env, r, d)` from the return-scale rows
+/// (docs/design.md §4.5): the optimal AMDP at `(r, d)` where it was solved, else the
+/// undelayed optimum (the optimal AMDP at d = 0 on a tabular task, the undelayed `q*` on a
+/// continuous one), minus random at `r`. `None` when the references were not run.
+pub fn return_scale(rows: &[ReproRow], env: &str, r: f64, d: usize) -> Option<ReturnScale> {
+    let mean = |method: Method, delay: usize| {
+        let v: Vec<f64> = rows
+            .iter()
+            .filter(|x| {
+                x.experiment == Experiment::ReturnScale
+                    && x.env == env
+                    && x.r == r
+                    && x.delay == delay
+                    && x.method == method
+            })
+            .map(compared)
+            .collect();
+        (!v.is_empty()).then(|| mean_std(v).0)
+    };
+    let random = mean(Method::Random, 0)?;
+    let (top, source) = if let Some(t) = mean(Method::OptimalAmdp, d) {
+        (t, "optimal AMDP at this d")
+    } else if let Some(t) = mean(Method::OptimalAmdp, 0) {
+        (t, "optimal AMDP at d = 0")
+    } else {
+        (mean(Method::Oblivious, 0)?, "undelayed q*")
+    };
+    Some(ReturnScale { top, source, random })
 }
 
 /// The statistic a results claim compares for a row: the discounted return on Frozen Lake,
@@ -367,7 +414,12 @@ fn like_dq_above_amdp(data: &Data, env: &str, name: &str) -> Vec<Claim> {
         .iter()
         .map(|&(r, d)| {
             let (smbs, dq) = (data.results(env, r, d, Method::Smbs), data.results(env, r, d, Method::DelayedQ));
-            (label(r, d), similar(&smbs, &dq, margin(env)))
+            let part = match return_scale(data.rows, env, r, d).map(|s| s.margin()) {
+                Some(margin) if margin.is_finite() => similar(&smbs, &dq, margin),
+                Some(_) => Part::untested("the best computable return is not above random's: no margin"),
+                None => Part::untested("no return-scale rows for this setting: no margin"),
+            };
+            (label(r, d), part)
         })
         .collect();
     let mut parts = vec![];
@@ -489,7 +541,7 @@ fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
         "paper",
         "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
         match (cliff_row(rows, Experiment::CliffRisk, 0.05, 0.0), cliff_row(rows, Experiment::CliffRisk, 0.05, 1.0)) {
-            (Some(a), Some(b)) => similar(&sample(a), &sample(b), margin("cliff")).verdict(),
+            (Some(a), Some(b)) => similar(&sample(a), &sample(b), cliff_margin()).verdict(),
             _ => (Verdict::Inconclusive, "not run".into()),
         },
     )

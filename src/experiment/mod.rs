@@ -263,6 +263,9 @@ pub fn default_fill(env: &str) -> QueueFill {
 pub enum Experiment {
     /// The results grid: 4 tasks × `r` × d × {SMBS, Delayed-Q, AMDP} × seeds.
     Results,
+    /// The references the results' equivalence margins are computed from (ours): per task
+    /// and `r`, random and the best computable return (run with the results).
+    ReturnScale,
     /// Two consecutive Q snapshots on Stormy Road, SMBS vs Delayed-Q.
     QRobustness,
     /// Cliff: the paths SMBS takes for each α (the rows at slip 0.2; see `cliff.rs`).
@@ -279,8 +282,9 @@ pub enum Experiment {
 
 impl Experiment {
     /// Every experiment, in report order.
-    pub const ALL: [Experiment; 7] = [
+    pub const ALL: [Experiment; 8] = [
         Experiment::Results,
+        Experiment::ReturnScale,
         Experiment::QRobustness,
         Experiment::CliffPaths,
         Experiment::CliffRisk,
@@ -292,6 +296,7 @@ impl Experiment {
     pub fn name(&self) -> &'static str {
         match self {
             Experiment::Results => "results",
+            Experiment::ReturnScale => "return-scale",
             Experiment::QRobustness => "q-robustness",
             Experiment::CliffPaths => "cliff-paths",
             Experiment::CliffRisk => "cliff-risk",
@@ -474,7 +479,12 @@ fn wanted_by(opts: &ReproOptions) -> Result<impl Fn(Experiment) -> bool> {
         .map(|o| o.parse())
         .collect::<std::result::Result<_, _>>()
         .map_err(|e| config_err("--only", e))?;
-    Ok(move |e: Experiment| (only.is_empty() && e != Experiment::Atari) || only.contains(&e))
+    // The results' margins need their return scale, so it runs with them.
+    Ok(move |e: Experiment| {
+        (only.is_empty() && e != Experiment::Atari)
+            || only.contains(&e)
+            || (e == Experiment::ReturnScale && only.contains(&Experiment::Results))
+    })
 }
 
 /// The chosen experiments whose training is a sweep of runs, each with its directory (the
@@ -486,6 +496,13 @@ pub fn sweep_parts(opts: &ReproOptions) -> Result<Vec<(Experiment, PathBuf, Vec<
     let mut parts = vec![];
     if wanted(Experiment::Results) {
         parts.push((Experiment::Results, opts.out.join("results"), results::result_runs(&params, &opts.tasks)?));
+    }
+    if wanted(Experiment::ReturnScale) {
+        parts.push((
+            Experiment::ReturnScale,
+            opts.out.join("return-scale"),
+            results::scale_runs(&params, &opts.tasks)?,
+        ));
     }
     if wanted(Experiment::OptimumGap) {
         parts.push((Experiment::OptimumGap, opts.out.join("optimum-gap"), results::gap_runs(&params)?));
@@ -512,6 +529,9 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     };
     if wanted(Experiment::Results) {
         timed("results", &mut || results::run_results(&params, &opts.out, opts.jobs, &opts.tasks))?;
+    }
+    if wanted(Experiment::ReturnScale) {
+        timed("return-scale", &mut || results::run_scale(&params, &opts.out, opts.jobs, &opts.tasks))?;
     }
     if wanted(Experiment::QRobustness) {
         timed("q-robustness", &mut || robustness::run(&params, &opts.out, opts.jobs))?;

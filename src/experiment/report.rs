@@ -82,16 +82,15 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
         w,
         "### How the verdicts are computed\n\nEvery test is two-sided at level {level}.\n\n\
          - **A above B** (one setting): Welch's t-test of the means over seeds, with the Welch–Satterthwaite degrees of freedom and Student's t; holds when significant with A above, does not hold when significant with A below, inconclusive otherwise. A difference claimed on average over settings (CartPole's best method and least degradation; Q-robustness's paired changes) is a one-sample t-test of the per-setting (or per-seed) differences against 0. One seed per group (n = 1), or samples without any variance, give no variance estimate and are always inconclusive.\n\
-         - **A similar to B**: equivalence by TOST within ±5% of the task's return scale (ours, declared: Frozen Lake 1, the success indicator; Puddle World 1,000, a time-out's −1,000 to about 0; Cliff 100, the cliff's penalty), so margins ±{fl}, ±{pw} and ±{cl}; holds when equivalence is shown, does not hold when Welch finds a significant difference, inconclusive otherwise. The optimum gap is an equivalence within ±0.1 normalised score, the claim's own margin.\n\
+         - **A similar to B**: equivalence by TOST within ±5% of the setting's return scale: the best computable return minus the random policy's, both measured by the same protocol in the `return-scale` rows (mean over seeds of the compared statistic). The best is the optimal AMDP at the setting's (r, d) where it can be solved, else the undelayed optimum: the optimal AMDP at d = 0 on a tabular task, the trained undelayed q* on a continuous one. The table below gives every scale and margin; a setting without a positive scale is untested. Cliff, which has no references, uses a declared scale of 100 (the cliff's penalty), so ±{cl}. Holds when equivalence is shown (a real difference inside the margin is still equivalence), else does not hold when Welch finds a significant difference, else inconclusive. The optimum gap is an equivalence within ±0.1 normalised score, the claim's own margin.\n\
          - **A claim over several settings**: Holm–Bonferroni over its settings at family-wise level {level}; holds when the claimed direction (or equivalence) is significant after correction in more than half of the settings and none is significantly reversed; does not hold when any setting is significantly reversed after correction; inconclusive otherwise.\n\
          - **Cliff**: \"farther\" holds when the mean distance from the cliff row rises by more than 0.05 from α = 0 to α = 1 with at least half the steps non-decreasing, and fails when it falls by more than 0.05; \"less variable\" holds when the return's std at α = 1 is at least 10% below α = 0, fails at 10% above.\n\
          - **Atari**: one seed per (game, d), so a count: holds when more than half of the settings agree with the claim, does not hold otherwise.\n\n\
          Each claim compares the mean over seeds of each run's final evaluation: the undiscounted return, except on Frozen Lake, where the discounted return is compared because the success rate barely separates the methods (the table's `top-4` is the paper's statistic, reported but not tested). Evidence is `difference ± standard error` with the p-values.\n",
         level = super::claims::LEVEL,
-        fl = super::claims::margin("frozen-lake"),
-        pw = super::claims::margin("puddle-world"),
-        cl = super::claims::margin("cliff"),
+        cl = super::claims::cliff_margin(),
     );
+    scale_table(w, rows);
     let _ = writeln!(w, "| claim | from | verdict | evidence |\n|---|---|---|---|");
     let not_run = claims.iter().filter(|c| !c.was_run(rows)).count();
     let claims: Vec<&Claim> = claims.iter().filter(|c| c.was_run(rows)).collect();
@@ -114,6 +113,45 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
     if not_run > 0 {
         let _ = writeln!(w, "{not_run} further claims belong to experiments not run here.\n");
     }
+}
+
+/// The return scale and margin of every results setting (see [`super::claims::return_scale`]).
+fn scale_table(w: &mut String, rows: &[ReproRow]) {
+    let mut settings: Vec<(&str, f64, usize)> = vec![];
+    for r in rows.iter().filter(|r| r.experiment == Experiment::Results) {
+        if !settings.contains(&(r.env.as_str(), r.r, r.delay)) {
+            settings.push((r.env.as_str(), r.r, r.delay));
+        }
+    }
+    if settings.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        w,
+        "Return scales (Frozen Lake: discounted returns; elsewhere undiscounted):\n\n| task | r | d | best computable | its return | random | margin (5%) |\n|---|---|---|---|---|---|---|"
+    );
+    for (env, r, d) in settings {
+        match super::claims::return_scale(rows, env, r, d) {
+            Some(s) => {
+                let _ = writeln!(
+                    w,
+                    "| {env} | {r} | {d} | {} | {:.3} | {:.3} | {} |",
+                    s.source,
+                    s.top,
+                    s.random,
+                    if s.margin().is_finite() {
+                        format!("±{:.4}", s.margin())
+                    } else {
+                        "none (not above random)".into()
+                    }
+                );
+            }
+            None => {
+                let _ = writeln!(w, "| {env} | {r} | {d} | not run | – | – | none |");
+            }
+        }
+    }
+    let _ = writeln!(w);
 }
 
 /// The results tables: per task, the top-4 mean and the mean ± std of each method.

@@ -94,6 +94,42 @@ pub fn result_runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Ru
     Ok(runs)
 }
 
+/// The return-scale runs (into `OUT/return-scale/`): per results task and `r`, the
+/// references its equivalence margins are 5% of (docs/design.md §4.5). Random at d = 0
+/// (a random policy's return does not depend on the delay). On a tabular task, the optimal
+/// AMDP at d = 0 and at each results delay small enough to solve (at most
+/// `max_amdp_states` augmented states); on a continuous one, the undelayed `q*` (the
+/// oblivious policy at d = 0, trained).
+pub fn scale_runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
+    let mut runs = vec![];
+    for task in result_tasks(only_tasks) {
+        let rs = task_rs(params, task)?;
+        runs.extend(grid_runs(params, task, &rs, &[0], &[Method::Random])?);
+        let base = TrainConfig { env: task.into(), ..params.base() };
+        match base.task()?.table() {
+            Some(table) => {
+                let solvable = |d: usize| {
+                    (table.n_actions() as f64).powi(d as i32) * table.n_states() as f64 <= base.max_amdp_states as f64
+                };
+                let delays: Vec<usize> =
+                    std::iter::once(0).chain(params.delays.iter().copied().filter(|&d| d > 0 && solvable(d))).collect();
+                runs.extend(grid_runs(params, task, &rs, &delays, &[Method::OptimalAmdp])?);
+            }
+            None => runs.extend(grid_runs(params, task, &rs, &[0], &[Method::Oblivious])?),
+        }
+    }
+    Ok(runs)
+}
+
+/// Runs the return-scale references (no figure: the report tabulates them).
+pub fn run_scale(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String]) -> Result<Vec<ReproRow>> {
+    let runs = scale_runs(params, only_tasks)?;
+    let bar = progress(runs.len() as u64, "return-scale");
+    let rows = to_rows(Experiment::ReturnScale, run_sweep(&runs, &out.join("return-scale"), jobs, &bar)?);
+    bar.finish_and_clear();
+    Ok(rows)
+}
+
 /// The optimum-gap grid's runs (into `OUT/optimum-gap/`).
 pub fn gap_runs(params: &ScaleParams) -> Result<Vec<Run>> {
     let mut runs = vec![];
