@@ -447,7 +447,11 @@ impl Agent {
     }
 
     /// `q(s, ·)` of every state of a discrete task, from the agent's Q-network.
+    /// `None` when the network is not an undelayed `q*` (AMDP's reads augmented states).
     pub fn q_table(&self) -> Option<Vec<Vec<f32>>> {
+        if self.spec.method == Method::Amdp {
+            return None;
+        }
         let n = self.space.discrete_n()?;
         let q = self.q.as_ref()?.q();
         let (mut x, mut out, mut ws) = (vec![0.0; n], vec![], crate::nn::Workspace::default());
@@ -490,10 +494,25 @@ impl Agent {
         steps: usize,
         seed: u64,
     ) -> Result<EvalResult> {
+        self.evaluate_observing(task, delay, steps, seed, &mut |_| {})
+    }
+
+    /// [`Agent::evaluate`], showing `observe` the information state of every decision.
+    pub fn evaluate_observing(
+        &mut self,
+        task: &Arc<dyn Task>,
+        delay: &DelayConfig,
+        steps: usize,
+        seed: u64,
+        observe: &mut dyn FnMut(&AugmentedState),
+    ) -> Result<EvalResult> {
         let env = Delayed::new(crate::env::wrap(task.clone()), delay.clone())?;
         // The policy and the fill both consult the agent, one at a time.
         let agent = std::cell::RefCell::new(self);
-        let mut act = |info: &AugmentedState, rng: &mut Rng| agent.borrow_mut().act(info, rng);
+        let mut act = |info: &AugmentedState, rng: &mut Rng| {
+            observe(info);
+            agent.borrow_mut().act(info, rng)
+        };
         let mut fill = |s: &Obs| agent.borrow_mut().fill_action(s);
         evaluate_env(env, task.gamma(), steps, seed, &mut act, &mut fill)
     }

@@ -157,11 +157,22 @@ pub struct RunRow {
     pub episodes: usize,
     /// Final evaluation: episodes that ended before any chosen action acted.
     pub fill_decided: usize,
+    /// The largest |q − q*| over visited states (tabular runs with an undelayed q*; NaN elsewhere).
+    pub q_err_max: f64,
+    /// Mean |q − q*| under the visited-state distribution.
+    pub q_err_visited: f64,
+    /// Mean |q − q*| under the true belief over the current state.
+    pub q_err_belief: f64,
+    /// Share of the visited-state distribution where the greedy actions of q and q* agree.
+    pub q_agree_visited: f64,
+    /// The same share under the belief distribution.
+    pub q_agree_belief: f64,
 }
 
 impl RunRow {
     fn new(run: &Run, s: &RunSummary) -> Result<Self> {
         let eval = s.final_eval()?;
+        let q = s.q_error.as_ref();
         Ok(Self {
             id: run.id.clone(),
             env: s.env.clone(),
@@ -182,6 +193,11 @@ impl RunRow {
             reward_per_step: eval.reward_per_step,
             episodes: eval.episodes,
             fill_decided: eval.fill_decided,
+            q_err_max: q.map_or(f64::NAN, |q| q.max_abs),
+            q_err_visited: q.map_or(f64::NAN, |q| q.mean_abs_visited),
+            q_err_belief: q.map_or(f64::NAN, |q| q.mean_abs_belief),
+            q_agree_visited: q.map_or(f64::NAN, |q| q.agree_visited),
+            q_agree_belief: q.map_or(f64::NAN, |q| q.agree_belief),
         })
     }
 }

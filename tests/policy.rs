@@ -199,3 +199,51 @@ fn smbs_freezes_terminated_paths_at_q_zero() {
     assert_eq!(scores.mean, vec![0.0; 4]);
     assert_eq!(scores.std, vec![0.0; 4]);
 }
+
+#[test]
+fn the_q_error_is_zero_for_the_exact_q_and_counts_each_wrong_greedy_state_by_its_weight() {
+    use delayrl::train::q_error::Weights;
+    let task = StormyRoad::new(0.1).unwrap();
+    let table = task.table().unwrap();
+    let exact = value_iteration(&table, task.gamma(), 1e-10);
+    let n = table.n_states();
+    let rows = |q: &TableQ| -> Vec<Vec<f32>> { (0..n).map(|s| q.row(s).iter().map(|&v| v as f32).collect()).collect() };
+    let at = |s: usize, pending: Vec<usize>| AugmentedState {
+        state: Obs::Discrete(s),
+        age: Some(pending.len()),
+        pending_actions: pending,
+    };
+    let mut w = Weights::new(table.clone());
+    for info in [at(10, vec![]), at(10, vec![]), at(11, vec![])] {
+        w.record(&info).unwrap();
+    }
+    let e = w.error(&rows(&exact), &exact).unwrap();
+    assert!(e.max_abs < 1e-5 && e.mean_abs_visited < 1e-5 && e.mean_abs_belief < 1e-5, "{e:?}");
+    assert_eq!((e.agree_visited, e.agree_belief), (1.0, 1.0));
+
+    // Make the worst action of state 11 the learned argmax, by `delta` above the best.
+    let mut learned = rows(&exact);
+    let row = exact.row(11);
+    let worst = (0..row.len()).min_by(|&a, &b| row[a].total_cmp(&row[b])).unwrap();
+    let best = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    learned[11][worst] = (best + 1.0) as f32;
+    let delta = best + 1.0 - row[worst];
+    let e = w.error(&learned, &exact).unwrap();
+    // Without pending actions the belief is the observed state, so both weightings agree:
+    // state 11 carries a third of the decisions.
+    assert!((e.agree_visited - 2.0 / 3.0).abs() < 1e-12 && (e.agree_belief - 2.0 / 3.0).abs() < 1e-12, "{e:?}");
+    assert!((e.max_abs - delta).abs() < 1e-4, "{e:?} vs {delta}");
+    assert!((e.mean_abs_visited - delta / 3.0 / row.len() as f64).abs() < 1e-4, "{e:?}");
+
+    // With pending actions the belief spreads over the states the storm can reach; it is
+    // the exact propagation's distribution, whose weight on state 11 decides the agreement.
+    let mut w = Weights::new(table.clone());
+    let info = at(10, vec![2, 2]);
+    w.record(&info).unwrap();
+    let b = ExactBelief::new(table, 0.0).belief(&info).unwrap();
+    let e = w.error(&learned, &exact).unwrap();
+    assert!((e.agree_belief - (1.0 - b.probs[11] / (1.0 - b.ended))).abs() < 1e-12, "{e:?}");
+    assert_eq!(e.agree_visited, 1.0, "the observed state 10 is right");
+    // Nothing recorded: nothing to measure.
+    assert!(Weights::new(task.table().unwrap()).error(&learned, &exact).is_none());
+}

@@ -30,6 +30,29 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     // 3 tasks × 3 methods × 2 seeds × 4 evaluation delays, and the optimal AMDP once per
     // tabular task.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::DelayRobustness).count(), 74);
+    // The optimum gap trains SMBS, AMDP, the optimal AMDP and random only; the exact belief,
+    // Delayed-Q and the oblivious policy are each SMBS run's checkpoint, evaluated again (the
+    // same config, so the same q*, model and episodes), and the exact block repeats the
+    // planners with the exact q* and the true model.
+    let trained: Vec<String> = std::fs::read_dir(out.join("optimum-gap").join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert!(trained.iter().all(|id| ["smbs", "amdp", "optimal-amdp", "random"].iter().any(|m| id.contains(&format!("method={m},")))), "{trained:?}");
+    let gap: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::OptimumGap).collect();
+    for smbs in gap.iter().filter(|r| r.method == Method::Smbs && r.variant.is_empty()) {
+        for (m, variant) in [
+            (Method::ExactBelief, ""),
+            (Method::DelayedQ, ""),
+            (Method::Oblivious, ""),
+            (Method::Smbs, "exact q*, true model"),
+            (Method::ExactBelief, "exact q*, true model"),
+        ] {
+            let twin = gap.iter().find(|r| r.method == m && r.variant == variant && r.id.starts_with(&format!("{}/", smbs.id)));
+            let twin = twin.unwrap_or_else(|| panic!("no {m} ({variant}) row from {}", smbs.id));
+            assert_eq!((twin.config.as_str(), twin.seed, twin.delay), (smbs.config.as_str(), smbs.seed, smbs.delay));
+        }
+    }
     assert!(rows.iter().all(|r| r.mean_return.is_finite() && r.episodes >= 1));
     for fig in [
         "results",
@@ -101,6 +124,11 @@ fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> Repr
         reward_per_step: 0.0,
         episodes: 10,
         fill_decided: 0,
+        q_err_max: f64::NAN,
+        q_err_visited: f64::NAN,
+        q_err_belief: f64::NAN,
+        q_agree_visited: f64::NAN,
+        q_agree_belief: f64::NAN,
         cliff_distance: f64::NAN,
     }
 }

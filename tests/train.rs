@@ -106,6 +106,11 @@ fn grids_expand_in_order_and_the_statistics_follow_the_protocol() {
         reward_per_step: 0.0,
         episodes: 1,
         fill_decided: 0,
+        q_err_max: f64::NAN,
+        q_err_visited: f64::NAN,
+        q_err_belief: f64::NAN,
+        q_agree_visited: f64::NAN,
+        q_agree_belief: f64::NAN,
     };
     let stats = setting_stats(&[row(0, 1.0), row(1, 5.0), row(2, 3.0), row(3, 4.0), row(4, 2.0)]);
     assert_eq!(stats.len(), 1);
@@ -227,4 +232,21 @@ fn the_greedy_fill_trains_every_method_reloads_and_is_refused_without_a_q() {
     let err = cartpole(Method::Random).validate().unwrap_err().to_string();
     assert!(err.contains("fill") && err.contains("greedy") && err.contains("cartpole"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_tabular_run_records_its_q_error_and_learning_lowers_it() {
+    let short = |method, steps| TrainConfig { steps, eval_every: steps / 2, ..quick(method, 0) };
+    let q_error = |cfg: &TrainConfig| train(cfg, None, &indicatif::ProgressBar::hidden()).unwrap().summary.q_error;
+    let early = q_error(&short(Method::DelayedQ, 600)).expect("a tabular run with a q*");
+    let late = q_error(&short(Method::DelayedQ, 6000)).expect("a tabular run with a q*");
+    assert!(late.mean_abs_visited < early.mean_abs_visited, "{early:?} then {late:?}");
+    for e in [&early, &late] {
+        assert!((0.0..=1.0).contains(&e.agree_visited) && (0.0..=1.0).contains(&e.agree_belief), "{e:?}");
+        assert!(e.max_abs >= e.mean_abs_visited, "{e:?}");
+    }
+    // AMDP's network is not an undelayed q*, and CartPole has no exact one.
+    assert!(q_error(&short(Method::Amdp, 600)).is_none());
+    let cartpole = TrainConfig { env: "cartpole".into(), r: None, ..short(Method::DelayedQ, 600) };
+    assert!(q_error(&cartpole).is_none());
 }

@@ -322,6 +322,11 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
                 reward_per_step: res.reward_per_step,
                 episodes: res.episodes,
                 fill_decided: res.fill_decided,
+                q_err_max: f64::NAN,
+                q_err_visited: f64::NAN,
+                q_err_belief: f64::NAN,
+                q_agree_visited: f64::NAN,
+                q_agree_belief: f64::NAN,
                 cliff_distance: f64::NAN,
             })
         },

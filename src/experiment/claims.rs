@@ -619,8 +619,8 @@ fn cliff_less_variable(rows: &[ReproRow]) -> Claim {
 fn optimum_gap(rows: &[ReproRow]) -> Claim {
     let mut parts = vec![];
     for (env, d) in super::results::gap_settings(rows) {
-        let pick = |m: Method| super::results::gap_values(rows, &env, d, m);
-        let (lo, hi) = super::results::gap_bounds(rows, &env, d);
+        let pick = |m: Method| super::results::gap_values(rows, &env, d, m, "");
+        let (lo, hi) = super::results::gap_bounds(rows, &env, d, "");
         if !(hi > lo) {
             continue;
         }

@@ -138,6 +138,11 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 reward_per_step: e.reward_per_step,
                 episodes: e.episodes,
                 fill_decided: e.fill_decided,
+                q_err_max: f64::NAN,
+                q_err_visited: f64::NAN,
+                q_err_belief: f64::NAN,
+                q_agree_visited: f64::NAN,
+                q_agree_belief: f64::NAN,
                 cliff_distance: f64::NAN,
             };
             if row.method == Method::OptimalAmdp {

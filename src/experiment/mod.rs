@@ -371,6 +371,16 @@ pub struct ReproRow {
     /// Of those, the episodes the pending-action fill alone decided: they ended before any
     /// action the method chose had acted.
     pub fill_decided: usize,
+    /// The largest |q − q*| over visited states (tabular runs with an undelayed q*; NaN elsewhere).
+    pub q_err_max: f64,
+    /// Mean |q − q*| under the visited-state distribution.
+    pub q_err_visited: f64,
+    /// Mean |q − q*| under the true belief over the current state.
+    pub q_err_belief: f64,
+    /// Share of the visited-state distribution where the greedy actions of q and q* agree.
+    pub q_agree_visited: f64,
+    /// The same share under the belief distribution.
+    pub q_agree_belief: f64,
     /// Cliff: mean distance from the cliff row over visited states (NaN elsewhere).
     pub cliff_distance: f64,
 }

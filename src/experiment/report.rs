@@ -4,7 +4,9 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use super::results::{GAP_METHODS, METHODS, RESULT_TASKS, gap_bounds, gap_settings, gap_values, normalised};
+use super::results::{
+    GAP_METHODS, GAP_TRUE, METHODS, RESULT_TASKS, TRUE_VARIANT, gap_bounds, gap_settings, gap_values, normalised,
+};
 use super::{Claim, Experiment, ReproRow, ScaleParams};
 use crate::error::Result;
 use crate::io;
@@ -35,6 +37,7 @@ pub fn write(
     claims_section(w, rows, claims);
     results_section(w, rows);
     fill_section(w, rows);
+    q_error_section(w, rows);
     robustness_section(w, rows);
     cliff_section(w, rows);
     gap_section(w, rows);
@@ -238,6 +241,43 @@ The share of final-evaluation episodes, over all seeds, that ended before any ac
     let _ = writeln!(w);
 }
 
+/// The learned `q*` against the exact one on the tabular tasks (`train::q_error`), per
+/// experiment, task, r, d and method: means over seeds.
+fn q_error_section(w: &mut String, rows: &[ReproRow]) {
+    let measured: Vec<&ReproRow> = rows.iter().filter(|r| r.q_err_visited.is_finite()).collect();
+    if measured.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        w,
+        "### The learned q* against the exact q*\n\nOn the tabular tasks, each run's learned undelayed q* against value iteration's, over its final evaluation's decisions: the states the agent observed (visited) and the true belief over the current state (belief; where SMBS reads q*). Means over seeds; \"agree\" is the share where the greedy actions agree.\n\n| experiment | task | r | d | method | max abs err | mean abs err (visited) | mean abs err (belief) | agree (visited) | agree (belief) |\n|---|---|---|---|---|---|---|---|---|---|"
+    );
+    let mut settings: Vec<(Experiment, &str, f64, usize, Method)> = vec![];
+    for r in &measured {
+        let key = (r.experiment, r.env.as_str(), r.r, r.delay, r.method);
+        if !settings.contains(&key) {
+            settings.push(key);
+        }
+    }
+    for (e, env, r, d, m) in settings {
+        let of: Vec<&&ReproRow> = measured
+            .iter()
+            .filter(|x| x.experiment == e && x.env == env && x.r == r && x.delay == d && x.method == m)
+            .collect();
+        let mean = |f: fn(&ReproRow) -> f64| mean_std(of.iter().map(|x| f(x))).0;
+        let _ = writeln!(
+            w,
+            "| {e} | {env} | {r} | {d} | {m} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |",
+            mean(|x| x.q_err_max),
+            mean(|x| x.q_err_visited),
+            mean(|x| x.q_err_belief),
+            mean(|x| x.q_agree_visited),
+            mean(|x| x.q_agree_belief)
+        );
+    }
+    let _ = writeln!(w);
+}
+
 /// Q-robustness: the returns with Q1 and Q2 and their change, per method.
 fn robustness_section(w: &mut String, rows: &[ReproRow]) {
     let rob: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::QRobustness).collect();
@@ -291,20 +331,27 @@ fn gap_section(w: &mut String, rows: &[ReproRow]) {
         let _ = writeln!(w, "## Optimum gap (ours; r = 0.1)\n\n![gap](figures/optimum_gap.png)\n");
         let _ = writeln!(
             w,
-            "Mean discounted return over seeds (± std), its absolute gap to the optimal AMDP, and the normalised score `(R − R_oblivious)/(R_optimal − R_oblivious)`: 0 is acting on `s_{{t−d}}` as if it were current, 1 the optimum. The optimal AMDP, oblivious and random policies are evaluated by the same protocol.\n"
+            "Mean discounted return over seeds (± std), its absolute gap to the optimal AMDP, and the normalised score `(R − R_oblivious)/(R_optimal − R_oblivious)`: 0 is acting on `s_{{t−d}}` as if it were current, 1 the optimum. SMBS and AMDP are trained; the exact belief, Delayed-Q and the oblivious policy are evaluated on each SMBS run's checkpoint (its learned q* and model) on the same episodes, so their gaps to SMBS are the method alone; the optimal AMDP and random are solved or run by the same protocol. The second block repeats the planners with the exact q* and the true model: its gap to the optimum is the finite delay-handling alone, and the difference between the blocks is the learning error.\n"
         );
-        let _ = writeln!(
-            w,
-            "| task | d | method | discounted return | gap to optimal | normalised |\n|---|---|---|---|---|---|"
-        );
-        for (env, d) in gap_settings(rows) {
-            let (lo, hi) = gap_bounds(rows, &env, d);
-            for m in GAP_METHODS {
-                let v = gap_values(rows, &env, d, m);
-                let norm: Vec<f64> = v.iter().map(|&x| normalised(x, lo, hi)).collect();
-                let gap = hi - mean_std(v.iter().copied()).0;
-                let _ = writeln!(w, "| {env} | {d} | {m} | {} | {gap:.3} | {} |", pm(&v), pm(&norm));
+        for (title, variant, methods) in [
+            ("Learned q* and model (one SMBS checkpoint per seed)", "", &GAP_METHODS[..]),
+            ("Exact q* and the true model", TRUE_VARIANT, &GAP_TRUE[..]),
+        ] {
+            let _ = writeln!(
+                w,
+                "**{title}**\n\n| task | d | method | discounted return | gap to optimal | normalised |\n|---|---|---|---|---|---|"
+            );
+            for (env, d) in gap_settings(rows) {
+                let (lo, hi) = gap_bounds(rows, &env, d, variant);
+                for &m in methods {
+                    let v = gap_values(rows, &env, d, m, variant);
+                    let norm: Vec<f64> = v.iter().map(|&x| normalised(x, lo, hi)).collect();
+                    let gap =
+                        mean_std(gap_values(rows, &env, d, Method::OptimalAmdp, "")).0 - mean_std(v.iter().copied()).0;
+                    let _ = writeln!(w, "| {env} | {d} | {m} | {} | {gap:.3} | {} |", pm(&v), pm(&norm));
+                }
             }
+            let _ = writeln!(w);
         }
     }
 }

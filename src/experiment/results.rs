@@ -8,6 +8,7 @@ use crate::env::DelayProcess;
 use crate::envs;
 use crate::error::{Result, config_err};
 use crate::policy::Method;
+use crate::rng::{Stream, seeded};
 use crate::stats::{mean_std, top_k_mean};
 use crate::sweep::{Run, RunRow, run_sweep};
 use crate::train::TrainConfig;
@@ -18,6 +19,15 @@ pub const RESULT_TASKS: [&str; 4] = ["stormy-road", "cartpole", "frozen-lake", "
 pub const METHODS: [Method; 3] = [Method::Smbs, Method::DelayedQ, Method::Amdp];
 /// Methods of the optimum-gap experiment.
 pub const GAP_METHODS: [Method; 7] = Method::ALL;
+/// The optimum-gap methods that are trained (or solved) as runs of their own.
+const GAP_TRAINED: [Method; 4] = [Method::Smbs, Method::Amdp, Method::OptimalAmdp, Method::Random];
+/// The optimum-gap methods evaluated on each SMBS run's checkpoint, its `q*` and model, on
+/// the same episodes: their gaps to SMBS are then the method alone, not another training run.
+const GAP_FROM_SMBS: [Method; 3] = [Method::ExactBelief, Method::DelayedQ, Method::Oblivious];
+/// The methods of the reference block: the exact `q*` and the true model.
+pub const GAP_TRUE: [Method; 4] = [Method::Smbs, Method::ExactBelief, Method::DelayedQ, Method::Oblivious];
+/// The `variant` of the reference block's rows.
+pub const TRUE_VARIANT: &str = "exact q*, true model";
 /// Tasks of the optimum-gap experiment, each at r = 0.1 (ours).
 pub const GAP_TASKS: [&str; 2] = ["frozen-lake", "stormy-road"];
 
@@ -71,6 +81,11 @@ fn to_rows(experiment: Experiment, rows: Vec<RunRow>) -> Vec<ReproRow> {
             reward_per_step: r.reward_per_step,
             episodes: r.episodes,
             fill_decided: r.fill_decided,
+            q_err_max: r.q_err_max,
+            q_err_visited: r.q_err_visited,
+            q_err_belief: r.q_err_belief,
+            q_agree_visited: r.q_agree_visited,
+            q_agree_belief: r.q_agree_belief,
             cliff_distance: f64::NAN,
         })
         .collect()
@@ -134,7 +149,7 @@ pub fn run_scale(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[St
 pub fn gap_runs(params: &ScaleParams) -> Result<Vec<Run>> {
     let mut runs = vec![];
     for task in GAP_TASKS {
-        runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_METHODS)?);
+        runs.extend(grid_runs(params, task, &[0.1], &params.gap_delays, &GAP_TRAINED)?);
     }
     Ok(runs)
 }
@@ -191,10 +206,17 @@ pub fn gap_settings(rows: &[ReproRow]) -> Vec<(String, usize)> {
     keys
 }
 
-/// Per-seed mean discounted returns of one optimum-gap setting and method.
-pub fn gap_values(rows: &[ReproRow], env: &str, d: usize, method: Method) -> Vec<f64> {
+/// Per-seed mean discounted returns of one optimum-gap setting and method, in the block
+/// `variant` names (empty: the learned one; [`TRUE_VARIANT`]: the exact references).
+pub fn gap_values(rows: &[ReproRow], env: &str, d: usize, method: Method, variant: &str) -> Vec<f64> {
     rows.iter()
-        .filter(|x| x.experiment == Experiment::OptimumGap && x.env == env && x.delay == d && x.method == method)
+        .filter(|x| {
+            x.experiment == Experiment::OptimumGap
+                && x.env == env
+                && x.delay == d
+                && x.method == method
+                && x.variant == variant
+        })
         .map(|x| x.mean_discounted)
         .collect()
 }
@@ -207,19 +229,88 @@ pub fn normalised(r: f64, oblivious: f64, optimal: f64) -> f64 {
     (r - oblivious) / (optimal - oblivious)
 }
 
-/// The two ends of the normalised score of a setting: the mean discounted returns of the
-/// oblivious policy and of the optimal AMDP.
-pub fn gap_bounds(rows: &[ReproRow], env: &str, d: usize) -> (f64, f64) {
-    let mean = |m: Method| mean_std(gap_values(rows, env, d, m)).0;
-    (mean(Method::Oblivious), mean(Method::OptimalAmdp))
+/// The two ends of the normalised score of a setting in a block: the mean discounted
+/// returns of the block's oblivious policy and of the optimal AMDP.
+pub fn gap_bounds(rows: &[ReproRow], env: &str, d: usize, variant: &str) -> (f64, f64) {
+    let mean = |m: Method, v: &str| mean_std(gap_values(rows, env, d, m, v)).0;
+    (mean(Method::Oblivious, variant), mean(Method::OptimalAmdp, ""))
+}
+
+/// The rows of the methods evaluated on one SMBS run's checkpoint (`smbs` is its row), and
+/// of the reference block with the exact `q*` and the true model, each on the SMBS run's
+/// final-evaluation episodes.
+fn from_checkpoint(dir: &Path, smbs: &ReproRow) -> Result<Vec<ReproRow>> {
+    let (cfg, _) = crate::train::load_run(dir)?;
+    let task = cfg.task()?;
+    let derived = |method: Method, variant: &str, e: crate::eval::EvalResult| ReproRow {
+        id: format!("{}/{method}{}", smbs.id, if variant.is_empty() { String::new() } else { "/true".into() }),
+        method,
+        variant: variant.into(),
+        mean_return: e.mean_return,
+        mean_discounted: e.mean_discounted,
+        reward_per_step: e.reward_per_step,
+        episodes: e.episodes,
+        fill_decided: e.fill_decided,
+        q_err_max: f64::NAN,
+        q_err_visited: f64::NAN,
+        q_err_belief: f64::NAN,
+        q_agree_visited: f64::NAN,
+        q_agree_belief: f64::NAN,
+        ..smbs.clone()
+    };
+    let mut rows = vec![];
+    for method in GAP_FROM_SMBS {
+        let spec = crate::agent::AgentSpec { method, ..cfg.agent_spec() };
+        let mut agent = crate::agent::Agent::new(task.clone(), spec, &mut seeded(cfg.seed, Stream::Init))?;
+        agent.load(dir)?;
+        let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
+        rows.push(derived(method, "", e));
+    }
+    let table = task.table().ok_or_else(|| config_err("optimum-gap", format!("{} has no table", cfg.env)))?;
+    let exact_q = crate::policy::value_iteration(&table, task.gamma(), 1e-10);
+    let true_model = crate::model::TrueModel::new(task.clone());
+    let learned = || crate::policy::Learned { q: Some(&exact_q), model: Some(&true_model), augmented: None };
+    let spec = crate::policy::PolicySpec {
+        delay: cfg.max_delay(),
+        smbs: cfg.smbs.clone(),
+        max_amdp_states: cfg.max_amdp_states,
+        delays: cfg.delay_config(),
+    };
+    for method in GAP_TRUE {
+        let mut policy = crate::policy::build(method, &spec, task.as_ref())?;
+        policy.refresh(learned())?;
+        let env = crate::env::Delayed::new(crate::env::wrap(task.clone()), cfg.delay_config())?;
+        let mut act = |info: &crate::env::AugmentedState, rng: &mut crate::rng::Rng| policy.act(info, learned(), rng);
+        let mut fill = crate::eval::no_greedy_fill("the exact reference block");
+        let e = crate::eval::evaluate_env(
+            env,
+            task.gamma(),
+            cfg.final_eval_steps,
+            cfg.final_eval_seed(),
+            &mut act,
+            &mut fill,
+        )?;
+        rows.push(derived(method, TRUE_VARIANT, e));
+    }
+    Ok(rows)
 }
 
 /// Runs the optimum-gap grid and draws its figure.
 pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let runs = gap_runs(params)?;
     let bar = progress(runs.len() as u64, "optimum-gap");
-    let rows = to_rows(Experiment::OptimumGap, run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?);
+    let mut rows = to_rows(Experiment::OptimumGap, run_sweep(&runs, &out.join("optimum-gap"), jobs, &bar)?);
     bar.finish_and_clear();
+    // The other planners on each SMBS checkpoint, and the exact references, on its episodes.
+    let smbs: Vec<ReproRow> = rows.iter().filter(|r| r.method == Method::Smbs).cloned().collect();
+    let bar = progress(smbs.len() as u64, "optimum-gap checkpoints");
+    let dir = out.join("optimum-gap").join("runs");
+    let derived: Vec<Vec<ReproRow>> =
+        crate::par::map(&smbs, jobs, |r| from_checkpoint(&dir.join(&r.id), r), || bar.inc(1))
+            .into_iter()
+            .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+    rows.extend(derived.into_iter().flatten());
     let mut panels = vec![];
     for task in GAP_TASKS {
         let series = GAP_METHODS
@@ -232,9 +323,9 @@ pub fn run_gap(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<Repr
                     .gap_delays
                     .iter()
                     .map(|&d| {
-                        let (lo, hi) = gap_bounds(&rows, task, d);
+                        let (lo, hi) = gap_bounds(&rows, task, d, "");
                         let scores: Vec<f64> =
-                            gap_values(&rows, task, d, m).into_iter().map(|v| normalised(v, lo, hi)).collect();
+                            gap_values(&rows, task, d, m, "").into_iter().map(|v| normalised(v, lo, hi)).collect();
                         mean_std(scores)
                     })
                     .collect(),

@@ -181,6 +181,11 @@ fn to_rows(results: &[SeedResult]) -> Result<Vec<ReproRow>> {
             reward_per_step: e.reward_per_step,
             episodes: e.episodes,
             fill_decided: e.fill_decided,
+            q_err_max: f64::NAN,
+            q_err_visited: f64::NAN,
+            q_err_belief: f64::NAN,
+            q_agree_visited: f64::NAN,
+            q_agree_belief: f64::NAN,
             cliff_distance: f64::NAN,
         }));
     }

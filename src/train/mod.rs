@@ -8,6 +8,7 @@
 
 #[cfg(feature = "atari")]
 pub mod atari;
+pub mod q_error;
 pub mod q_star;
 mod run_dir;
 pub mod training_loop;
@@ -339,6 +340,10 @@ pub struct RunSummary {
     /// Whether the run finished or diverged (a diverged run keeps no checkpoint).
     #[serde(default)]
     pub status: RunStatus,
+    /// On a tabular task, the learned `q*`'s error against the exact one over the final
+    /// evaluation's decisions ([`q_error`]); absent for methods without an undelayed `q*`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_error: Option<q_error::QError>,
     /// The layout version of the files that wrote it ([`FORMAT`]); a run of another
     /// version is redone rather than read as if it were current (0: before versions).
     #[serde(default)]
@@ -347,8 +352,9 @@ pub struct RunSummary {
 
 /// The version of every cached result's layout (run directories, experiment caches); a
 /// cache of another version is redone. 2: evaluations count the episodes the fill decided
-/// (a version-1 evaluation would read as none).
-pub const FORMAT: u32 = 2;
+/// (a version-1 evaluation would read as none). 3: tabular summaries measure the learned
+/// `q*`'s error (a version-2 one has none).
+pub const FORMAT: u32 = 3;
 
 /// How a run ended.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -382,6 +388,7 @@ impl RunSummary {
             train_steps_per_sec: 0.0,
             decisions_per_sec: 0.0,
             status: RunStatus::Finished,
+            q_error: None,
             format: FORMAT,
         }
     }
@@ -460,11 +467,18 @@ pub fn train_with(
 
     // The protocol's final evaluation of the best policy.
     let final_start = Instant::now();
-    let eval = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
+    let (eval, q_error) = q_error::evaluate_measuring(
+        &mut agent,
+        &task,
+        &cfg.delay_config(),
+        cfg.final_eval_steps,
+        cfg.final_eval_seed(),
+    )?;
     let final_s = final_start.elapsed().as_secs_f64();
     let updates = agent.ddqn().map_or(0, |q| q.updates());
     let summary = RunSummary {
         eval: Some(eval),
+        q_error,
         decisions_per_sec: cfg.final_eval_steps as f64 / final_s,
         ..RunSummary::of_run(&cfg.env, cfg.r.expect("resolved"), cfg.max_delay(), cfg.method, cfg.seed).with_loop(
             schedule.steps,
