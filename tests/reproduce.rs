@@ -38,7 +38,12 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         .unwrap()
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();
-    assert!(trained.iter().all(|id| ["smbs", "amdp", "optimal-amdp", "random"].iter().any(|m| id.contains(&format!("method={m},")))), "{trained:?}");
+    assert!(
+        trained
+            .iter()
+            .all(|id| ["smbs", "amdp", "optimal-amdp", "random"].iter().any(|m| id.contains(&format!("method={m},")))),
+        "{trained:?}"
+    );
     let gap: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::OptimumGap).collect();
     for smbs in gap.iter().filter(|r| r.method == Method::Smbs && r.variant.is_empty()) {
         for (m, variant) in [
@@ -47,8 +52,12 @@ fn tiny_reproduce_writes_every_file_well_formed() {
             (Method::Oblivious, ""),
             (Method::Smbs, "exact q*, true model"),
             (Method::ExactBelief, "exact q*, true model"),
+            (Method::Smbs, "learned q*, true model"),
+            (Method::DelayedQ, "exact q*, learned model"),
         ] {
-            let twin = gap.iter().find(|r| r.method == m && r.variant == variant && r.id.starts_with(&format!("{}/", smbs.id)));
+            let twin = gap
+                .iter()
+                .find(|r| r.method == m && r.variant == variant && r.id.starts_with(&format!("{}/", smbs.id)));
             let twin = twin.unwrap_or_else(|| panic!("no {m} ({variant}) row from {}", smbs.id));
             assert_eq!((twin.config.as_str(), twin.seed, twin.delay), (smbs.config.as_str(), smbs.seed, smbs.delay));
         }

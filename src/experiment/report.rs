@@ -5,7 +5,8 @@ use std::fmt::Write;
 use std::path::Path;
 
 use super::results::{
-    GAP_METHODS, GAP_TRUE, METHODS, RESULT_TASKS, TRUE_VARIANT, gap_bounds, gap_settings, gap_values, normalised,
+    ABLATION_METHODS, ABLATION_VARIANTS, GAP_METHODS, GAP_TRUE, METHODS, RESULT_TASKS, TRUE_VARIANT, gap_bounds,
+    gap_settings, gap_values, normalised,
 };
 use super::{Claim, Experiment, ReproRow, ScaleParams};
 use crate::error::Result;
@@ -353,7 +354,30 @@ fn gap_section(w: &mut String, rows: &[ReproRow]) {
             }
             let _ = writeln!(w);
         }
+        ablation_table(w, rows);
     }
+}
+
+/// The 2×2 ablation of the optimum gap: SMBS and Delayed-Q with {learned, exact} `q*` ×
+/// {learned, true} model, all on each SMBS run's checkpoint and episodes.
+fn ablation_table(w: &mut String, rows: &[ReproRow]) {
+    let cells =
+        [("", "learned q*, learned model"), (ABLATION_VARIANTS[0], ""), (ABLATION_VARIANTS[1], ""), (TRUE_VARIANT, "")];
+    let name = |c: &(&'static str, &'static str)| if c.1.is_empty() { c.0 } else { c.1 };
+    let _ = writeln!(
+        w,
+        "**Which part decides the gap: {{learned, exact}} q* × {{learned, true}} model** (mean discounted return ± std over seeds; optimal AMDP for reference)\n\n| task | d | method | {} | optimal AMDP |\n|---|---|---|{}---|",
+        cells.iter().map(name).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(cells.len())
+    );
+    for (env, d) in gap_settings(rows) {
+        let optimal = pm(&gap_values(rows, &env, d, Method::OptimalAmdp, ""));
+        for m in ABLATION_METHODS {
+            let values: Vec<String> = cells.iter().map(|c| pm(&gap_values(rows, &env, d, m, c.0))).collect();
+            let _ = writeln!(w, "| {env} | {d} | {m} | {} | {optimal} |", values.join(" | "));
+        }
+    }
+    let _ = writeln!(w);
 }
 
 /// Delay robustness: each method's compared statistic per task and evaluation delay.

@@ -28,6 +28,12 @@ const GAP_FROM_SMBS: [Method; 3] = [Method::ExactBelief, Method::DelayedQ, Metho
 pub const GAP_TRUE: [Method; 4] = [Method::Smbs, Method::ExactBelief, Method::DelayedQ, Method::Oblivious];
 /// The `variant` of the reference block's rows.
 pub const TRUE_VARIANT: &str = "exact q*, true model";
+/// The mixed cells of the 2×2 ablation {learned, exact} `q*` × {learned, true} model
+/// (issue 10 §3), whose diagonal is the learned block and the exact one: the variants of
+/// their rows, each SMBS run's checkpoint with one part replaced.
+pub const ABLATION_VARIANTS: [&str; 2] = ["learned q*, true model", "exact q*, learned model"];
+/// The methods of the ablation.
+pub const ABLATION_METHODS: [Method; 2] = [Method::Smbs, Method::DelayedQ];
 /// Tasks of the optimum-gap experiment, each at r = 0.1 (ours).
 pub const GAP_TASKS: [&str; 2] = ["frozen-lake", "stormy-road"];
 
@@ -243,7 +249,15 @@ fn from_checkpoint(dir: &Path, smbs: &ReproRow) -> Result<Vec<ReproRow>> {
     let (cfg, _) = crate::train::load_run(dir)?;
     let task = cfg.task()?;
     let derived = |method: Method, variant: &str, e: crate::eval::EvalResult| ReproRow {
-        id: format!("{}/{method}{}", smbs.id, if variant.is_empty() { String::new() } else { "/true".into() }),
+        id: match variant {
+            "" => format!("{}/{method}", smbs.id),
+            // `…/delayed-q/exact-q-true-model`: the variant as a slug.
+            v => {
+                let words: Vec<&str> =
+                    v.split(|c: char| !c.is_ascii_alphanumeric()).filter(|w| !w.is_empty()).collect();
+                format!("{}/{method}/{}", smbs.id, words.join("-"))
+            }
+        },
         method,
         variant: variant.into(),
         mean_return: e.mean_return,
@@ -259,38 +273,46 @@ fn from_checkpoint(dir: &Path, smbs: &ReproRow) -> Result<Vec<ReproRow>> {
         ..smbs.clone()
     };
     let mut rows = vec![];
-    for method in GAP_FROM_SMBS {
-        let spec = crate::agent::AgentSpec { method, ..cfg.agent_spec() };
-        let mut agent = crate::agent::Agent::new(task.clone(), spec, &mut seeded(cfg.seed, Stream::Init))?;
-        agent.load(dir)?;
-        let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
-        rows.push(derived(method, "", e));
+    // The checkpoint's own q*, with its own model or the true one.
+    for (methods, model, variant) in [
+        (&GAP_FROM_SMBS[..], cfg.model, ""),
+        (&ABLATION_METHODS[..], crate::agent::ModelKind::True, ABLATION_VARIANTS[0]),
+    ] {
+        for &method in methods {
+            let spec = crate::agent::AgentSpec { method, model, ..cfg.agent_spec() };
+            let mut agent = crate::agent::Agent::new(task.clone(), spec, &mut seeded(cfg.seed, Stream::Init))?;
+            agent.load(dir)?;
+            let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
+            rows.push(derived(method, variant, e));
+        }
     }
+    // Value iteration's q*, with the true model or the checkpoint's.
     let table = task.table().ok_or_else(|| config_err("optimum-gap", format!("{} has no table", cfg.env)))?;
     let exact_q = crate::policy::value_iteration(&table, task.gamma(), 1e-10);
     let true_model = crate::model::TrueModel::new(task.clone());
-    let learned = || crate::policy::Learned { q: Some(&exact_q), model: Some(&true_model), augmented: None };
+    let mut learned_model = crate::model::TabularModel::new(table.n_states(), table.n_actions());
+    learned_model.load(&dir.join("model.safetensors"))?;
     let spec = crate::policy::PolicySpec {
         delay: cfg.max_delay(),
         smbs: cfg.smbs.clone(),
         max_amdp_states: cfg.max_amdp_states,
         delays: cfg.delay_config(),
     };
-    for method in GAP_TRUE {
-        let mut policy = crate::policy::build(method, &spec, task.as_ref())?;
-        policy.refresh(learned())?;
-        let env = crate::env::Delayed::new(crate::env::wrap(task.clone()), cfg.delay_config())?;
-        let mut act = |info: &crate::env::AugmentedState, rng: &mut crate::rng::Rng| policy.act(info, learned(), rng);
-        let mut fill = crate::eval::no_greedy_fill("the exact reference block");
-        let e = crate::eval::evaluate_env(
-            env,
-            task.gamma(),
-            cfg.final_eval_steps,
-            cfg.final_eval_seed(),
-            &mut act,
-            &mut fill,
-        )?;
-        rows.push(derived(method, TRUE_VARIANT, e));
+    let cells: [(&[Method], &dyn crate::model::Model, &str); 2] =
+        [(&GAP_TRUE, &true_model, TRUE_VARIANT), (&ABLATION_METHODS, &learned_model, ABLATION_VARIANTS[1])];
+    for (methods, model, variant) in cells {
+        let learned = || crate::policy::Learned { q: Some(&exact_q), model: Some(model), augmented: None };
+        for &method in methods {
+            let mut policy = crate::policy::build(method, &spec, task.as_ref())?;
+            policy.refresh(learned())?;
+            let env = crate::env::Delayed::new(crate::env::wrap(task.clone()), cfg.delay_config())?;
+            let mut act =
+                |info: &crate::env::AugmentedState, rng: &mut crate::rng::Rng| policy.act(info, learned(), rng);
+            let mut fill = crate::eval::no_greedy_fill("the exact references");
+            let (steps, seed) = (cfg.final_eval_steps, cfg.final_eval_seed());
+            let e = crate::eval::evaluate_env(env, task.gamma(), steps, seed, &mut act, &mut fill)?;
+            rows.push(derived(method, variant, e));
+        }
     }
     Ok(rows)
 }
