@@ -373,16 +373,16 @@ impl<E: Env> Delayed<E> {
         }
         self.live = false;
         self.observed = self.env.reset(seed);
+        let (n, task) = (self.n_actions, self.env.task().clone());
+        let mut choose = |obs: &Obs| {
+            let a = choose(obs)?;
+            if a >= n {
+                task.check_action(a)?;
+            }
+            Ok(a)
+        };
         if let Some(v) = &mut self.varying {
-            let (n, task) = (self.n_actions, self.env.task().clone());
-            let mut checked = |obs: &Obs| {
-                let a = choose(obs)?;
-                if a >= n {
-                    task.check_action(a)?;
-                }
-                Ok(a)
-            };
-            return v.reset(&mut self.env, self.observed.clone(), &mut checked, seed);
+            return v.reset(&mut self.env, self.observed.clone(), &mut choose, seed);
         }
         self.pending.clear();
         self.arrivals.clear();
@@ -394,9 +394,6 @@ impl<E: Env> Delayed<E> {
             // repeats the last choice.
             if !self.env_done {
                 last = choose(self.env.obs())?;
-                if last >= self.n_actions {
-                    self.env.task().check_action(last)?;
-                }
                 self.apply(last)?;
             }
             self.pending.push_back(last);

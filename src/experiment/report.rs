@@ -22,6 +22,17 @@ fn pm(v: &[f64]) -> String {
     format!("{m:.3} ± {s:.3}")
 }
 
+/// The distinct `keys`, in the order they first appear (the settings a table has a row for).
+fn distinct<T: PartialEq>(keys: impl Iterator<Item = T>) -> Vec<T> {
+    let mut out = vec![];
+    for k in keys {
+        if !out.contains(&k) {
+            out.push(k);
+        }
+    }
+    out
+}
+
 /// Writes `out/report.md`: a header, the claims, then one section per experiment that ran.
 pub fn write(
     out: &Path,
@@ -121,12 +132,8 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
 
 /// The return scale and margin of every results setting (see [`super::claims::return_scale`]).
 fn scale_table(w: &mut String, rows: &[ReproRow]) {
-    let mut settings: Vec<(&str, f64, usize)> = vec![];
-    for r in rows.iter().filter(|r| r.experiment == Experiment::Results) {
-        if !settings.contains(&(r.env.as_str(), r.r, r.delay)) {
-            settings.push((r.env.as_str(), r.r, r.delay));
-        }
-    }
+    let settings =
+        distinct(rows.iter().filter(|r| r.experiment == Experiment::Results).map(|r| (r.env.as_str(), r.r, r.delay)));
     if settings.is_empty() {
         return;
     }
@@ -164,12 +171,7 @@ fn results_section(w: &mut String, rows: &[ReproRow]) {
     if !res.is_empty() {
         let _ = writeln!(w, "## Results\n\n![results](figures/results.png)\n");
         for task in RESULT_TASKS {
-            let mut settings: Vec<(f64, usize)> = vec![];
-            for r in res.iter().filter(|r| r.env == task) {
-                if !settings.contains(&(r.r, r.delay)) {
-                    settings.push((r.r, r.delay));
-                }
-            }
+            let settings = distinct(res.iter().filter(|r| r.env == task).map(|r| (r.r, r.delay)));
             if settings.is_empty() {
                 continue;
             }
@@ -216,13 +218,7 @@ The share of final-evaluation episodes, over all seeds, that ended before any ac
         METHODS.map(|m| m.to_string()).join(" | "),
         "---|".repeat(METHODS.len())
     );
-    let mut settings: Vec<(&str, f64, usize, &str)> = vec![];
-    for r in &res {
-        let key = (r.env.as_str(), r.r, r.delay, r.fill.as_str());
-        if !settings.contains(&key) {
-            settings.push(key);
-        }
-    }
+    let settings = distinct(res.iter().map(|r| (r.env.as_str(), r.r, r.delay, r.fill.as_str())));
     for (env, r, d, fill) in settings {
         let cells: Vec<String> = METHODS
             .iter()
@@ -253,13 +249,7 @@ fn q_error_section(w: &mut String, rows: &[ReproRow]) {
         w,
         "### The learned q* against the exact q*\n\nOn the tabular tasks, each run's learned undelayed q* against value iteration's, over its final evaluation's decisions: the states the agent observed (visited) and the true belief over the current state (belief; where SMBS reads q*). Means over seeds; \"agree\" is the share where the greedy actions agree.\n\n| experiment | task | r | d | method | max abs err | mean abs err (visited) | mean abs err (belief) | agree (visited) | agree (belief) |\n|---|---|---|---|---|---|---|---|---|---|"
     );
-    let mut settings: Vec<(Experiment, &str, f64, usize, Method)> = vec![];
-    for r in &measured {
-        let key = (r.experiment, r.env.as_str(), r.r, r.delay, r.method);
-        if !settings.contains(&key) {
-            settings.push(key);
-        }
-    }
+    let settings = distinct(measured.iter().map(|r| (r.experiment, r.env.as_str(), r.r, r.delay, r.method)));
     for (e, env, r, d, m) in settings {
         let of: Vec<&&ReproRow> = measured
             .iter()
@@ -347,8 +337,8 @@ fn gap_section(w: &mut String, rows: &[ReproRow]) {
                 for &m in methods {
                     let v = gap_values(rows, &env, d, m, variant);
                     let norm: Vec<f64> = v.iter().map(|&x| normalised(x, lo, hi)).collect();
-                    let gap =
-                        mean_std(gap_values(rows, &env, d, Method::OptimalAmdp, "")).0 - mean_std(v.iter().copied()).0;
+                    // `hi` is the optimal AMDP's mean, the same in both blocks.
+                    let gap = hi - mean_std(v.iter().copied()).0;
                     let _ = writeln!(w, "| {env} | {d} | {m} | {} | {gap:.3} | {} |", pm(&v), pm(&norm));
                 }
             }

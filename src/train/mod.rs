@@ -466,15 +466,13 @@ pub fn train_with(
     };
 
     // The protocol's final evaluation of the best policy.
-    let final_start = Instant::now();
-    let (eval, q_error) = q_error::evaluate_measuring(
+    let (eval, final_s, q_error) = q_error::evaluate_measuring(
         &mut agent,
         &task,
         &cfg.delay_config(),
         cfg.final_eval_steps,
         cfg.final_eval_seed(),
     )?;
-    let final_s = final_start.elapsed().as_secs_f64();
     let updates = agent.ddqn().map_or(0, |q| q.updates());
     let summary = RunSummary {
         eval: Some(eval),
@@ -497,7 +495,7 @@ pub fn train_with(
 /// left, and its summary says `diverged` with the error, so a sweep counts it apart and does
 /// not redo it.
 fn record_divergence(dir: &RunDir, cfg: &TrainConfig, e: &crate::error::Error) -> Result<()> {
-    for name in ["q.safetensors", "model.safetensors"] {
+    for name in ["q.safetensors", "fill-q.safetensors", "model.safetensors"] {
         let path = dir.file(name);
         if path.exists() {
             std::fs::remove_file(&path)

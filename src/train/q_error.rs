@@ -20,32 +20,41 @@ use crate::agent::Agent;
 use crate::env::{AugmentedState, DelayConfig, Task, TransitionTable};
 use crate::error::Result;
 use crate::eval::EvalResult;
-use crate::policy::{ExactBelief, Method, TableQ, value_iteration};
+use crate::policy::{ExactBelief, TableQ, value_iteration};
 use crate::stats::argmax;
 
 /// [`Agent::evaluate`], also measuring the learned `q*`'s error over the evaluation's
-/// decisions where it can be: on a tabular task, for a method with an undelayed `q*`, and
-/// where the belief can be propagated (not under hidden timestamps).
+/// decisions where it can be: on a tabular task, for a method with an undelayed `q*`
+/// ([`Agent::q_table`]), and where the belief can be propagated (not under hidden
+/// timestamps). Returns the evaluation, its own wall time in seconds (the decisions are
+/// only recorded while it runs; their beliefs are propagated after it, so the measured
+/// decision rate is the policy's), and the error.
 pub fn evaluate_measuring(
     agent: &mut Agent,
     task: &Arc<dyn Task>,
     delay: &DelayConfig,
     steps: usize,
     seed: u64,
-) -> Result<(EvalResult, Option<QError>)> {
-    let has_q = agent.method().learns() && agent.method() != Method::Amdp;
-    let mut weights = task.table().filter(|_| has_q).map(Weights::new);
+) -> Result<(EvalResult, f64, Option<QError>)> {
+    // The learned q* does not change while it is evaluated.
+    let learned = agent.q_table().filter(|_| task.table().is_some());
+    let mut decisions: Vec<AugmentedState> = vec![];
     let mut record = |info: &AugmentedState| {
-        if weights.as_mut().is_some_and(|w| w.record(info).is_err()) {
-            weights = None;
+        if learned.is_some() {
+            decisions.push(info.clone());
         }
     };
+    let start = std::time::Instant::now();
     let eval = agent.evaluate_observing(task, delay, steps, seed, &mut record)?;
-    let error = weights.and_then(|w| {
-        let exact = value_iteration(&task.table()?, task.gamma(), 1e-10);
-        w.error(&agent.q_table()?, &exact)
+    let seconds = start.elapsed().as_secs_f64();
+    let error = learned.and_then(|learned| {
+        let table = task.table()?;
+        let exact = value_iteration(&table, task.gamma(), 1e-10);
+        let mut weights = Weights::new(table);
+        decisions.iter().try_for_each(|info| weights.record(info)).ok()?;
+        weights.error(&learned, &exact)
     });
-    Ok((eval, error))
+    Ok((eval, seconds, error))
 }
 
 /// The learned `q*`'s error against the exact one. See the module docs.
