@@ -121,7 +121,7 @@ wait_job "$final"
 cmp "$work/repro-local/runs.csv" "$work/repro/runs.csv" || fail "the Slurm reproduction's runs.csv differs from the local one's"
 # The final job trained none of the arrays' runs again.
 log=$(cat "$work/repro/slurm/logs/reproduce_$final.out")
-for exp in results return-scale optimum-gap delay-robustness; do
+for exp in results return-scale amdp-tuning optimum-gap delay-robustness; do
     grep -q "$work/repro/$exp: [0-9]* runs cached, 0 redone: config changed, 0 to run" <<<"$log" ||
         fail "the final job did not find $exp's runs cached: $log"
 done

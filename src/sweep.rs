@@ -167,6 +167,11 @@ pub struct RunRow {
     pub q_agree_visited: f64,
     /// The same share under the belief distribution.
     pub q_agree_belief: f64,
+    /// Seconds the run took (training and its final evaluation, one thread). Not in
+    /// `runs.csv`, which must not depend on the clock: a resumed or Slurm sweep writes the
+    /// same file as an uninterrupted local one.
+    #[serde(skip)]
+    pub wall_s: f64,
 }
 
 impl RunRow {
@@ -198,6 +203,7 @@ impl RunRow {
             q_err_belief: q.map_or(f64::NAN, |q| q.mean_abs_belief),
             q_agree_visited: q.map_or(f64::NAN, |q| q.agree_visited),
             q_agree_belief: q.map_or(f64::NAN, |q| q.agree_belief),
+            wall_s: s.wall_s,
         })
     }
 }

@@ -71,7 +71,11 @@ fn normalise(name: &str, text: &str) -> String {
     text.lines()
         .filter(|l| {
             let l = l.to_lowercase();
-            !(l.contains("wall time") || l.contains("projected") || l.contains("ms per") || l.starts_with("wrote "))
+            !(l.contains("wall time")
+                || l.contains("cpu-s")
+                || l.contains("projected")
+                || l.contains("ms per")
+                || l.starts_with("wrote "))
         })
         .map(|l| format!("{l}\n"))
         .collect()

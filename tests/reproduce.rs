@@ -14,6 +14,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     let rows = read_rows(&out.join("runs.csv")).unwrap();
     for exp in [
         Experiment::Results,
+        Experiment::ReturnScale,
+        Experiment::AmdpTuning,
         Experiment::QRobustness,
         Experiment::CliffPaths,
         Experiment::CliffRisk,
@@ -27,6 +29,17 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
+    // 4 tasks × 6 candidates × 2 seeds, each row named by its candidate, and the results'
+    // AMDP runs trained with the declared setting, not the DDQN default.
+    let tuning: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::AmdpTuning).collect();
+    assert_eq!(tuning.len(), 48);
+    assert!(tuning.iter().all(|r| r.method == Method::Amdp && r.variant.starts_with("lr ")));
+    for r in rows.iter().filter(|r| r.experiment == Experiment::Results && r.method == Method::Amdp) {
+        let text = std::fs::read_to_string(out.join("results/runs").join(&r.id).join("config.toml")).unwrap();
+        let cfg: delayrl::train::TrainConfig = toml::from_str(&text).unwrap();
+        let c = delayrl::experiment::amdp_tuning::declared(&r.env).unwrap();
+        assert_eq!((cfg.ddqn.learning_rate, cfg.ddqn.hidden), (c.learning_rate, vec![c.width; 2]), "{}", r.id);
+    }
     // 3 tasks × 3 methods × 2 seeds × 4 evaluation delays, and the optimal AMDP once per
     // tabular task.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::DelayRobustness).count(), 74);
@@ -88,6 +101,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
         "![results](figures/results.png)",
         "## Cliff",
         "## Optimum gap",
+        "## AMDP tuning (ours)",
+        "(**declared**)",
     ] {
         assert!(report.contains(needle), "report lacks {needle}");
     }
@@ -139,6 +154,7 @@ fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> Repr
         q_agree_visited: f64::NAN,
         q_agree_belief: f64::NAN,
         cliff_distance: f64::NAN,
+        wall_s: 0.0,
     }
 }
 

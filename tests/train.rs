@@ -111,6 +111,7 @@ fn grids_expand_in_order_and_the_statistics_follow_the_protocol() {
         q_err_belief: f64::NAN,
         q_agree_visited: f64::NAN,
         q_agree_belief: f64::NAN,
+        wall_s: 0.0,
     };
     let stats = setting_stats(&[row(0, 1.0), row(1, 5.0), row(2, 3.0), row(3, 4.0), row(4, 2.0)]);
     assert_eq!(stats.len(), 1);

@@ -328,6 +328,7 @@ fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize
                 q_agree_visited: f64::NAN,
                 q_agree_belief: f64::NAN,
                 cliff_distance: f64::NAN,
+                wall_s: 0.0,
             })
         },
         || bar.inc(1),

@@ -210,6 +210,7 @@ fn to_rows(settings: &[Setting], params: &ScaleParams) -> Result<Vec<ReproRow>> 
                 q_agree_visited: f64::NAN,
                 q_agree_belief: f64::NAN,
                 cliff_distance: s.distance,
+                wall_s: 0.0,
             })
         })
         .collect()

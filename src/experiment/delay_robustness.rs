@@ -82,7 +82,7 @@ pub fn runs(params: &ScaleParams) -> Result<Vec<Run>> {
                 Method::OptimalAmdp if spec != SETTINGS[0].1 => format!("env={env},method={method},delay={spec}"),
                 _ => format!("env={env},method={method},seed={seed}"),
             };
-            let config = TrainConfig {
+            let config = super::amdp_tuning::tuned(TrainConfig {
                 env: env.into(),
                 r: Some(r),
                 delay: parse(spec)?,
@@ -91,7 +91,7 @@ pub fn runs(params: &ScaleParams) -> Result<Vec<Run>> {
                 seed,
                 fill: super::default_fill(env),
                 ..params.base()
-            };
+            });
             config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
             runs.push(Run { id, config });
         }
@@ -144,6 +144,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 q_agree_visited: f64::NAN,
                 q_agree_belief: f64::NAN,
                 cliff_distance: f64::NAN,
+                wall_s: 0.0,
             };
             if row.method == Method::OptimalAmdp {
                 let own = runs.iter().find(|r| r.id == row.id).map(|r| r.config.delay.to_string());
@@ -156,16 +157,19 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                     steps: row.final_eval_steps,
                     fill_decided: row.fill_decided,
                 };
-                return Ok(vec![as_row(&own, e)]);
+                return Ok(vec![ReproRow { wall_s: row.wall_s, ..as_row(&own, e) }]);
             }
             let (mut cfg, mut agent) = load_run(&dir.join("runs").join(&row.id))?;
             let task = cfg.task()?;
+            // The run's own time goes on its first row, so that a sum over rows counts it once.
             SETTINGS
                 .iter()
-                .map(|&(_, spec)| {
+                .enumerate()
+                .map(|(k, &(_, spec))| {
                     cfg.delay = parse(spec)?;
                     let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
-                    Ok(as_row(spec, e))
+                    let wall_s = if k == 0 { row.wall_s } else { 0.0 };
+                    Ok(ReproRow { wall_s, ..as_row(spec, e) })
                 })
                 .collect()
         },

@@ -11,6 +11,7 @@
 //! Every experiment is resumable: sweeps skip finished runs, and the others cache their
 //! results in their own directory.
 
+pub mod amdp_tuning;
 #[cfg(feature = "atari")]
 pub mod atari;
 pub mod claims;
@@ -266,6 +267,8 @@ pub enum Experiment {
     /// The references the results' equivalence margins are computed from (ours): per task
     /// and `r`, random and the best computable return (run with the results).
     ReturnScale,
+    /// AMDP's Double DQN settings per results task (ours; run with the results).
+    AmdpTuning,
     /// Two consecutive Q snapshots on Stormy Road, SMBS vs Delayed-Q.
     QRobustness,
     /// Cliff: the paths SMBS takes for each α (the rows at slip 0.2; see `cliff.rs`).
@@ -282,9 +285,10 @@ pub enum Experiment {
 
 impl Experiment {
     /// Every experiment, in report order.
-    pub const ALL: [Experiment; 8] = [
+    pub const ALL: [Experiment; 9] = [
         Experiment::Results,
         Experiment::ReturnScale,
+        Experiment::AmdpTuning,
         Experiment::QRobustness,
         Experiment::CliffPaths,
         Experiment::CliffRisk,
@@ -297,6 +301,7 @@ impl Experiment {
         match self {
             Experiment::Results => "results",
             Experiment::ReturnScale => "return-scale",
+            Experiment::AmdpTuning => "amdp-tuning",
             Experiment::QRobustness => "q-robustness",
             Experiment::CliffPaths => "cliff-paths",
             Experiment::CliffRisk => "cliff-risk",
@@ -383,6 +388,12 @@ pub struct ReproRow {
     pub q_agree_belief: f64,
     /// Cliff: mean distance from the cliff row over visited states (NaN elsewhere).
     pub cliff_distance: f64,
+    /// Seconds the training run behind the row took, its final evaluation included, on one
+    /// thread (0 for a row derived from another run's checkpoint, or that trained nothing).
+    /// The report's compute lines sum it; it is not in `runs.csv`, which must not depend
+    /// on the clock (a Slurm reproduction writes the same file as a local one).
+    #[serde(skip)]
+    pub wall_s: f64,
 }
 
 /// What `reproduce` is asked to do.
@@ -489,11 +500,12 @@ fn wanted_by(opts: &ReproOptions) -> Result<impl Fn(Experiment) -> bool> {
         .map(|o| o.parse())
         .collect::<std::result::Result<_, _>>()
         .map_err(|e| config_err("--only", e))?;
-    // The results' margins need their return scale, so it runs with them.
+    // The results' margins need their return scale, and their AMDP its tuning check, so
+    // both run with them.
     Ok(move |e: Experiment| {
         (only.is_empty() && e != Experiment::Atari)
             || only.contains(&e)
-            || (e == Experiment::ReturnScale && only.contains(&Experiment::Results))
+            || (matches!(e, Experiment::ReturnScale | Experiment::AmdpTuning) && only.contains(&Experiment::Results))
     })
 }
 
@@ -513,6 +525,9 @@ pub fn sweep_parts(opts: &ReproOptions) -> Result<Vec<(Experiment, PathBuf, Vec<
             opts.out.join("return-scale"),
             results::scale_runs(&params, &opts.tasks)?,
         ));
+    }
+    if wanted(Experiment::AmdpTuning) {
+        parts.push((Experiment::AmdpTuning, opts.out.join("amdp-tuning"), amdp_tuning::runs(&params, &opts.tasks)?));
     }
     if wanted(Experiment::OptimumGap) {
         parts.push((Experiment::OptimumGap, opts.out.join("optimum-gap"), results::gap_runs(&params)?));
@@ -542,6 +557,9 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     }
     if wanted(Experiment::ReturnScale) {
         timed("return-scale", &mut || results::run_scale(&params, &opts.out, opts.jobs, &opts.tasks))?;
+    }
+    if wanted(Experiment::AmdpTuning) {
+        timed("amdp-tuning", &mut || amdp_tuning::run(&params, &opts.out, opts.jobs, &opts.tasks))?;
     }
     if wanted(Experiment::QRobustness) {
         timed("q-robustness", &mut || robustness::run(&params, &opts.out, opts.jobs))?;

@@ -45,7 +45,7 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
             for &r in rs {
                 for seed in 0..params.seeds {
                     let id = format!("env={env},delay={delay},method={method},r={},seed={seed}", toml::Value::Float(r));
-                    let config = TrainConfig {
+                    let config = super::amdp_tuning::tuned(TrainConfig {
                         env: env.into(),
                         r: Some(r),
                         delay: DelayProcess::Constant(delay),
@@ -53,7 +53,7 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
                         seed,
                         fill: super::default_fill(env),
                         ..params.base()
-                    };
+                    });
                     config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
                     runs.push(Run { id, config });
                 }
@@ -64,37 +64,41 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
 }
 
 fn to_rows(experiment: Experiment, rows: Vec<RunRow>) -> Vec<ReproRow> {
-    rows.into_iter()
-        .map(|r| ReproRow {
-            experiment,
-            id: r.id,
-            env: r.env,
-            r: r.r,
-            delay: r.delay,
-            method: r.method,
-            alpha: r.alpha,
-            seed: r.seed,
-            steps: r.steps,
-            eval_steps: r.eval_steps,
-            final_eval_steps: r.final_eval_steps,
-            m: r.m,
-            fill: r.fill,
-            config: r.config,
-            variant: String::new(),
-            mean_return: r.mean_return,
-            std_return: f64::NAN,
-            mean_discounted: r.mean_discounted,
-            reward_per_step: r.reward_per_step,
-            episodes: r.episodes,
-            fill_decided: r.fill_decided,
-            q_err_max: r.q_err_max,
-            q_err_visited: r.q_err_visited,
-            q_err_belief: r.q_err_belief,
-            q_agree_visited: r.q_agree_visited,
-            q_agree_belief: r.q_agree_belief,
-            cliff_distance: f64::NAN,
-        })
-        .collect()
+    rows.into_iter().map(|r| to_row(experiment, r)).collect()
+}
+
+/// A sweep's row as a row of `experiment`.
+pub fn to_row(experiment: Experiment, r: RunRow) -> ReproRow {
+    ReproRow {
+        experiment,
+        id: r.id,
+        env: r.env,
+        r: r.r,
+        delay: r.delay,
+        method: r.method,
+        alpha: r.alpha,
+        seed: r.seed,
+        steps: r.steps,
+        eval_steps: r.eval_steps,
+        final_eval_steps: r.final_eval_steps,
+        m: r.m,
+        fill: r.fill,
+        config: r.config,
+        variant: String::new(),
+        mean_return: r.mean_return,
+        std_return: f64::NAN,
+        mean_discounted: r.mean_discounted,
+        reward_per_step: r.reward_per_step,
+        episodes: r.episodes,
+        fill_decided: r.fill_decided,
+        q_err_max: r.q_err_max,
+        q_err_visited: r.q_err_visited,
+        q_err_belief: r.q_err_belief,
+        q_agree_visited: r.q_agree_visited,
+        q_agree_belief: r.q_agree_belief,
+        cliff_distance: f64::NAN,
+        wall_s: r.wall_s,
+    }
 }
 
 /// The `r` values a scale runs for `task`.
@@ -270,6 +274,7 @@ fn from_checkpoint(dir: &Path, smbs: &ReproRow) -> Result<Vec<ReproRow>> {
         q_err_belief: f64::NAN,
         q_agree_visited: f64::NAN,
         q_agree_belief: f64::NAN,
+        wall_s: 0.0,
         ..smbs.clone()
     };
     let mut rows = vec![];

@@ -187,6 +187,7 @@ fn to_rows(results: &[SeedResult]) -> Result<Vec<ReproRow>> {
             q_agree_visited: f64::NAN,
             q_agree_belief: f64::NAN,
             cliff_distance: f64::NAN,
+            wall_s: 0.0,
         }));
     }
     Ok(rows)

@@ -353,8 +353,9 @@ pub struct RunSummary {
 /// The version of every cached result's layout (run directories, experiment caches); a
 /// cache of another version is redone. 2: evaluations count the episodes the fill decided
 /// (a version-1 evaluation would read as none). 3: tabular summaries measure the learned
-/// `q*`'s error (a version-2 one has none).
-pub const FORMAT: u32 = 3;
+/// `q*`'s error (a version-2 one has none). 4: evaluations run every episode begun within
+/// the budget to its end (a version-3 one dropped the unfinished last episode).
+pub const FORMAT: u32 = 4;
 
 /// How a run ended.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -477,7 +478,7 @@ pub fn train_with(
     let summary = RunSummary {
         eval: Some(eval),
         q_error,
-        decisions_per_sec: cfg.final_eval_steps as f64 / final_s,
+        decisions_per_sec: eval.steps as f64 / final_s,
         ..RunSummary::of_run(&cfg.env, cfg.r.expect("resolved"), cfg.max_delay(), cfg.method, cfg.seed).with_loop(
             schedule.steps,
             &outcome,

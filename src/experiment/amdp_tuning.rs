@@ -1,0 +1,313 @@
+//! The `amdp-tuning` experiment (issue 10 §3, ours): a small sweep of AMDP's Double DQN
+//! settings per results task, so that the reproduction compares SMBS with a tuned baseline,
+//! not with AMDP at settings chosen for another method.
+//!
+//! Each results task is tuned at one setting: its grid's middle `r` (the first with fewer
+//! `r` values) at the scale's first delay, with the scale's budget and `min(seeds, 3)` seeds.
+//! The candidates are the learning rate × the hidden width; the update schedule (every
+//! `train_freq` steps, Polyak τ = 0.005) is the protocol's and is shared by every method,
+//! and AMDP's one encoding of the pending actions (one-hot, appended) is the only one
+//! implemented. The results use the per-task setting declared in [`DECLARED`], chosen from
+//! a paper-scale run of this sweep; the report checks the declaration against the sweep
+//! that ran with it (the declared setting is the best, or not significantly below it by
+//! Welch's t-test at the claims' level), so a stale choice shows.
+
+use std::fmt::Write;
+use std::path::Path;
+
+use super::claims::{LEVEL, compared};
+use super::{Experiment, ReproRow, ScaleParams, progress};
+use crate::env::DelayProcess;
+use crate::error::{Result, config_err};
+use crate::policy::Method;
+use crate::stats::{mean_std, welch};
+use crate::sweep::{Run, RunRow, run_sweep};
+use crate::train::TrainConfig;
+
+/// A candidate setting: the Adam learning rate and the width of both hidden layers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Units in each of the two hidden layers.
+    pub width: usize,
+}
+
+impl Candidate {
+    /// The label of its rows (`variant`) and of the report's table.
+    pub fn label(&self) -> String {
+        format!("lr {:e}, 2×{}", self.learning_rate, self.width)
+    }
+    fn apply(&self, config: &mut TrainConfig) {
+        config.ddqn.learning_rate = self.learning_rate;
+        config.ddqn.hidden = vec![self.width; 2];
+    }
+}
+
+/// The sweep: learning rates {2.5e-4, 5e-4 (the DDQN default), 1e-3} × widths {64 (the
+/// paper's), 128}. 256 units made a Stormy Road run at d = 5 ten times slower than 64 (677
+/// against 7,000 steps/s), too slow for a sweep that runs with every reproduction.
+pub const CANDIDATES: [Candidate; 6] = [
+    Candidate { learning_rate: 2.5e-4, width: 64 },
+    Candidate { learning_rate: 5e-4, width: 64 },
+    Candidate { learning_rate: 1e-3, width: 64 },
+    Candidate { learning_rate: 2.5e-4, width: 128 },
+    Candidate { learning_rate: 5e-4, width: 128 },
+    Candidate { learning_rate: 1e-3, width: 128 },
+];
+
+/// The setting AMDP trains with in the reproduction, per results task, from the sweep at
+/// paper scale on 2026-12-16 (docs/design.md §5.40 has its numbers): CartPole's best by far
+/// (500 in 3 of 3 seeds against 140 at the default), Stormy Road's best mean, and on Frozen
+/// Lake, where all six candidates score 0.68–0.72, the cheaper of the two best. Puddle World
+/// keeps the default: no candidate leaves the −1,000 of an episode that times out.
+pub const DECLARED: [(&str, Candidate); 4] = [
+    ("stormy-road", Candidate { learning_rate: 2.5e-4, width: 128 }),
+    ("cartpole", Candidate { learning_rate: 1e-3, width: 128 }),
+    ("frozen-lake", Candidate { learning_rate: 2.5e-4, width: 64 }),
+    ("puddle-world", Candidate { learning_rate: 5e-4, width: 64 }),
+];
+
+/// The declared setting of `env`, if it is a results task.
+pub fn declared(env: &str) -> Option<Candidate> {
+    DECLARED.iter().find(|(e, _)| *e == env).map(|(_, c)| *c)
+}
+
+/// `config` with AMDP's declared setting for its task; other methods unchanged.
+pub fn tuned(mut config: TrainConfig) -> TrainConfig {
+    if config.method == Method::Amdp
+        && let Some(c) = declared(&config.env)
+    {
+        c.apply(&mut config);
+    }
+    config
+}
+
+/// The `(r, d)` a task is tuned at under `params`.
+fn setting(params: &ScaleParams, env: &str) -> Result<(f64, usize)> {
+    let rs = super::results::task_rs(params, env)?;
+    let r = rs[rs.len().min(2) / 2];
+    let d = *params.delays.first().ok_or_else(|| config_err("delays", "the scale has no delay"))?;
+    Ok((r, d))
+}
+
+/// The sweep's runs (into `OUT/amdp-tuning/`), candidate by candidate, the seed fastest.
+pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
+    let mut runs = vec![];
+    for &env in
+        super::results::RESULT_TASKS.iter().filter(|t| only_tasks.is_empty() || only_tasks.iter().any(|o| o == *t))
+    {
+        let (r, d) = setting(params, env)?;
+        for c in CANDIDATES {
+            for seed in 0..params.seeds.min(3) {
+                let id = format!(
+                    "env={env},delay={d},r={},lr={},width={},seed={seed}",
+                    toml::Value::Float(r),
+                    toml::Value::Float(c.learning_rate),
+                    c.width
+                );
+                let mut config = TrainConfig {
+                    env: env.into(),
+                    r: Some(r),
+                    delay: DelayProcess::Constant(d),
+                    method: Method::Amdp,
+                    seed,
+                    fill: super::default_fill(env),
+                    ..params.base()
+                };
+                c.apply(&mut config);
+                config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
+                runs.push(Run { id, config });
+            }
+        }
+    }
+    Ok(runs)
+}
+
+/// Runs the sweep; each row's `variant` is its candidate's label.
+pub fn run(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String]) -> Result<Vec<ReproRow>> {
+    let runs = runs(params, only_tasks)?;
+    let bar = progress(runs.len() as u64, "amdp-tuning");
+    let rows: Vec<RunRow> = run_sweep(&runs, &out.join("amdp-tuning"), jobs, &bar)?;
+    bar.finish_and_clear();
+    // By id: a run that failed has no row, so the rows need not line up with the runs.
+    Ok(rows
+        .into_iter()
+        .map(|row| {
+            let config = runs.iter().find(|run| run.id == row.id).map(|run| &run.config);
+            let candidate = config.and_then(|c| {
+                CANDIDATES.iter().find(|k| k.learning_rate == c.ddqn.learning_rate && c.ddqn.hidden == [k.width; 2])
+            });
+            let mut r = super::results::to_row(Experiment::AmdpTuning, row);
+            r.variant = candidate.map_or_else(String::new, Candidate::label);
+            r
+        })
+        .collect())
+}
+
+/// What the sweep says of a task's declared setting.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Check {
+    /// The declared candidate has the best mean.
+    Best,
+    /// Another has a higher mean, but not significantly (Welch's p at [`LEVEL`]).
+    NotBelow {
+        /// The best candidate's label.
+        best: String,
+        /// Welch's two-sided p of the best against the declared.
+        p: f64,
+    },
+    /// The declared candidate is significantly below the best: the declaration is stale.
+    Below {
+        /// The best candidate's label.
+        best: String,
+        /// Welch's two-sided p of the best against the declared.
+        p: f64,
+    },
+    /// Too few seeds to test (fewer than 2 per candidate, or no variance).
+    Untested {
+        /// The best candidate's label.
+        best: String,
+    },
+}
+
+/// The compared statistic per candidate label for `env`, in [`CANDIDATES`] order.
+fn values(rows: &[ReproRow], env: &str) -> Vec<(String, Vec<f64>)> {
+    CANDIDATES
+        .iter()
+        .map(|c| {
+            let label = c.label();
+            let v = rows
+                .iter()
+                .filter(|x| x.experiment == Experiment::AmdpTuning && x.env == env && x.variant == label)
+                .map(compared)
+                .collect();
+            (label, v)
+        })
+        .filter(|(_, v): &(String, Vec<f64>)| !v.is_empty())
+        .collect()
+}
+
+/// Checks `env`'s declared setting against the sweep's rows; `None` if the sweep did not
+/// run for it.
+pub fn check(rows: &[ReproRow], env: &str) -> Option<Check> {
+    let values = values(rows, env);
+    let declared = declared(env)?.label();
+    let mean = |v: &[f64]| mean_std(v.iter().copied()).0;
+    let best = values.iter().max_by(|a, b| mean(&a.1).total_cmp(&mean(&b.1)))?;
+    let own = values.iter().find(|(l, _)| *l == declared)?;
+    if own.0 == best.0 || mean(&own.1) == mean(&best.1) {
+        return Some(Check::Best);
+    }
+    let best_label = best.0.clone();
+    Some(match welch(&best.1, &own.1) {
+        None => Check::Untested { best: best_label },
+        Some(t) if t.p < LEVEL => Check::Below { best: best_label, p: t.p },
+        Some(t) => Check::NotBelow { best: best_label, p: t.p },
+    })
+}
+
+/// The report's section: per task, each candidate's compared statistic (mean ± std over
+/// seeds), the declared one marked, and the check.
+pub fn section(w: &mut String, rows: &[ReproRow]) {
+    let tasks: Vec<&str> =
+        super::results::RESULT_TASKS.iter().copied().filter(|t| !values(rows, t).is_empty()).collect();
+    if tasks.is_empty() {
+        return;
+    }
+    let _ = writeln!(w, "## AMDP tuning (ours)\n");
+    let _ = writeln!(
+        w,
+        "AMDP's Double DQN at each candidate learning rate × hidden width, per results task at its middle `r` and the first delay, with this scale's budget; the statistic is the one the task's claims compare (the discounted return on Frozen Lake, the return elsewhere), mean ± std over seeds. The results train AMDP with the setting marked **declared**, chosen from a paper-scale run of this sweep; the check says whether this run agrees (the declared setting is the best, or not significantly below it by Welch's t-test at {LEVEL}).\n"
+    );
+    let _ = writeln!(w, "| task | r | d | candidate | statistic | seeds |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|");
+    for &env in &tasks {
+        let declared = declared(env).map(|c| c.label());
+        let any = rows.iter().find(|x| x.experiment == Experiment::AmdpTuning && x.env == env);
+        let (r, d) = any.map_or((f64::NAN, 0), |x| (x.r, x.delay));
+        for (label, v) in values(rows, env) {
+            let (m, s) = mean_std(v.iter().copied());
+            let mark = if declared.as_deref() == Some(label.as_str()) { " (**declared**)" } else { "" };
+            let _ = writeln!(w, "| {env} | {r} | {d} | {label}{mark} | {m:.3} ± {s:.3} | {} |", v.len());
+        }
+    }
+    let _ = writeln!(w);
+    for &env in &tasks {
+        let text = match check(rows, env) {
+            Some(Check::Best) => "the declared setting has the best mean".to_string(),
+            Some(Check::NotBelow { best, p }) => format!("{best} has a higher mean, not significantly (p = {p:.3})"),
+            Some(Check::Below { best, p }) => {
+                format!("the declared setting is significantly below {best} (p = {p:.3}): the declaration is stale")
+            }
+            Some(Check::Untested { best }) => format!("{best} has the best mean; too few seeds to test"),
+            None => "not checked".to_string(),
+        };
+        let _ = writeln!(w, "- {env}: {text}.");
+    }
+    let _ = writeln!(w);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(env: &str, c: Candidate, v: f64) -> ReproRow {
+        ReproRow {
+            experiment: Experiment::AmdpTuning,
+            id: String::new(),
+            env: env.into(),
+            r: 0.2,
+            delay: 5,
+            method: Method::Amdp,
+            alpha: 0.01,
+            seed: 0,
+            steps: 100,
+            eval_steps: 10,
+            final_eval_steps: 10,
+            m: 8,
+            fill: "greedy".into(),
+            config: "0".into(),
+            variant: c.label(),
+            mean_return: v,
+            std_return: f64::NAN,
+            mean_discounted: v,
+            reward_per_step: 0.0,
+            episodes: 10,
+            fill_decided: 0,
+            q_err_max: f64::NAN,
+            q_err_visited: f64::NAN,
+            q_err_belief: f64::NAN,
+            q_agree_visited: f64::NAN,
+            q_agree_belief: f64::NAN,
+            cliff_distance: f64::NAN,
+            wall_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_check_flags_a_declared_setting_significantly_below_the_best() {
+        let own = declared("cartpole").unwrap();
+        let other = *CANDIDATES.iter().find(|c| **c != own).unwrap();
+        let mut rows: Vec<ReproRow> = [100.0, 101.0, 99.0].iter().map(|&v| row("cartpole", own, v)).collect();
+        rows.extend([200.0, 201.0, 199.0].iter().map(|&v| row("cartpole", other, v)));
+        assert!(matches!(check(&rows, "cartpole"), Some(Check::Below { .. })));
+        // Overlapping noise: a higher mean that is not significant.
+        let mut noisy: Vec<ReproRow> = [100.0, 150.0, 50.0].iter().map(|&v| row("cartpole", own, v)).collect();
+        noisy.extend([110.0, 160.0, 60.0].iter().map(|&v| row("cartpole", other, v)));
+        assert!(matches!(check(&noisy, "cartpole"), Some(Check::NotBelow { .. })));
+        // The declared one best.
+        let best: Vec<ReproRow> = [(own, 5.0), (other, 1.0)].iter().map(|&(c, v)| row("cartpole", c, v)).collect();
+        assert_eq!(check(&best, "cartpole"), Some(Check::Best));
+        assert_eq!(check(&best, "frozen-lake"), None);
+    }
+
+    #[test]
+    fn only_amdp_takes_the_declared_setting() {
+        let base = TrainConfig { env: "cartpole".into(), method: Method::Smbs, ..TrainConfig::default() };
+        assert_eq!(tuned(base.clone()).ddqn, base.ddqn);
+        let amdp = tuned(TrainConfig { method: Method::Amdp, ..base });
+        let c = declared("cartpole").unwrap();
+        assert_eq!((amdp.ddqn.learning_rate, amdp.ddqn.hidden), (c.learning_rate, vec![c.width; 2]));
+    }
+}
