@@ -50,6 +50,17 @@ pub fn evaluate_env<E: Env>(
     // own length: dropping the unfinished last one would favour short episodes.
     let (mut run, mut in_episode) = (0, 0);
     while run < steps || in_episode > 0 {
+        // Every task here has a time limit; an environment without one would never end
+        // the episode under way, so stop it with an error instead of looping.
+        if in_episode >= crate::limits::MAX_EPISODE_STEPS {
+            return Err(crate::error::config_err(
+                "evaluation",
+                format!(
+                    "an episode ran {in_episode} steps without ending: wrap the task in a time limit of at most {}",
+                    crate::limits::MAX_EPISODE_STEPS
+                ),
+            ));
+        }
         let a = act(&info, &mut plan_rng)?;
         let out = env.step(a)?;
         (run, in_episode) = (run + 1, in_episode + 1);
@@ -107,7 +118,11 @@ mod tests {
             assert!(e.steps >= budget && e.steps < budget + 500, "ran {} steps for a budget of {budget}", e.steps);
             assert!(e.episodes >= 1);
             let counted = e.mean_return * e.episodes as f64;
-            assert_eq!(counted, e.steps as f64, "budget {budget}, d {d}: reward outside the counted episodes");
+            assert!(
+                (counted - e.steps as f64).abs() < 1e-9,
+                "budget {budget}, d {d}: {counted} of reward in the counted episodes, {} steps run",
+                e.steps
+            );
             assert_eq!(e.reward_per_step, 1.0);
         }
     }

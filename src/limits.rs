@@ -18,6 +18,9 @@ pub const MAX_BUFFER: usize = 100_000_000;
 pub const MAX_BATCH: usize = 1_000_000;
 /// Largest number of agent steps of one run or evaluation.
 pub const MAX_STEPS: usize = 10_000_000_000;
+/// Longest evaluation episode, in agent steps: far above every task's time limit (Atari's
+/// is 27,000), so only an environment without one reaches it.
+pub const MAX_EPISODE_STEPS: usize = 10_000_000;
 /// Largest number of episodes of a rollout or evaluation.
 pub const MAX_EPISODES: usize = 1_000_000;
 

@@ -324,7 +324,7 @@ pub struct ReproSubmission {
 }
 
 /// Submits the reproduction: each chosen experiment that trains a sweep (results,
-/// optimum-gap, delay-robustness) as a job array of its unfinished runs into its own
+/// return-scale, amdp-tuning, optimum-gap, delay-robustness) as a job array of its unfinished runs into its own
 /// directory, then `delayrl reproduce` with the same options as a job that starts after
 /// them (`afterany`). That job finds their runs finished and cached, runs the rest (the
 /// q-robustness, Cliff and Atari experiments, and any run an array task could not

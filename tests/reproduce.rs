@@ -34,12 +34,29 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     let tuning: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::AmdpTuning).collect();
     assert_eq!(tuning.len(), 48);
     assert!(tuning.iter().all(|r| r.method == Method::Amdp && r.variant.starts_with("lr ")));
-    for r in rows.iter().filter(|r| r.experiment == Experiment::Results && r.method == Method::Amdp) {
-        let text = std::fs::read_to_string(out.join("results/runs").join(&r.id).join("config.toml")).unwrap();
-        let cfg: delayrl::train::TrainConfig = toml::from_str(&text).unwrap();
-        let c = delayrl::experiment::amdp_tuning::declared(&r.env).unwrap();
-        assert_eq!((cfg.ddqn.learning_rate, cfg.ddqn.hidden), (c.learning_rate, vec![c.width; 2]), "{}", r.id);
+    // Every AMDP run the reproduction trains outside the sweep takes its task's declared
+    // setting; the sweep's own runs use seeds apart from the results'.
+    let mut amdp_runs = 0;
+    for exp in ["results", "optimum-gap", "delay-robustness", "amdp-tuning"] {
+        for entry in std::fs::read_dir(out.join(exp).join("runs")).unwrap() {
+            let dir = entry.unwrap().path();
+            let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+            let cfg: delayrl::train::TrainConfig = toml::from_str(&text).unwrap();
+            if cfg.method != Method::Amdp {
+                continue;
+            }
+            if exp == "amdp-tuning" {
+                assert!(cfg.seed >= delayrl::experiment::amdp_tuning::SEED_BASE, "{}", dir.display());
+                continue;
+            }
+            let c = delayrl::experiment::amdp_tuning::declared(&cfg.env).unwrap();
+            let got = (cfg.ddqn.learning_rate, cfg.ddqn.hidden.clone());
+            assert_eq!(got, (c.learning_rate, vec![c.width; 2]), "{}", dir.display());
+            amdp_runs += 1;
+        }
     }
+    // 8 in the results, 4 in the optimum gap, 6 in delay robustness.
+    assert_eq!(amdp_runs, 18);
     // 3 tasks × 3 methods × 2 seeds × 4 evaluation delays, and the optimal AMDP once per
     // tabular task.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::DelayRobustness).count(), 74);

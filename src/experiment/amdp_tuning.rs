@@ -2,8 +2,10 @@
 //! settings per results task, so that the reproduction compares SMBS with a tuned baseline,
 //! not with AMDP at settings chosen for another method.
 //!
-//! Each results task is tuned at one setting: its grid's middle `r` (the first with fewer
-//! `r` values) at the scale's first delay, with the scale's budget and `min(seeds, 3)` seeds.
+//! Each results task is tuned at one setting: its grid's middle `r` (`rs[len.min(2) / 2]`:
+//! the second of two, the only one of one) at the scale's first delay, with the scale's
+//! budget and `min(seeds, 3)` seeds of their own (from [`SEED_BASE`]): the results' seeds
+//! would make the check test the very runs the choice is then judged on.
 //! The candidates are the learning rate × the hidden width; the update schedule (every
 //! `train_freq` steps, Polyak τ = 0.005) is the protocol's and is shared by every method,
 //! and AMDP's one encoding of the pending actions (one-hot, appended) is the only one
@@ -23,6 +25,9 @@ use crate::policy::Method;
 use crate::stats::{mean_std, welch};
 use crate::sweep::{Run, RunRow, run_sweep};
 use crate::train::TrainConfig;
+
+/// The tuning runs' first seed, far from the results' `0..seeds`.
+pub const SEED_BASE: u64 = 1_000;
 
 /// A candidate setting: the Adam learning rate and the width of both hidden layers.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -99,7 +104,7 @@ pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
     {
         let (r, d) = setting(params, env)?;
         for c in CANDIDATES {
-            for seed in 0..params.seeds.min(3) {
+            for seed in (0..params.seeds.min(3)).map(|k| SEED_BASE + k) {
                 let id = format!(
                     "env={env},delay={d},r={},lr={},width={},seed={seed}",
                     toml::Value::Float(r),
@@ -164,8 +169,13 @@ pub enum Check {
         /// Welch's two-sided p of the best against the declared.
         p: f64,
     },
-    /// Too few seeds to test (fewer than 2 per candidate, or no variance).
+    /// Too few seeds to test (fewer than 2 in the declared or the best candidate).
     Untested {
+        /// The best candidate's label.
+        best: String,
+    },
+    /// The declared candidate has no rows (its runs failed, or it is not a candidate).
+    Missing {
         /// The best candidate's label.
         best: String,
     },
@@ -195,13 +205,20 @@ pub fn check(rows: &[ReproRow], env: &str) -> Option<Check> {
     let declared = declared(env)?.label();
     let mean = |v: &[f64]| mean_std(v.iter().copied()).0;
     let best = values.iter().max_by(|a, b| mean(&a.1).total_cmp(&mean(&b.1)))?;
-    let own = values.iter().find(|(l, _)| *l == declared)?;
-    if own.0 == best.0 || mean(&own.1) == mean(&best.1) {
+    let best_label = best.0.clone();
+    let Some(own) = values.iter().find(|(l, _)| *l == declared) else {
+        return Some(Check::Missing { best: best_label });
+    };
+    if mean(&own.1) >= mean(&best.1) {
         return Some(Check::Best);
     }
-    let best_label = best.0.clone();
+    if own.1.len() < 2 || best.1.len() < 2 {
+        return Some(Check::Untested { best: best_label });
+    }
+    // Two constant samples with different means: Welch has no variance to test with, but
+    // the declared setting is below the best in every seed.
     Some(match welch(&best.1, &own.1) {
-        None => Check::Untested { best: best_label },
+        None => Check::Below { best: best_label, p: 0.0 },
         Some(t) if t.p < LEVEL => Check::Below { best: best_label, p: t.p },
         Some(t) => Check::NotBelow { best: best_label, p: t.p },
     })
@@ -241,6 +258,9 @@ pub fn section(w: &mut String, rows: &[ReproRow]) {
                 format!("the declared setting is significantly below {best} (p = {p:.3}): the declaration is stale")
             }
             Some(Check::Untested { best }) => format!("{best} has the best mean; too few seeds to test"),
+            Some(Check::Missing { best }) => {
+                format!("the declared setting has no finished runs; {best} has the best mean")
+            }
             None => "not checked".to_string(),
         };
         let _ = writeln!(w, "- {env}: {text}.");
@@ -300,6 +320,16 @@ mod tests {
         let best: Vec<ReproRow> = [(own, 5.0), (other, 1.0)].iter().map(|&(c, v)| row("cartpole", c, v)).collect();
         assert_eq!(check(&best, "cartpole"), Some(Check::Best));
         assert_eq!(check(&best, "frozen-lake"), None);
+        // One seed each: nothing to test with.
+        let single: Vec<ReproRow> = [(own, 1.0), (other, 5.0)].iter().map(|&(c, v)| row("cartpole", c, v)).collect();
+        assert!(matches!(check(&single, "cartpole"), Some(Check::Untested { .. })));
+        // Constant samples, the declared below in every seed: below, though Welch has no variance.
+        let constant: Vec<ReproRow> =
+            [(own, 1.0), (own, 1.0), (other, 5.0), (other, 5.0)].iter().map(|&(c, v)| row("cartpole", c, v)).collect();
+        assert!(matches!(check(&constant, "cartpole"), Some(Check::Below { .. })));
+        // The declared setting's runs are missing.
+        let missing: Vec<ReproRow> = [(other, 5.0), (other, 4.0)].iter().map(|&(c, v)| row("cartpole", c, v)).collect();
+        assert!(matches!(check(&missing, "cartpole"), Some(Check::Missing { .. })));
     }
 
     #[test]

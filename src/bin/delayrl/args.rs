@@ -327,10 +327,10 @@ pub struct AtariTaskArgs {
 /// The arguments of `delayrl reproduce`.
 #[derive(Args)]
 pub struct ReproduceArgs {
-    /// quick (465–538 s measured on 2 cores), paper (the full protocol) or tiny (seconds).
+    /// quick (about 10 min on 2 cores), paper (the full protocol; hours) or tiny (seconds).
     #[arg(long, default_value = "quick")]
     pub scale: delayrl::experiment::Scale,
-    /// Only these experiments: results, q-robustness, cliff-paths, cliff-risk, optimum-gap, atari (atari runs only when named).
+    /// Only these experiments: results, return-scale, amdp-tuning, q-robustness, cliff-paths, cliff-risk, optimum-gap, delay-robustness, atari (atari runs only when named; results brings return-scale and amdp-tuning with it).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
     /// Output directory.
