@@ -45,6 +45,9 @@ pub struct AtariScale {
     pub final_eval_steps: usize,
     /// SMBS paths.
     pub m: usize,
+    /// The cap on agent steps per episode: ALE's usual 27,000, and 100 at tiny scale, since
+    /// an evaluation runs its last episode to the end and a Freeway episode is 2,048 steps.
+    pub max_episode_steps: usize,
 }
 
 impl AtariScale {
@@ -61,6 +64,7 @@ impl AtariScale {
                 eval_steps: 5_000,
                 final_eval_steps: 10_000,
                 m: 20,
+                max_episode_steps: 27_000,
             },
             Scale::Quick => Self {
                 games,
@@ -71,6 +75,7 @@ impl AtariScale {
                 eval_steps: 0,
                 final_eval_steps: 300,
                 m: 20,
+                max_episode_steps: 27_000,
             },
             Scale::Tiny => Self {
                 games: vec!["freeway"],
@@ -81,6 +86,7 @@ impl AtariScale {
                 eval_steps: 0,
                 final_eval_steps: 30,
                 m: 4,
+                max_episode_steps: 100,
             },
         }
     }
@@ -113,10 +119,15 @@ impl AtariScale {
             eval_every: self.eval_every,
             eval_steps: self.eval_steps,
             seed: 0,
+            max_episode_steps: self.max_episode_steps,
             ..AtariTrainConfig::default()
         };
         cfg.ddqn.learning_starts = self.learning_starts;
         cfg
+    }
+    /// The games' settings: the defaults, with this scale's episode cap.
+    fn game_config(&self) -> AtariConfig {
+        AtariConfig { max_episode_steps: self.max_episode_steps, ..AtariConfig::default() }
     }
 }
 
@@ -181,7 +192,7 @@ fn projection(sc: &AtariScale, c: &Costs) -> f64 {
 pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let sc = AtariScale::of(scale);
     let games: Vec<Arc<AtariGame>> =
-        sc.games.iter().map(|g| AtariGame::new(g, AtariConfig::default()).map(Arc::new)).collect::<Result<_>>()?;
+        sc.games.iter().map(|g| AtariGame::new(g, sc.game_config()).map(Arc::new)).collect::<Result<_>>()?;
     let jobs = jobs.max(1);
     print_projection(&sc, &games[0], jobs)?;
     train_stage(&sc, &games, out, jobs)?;
@@ -407,7 +418,7 @@ pub fn run_item(scale: Scale, out: &Path, stage: Stage, index: usize) -> Result<
     let start = |name: String, game: &str| -> Result<Option<(crate::io::DirLock, Arc<AtariGame>)>> {
         match crate::io::lock_dir(&out.join("atari").join("slurm").join("locks").join(name)) {
             Err(Error::Locked { .. }) => Ok(None),
-            lock => Ok(Some((lock?, Arc::new(AtariGame::new(game, AtariConfig::default())?)))),
+            lock => Ok(Some((lock?, Arc::new(AtariGame::new(game, sc.game_config())?)))),
         }
     };
     match stage {

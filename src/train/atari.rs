@@ -51,6 +51,9 @@ pub struct AtariTrainConfig {
     pub seed: u64,
     /// The learner ([`DdqnConfig::atari`] by default).
     pub ddqn: DdqnConfig,
+    /// The game's cap on agent steps per episode, recorded so that a cached network is
+    /// reused only for the game it was trained in; [`train`] checks it against the game.
+    pub max_episode_steps: usize,
 }
 
 impl Default for AtariTrainConfig {
@@ -63,6 +66,7 @@ impl Default for AtariTrainConfig {
             eval_steps: 5_000,
             seed: 0,
             ddqn: DdqnConfig::atari(),
+            max_episode_steps: crate::atari::AtariConfig::default().max_episode_steps,
         }
     }
 }
@@ -171,6 +175,12 @@ pub fn train(
     progress: &ProgressBar,
 ) -> Result<(NatureCnn, RunSummary)> {
     let start = std::time::Instant::now();
+    if cfg.max_episode_steps != game.config().max_episode_steps {
+        return Err(config_err(
+            "max_episode_steps",
+            format!("is {} but the game caps episodes at {}", cfg.max_episode_steps, game.config().max_episode_steps),
+        ));
+    }
     let mut learner = AtariLearner::new(game, cfg)?;
     let mut env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
     let mut eval_seed = seeded(cfg.seed, Stream::Eval);
