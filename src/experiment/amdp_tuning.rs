@@ -99,9 +99,7 @@ fn setting(params: &ScaleParams, env: &str) -> Result<(f64, usize)> {
 /// The sweep's runs (into `OUT/amdp-tuning/`), candidate by candidate, the seed fastest.
 pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
     let mut runs = vec![];
-    for &env in
-        super::results::RESULT_TASKS.iter().filter(|t| only_tasks.is_empty() || only_tasks.iter().any(|o| o == *t))
-    {
+    for env in super::results::result_tasks(only_tasks) {
         let (r, d) = setting(params, env)?;
         for c in CANDIDATES {
             for seed in (0..params.seeds.min(3)).map(|k| SEED_BASE + k) {

@@ -106,7 +106,8 @@ pub fn task_rs(params: &ScaleParams, task: &str) -> Result<Vec<f64>> {
     Ok(envs::info(task)?.grid.iter().copied().take(params.r_values).collect())
 }
 
-fn result_tasks(only_tasks: &[String]) -> Vec<&'static str> {
+/// The results tasks `--tasks` keeps (all of them when it is empty).
+pub(super) fn result_tasks(only_tasks: &[String]) -> Vec<&'static str> {
     RESULT_TASKS.iter().copied().filter(|t| only_tasks.is_empty() || only_tasks.iter().any(|o| o == t)).collect()
 }
 
