@@ -8,9 +8,7 @@ use std::sync::Arc;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{
-    AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, QueueFill, Space, Task, Timestamps, Transition,
-};
+use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedStep, Obs, QueueFill, Space, Task, Transition};
 use crate::error::{Error, Result, config_err};
 use crate::eval::{EvalResult, evaluate_env};
 use crate::io;
@@ -114,9 +112,13 @@ impl AgentSpec {
                 ),
             ));
         }
-        let hidden = self.delays.timestamps == Timestamps::Hidden && self.delays.constant_split().is_none();
+        let hidden = self.delays.hides_age();
         if hidden && crate::policy::plans_on_age(self.method) {
             return Err(crate::policy::hidden_timestamps_refusal(self.method));
+        }
+        if hidden && self.method == Method::ExactBelief {
+            // The age filter needs the arrival law: an i.i.d. delay, a constant action delay.
+            crate::policy::ArrivalLaw::new(&self.delays)?;
         }
         match self.method {
             Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),
@@ -303,6 +305,11 @@ impl Agent {
         let mlp;
         let learned = learned!(self, mlp);
         self.policy.act(info, learned, rng)
+    }
+
+    /// Shows the policy an information state it does not act on (an exploration step).
+    pub fn track(&mut self, info: &AugmentedState) -> Result<()> {
+        self.policy.track(info)
     }
 
     /// Stores what one agent step revealed (Algorithm 2, line 9): each undelayed transition
@@ -507,14 +514,21 @@ impl Agent {
         observe: &mut dyn FnMut(&AugmentedState),
     ) -> Result<EvalResult> {
         let env = Delayed::new(crate::env::wrap(task.clone()), delay.clone())?;
+        // An evaluation can interrupt a training episode: what the policy carries through
+        // that episode waits aside until the evaluation is over.
+        let training_episode = self.policy.suspend_episode();
         // The policy and the fill both consult the agent, one at a time.
-        let agent = std::cell::RefCell::new(self);
+        let agent = std::cell::RefCell::new(&mut *self);
         let mut act = |info: &AugmentedState, rng: &mut Rng| {
             observe(info);
             agent.borrow_mut().act(info, rng)
         };
         let mut fill = |s: &Obs| agent.borrow_mut().fill_action(s);
-        evaluate_env(env, task.gamma(), steps, seed, &mut act, &mut fill)
+        let result = evaluate_env(env, task.gamma(), steps, seed, &mut act, &mut fill);
+        if let Some(saved) = training_episode {
+            self.policy.resume_episode(saved);
+        }
+        result
     }
 
     /// Reads what [`Agent::save`] wrote.

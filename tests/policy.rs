@@ -208,11 +208,7 @@ fn the_q_error_is_zero_for_the_exact_q_and_counts_each_wrong_greedy_state_by_its
     let exact = value_iteration(&table, task.gamma(), 1e-10);
     let n = table.n_states();
     let rows = |q: &TableQ| -> Vec<Vec<f32>> { (0..n).map(|s| q.row(s).iter().map(|&v| v as f32).collect()).collect() };
-    let at = |s: usize, pending: Vec<usize>| AugmentedState {
-        state: Obs::Discrete(s),
-        age: Some(pending.len()),
-        pending_actions: pending,
-    };
+    let at = |s: usize, pending: Vec<usize>| AugmentedState::new(Obs::Discrete(s), pending);
     let mut w = Weights::new(table.clone());
     for info in [at(10, vec![]), at(10, vec![]), at(11, vec![])] {
         w.record(&info).unwrap();

@@ -557,7 +557,7 @@ fn the_hidden_timestamp_filter_is_calibrated_against_the_true_age_and_state() {
             }
             count[l] += 1.0;
             sharp += filter.ages()[l];
-            let (belief, ended) = filter.belief().unwrap();
+            let delayrl::policy::Belief { probs: belief, ended } = filter.belief().unwrap();
             if act == 0 && ended == 0.0 {
                 // With no action delay the next action meets the environment's state now.
                 let now = hidden.inner().obs().index().unwrap();

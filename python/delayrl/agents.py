@@ -34,7 +34,8 @@ def train(config, out: Optional[str] = None, force: bool = False) -> dict:
 def _parts(info):
     if isinstance(info, Mapping):
         try:
-            return info["delayed_obs"], [int(a) for a in info["pending_actions"]], info.get("age")
+            pending = [int(a) for a in info["pending_actions"]]
+            return info["delayed_obs"], pending, info.get("age"), info.get("episode_step")
         except KeyError as e:
             raise ValueError(f"info: missing {e.args[0]!r}; pass the info dict a delayed env returns") from None
     raise TypeError(f"info: expected the info dict of a delayed env, got {type(info).__name__}")
@@ -49,8 +50,8 @@ class Policy:
         self.config = json.loads(self._core.config)
 
     def act(self, info) -> int:
-        state, pending, age = _parts(info)
-        return self._core.act(state, pending, age)
+        state, pending, age, episode_step = _parts(info)
+        return self._core.act(state, pending, age, episode_step)
 
 
 def load(run_dir, seed: int = 0) -> Policy:
@@ -80,5 +81,5 @@ class SMBS:
 
     def act(self, info, model: Callable, q: Callable) -> int:
         """The action of Eq. 1: the highest score, the lowest index on ties."""
-        state, pending, age = _parts(info)
+        state, pending, age, _ = _parts(info)
         return self._core.act(state, pending, model, q, age)

@@ -302,6 +302,7 @@ impl Inner {
         }
         info.set_item("pending_actions", pending)?;
         info.set_item("age", state.age)?;
+        info.set_item("episode_step", state.episode_step)?;
         let list = PyList::empty(py);
         for t in transitions {
             let d = PyDict::new(py);

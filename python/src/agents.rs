@@ -83,15 +83,23 @@ impl Policy {
         &self.config
     }
 
-    /// `a_t` from the observed state `s_{t-d}`, the pending actions and their number.
-    #[pyo3(signature = (state, pending_actions, age=None))]
-    fn act(&self, state: &Bound<'_, PyAny>, pending_actions: Vec<usize>, age: Option<usize>) -> PyResult<usize> {
+    /// `a_t` from the observed state `s_{t-d}`, the pending actions, their number, and the
+    /// agent steps since reset (which the hidden-timestamp exact belief filters over).
+    #[pyo3(signature = (state, pending_actions, age=None, episode_step=None))]
+    fn act(
+        &self,
+        state: &Bound<'_, PyAny>,
+        pending_actions: Vec<usize>,
+        age: Option<usize>,
+        episode_step: Option<usize>,
+    ) -> PyResult<usize> {
         guard(|| {
             let state = crate::convert::obs_from_py(state, &self.space)?;
             let mut info = AugmentedState::new(state, pending_actions);
             if age.is_some() {
                 info.age = age;
             }
+            info.episode_step = episode_step;
             let mut inner = crate::lock(&self.inner)?;
             let (agent, rng) = &mut *inner;
             agent.act(&info, rng).map_err(chain_err)

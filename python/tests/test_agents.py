@@ -81,3 +81,31 @@ def test_the_optimal_value_falls_with_the_delay_and_the_belief_is_a_distribution
     # One step from the corner under "down" with slip 0.3 is a real spread.
     one, _ = exact_belief("frozen-lake", 0, [1], r=0.3)
     assert (one > 0).sum() >= 2
+
+
+def test_the_hidden_timestamp_exact_belief_acts_on_every_step_of_the_episode(tmp_path):
+    config = {
+        "env": "frozen-lake",
+        "delay": "uniform:1:4",
+        "timestamps": "hidden",
+        "method": "exact-belief",
+        "steps": 1500,
+        "eval_every": 500,
+        "eval_steps": 300,
+        "final_eval_steps": 300,
+    }
+    delayrl.train(config, out=tmp_path / "run")
+    policy = delayrl.load(tmp_path / "run")
+    env = delayrl.make("frozen-lake", delay="uniform:1:4", timestamps="hidden")
+    _, info = env.reset(seed=3)
+    assert info["age"] is None and info["episode_step"] == 0
+    for t in range(1, 200):
+        action = policy.act(info)
+        assert 0 <= action < env.action_space.n
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            _, info = env.reset()
+            assert info["episode_step"] == 0
+    # The filter follows the episode step by step: a state without its step is refused.
+    with pytest.raises(ValueError, match="episode step"):
+        policy.act({**info, "episode_step": None})

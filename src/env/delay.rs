@@ -153,6 +153,11 @@ impl DelayConfig {
             _ => None,
         }
     }
+    /// Whether the agent is not told the age of what it holds: hidden timestamps under a
+    /// random delay (a constant one reveals itself).
+    pub fn hides_age(&self) -> bool {
+        self.timestamps == Timestamps::Hidden && self.constant_split().is_none()
+    }
 }
 
 /// An undelayed transition of the underlying environment, as it becomes observable. The
@@ -186,12 +191,17 @@ pub struct AugmentedState {
     /// agent knows it (always under a constant delay; under a random one, when timestamps
     /// are revealed). `None` with hidden timestamps.
     pub age: Option<usize>,
+    /// `t`, the agent steps since the episode's reset (0 for the reset's information
+    /// state), where known: every [`Delayed`] sets it, a hand-made state
+    /// ([`AugmentedState::new`]) has none. Only a policy that filters over the episode
+    /// reads it: the hidden-timestamp exact belief ([`crate::policy::HiddenBeliefPolicy`]).
+    pub episode_step: Option<usize>,
 }
 
 impl AugmentedState {
-    /// `(s, pending)` with its age known: `pending.len()`.
+    /// `(s, pending)` with its age known: `pending.len()`, and no episode step.
     pub fn new(state: Obs, pending_actions: Vec<usize>) -> Self {
-        Self { state, age: Some(pending_actions.len()), pending_actions }
+        Self { state, age: Some(pending_actions.len()), pending_actions, episode_step: None }
     }
 }
 
@@ -223,7 +233,7 @@ impl Default for Transition {
 
 impl Default for AugmentedState {
     fn default() -> Self {
-        Self { state: Obs::Discrete(0), pending_actions: vec![], age: Some(0) }
+        Self { state: Obs::Discrete(0), pending_actions: vec![], age: Some(0), episode_step: None }
     }
 }
 
@@ -254,6 +264,8 @@ pub struct Delayed<E> {
     varying: Option<Box<Varying>>,
     /// A constant delay with no observation part: the one-queue fast path.
     action_side_only: bool,
+    /// Agent steps since reset: [`AugmentedState::episode_step`].
+    agent_steps: usize,
 }
 
 impl<E: Env> Delayed<E> {
@@ -289,6 +301,7 @@ impl<E: Env> Delayed<E> {
             scratch: super::Step::default(),
             action_side_only,
             varying,
+            agent_steps: 0,
         })
     }
 
@@ -322,6 +335,7 @@ impl<E: Env> Delayed<E> {
         if let Some(seed) = seed {
             self.fill_rng = seeded(seed, Stream::QueueFill);
         }
+        self.agent_steps = 0;
         self.observed = self.env.reset(seed);
         let n = self.env.num_actions();
         // Both engines fill `max E + max D` actions (the varying one's window).
@@ -331,7 +345,10 @@ impl<E: Env> Delayed<E> {
             let mut fill = fill.into_iter();
             let mut choose = |_: &Obs| Ok(fill.next().unwrap_or(0));
             // Cannot fail: the environment was just reset and the fill actions are in range.
-            return v.reset(&mut self.env, self.observed.clone(), &mut choose, seed).unwrap_or_else(|_| v.state());
+            let mut info =
+                v.reset(&mut self.env, self.observed.clone(), &mut choose, seed).unwrap_or_else(|_| v.state());
+            info.episode_step = Some(0);
+            return info;
         }
         let (action_delay, observation_delay) = self.cfg.constant_split().expect("constant without the varying engine");
         self.pending = fill.iter().copied().collect();
@@ -371,7 +388,7 @@ impl<E: Env> Delayed<E> {
         if let Some(seed) = seed {
             self.fill_rng = seeded(seed, Stream::QueueFill);
         }
-        self.live = false;
+        (self.live, self.agent_steps) = (false, 0);
         self.observed = self.env.reset(seed);
         let (n, task) = (self.n_actions, self.env.task().clone());
         let mut choose = |obs: &Obs| {
@@ -382,7 +399,9 @@ impl<E: Env> Delayed<E> {
             Ok(a)
         };
         if let Some(v) = &mut self.varying {
-            return v.reset(&mut self.env, self.observed.clone(), &mut choose, seed);
+            let mut info = v.reset(&mut self.env, self.observed.clone(), &mut choose, seed)?;
+            info.episode_step = Some(0);
+            return Ok(info);
         }
         self.pending.clear();
         self.arrivals.clear();
@@ -419,6 +438,8 @@ impl<E: Env> Delayed<E> {
             // The task names itself in the error; only this cold path asks it.
             self.env.task().check_action(action)?;
         }
+        self.agent_steps += 1;
+        out.state.episode_step = Some(self.agent_steps);
         if let Some(v) = &mut self.varying {
             return v.step_into(&mut self.env, action, out);
         }
@@ -514,6 +535,7 @@ impl<E: Env> Delayed<E> {
             Some(v) => v.write_state(&mut out),
             None => self.write_augmented_state(&mut out),
         }
+        out.episode_step = Some(self.agent_steps);
         out
     }
 

@@ -98,6 +98,11 @@ impl ExactBelief {
         Self { table, alpha }
     }
 
+    /// Its risk aversion α.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
     /// The table it propagates with.
     pub fn table(&self) -> &TransitionTable {
         &self.table
@@ -144,7 +149,17 @@ impl ExactBelief {
         q: &dyn QFunction,
         scratch: &mut Scratch,
     ) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
-        let b = self.belief(info)?;
+        self.scores_of(&self.belief(info)?, q, scratch)
+    }
+
+    /// [`ExactBelief::scores`] under a given belief `b` (the hidden-timestamp filter's
+    /// mixture, for one).
+    pub fn scores_of(
+        &self,
+        b: &Belief,
+        q: &dyn QFunction,
+        scratch: &mut Scratch,
+    ) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
         let support: Vec<usize> = (0..b.probs.len()).filter(|&s| b.probs[s] > 0.0).collect();
         let mut values = std::mem::take(&mut scratch.q);
         q.q_batch(&PathStates::Discrete(support.clone()), &mut values, scratch)?;

@@ -33,8 +33,8 @@ use crate::rng::{Rng, RngExt};
 
 pub use amdp::{Amdp, amdp_features};
 pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
-pub use exact::{AmdpSolution, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
-pub use hidden_belief::HiddenBelief;
+pub use exact::{AmdpSolution, Belief, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
+pub use hidden_belief::{HiddenBelief, HiddenBeliefPolicy};
 pub use random_amdp::{ArrivalLaw, RandomAmdpSolution, random_amdp_size, solve_random_amdp};
 pub use smbs::{Smbs, SmbsConfig, SmbsScores};
 
@@ -144,9 +144,10 @@ pub fn rollout_actions(info: &AugmentedState, method: Method) -> Result<&[usize]
 }
 
 /// Whether `method` needs revealed timestamps under a random delay: every method that
-/// plans along the pending actions or over their number.
+/// plans along the pending actions or over their number. The exact belief does not: under
+/// hidden timestamps it filters over the number pending ([`HiddenBeliefPolicy`]).
 pub fn plans_on_age(method: Method) -> bool {
-    matches!(method, Method::Smbs | Method::DelayedQ | Method::ExactBelief | Method::OptimalAmdp)
+    matches!(method, Method::Smbs | Method::DelayedQ | Method::OptimalAmdp)
 }
 
 /// The one-line refusal of `method` under hidden timestamps, when the config is checked
@@ -159,7 +160,9 @@ pub fn hidden_timestamps_refusal(method: Method) -> crate::error::Error {
     };
     config_err(
         "timestamps",
-        format!("{method} {why} and needs revealed timestamps; amdp, oblivious and random act without them"),
+        format!(
+            "{method} {why} and needs revealed timestamps; amdp, oblivious, random and exact-belief act without them"
+        ),
     )
 }
 
@@ -173,6 +176,21 @@ pub trait DelayedPolicy: Send {
     fn refresh(&mut self, _learned: Learned<'_>) -> Result<()> {
         Ok(())
     }
+    /// Shows the policy an information state it does not act on (the training loop's
+    /// exploration steps). Only a policy that filters over the episode takes it in.
+    fn track(&mut self, _info: &AugmentedState) -> Result<()> {
+        Ok(())
+    }
+    /// Sets aside what the policy carries from step to step of an episode, leaving it
+    /// ready for a new one, and returns it for [`DelayedPolicy::resume_episode`]: an
+    /// evaluation that interrupts a training episode runs between the two, so that the
+    /// episodes' states never mix. `None` for the policies that carry nothing (all but the
+    /// hidden-timestamp exact belief).
+    fn suspend_episode(&mut self) -> Option<Box<dyn std::any::Any + Send>> {
+        None
+    }
+    /// Puts back what [`DelayedPolicy::suspend_episode`] set aside.
+    fn resume_episode(&mut self, _saved: Box<dyn std::any::Any + Send>) {}
 }
 
 /// Uniformly random actions.
@@ -228,7 +246,11 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
             if task.observation_space().discrete_n().is_none() {
                 return Err(tabular("exact-belief"));
             }
-            Box::new(BeliefPolicy::new(spec.smbs.alpha))
+            if spec.delays.hides_age() {
+                Box::new(HiddenBeliefPolicy::new(spec.smbs.alpha, &spec.delays)?)
+            } else {
+                Box::new(BeliefPolicy::new(spec.smbs.alpha))
+            }
         }
         Method::OptimalAmdp => {
             let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;

@@ -565,6 +565,9 @@ impl Learner for Agent {
     fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()> {
         Agent::observe(self, info, action, step)
     }
+    fn track(&mut self, info: &AugmentedState) -> Result<()> {
+        Agent::track(self, info)
+    }
     fn train_q(&mut self, rng: &mut Rng) -> Result<()> {
         Agent::train_q(self, rng)
     }

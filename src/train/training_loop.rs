@@ -25,6 +25,11 @@ pub trait Learner {
     fn act(&mut self, info: &AugmentedState, rng: &mut Rng) -> Result<usize>;
     /// Stores what one agent step revealed (Algorithm 2, line 9).
     fn observe(&mut self, info: &AugmentedState, action: usize, step: &DelayedStep) -> Result<()>;
+    /// Shows the learner's policy an information state it does not act on (an exploration
+    /// step), for a policy that filters over the episode; nothing by default.
+    fn track(&mut self, _info: &AugmentedState) -> Result<()> {
+        Ok(())
+    }
     /// One gradient update of the Q-network from replay.
     fn train_q(&mut self, rng: &mut Rng) -> Result<()>;
     /// Gradient updates so far.
@@ -201,6 +206,7 @@ pub fn run<L: Learner, E: Env>(
         // Act with the learner's own policy, plus ε-greedy (line 7).
         let epsilon = ddqn.epsilon(step, schedule.steps);
         let action = if explore_rng.random::<f64>() < epsilon {
+            learner.track(&info)?;
             explore_rng.random_range(0..n_actions)
         } else {
             learner.act(&info, &mut plan_rng)?
