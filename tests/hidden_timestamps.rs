@@ -26,6 +26,12 @@ fn task() -> Arc<dyn Task> {
     envs::make_task(TASK, Some(0.1)).unwrap()
 }
 
+/// The true model and the exact `q*` of the task.
+fn references() -> (TrueModel, TableQ) {
+    let t = task();
+    (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9))
+}
+
 /// `method`'s policy under `cfg`, refreshed from the true model.
 fn built(method: Method, cfg: &DelayConfig, model: &TrueModel, q: &TableQ) -> Box<dyn DelayedPolicy> {
     let spec = PolicySpec {
@@ -63,7 +69,7 @@ fn stream(cfg: &DelayConfig) -> Vec<AugmentedState> {
 fn the_policy_acts_on_the_filters_mixture_whether_it_acts_or_only_tracks() {
     let cfg = delays("table:0.3,0.3,0,0.4", Timestamps::Hidden);
     let t = task();
-    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
+    let (model, q) = references();
     let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
     let infos = stream(&cfg);
     assert!(infos.iter().filter(|i| i.episode_step == Some(0)).count() >= 2, "the stream spans episodes");
@@ -111,7 +117,7 @@ fn the_policy_acts_on_the_filters_mixture_whether_it_acts_or_only_tracks() {
 fn a_skipped_step_or_a_state_without_its_episode_step_is_refused() {
     let cfg = delays("uniform:0:3", Timestamps::Hidden);
     let t = task();
-    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
+    let (model, q) = references();
     let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
     let infos = stream(&cfg);
     let mut p = built(Method::ExactBelief, &cfg, &model, &q);
@@ -133,7 +139,7 @@ fn a_skipped_step_or_a_state_without_its_episode_step_is_refused() {
 
 fn evaluate(method: Method, cfg: &DelayConfig) -> EvalResult {
     let t = task();
-    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
+    let (model, q) = references();
     let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
     let mut p = built(method, cfg, &model, &q);
     let env = Delayed::new(envs::make(TASK, Some(0.1)).unwrap(), cfg.clone()).unwrap();

@@ -160,18 +160,10 @@ fn row(env: &str, r: f64, d: usize, method: Method, seed: u64, ret: f64) -> Repr
         config: "0".into(),
         variant: String::new(),
         mean_return: ret,
-        std_return: f64::NAN,
         mean_discounted: ret / 10.0,
         reward_per_step: 0.0,
         episodes: 10,
-        fill_decided: 0,
-        q_err_max: f64::NAN,
-        q_err_visited: f64::NAN,
-        q_err_belief: f64::NAN,
-        q_agree_visited: f64::NAN,
-        q_agree_belief: f64::NAN,
-        cliff_distance: f64::NAN,
-        wall_s: 0.0,
+        ..ReproRow::default()
     }
 }
 

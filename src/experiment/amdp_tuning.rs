@@ -288,18 +288,10 @@ mod tests {
             config: "0".into(),
             variant: c.label(),
             mean_return: v,
-            std_return: f64::NAN,
             mean_discounted: v,
             reward_per_step: 0.0,
             episodes: 10,
-            fill_decided: 0,
-            q_err_max: f64::NAN,
-            q_err_visited: f64::NAN,
-            q_err_belief: f64::NAN,
-            q_agree_visited: f64::NAN,
-            q_agree_belief: f64::NAN,
-            cliff_distance: f64::NAN,
-            wall_s: 0.0,
+            ..ReproRow::default()
         }
     }
 

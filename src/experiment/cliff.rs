@@ -204,13 +204,8 @@ fn to_rows(settings: &[Setting], params: &ScaleParams) -> Result<Vec<ReproRow>> 
                 // The fill ("up") cannot end a Cliff episode: only the goal, 11 moves
                 // from the start, or the 200-step limit ends one.
                 fill_decided: 0,
-                q_err_max: f64::NAN,
-                q_err_visited: f64::NAN,
-                q_err_belief: f64::NAN,
-                q_agree_visited: f64::NAN,
-                q_agree_belief: f64::NAN,
                 cliff_distance: s.distance,
-                wall_s: 0.0,
+                ..ReproRow::default()
             })
         })
         .collect()

@@ -119,32 +119,9 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
             let as_row = |spec: &str, e: EvalResult| ReproRow {
                 experiment: Experiment::DelayRobustness,
                 id: format!("{},eval={spec}", row.id),
-                env: row.env.clone(),
-                r: row.r,
                 delay: TRAIN_DELAY,
-                method: row.method,
-                alpha: row.alpha,
-                seed: row.seed,
-                steps: row.steps,
-                eval_steps: row.eval_steps,
-                final_eval_steps: row.final_eval_steps,
-                m: row.m,
-                fill: row.fill.clone(),
-                config: row.config.clone(),
                 variant: spec.into(),
-                mean_return: e.mean_return,
-                std_return: f64::NAN,
-                mean_discounted: e.mean_discounted,
-                reward_per_step: e.reward_per_step,
-                episodes: e.episodes,
-                fill_decided: e.fill_decided,
-                q_err_max: f64::NAN,
-                q_err_visited: f64::NAN,
-                q_err_belief: f64::NAN,
-                q_agree_visited: f64::NAN,
-                q_agree_belief: f64::NAN,
-                cliff_distance: f64::NAN,
-                wall_s: 0.0,
+                ..super::results::to_row(Experiment::DelayRobustness, row.clone()).with_eval(&e)
             };
             if row.method == Method::OptimalAmdp {
                 let own = runs.iter().find(|r| r.id == row.id).map(|r| r.config.delay.to_string());

@@ -396,6 +396,69 @@ pub struct ReproRow {
     pub wall_s: f64,
 }
 
+/// An empty row: no identity, NaN measurements. Rows are built from it by struct update,
+/// `ReproRow { id, env, .., ..ReproRow::default().with_eval(&e) }`.
+impl Default for ReproRow {
+    fn default() -> Self {
+        Self {
+            experiment: Experiment::Results,
+            id: String::new(),
+            env: String::new(),
+            r: f64::NAN,
+            delay: 0,
+            method: Method::Random,
+            alpha: f64::NAN,
+            seed: 0,
+            steps: 0,
+            eval_steps: 0,
+            final_eval_steps: 0,
+            m: 0,
+            fill: String::new(),
+            config: String::new(),
+            variant: String::new(),
+            mean_return: f64::NAN,
+            std_return: f64::NAN,
+            mean_discounted: f64::NAN,
+            reward_per_step: f64::NAN,
+            episodes: 0,
+            fill_decided: 0,
+            q_err_max: f64::NAN,
+            q_err_visited: f64::NAN,
+            q_err_belief: f64::NAN,
+            q_agree_visited: f64::NAN,
+            q_agree_belief: f64::NAN,
+            cliff_distance: f64::NAN,
+            wall_s: 0.0,
+        }
+    }
+}
+
+impl ReproRow {
+    /// The same run with evaluation `e`'s measurements in place of its own: the returns,
+    /// episodes and fill-decided count come from `e`, and what one evaluation does not
+    /// measure (the return's spread, the q* errors, Cliff's distance, training time) is
+    /// NaN or 0. A row derived from another run's checkpoint, or evaluated under another
+    /// setting, starts here and sets its own id and variant.
+    pub fn with_eval(self, e: &crate::eval::EvalResult) -> Self {
+        Self {
+            mean_return: e.mean_return,
+            std_return: f64::NAN,
+            mean_discounted: e.mean_discounted,
+            reward_per_step: e.reward_per_step,
+            episodes: e.episodes,
+            fill_decided: e.fill_decided,
+            q_err_max: f64::NAN,
+            q_err_visited: f64::NAN,
+            q_err_belief: f64::NAN,
+            q_agree_visited: f64::NAN,
+            q_agree_belief: f64::NAN,
+            cliff_distance: f64::NAN,
+            wall_s: 0.0,
+            ..self
+        }
+    }
+}
+
 /// What `reproduce` is asked to do.
 #[derive(Clone, Debug)]
 pub struct ReproOptions {

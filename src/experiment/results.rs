@@ -265,18 +265,7 @@ fn from_checkpoint(dir: &Path, smbs: &ReproRow) -> Result<Vec<ReproRow>> {
         },
         method,
         variant: variant.into(),
-        mean_return: e.mean_return,
-        mean_discounted: e.mean_discounted,
-        reward_per_step: e.reward_per_step,
-        episodes: e.episodes,
-        fill_decided: e.fill_decided,
-        q_err_max: f64::NAN,
-        q_err_visited: f64::NAN,
-        q_err_belief: f64::NAN,
-        q_agree_visited: f64::NAN,
-        q_agree_belief: f64::NAN,
-        wall_s: 0.0,
-        ..smbs.clone()
+        ..smbs.clone().with_eval(&e)
     };
     let mut rows = vec![];
     // The checkpoint's own q*, with its own model or the true one.

@@ -175,19 +175,7 @@ fn to_rows(results: &[SeedResult]) -> Result<Vec<ReproRow>> {
             fill: r.config.fill.to_string(),
             config: config.clone(),
             variant: q.clone(),
-            mean_return: e.mean_return,
-            std_return: f64::NAN,
-            mean_discounted: e.mean_discounted,
-            reward_per_step: e.reward_per_step,
-            episodes: e.episodes,
-            fill_decided: e.fill_decided,
-            q_err_max: f64::NAN,
-            q_err_visited: f64::NAN,
-            q_err_belief: f64::NAN,
-            q_agree_visited: f64::NAN,
-            q_agree_belief: f64::NAN,
-            cliff_distance: f64::NAN,
-            wall_s: 0.0,
+            ..ReproRow::default().with_eval(e)
         }));
     }
     Ok(rows)
