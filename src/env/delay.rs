@@ -196,13 +196,49 @@ pub struct AugmentedState {
     /// ([`AugmentedState::new`]) has none. Only a policy that filters over the episode
     /// reads it: the hidden-timestamp exact belief ([`crate::policy::HiddenBeliefPolicy`]).
     pub episode_step: Option<usize>,
+    /// Under a random action delay with revealed timestamps, what the agent knows of when
+    /// its pending actions land ([`ActionLanding`]); `None` otherwise.
+    pub landing: Option<Box<ActionLanding>>,
 }
 
 impl AugmentedState {
     /// `(s, pending)` with its age known: `pending.len()`, and no episode step.
     pub fn new(state: Obs, pending_actions: Vec<usize>) -> Self {
-        Self { state, age: Some(pending_actions.len()), pending_actions, episode_step: None }
+        Self { state, age: Some(pending_actions.len()), pending_actions, episode_step: None, landing: None }
     }
+}
+
+/// What the agent knows, under a random action delay with revealed timestamps, of when its
+/// pending actions take effect (docs/design.md §1.4). Ticks count environment steps from
+/// the held state `x_k`: tick 0 is the first step after it, not yet seen. The environment
+/// applies at each tick the newest-sent action that has landed, else holds the last one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActionLanding {
+    /// The action the environment applied into the held state: it holds until a pending
+    /// action lands.
+    pub held_action: usize,
+    /// Ticks from the held state to the one at which the action being chosen is sent: that
+    /// action, delayed `E`, applies at tick `ticks_behind + E`.
+    pub ticks_behind: usize,
+    /// When each pending action (oldest first, as `pending_actions`) may land.
+    pub pending: Vec<PendingLanding>,
+}
+
+/// When one pending action lands, as the agent knows it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PendingLanding {
+    /// Sent `ago` agent steps before the action being chosen, with a delay `E` drawn from
+    /// the action process: it lands at tick `ticks_behind − ago + E`, and it has not landed
+    /// before tick 0 (else it would have been applied), so `E ≥ ago − ticks_behind`.
+    Sent {
+        /// Agent steps since it was sent (1 for the last one).
+        ago: usize,
+    },
+    /// A fill action, which lands at a fixed tick.
+    Fixed {
+        /// Its tick.
+        tick: usize,
+    },
 }
 
 /// One agent step of a [`Delayed`] environment. The default is an empty buffer for
@@ -233,7 +269,7 @@ impl Default for Transition {
 
 impl Default for AugmentedState {
     fn default() -> Self {
-        Self { state: Obs::Discrete(0), pending_actions: vec![], age: Some(0), episode_step: None }
+        Self { state: Obs::Discrete(0), pending_actions: vec![], age: Some(0), episode_step: None, landing: None }
     }
 }
 

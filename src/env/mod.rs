@@ -17,7 +17,9 @@ mod varying;
 
 use std::sync::Arc;
 
-pub use delay::{AugmentedState, DelayConfig, Delayed, DelayedStep, QueueFill, Transition};
+pub use delay::{
+    ActionLanding, AugmentedState, DelayConfig, Delayed, DelayedStep, PendingLanding, QueueFill, Transition,
+};
 pub use delay_process::{DelayProcess, DelaySampler, Timestamps};
 pub use space::{Dtype, Frames, Obs, Space, scale_pixels};
 pub use table::{TableEntry, TransitionTable};

@@ -29,7 +29,7 @@
 use std::collections::VecDeque;
 
 use super::delay_process::{DelaySampler, Timestamps};
-use super::{AugmentedState, DelayConfig, DelayedStep, Env, EnvError, Obs, Transition};
+use super::{ActionLanding, AugmentedState, DelayConfig, DelayedStep, Env, EnvError, Obs, PendingLanding, Transition};
 use crate::rng::Stream;
 
 /// An action on its way to the environment.
@@ -48,6 +48,8 @@ struct InFlight {
     release: usize,
     /// The send index of the action the environment applied.
     applied: usize,
+    /// The tick that produced it: its next state is `x_{tick + 1}`.
+    tick: usize,
     transition: Transition,
 }
 
@@ -74,6 +76,11 @@ pub(super) struct Varying {
     observed: Obs,
     /// The send index of the action seen applied (the newest revealed transition's).
     seen_applied: Option<usize>,
+    /// That transition's action, and `k`, the tick count of the held state `x_k`.
+    seen_action: usize,
+    observed_tick: usize,
+    /// Whether the action delay varies: the agent is then told what it knows of landings.
+    random_action: bool,
     env_done: bool,
     live: bool,
     /// Whether an action the agent chose (send index `window` on) has been applied.
@@ -99,6 +106,9 @@ impl Varying {
             last_release: 0,
             observed,
             seen_applied: None,
+            seen_action: 0,
+            observed_tick: 0,
+            random_action: cfg.action.constant().is_none(),
             env_done: true,
             live: false,
             chosen_applied: false,
@@ -124,6 +134,7 @@ impl Varying {
         self.obs_delay.reset(seed);
         self.action_delay.reset(seed);
         (self.clock, self.n_sent, self.last_release, self.seen_applied) = (0, 0, 0, None);
+        (self.seen_action, self.observed_tick) = (0, 0);
         self.landing.clear();
         self.sent.clear();
         self.in_flight.clear();
@@ -169,6 +180,7 @@ impl Varying {
             (out.terminated, out.truncated) = (f.transition.terminated, f.transition.truncated);
             self.observed.clone_from(&f.transition.next_state);
             self.seen_applied = Some(f.applied);
+            (self.seen_action, self.observed_tick) = (f.transition.action, f.tick + 1);
             out.transitions.push(f.transition);
             if out.terminated || out.truncated {
                 // The episode is over for the agent; what follows the end is never produced.
@@ -207,7 +219,7 @@ impl Varying {
         }
         let (applied, action) = self.held;
         self.chosen_applied |= applied >= self.window;
-        let state = env.obs().clone();
+        let (state, tick) = (env.obs().clone(), self.clock);
         env.step_into(action, &mut self.scratch)?;
         self.clock += 1;
         let s = &self.scratch;
@@ -219,6 +231,7 @@ impl Varying {
         self.in_flight.push_back(InFlight {
             release: self.last_release,
             applied,
+            tick,
             transition: Transition {
                 state,
                 action,
@@ -244,11 +257,29 @@ impl Varying {
                 let after = |&&(i, _): &&(usize, usize)| self.seen_applied.is_none_or(|seen| i > seen);
                 out.pending_actions.extend(self.sent.iter().filter(after).map(|&(_, a)| a));
                 out.age = Some(out.pending_actions.len());
+                out.landing = self.random_action.then(|| Box::new(self.landing_info(after)));
             }
             Timestamps::Hidden => {
                 out.pending_actions.extend(self.sent.iter().map(|&(_, a)| a));
                 out.age = None;
+                out.landing = None;
             }
         }
+    }
+
+    /// What the agent knows of when the pending actions (those `after` selects) land: fill
+    /// action `j` lands at tick `j`; chosen action `i` was sent at `c = H + i − window`.
+    fn landing_info(&self, after: impl Fn(&&(usize, usize)) -> bool) -> ActionLanding {
+        let k = self.observed_tick;
+        let pending = self
+            .sent
+            .iter()
+            .filter(after)
+            .map(|&(i, _)| match i.checked_sub(self.window) {
+                None => PendingLanding::Fixed { tick: i.saturating_sub(k) },
+                Some(chosen) => PendingLanding::Sent { ago: self.clock - (self.lead + chosen) },
+            })
+            .collect();
+        ActionLanding { held_action: self.seen_action, ticks_behind: self.clock - k, pending }
     }
 }

@@ -19,6 +19,7 @@ pub mod amdp;
 pub mod delayed_q;
 pub mod exact;
 pub mod hidden_belief;
+pub mod landing;
 pub mod random_amdp;
 pub mod smbs;
 
@@ -35,6 +36,7 @@ pub use amdp::{Amdp, amdp_features};
 pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
 pub use exact::{AmdpSolution, Belief, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
 pub use hidden_belief::{HiddenBelief, HiddenBeliefPolicy};
+pub use landing::LandingLaw;
 pub use random_amdp::{ArrivalLaw, RandomAmdpSolution, random_amdp_size, solve_random_amdp};
 pub use smbs::{Smbs, SmbsConfig, SmbsScores};
 
@@ -237,7 +239,7 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
     let tabular =
         |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
     Ok(match method {
-        Method::Smbs => Box::new(Smbs::new(spec.smbs.clone())?),
+        Method::Smbs => Box::new(Smbs::new(spec.smbs.clone())?.with_action_delay(&spec.delays.action)),
         Method::DelayedQ => Box::new(DelayedQ::default()),
         Method::Amdp => Box::new(Amdp::new(task.observation_space().feature_dim())),
         Method::Oblivious => Box::new(Oblivious::default()),

@@ -13,6 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::landing::LandingLaw;
 use super::{QFunction, Scratch};
 use crate::env::AugmentedState;
 use crate::error::{Result, config_err};
@@ -62,6 +63,11 @@ pub struct Smbs {
     cfg: SmbsConfig,
     scratch: Scratch,
     actions: Vec<usize>,
+    /// Under an i.i.d. random action delay, its law: each path samples when its pending
+    /// actions land ([`super::landing`]).
+    landing: Option<LandingLaw>,
+    /// Each path's actions, tick by tick, when landings are sampled.
+    ticks: Vec<Vec<usize>>,
 }
 
 /// `Q̄_M(a)`, `Q̂_M(a)` and the score `Q̄ − α·Q̂` of every action.
@@ -79,7 +85,14 @@ impl Smbs {
     /// A planner; the config is validated.
     pub fn new(cfg: SmbsConfig) -> Result<Self> {
         cfg.validate()?;
-        Ok(Self { cfg, scratch: Scratch::default(), actions: vec![] })
+        Ok(Self { cfg, scratch: Scratch::default(), actions: vec![], landing: None, ticks: vec![] })
+    }
+    /// The planner for an action delay `process`: under an i.i.d. random one, each path
+    /// samples when the pending actions land; otherwise (constant, or a Markov walk, an
+    /// approximation docs/design.md §1.4 records) each pending action acts for one step.
+    pub fn with_action_delay(mut self, process: &crate::env::DelayProcess) -> Self {
+        self.landing = LandingLaw::new(process);
+        self
     }
     /// The config.
     pub fn config(&self) -> &SmbsConfig {
@@ -102,13 +115,21 @@ impl Smbs {
         let m = self.cfg.m;
         // Planning: roll the pending actions through μ, all M paths at once.
         let mut paths = Paths::replicate(&info.state, m);
-        for &a in super::rollout_actions(info, super::Method::Smbs)? {
-            if paths.terminated.iter().all(|&t| t) {
-                break;
+        let pending = super::rollout_actions(info, super::Method::Smbs)?;
+        match (&self.landing, &info.landing) {
+            (Some(law), Some(landing)) => {
+                self.roll_sampled_landings(law.clone(), landing, pending, &mut paths, model, rng)?
             }
-            self.actions.clear();
-            self.actions.resize(m, a);
-            model.sample_batch(&mut paths, &self.actions, rng)?;
+            _ => {
+                for &a in pending {
+                    if paths.terminated.iter().all(|&t| t) {
+                        break;
+                    }
+                    self.actions.clear();
+                    self.actions.resize(m, a);
+                    model.sample_batch(&mut paths, &self.actions, rng)?;
+                }
+            }
         }
         // Evaluating: one Q call for the M target states.
         let mut values = std::mem::take(&mut self.scratch.q);
@@ -136,5 +157,43 @@ impl Smbs {
         self.scratch.q = values;
         let score = mean.iter().zip(&std).map(|(mu, sd)| mu - self.cfg.alpha * sd).collect();
         Ok(SmbsScores { mean, std, score })
+    }
+
+    /// Each path draws when the pending actions land and rolls the actions the environment
+    /// would apply tick by tick; a path whose chosen action has applied waits (held as if
+    /// ended for the model, then released) while the longer ones roll on.
+    fn roll_sampled_landings(
+        &mut self,
+        law: LandingLaw,
+        landing: &crate::env::ActionLanding,
+        pending: &[usize],
+        paths: &mut Paths,
+        model: &dyn Model,
+        rng: &mut Rng,
+    ) -> Result<()> {
+        let m = self.cfg.m;
+        self.ticks.resize_with(m, Vec::new);
+        for ticks in &mut self.ticks {
+            law.sample_ticks(landing, pending, rng, ticks)?;
+        }
+        let longest = self.ticks.iter().map(Vec::len).max().unwrap_or(0);
+        let mut waiting = vec![false; m];
+        for tick in 0..longest {
+            for (i, ticks) in self.ticks.iter().enumerate() {
+                if ticks.len() == tick && !paths.terminated[i] {
+                    (waiting[i], paths.terminated[i]) = (true, true);
+                }
+            }
+            if paths.terminated.iter().all(|&t| t) {
+                break;
+            }
+            self.actions.clear();
+            self.actions.extend(self.ticks.iter().map(|t| t.get(tick).copied().unwrap_or(0)));
+            model.sample_batch(paths, &self.actions, rng)?;
+        }
+        for (t, w) in paths.terminated.iter_mut().zip(waiting) {
+            *t &= !w;
+        }
+        Ok(())
     }
 }

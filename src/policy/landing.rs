@@ -1,0 +1,152 @@
+//! When the pending actions land under a random action delay (issue 15; docs/design.md
+//! §1.4): what SMBS samples besides the model's steps.
+//!
+//! Under an i.i.d. action delay `E` with revealed timestamps the agent holds `x_k` and knows,
+//! for each pending action, when it was sent ([`ActionLanding`]); none of them had landed
+//! when `x_k` was produced, since the environment applies the newest landed action. So each
+//! pending action's delay is `E` conditioned on not having landed before tick 0, and the
+//! delays are independent. One sampled future draws them, and the delay of the action being
+//! chosen, then replays the environment's rule tick by tick: the newest-sent action that has
+//! landed applies, else the last one holds. The chosen action applies at tick
+//! `ticks_behind + E_t`; the state it meets there is where `q*` is evaluated. The chosen
+//! action matters only if it applies at all, and a later action that lands first makes it
+//! stale; so `E_t` is drawn given that it applies, with the later delays i.i.d. from the
+//! same law (what the later actions will be, SMBS, as under a constant delay, does not plan).
+//!
+//! A draw whose conditioned law is a point mass takes no random number, so a delay of zero
+//! variance samples exactly the constant delay's path, with the same random stream.
+
+use crate::env::{ActionLanding, DelayProcess, PendingLanding};
+use crate::error::{Result, mismatch};
+use crate::rng::{Rng, RngExt};
+
+/// One draw from unnormalised `weights` over delays; a single positive weight (a point
+/// mass) takes no random number; `None` when every weight is 0.
+fn draw(weights: impl Iterator<Item = (usize, f64)>, rng: &mut Rng) -> Option<usize> {
+    let support: Vec<(usize, f64)> = weights.filter(|&(_, w)| w > 0.0).collect();
+    match support.as_slice() {
+        [] => None,
+        [(e, _)] => Some(*e),
+        _ => {
+            let mut u = rng.random::<f64>() * support.iter().map(|&(_, w)| w).sum::<f64>();
+            for &(e, w) in &support {
+                if u < w {
+                    return Some(e);
+                }
+                u -= w;
+            }
+            support.last().map(|&(e, _)| e)
+        }
+    }
+}
+
+/// The law of an i.i.d. action delay, `P(E = e)` for `e = 0..=max`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LandingLaw {
+    probs: Vec<f64>,
+}
+
+impl LandingLaw {
+    /// The law of `process` when it is random and i.i.d. (uniform or a table); `None` for a
+    /// constant delay (the pending actions then land one a tick, in order) and for a Markov
+    /// walk, whose delays are not independent.
+    pub fn new(process: &DelayProcess) -> Option<Self> {
+        match process {
+            DelayProcess::Uniform { .. } | DelayProcess::Table(_) if process.constant().is_none() => {
+                Some(Self { probs: process.probabilities() })
+            }
+            _ => None,
+        }
+    }
+
+    /// A delay `E ≥ lo` drawn from the law conditioned on that. An overdue action (no
+    /// mass at `lo` or above: the policy meets a delay it was not built for) lands at once,
+    /// `E = lo`.
+    fn draw_at_least(&self, lo: usize, rng: &mut Rng) -> usize {
+        draw(self.probs.iter().copied().enumerate().skip(lo), rng).unwrap_or(lo)
+    }
+
+    /// The chosen action's delay, given that it applies at all. An action delayed `e` is
+    /// stale when one sent `i` steps later lands first (`i + E' ≤ e`; the newer wins a
+    /// tie), so with the later delays i.i.d. from the law it applies with probability
+    /// `∏_{j<e} P(E > j)`, and the law is weighted by that.
+    fn draw_applying(&self, rng: &mut Rng) -> usize {
+        let (mut survive, mut below) = (1.0, 0.0);
+        let weighted = self.probs.iter().enumerate().map(|(e, &p)| {
+            let w = (e, p * survive);
+            below += p;
+            survive *= (1.0 - below).max(0.0);
+            w
+        });
+        draw(weighted, rng).unwrap_or(0)
+    }
+
+    /// One sampled future's actions, tick by tick from the held state to the tick before
+    /// the chosen action applies, into `out` (cleared first). `pending` are the pending
+    /// actions, `landing` what is known of them.
+    pub fn sample_ticks(
+        &self,
+        landing: &ActionLanding,
+        pending: &[usize],
+        rng: &mut Rng,
+        out: &mut Vec<usize>,
+    ) -> Result<()> {
+        if landing.pending.len() != pending.len() {
+            return Err(mismatch(format!(
+                "{} pending actions but landing times for {}",
+                pending.len(),
+                landing.pending.len()
+            )));
+        }
+        let behind = landing.ticks_behind;
+        // Each pending action's landing tick (never before 0: it had not landed then).
+        let ticks: Vec<usize> = landing
+            .pending
+            .iter()
+            .map(|l| match *l {
+                PendingLanding::Fixed { tick } => tick,
+                PendingLanding::Sent { ago } => {
+                    // Sent at tick `behind − ago`; it lands at that plus E, not before 0.
+                    let lo = ago.saturating_sub(behind);
+                    (behind + self.draw_at_least(lo, rng)).saturating_sub(ago)
+                }
+            })
+            .collect();
+        let applies_at = behind + self.draw_applying(rng);
+        out.clear();
+        // `newest`: how many of the pending actions (oldest first) have been superseded or
+        // applied; the one applying is `pending[newest - 1]`, or the held action.
+        let mut newest = 0;
+        for tick in 0..applies_at {
+            if let Some(j) = (newest..ticks.len()).rev().find(|&j| ticks[j] <= tick) {
+                newest = j + 1;
+            }
+            out.push(if newest == 0 { landing.held_action } else { pending[newest - 1] });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{Stream, seeded};
+
+    /// A law of one point plans the constant delay's path: the pending actions one a tick,
+    /// in order, and it takes no random number.
+    #[test]
+    fn a_point_mass_rolls_the_pending_actions_in_order_without_a_draw() {
+        let law = LandingLaw { probs: vec![0.0, 0.0, 1.0] };
+        // E = 2, held state 3 ticks old: the 5 pending actions were sent 5..=1 steps ago.
+        let landing = ActionLanding {
+            held_action: 9,
+            ticks_behind: 3,
+            pending: (1..=5).rev().map(|ago| PendingLanding::Sent { ago }).collect(),
+        };
+        let (mut rng, mut twin) = (seeded(1, Stream::Planning), seeded(1, Stream::Planning));
+        let mut out = vec![];
+        law.sample_ticks(&landing, &[4, 3, 2, 1, 0], &mut rng, &mut out).unwrap();
+        assert_eq!(out, [4, 3, 2, 1, 0]);
+        assert_eq!(rng.random::<u64>(), twin.random::<u64>(), "a point mass draws nothing");
+    }
+}

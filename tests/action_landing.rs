@@ -1,0 +1,186 @@
+//! A random action delay (docs/design.md §1.4): what the wrapper tells the agent of when
+//! its pending actions land, and SMBS sampling those landings instead of letting each
+//! pending action act for one step.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use delayrl::env::{ActionLanding, AugmentedState, DelayConfig, DelayProcess, Delayed, PendingLanding, Task};
+use delayrl::envs;
+use delayrl::eval::{evaluate_env, no_greedy_fill};
+use delayrl::model::TrueModel;
+use delayrl::policy::{LandingLaw, Smbs, SmbsConfig, value_iteration};
+use delayrl::rng::{Rng, RngExt, Stream, seeded};
+
+fn p(s: &str) -> DelayProcess {
+    s.parse().unwrap()
+}
+
+/// The tick-by-tick actions of one set of landing ticks, by the rule read plainly: at each
+/// tick the newest-sent action landed so far applies, else the held one.
+fn replay(held: usize, pending: &[usize], lands: &[usize], applies_at: usize) -> Vec<usize> {
+    (0..applies_at)
+        .map(|tick| (0..pending.len()).filter(|&j| lands[j] <= tick).max().map_or(held, |j| pending[j]))
+        .collect()
+}
+
+/// Every future the sampler draws is one the rule gives, as often as the law says:
+/// enumerated over every delay the law allows each pending action (conditioned on not
+/// having landed) and the chosen one (conditioned on applying), against 40,000 draws
+/// (chi-square, 0.999).
+#[test]
+fn sampled_landings_follow_the_declared_law_by_enumeration() {
+    let law_probs = [0.1, 0.4, 0.2, 0.3];
+    let law = LandingLaw::new(&p("table:0.1,0.4,0.2,0.3")).unwrap();
+    let landing = ActionLanding {
+        held_action: 7,
+        ticks_behind: 2,
+        pending: vec![
+            PendingLanding::Fixed { tick: 1 },
+            PendingLanding::Sent { ago: 3 },
+            PendingLanding::Sent { ago: 1 },
+        ],
+    };
+    let pending = [0, 1, 2];
+    // Exact: the Fixed one lands at 1; `ago = 3` means E ≥ 1 (lands at E − 1); `ago = 1`
+    // lands at E + 1 (any E); the chosen one applies at 2 + E.
+    // The chosen one is drawn given that it applies: no later action lands first, which for
+    // a delay `e` has probability `∏_{j<e} P(E > j)`.
+    let above = |j: usize| law_probs[j + 1..].iter().sum::<f64>();
+    let applies: Vec<f64> = (0..4).map(|e| law_probs[e] * (0..e).map(above).product::<f64>()).collect();
+    let applies_total: f64 = applies.iter().sum();
+    let mut exact: HashMap<Vec<usize>, f64> = HashMap::new();
+    let tail: f64 = law_probs[1..].iter().sum();
+    for e1 in 1..4 {
+        for e2 in 0..4 {
+            for et in 0..4 {
+                let pr = law_probs[e1] / tail * law_probs[e2] * applies[et] / applies_total;
+                *exact.entry(replay(7, &pending, &[1, e1 - 1, e2 + 1], 2 + et)).or_default() += pr;
+            }
+        }
+    }
+    let n = 40_000;
+    let mut counts: HashMap<Vec<usize>, usize> = HashMap::new();
+    let (mut rng, mut out) = (seeded(3, Stream::Planning), vec![]);
+    for _ in 0..n {
+        law.sample_ticks(&landing, &pending, &mut rng, &mut out).unwrap();
+        *counts.entry(out.clone()).or_default() += 1;
+    }
+    for seq in counts.keys() {
+        assert!(exact.contains_key(seq), "{seq:?} is not a future the rule gives");
+    }
+    let stat: f64 = exact
+        .iter()
+        .map(|(seq, &q)| {
+            let (c, want) = (*counts.get(seq).unwrap_or(&0) as f64, q * n as f64);
+            (c - want).powi(2) / want
+        })
+        .sum();
+    let df = (exact.len() - 1) as f64;
+    // Wilson–Hilferty 0.999 quantile.
+    let critical = df * (1.0 - 2.0 / (9.0 * df) + 3.090_232 * (2.0 / (9.0 * df)).sqrt()).powi(3);
+    assert!(exact.len() >= 6 && stat < critical, "{} futures, chi-square {stat:.1} ≥ {critical:.1}", exact.len());
+}
+
+/// The wrapper's landing information is calibrated against what the environment then
+/// applies. At each decision, the sampler's predicted action at the first unseen tick, and
+/// at the tick the new action is sent, are compared with the actions the later transitions
+/// reveal there (summed probabilities against counts per action, within 4 standard
+/// deviations). The one-step approximation (each pending action acts for one tick) is not.
+#[test]
+fn the_landing_information_is_calibrated_against_what_the_environment_applies() {
+    let cfg = DelayConfig::new(p("uniform:0:2"), p("uniform:0:3"));
+    let law = LandingLaw::new(&cfg.action).unwrap();
+    let mut env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg).unwrap();
+    let mut rng = seeded(6, Stream::Policy);
+    let mut plan = seeded(7, Stream::Planning);
+    // (absolute tick, predicted P(action), one-step guess) per prediction, per episode.
+    let (mut predicted, mut applied): (Vec<(usize, [f64; 4], usize)>, Vec<usize>) = (vec![], vec![]);
+    let (mut mass, mut var, mut count) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+    // The probability each predictor gave the action that applied, summed.
+    let (mut sampled_hit, mut one_step_hit) = (0.0, 0.0);
+    let mut settle = |predicted: &mut Vec<(usize, [f64; 4], usize)>, applied: &[usize]| {
+        for (tick, probs, guess) in predicted.drain(..) {
+            let Some(&truth) = applied.get(tick) else { continue };
+            for a in 0..4 {
+                (mass[a], var[a]) = (mass[a] + probs[a], var[a] + probs[a] * (1.0 - probs[a]));
+            }
+            count[truth] += 1.0;
+            sampled_hit += probs[truth];
+            one_step_hit += f64::from(u8::from(guess == truth));
+        }
+    };
+    let mut info = env.reset(Some(2));
+    let mut last_k = usize::MAX;
+    for _ in 0..30_000 {
+        let landing = info.landing.as_deref().expect("a random action delay reveals landings").clone();
+        let k = applied.len();
+        let action = rng.random_range(0..4);
+        // The ticks before the one the new action is sent at: only actions already sent
+        // act there. The first unseen tick once per held state, and the last such tick.
+        let behind = landing.ticks_behind;
+        let mut targets = vec![];
+        if behind > 0 && k != last_k {
+            targets.push(0);
+        }
+        if behind > 1 {
+            targets.push(behind - 1);
+        }
+        last_k = k;
+        for &tau in &targets {
+            let mut probs = [0.0; 4];
+            let mut out = vec![];
+            for _ in 0..200 {
+                law.sample_ticks(&landing, &info.pending_actions, &mut plan, &mut out).unwrap();
+                probs[out[tau]] += 1.0 / 200.0;
+            }
+            let guess = info.pending_actions.get(tau).copied().unwrap_or(action);
+            let _ = action;
+            predicted.push((k + tau, probs, guess));
+        }
+        let s = env.step(action).unwrap();
+        applied.extend(s.transitions.iter().map(|t| t.action));
+        if s.terminated || s.truncated {
+            settle(&mut predicted, &applied);
+            applied.clear();
+            (info, last_k) = (env.reset(None), usize::MAX);
+        } else {
+            info = s.state;
+        }
+    }
+    let total: f64 = count.iter().sum();
+    assert!(total > 20_000.0, "only {total} predictions settled");
+    for a in 0..4 {
+        let bound = 4.0 * var[a].sqrt() + 2.0;
+        assert!((mass[a] - count[a]).abs() <= bound, "action {a}: predicted {:.0}, applied {}", mass[a], count[a]);
+    }
+    println!("P(truth): sampled {:.3}, one step {:.3}", sampled_hit / total, one_step_hit / total);
+    assert!(
+        sampled_hit > one_step_hit + 0.05 * total,
+        "the sampled landings put {sampled_hit:.0} on what applied, the one-step guess {one_step_hit:.0}, of {total}"
+    );
+}
+
+fn smbs_return(cfg: &DelayConfig, sample_landings: bool) -> f64 {
+    let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
+    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
+    let mut smbs = Smbs::new(SmbsConfig { m: 50, alpha: 0.0 }).unwrap();
+    if sample_landings {
+        smbs = smbs.with_action_delay(&cfg.action);
+    }
+    let env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
+    let mut act = |info: &AugmentedState, rng: &mut Rng| smbs.act(info, &model, &q, rng);
+    evaluate_env(env, t.gamma(), 30_000, 5, &mut act, &mut no_greedy_fill("test")).unwrap().mean_return
+}
+
+/// On Stormy Road under an action delay uniform on 0..=6, SMBS with the true model and the
+/// exact q* earns more when it samples the landings than when each pending action acts for
+/// one step (the same episodes; measured −249 against −363, 30,000 steps). Without the
+/// conditioning on the chosen action applying it earned −410: worse than the approximation.
+#[test]
+fn smbs_sampling_landings_beats_the_one_step_approximation() {
+    let cfg = DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:6"));
+    let (sampled, one_step) = (smbs_return(&cfg, true), smbs_return(&cfg, false));
+    println!("sampled landings {sampled:.1}, one step each {one_step:.1}");
+    assert!(sampled > one_step + 50.0, "sampled {sampled:.1} vs one step {one_step:.1}");
+}
