@@ -327,7 +327,7 @@ pub struct AtariTaskArgs {
 /// The arguments of `delayrl reproduce`.
 #[derive(Args)]
 pub struct ReproduceArgs {
-    /// quick (about 10 min on 2 cores), paper (the full protocol; hours) or tiny (seconds).
+    /// quick (about 12 min on 2 cores), paper (the full protocol; hours) or tiny (seconds).
     #[arg(long, default_value = "quick")]
     pub scale: delayrl::experiment::Scale,
     /// Only these experiments: results, return-scale, amdp-tuning, q-robustness, cliff-paths, cliff-risk, optimum-gap, delay-robustness, atari (atari runs only when named; results brings return-scale and amdp-tuning with it).
