@@ -16,7 +16,7 @@ const GAMMA: f64 = 0.99;
 /// The grid cell of a position in the unit square.
 fn cell(obs: &Obs, n: usize) -> Result<usize, String> {
     let Obs::Vector(v) = obs else { return Err(format!("expected a position, got {obs}")) };
-    let bin = |x: f32| ((x as f64 * n as f64) as usize).min(n - 1);
+    let bin = |x: f64| ((x * n as f64) as usize).min(n - 1);
     Ok(bin(v[0]) * n + bin(v[1]))
 }
 
