@@ -184,3 +184,67 @@ fn smbs_sampling_landings_beats_the_one_step_approximation() {
     println!("sampled landings {sampled:.1}, one step each {one_step:.1}");
     assert!(sampled > one_step + 50.0, "sampled {sampled:.1} vs one step {one_step:.1}");
 }
+
+/// SMBS's sample mean of `q*` converges to the exact belief's under a random action delay:
+/// the sampler and the forward pass over `(s, applied)` are written independently, and
+/// agree within 4 standard errors on every action at 40 information states of Frozen Lake
+/// (random observation delay too, M = 20,000).
+#[test]
+fn smbs_with_large_m_matches_the_exact_belief_under_a_random_action_delay() {
+    use delayrl::policy::{ExactBelief, Scratch};
+    let cfg = DelayConfig::new(p("uniform:0:2"), p("uniform:0:3"));
+    let law = LandingLaw::new(&cfg.action).unwrap();
+    let lake: Arc<dyn Task> = envs::make_task("frozen-lake", Some(0.1)).unwrap();
+    let table = lake.table().unwrap();
+    let q = value_iteration(&table, lake.gamma(), 1e-12);
+    let exact = ExactBelief::new(table, 0.0);
+    let model = TrueModel::new(lake);
+    let mut smbs = Smbs::new(SmbsConfig { m: 20_000, alpha: 0.0 }).unwrap().with_action_delay(&cfg.action);
+    let mut env = Delayed::new(envs::make("frozen-lake", Some(0.1)).unwrap(), cfg).unwrap();
+    let (mut rng, mut plan, mut scratch) = (seeded(8, Stream::Policy), seeded(9, Stream::Planning), Scratch::default());
+    let mut info = env.reset(Some(4));
+    let mut checked = 0;
+    for step in 0..400 {
+        if step % 10 == 3 {
+            let landing = info.landing.as_deref().unwrap();
+            let b = law.belief(&exact, info.state.index().unwrap(), &info.pending_actions, landing).unwrap();
+            let total: f64 = b.probs.iter().sum::<f64>() + b.ended;
+            assert!((total - 1.0).abs() < 1e-9, "step {step}: the belief sums to {total}");
+            let (want, _, _) = exact.scores_of(&b, &q, &mut scratch).unwrap();
+            let got = smbs.scores(&info, &model, &q, &mut plan).unwrap();
+            for a in 0..4 {
+                let se = got.std[a] / (20_000f64).sqrt();
+                assert!(
+                    (got.mean[a] - want[a]).abs() <= 4.0 * se + 1e-9,
+                    "step {step}, action {a}: SMBS {:.5} ± {se:.5}, exact {:.5}",
+                    got.mean[a],
+                    want[a]
+                );
+            }
+            checked += 1;
+        }
+        let s = env.step(rng.random_range(0..4)).unwrap();
+        info = if s.terminated || s.truncated { env.reset(None) } else { s.state };
+    }
+    assert_eq!(checked, 40);
+}
+
+/// The exact belief gains from the landings as SMBS does: on Stormy Road under an action
+/// delay uniform on 0..=6 (true model, exact q*, the same episodes as SMBS's test).
+#[test]
+fn the_exact_belief_at_the_landing_tick_beats_the_one_step_approximation() {
+    use delayrl::policy::{BeliefPolicy, DelayedPolicy, Learned};
+    let cfg = DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:6"));
+    let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
+    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
+    let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
+    let run = |mut policy: BeliefPolicy| {
+        policy.refresh(learned).unwrap();
+        let env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
+        let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
+        evaluate_env(env, t.gamma(), 30_000, 5, &mut act, &mut no_greedy_fill("test")).unwrap().mean_return
+    };
+    let (landed, one_step) = (run(BeliefPolicy::new(0.0).with_action_delay(&cfg.action)), run(BeliefPolicy::new(0.0)));
+    println!("exact belief at the landing tick {landed:.1}, one step each {one_step:.1}");
+    assert!(landed > one_step + 50.0, "landing {landed:.1} vs one step {one_step:.1}");
+}

@@ -198,12 +198,21 @@ pub struct BeliefPolicy {
     alpha: f64,
     belief: Option<ExactBelief>,
     scratch: Scratch,
+    /// Under an i.i.d. random action delay, its law: the belief is taken at the tick the
+    /// chosen action applies ([`super::landing`]).
+    landing: Option<super::LandingLaw>,
 }
 
 impl BeliefPolicy {
     /// A policy weighting the exact std by `alpha`; it acts once refreshed.
     pub fn new(alpha: f64) -> Self {
-        Self { alpha, belief: None, scratch: Scratch::default() }
+        Self { alpha, belief: None, scratch: Scratch::default(), landing: None }
+    }
+    /// The policy for an action delay `process`: under an i.i.d. random one the belief
+    /// accounts for when the pending actions land; otherwise each acts for one step.
+    pub fn with_action_delay(mut self, process: &crate::env::DelayProcess) -> Self {
+        self.landing = super::LandingLaw::new(process);
+        self
     }
 }
 
@@ -212,7 +221,19 @@ impl DelayedPolicy for BeliefPolicy {
         let belief = self.belief.as_ref().ok_or_else(|| {
             crate::error::config_err("model", "the exact belief needs a model with a transition table")
         })?;
-        belief.act(info, learned.q(Method::ExactBelief)?, &mut self.scratch)
+        let q = learned.q(Method::ExactBelief)?;
+        if let (Some(law), Some(landing)) = (&self.landing, &info.landing) {
+            let n = belief.table().n_states();
+            let s = info
+                .state
+                .index()
+                .filter(|&s| s < n)
+                .ok_or_else(|| mismatch(format!("state {} is not a state of this {n}-state table", info.state)))?;
+            let pending = super::rollout_actions(info, Method::ExactBelief)?;
+            let b = law.belief(belief, s, pending, landing)?;
+            return Ok(argmax(&belief.scores_of(&b, q, &mut self.scratch)?.2));
+        }
+        belief.act(info, q, &mut self.scratch)
     }
     fn refresh(&mut self, learned: Learned<'_>) -> Result<()> {
         self.belief = learned.model.and_then(|m| m.table()).map(|t| ExactBelief::new(t, self.alpha));

@@ -15,7 +15,15 @@
 //!
 //! A draw whose conditioned law is a point mass takes no random number, so a delay of zero
 //! variance samples exactly the constant delay's path, with the same random stream.
+//!
+//! [`LandingLaw::belief`] is the same future exactly, for the exact belief on a tabular
+//! task: a forward pass over `(s, m)` tick by tick, `m` the number of pending actions
+//! applied or superseded so far. Given `m`, the ones after it have not landed yet, and
+//! nothing more is known of them (the delays are independent), so `m` moves by their
+//! hazards: the newest of them landing at this tick takes over. The belief is the mixture,
+//! over the chosen action's delay given that it applies, of the state at its tick.
 
+use super::exact::{Belief, ExactBelief};
 use crate::env::{ActionLanding, DelayProcess, PendingLanding};
 use crate::error::{Result, mismatch};
 use crate::rng::{Rng, RngExt};
@@ -38,6 +46,13 @@ fn draw(weights: impl Iterator<Item = (usize, f64)>, rng: &mut Rng) -> Option<us
             support.last().map(|&(e, _)| e)
         }
     }
+}
+
+/// A point mass at `tick`.
+fn point(tick: usize) -> Vec<f64> {
+    let mut law = vec![0.0; tick + 1];
+    law[tick] = 1.0;
+    law
 }
 
 /// The law of an i.i.d. action delay, `P(E = e)` for `e = 0..=max`.
@@ -79,6 +94,128 @@ impl LandingLaw {
             w
         });
         draw(weighted, rng).unwrap_or(0)
+    }
+
+    /// The law of each pending action's landing tick, `P(ℓ = τ)` for `τ = 0..`: a fill
+    /// action's fixed tick, or a sent one's `behind − ago + E` given `E ≥ ago − behind`.
+    fn landing_ticks(&self, landing: &ActionLanding) -> Vec<Vec<f64>> {
+        let behind = landing.ticks_behind;
+        landing
+            .pending
+            .iter()
+            .map(|l| match *l {
+                PendingLanding::Fixed { tick } => point(tick),
+                PendingLanding::Sent { ago } => {
+                    let lo = ago.saturating_sub(behind);
+                    let tail: f64 = self.probs.iter().skip(lo).sum();
+                    if tail <= 0.0 {
+                        return point((behind + lo).saturating_sub(ago));
+                    }
+                    let mut law = vec![0.0; behind + self.probs.len()];
+                    for (e, &p) in self.probs.iter().enumerate().skip(lo) {
+                        law[behind + e - ago] += p / tail;
+                    }
+                    law
+                }
+            })
+            .collect()
+    }
+
+    /// The chosen action's delay given that it applies (see [`LandingLaw::draw_applying`]),
+    /// normalised.
+    fn applying(&self) -> Vec<f64> {
+        let (mut survive, mut below) = (1.0, 0.0);
+        let mut w: Vec<f64> = self
+            .probs
+            .iter()
+            .map(|&p| {
+                let x = p * survive;
+                below += p;
+                survive *= (1.0 - below).max(0.0);
+                x
+            })
+            .collect();
+        let total: f64 = w.iter().sum();
+        w.iter_mut().for_each(|x| *x /= total);
+        w
+    }
+
+    /// The exact distribution of the state the chosen action applies in, from the held
+    /// `state` with its `pending` actions and what is known of their landing, through
+    /// `exact`'s table. See the module docs.
+    pub fn belief(
+        &self,
+        exact: &ExactBelief,
+        state: usize,
+        pending: &[usize],
+        landing: &ActionLanding,
+    ) -> Result<Belief> {
+        if landing.pending.len() != pending.len() {
+            return Err(mismatch(format!(
+                "{} pending actions but landing times for {}",
+                pending.len(),
+                landing.pending.len()
+            )));
+        }
+        let n = exact.table().n_states();
+        let lands = self.landing_ticks(landing);
+        let applying = self.applying();
+        // `joint[m][s]`: `P(x_τ = s, m applied or superseded, not ended)`.
+        let mut joint = vec![vec![0.0; n]; pending.len() + 1];
+        joint[0][state] = 1.0;
+        let mut ended = 0.0;
+        let mut out = Belief { probs: vec![0.0; n], ended: 0.0 };
+        let last = landing.ticks_behind + applying.len() - 1;
+        for tick in 0..=last {
+            // The chosen action applies at this tick with its weight: the state is x_tick.
+            if let Some(&w) = tick.checked_sub(landing.ticks_behind).and_then(|e| applying.get(e))
+                && w > 0.0
+            {
+                for row in &joint {
+                    out.probs.iter_mut().zip(row).for_each(|(acc, p)| *acc += w * p);
+                }
+                out.ended += w * ended;
+            }
+            if tick == last {
+                break;
+            }
+            // Which pending action applies at this tick: hazards of those not landed yet.
+            let hazard: Vec<f64> = lands
+                .iter()
+                .map(|law| {
+                    let at_or_after: f64 = law.iter().skip(tick).sum();
+                    let now = law.get(tick).copied().unwrap_or(0.0);
+                    if at_or_after > 0.0 { now / at_or_after } else { 0.0 }
+                })
+                .collect();
+            let mut next = vec![vec![0.0; n]; pending.len() + 1];
+            for (m, row) in joint.iter().enumerate() {
+                if row.iter().all(|&p| p == 0.0) {
+                    continue;
+                }
+                // The newest of `m..` landing now takes over: `j` lands, every later one not.
+                let mut none_later = 1.0;
+                for j in (m..pending.len()).rev() {
+                    let p_move = hazard[j] * none_later;
+                    if p_move > 0.0 {
+                        let mut end = 0.0;
+                        let moved = exact.step_distribution(row, pending[j], &mut end);
+                        next[j + 1].iter_mut().zip(&moved).for_each(|(acc, q)| *acc += p_move * q);
+                        ended += p_move * end;
+                    }
+                    none_later *= 1.0 - hazard[j];
+                }
+                if none_later > 0.0 {
+                    let action = if m == 0 { landing.held_action } else { pending[m - 1] };
+                    let mut end = 0.0;
+                    let stayed = exact.step_distribution(row, action, &mut end);
+                    next[m].iter_mut().zip(&stayed).for_each(|(acc, q)| *acc += none_later * q);
+                    ended += none_later * end;
+                }
+            }
+            joint = next;
+        }
+        Ok(out)
     }
 
     /// One sampled future's actions, tick by tick from the held state to the tick before

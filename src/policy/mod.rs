@@ -251,7 +251,7 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
             if spec.delays.hides_age() {
                 Box::new(HiddenBeliefPolicy::new(spec.smbs.alpha, &spec.delays)?)
             } else {
-                Box::new(BeliefPolicy::new(spec.smbs.alpha))
+                Box::new(BeliefPolicy::new(spec.smbs.alpha).with_action_delay(&spec.delays.action))
             }
         }
         Method::OptimalAmdp => {
