@@ -248,3 +248,22 @@ fn the_exact_belief_at_the_landing_tick_beats_the_one_step_approximation() {
     println!("exact belief at the landing tick {landed:.1}, one step each {one_step:.1}");
     assert!(landed > one_step + 50.0, "landing {landed:.1} vs one step {one_step:.1}");
 }
+
+/// Delayed-Q along the most likely landings, against one step per pending action, on the
+/// same task and episodes as the SMBS test.
+#[test]
+fn delayed_q_along_the_most_likely_landings_beats_the_one_step_approximation() {
+    use delayrl::policy::{DelayedPolicy, DelayedQ, Learned};
+    let cfg = DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:6"));
+    let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
+    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
+    let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
+    let run = |mut policy: DelayedQ| {
+        let env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
+        let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
+        evaluate_env(env, t.gamma(), 30_000, 5, &mut act, &mut no_greedy_fill("test")).unwrap().mean_return
+    };
+    let (landed, one_step) = (run(DelayedQ::with_action_delay(&cfg.action)), run(DelayedQ::default()));
+    println!("Delayed-Q along the most likely landings {landed:.1}, one step each {one_step:.1}");
+    assert!(landed > one_step + 50.0, "landings {landed:.1} vs one step {one_step:.1}");
+}

@@ -16,8 +16,20 @@ pub fn delayed_q_action(
     q: &dyn QFunction,
     scratch: &mut Scratch,
 ) -> Result<usize> {
+    most_likely_along(info, super::rollout_actions(info, Method::DelayedQ)?, model, q, scratch)
+}
+
+/// Propagates the most likely state from `info.state` through `actions`, then acts
+/// greedily on it (action 0 if the propagation ends).
+fn most_likely_along(
+    info: &AugmentedState,
+    actions: &[usize],
+    model: &dyn Model,
+    q: &dyn QFunction,
+    scratch: &mut Scratch,
+) -> Result<usize> {
     let mut state = info.state.clone();
-    for &a in super::rollout_actions(info, Method::DelayedQ)? {
+    for &a in actions {
         let step = model.most_likely(&state, a)?;
         if step.terminated {
             return Ok(0);
@@ -41,14 +53,32 @@ fn greedy(paths: &Paths, q: &dyn QFunction, scratch: &mut Scratch) -> Result<usi
 }
 
 /// Delayed-Q as a [`DelayedPolicy`]: [`delayed_q_action`] through the lent model and `q*`.
+/// Under an i.i.d. random action delay it propagates along the most likely landings
+/// ([`super::LandingLaw::most_likely_ticks`]) instead of one step per pending action.
 #[derive(Clone, Debug, Default)]
 pub struct DelayedQ {
     scratch: Scratch,
+    landing: Option<super::LandingLaw>,
+    ticks: Vec<usize>,
+}
+
+impl DelayedQ {
+    /// Delayed-Q for an action delay `process` (see [`DelayedQ`]).
+    pub fn with_action_delay(process: &crate::env::DelayProcess) -> Self {
+        Self { landing: super::LandingLaw::new(process), ..Self::default() }
+    }
 }
 
 impl DelayedPolicy for DelayedQ {
     fn act(&mut self, info: &AugmentedState, learned: Learned<'_>, _: &mut Rng) -> Result<usize> {
-        delayed_q_action(info, learned.model(Method::DelayedQ)?, learned.q(Method::DelayedQ)?, &mut self.scratch)
+        let (model, q) = (learned.model(Method::DelayedQ)?, learned.q(Method::DelayedQ)?);
+        match (&self.landing, &info.landing) {
+            (Some(law), Some(landing)) => {
+                law.most_likely_ticks(landing, super::rollout_actions(info, Method::DelayedQ)?, &mut self.ticks)?;
+                most_likely_along(info, &self.ticks, model, q, &mut self.scratch)
+            }
+            _ => delayed_q_action(info, model, q, &mut self.scratch),
+        }
     }
 }
 

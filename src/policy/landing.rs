@@ -228,6 +228,38 @@ impl LandingLaw {
         rng: &mut Rng,
         out: &mut Vec<usize>,
     ) -> Result<()> {
+        let behind = landing.ticks_behind;
+        let ticks = self.ticks_by(landing, pending, |lo| self.draw_at_least(lo, rng))?;
+        replay(landing, pending, &ticks, behind + self.draw_applying(rng), out);
+        Ok(())
+    }
+
+    /// The most likely future's actions (Delayed-Q's): each delay at the mode of its law,
+    /// the chosen action's given that it applies; ties go to the shorter delay.
+    pub fn most_likely_ticks(&self, landing: &ActionLanding, pending: &[usize], out: &mut Vec<usize>) -> Result<()> {
+        let mode = |law: &mut dyn Iterator<Item = (usize, f64)>, fallback: usize| {
+            law.fold(None, |best: Option<(usize, f64)>, (e, p)| match best {
+                Some((_, b)) if b >= p => best,
+                _ if p > 0.0 => Some((e, p)),
+                _ => best,
+            })
+            .map_or(fallback, |(e, _)| e)
+        };
+        let ticks =
+            self.ticks_by(landing, pending, |lo| mode(&mut self.probs.iter().copied().enumerate().skip(lo), lo))?;
+        let applies = mode(&mut self.applying().into_iter().enumerate(), 0);
+        replay(landing, pending, &ticks, landing.ticks_behind + applies, out);
+        Ok(())
+    }
+
+    /// Each pending action's landing tick, with a sent one's delay from `delay(lo)`, a
+    /// delay of at least `lo` (never before tick 0: it had not landed then).
+    fn ticks_by(
+        &self,
+        landing: &ActionLanding,
+        pending: &[usize],
+        mut delay: impl FnMut(usize) -> usize,
+    ) -> Result<Vec<usize>> {
         if landing.pending.len() != pending.len() {
             return Err(mismatch(format!(
                 "{} pending actions but landing times for {}",
@@ -236,31 +268,30 @@ impl LandingLaw {
             )));
         }
         let behind = landing.ticks_behind;
-        // Each pending action's landing tick (never before 0: it had not landed then).
-        let ticks: Vec<usize> = landing
+        Ok(landing
             .pending
             .iter()
             .map(|l| match *l {
                 PendingLanding::Fixed { tick } => tick,
-                PendingLanding::Sent { ago } => {
-                    // Sent at tick `behind − ago`; it lands at that plus E, not before 0.
-                    let lo = ago.saturating_sub(behind);
-                    (behind + self.draw_at_least(lo, rng)).saturating_sub(ago)
-                }
+                // Sent at tick `behind − ago`; it lands at that plus E.
+                PendingLanding::Sent { ago } => (behind + delay(ago.saturating_sub(behind))).saturating_sub(ago),
             })
-            .collect();
-        let applies_at = behind + self.draw_applying(rng);
-        out.clear();
-        // `newest`: how many of the pending actions (oldest first) have been superseded or
-        // applied; the one applying is `pending[newest - 1]`, or the held action.
-        let mut newest = 0;
-        for tick in 0..applies_at {
-            if let Some(j) = (newest..ticks.len()).rev().find(|&j| ticks[j] <= tick) {
-                newest = j + 1;
-            }
-            out.push(if newest == 0 { landing.held_action } else { pending[newest - 1] });
+            .collect())
+    }
+}
+
+/// The environment's rule replayed over given landing ticks: at each tick up to
+/// `applies_at`, the newest-sent pending action that has landed applies, else the held one.
+fn replay(landing: &ActionLanding, pending: &[usize], ticks: &[usize], applies_at: usize, out: &mut Vec<usize>) {
+    out.clear();
+    // `newest`: how many of the pending actions (oldest first) have been superseded or
+    // applied; the one applying is `pending[newest - 1]`, or the held action.
+    let mut newest = 0;
+    for tick in 0..applies_at {
+        if let Some(j) = (newest..ticks.len()).rev().find(|&j| ticks[j] <= tick) {
+            newest = j + 1;
         }
-        Ok(())
+        out.push(if newest == 0 { landing.held_action } else { pending[newest - 1] });
     }
 }
 

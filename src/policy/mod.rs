@@ -240,7 +240,7 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
         |what: &str| config_err("method", format!("{what} needs a tabular task; {} is continuous", task.name()));
     Ok(match method {
         Method::Smbs => Box::new(Smbs::new(spec.smbs.clone())?.with_action_delay(&spec.delays.action)),
-        Method::DelayedQ => Box::new(DelayedQ::default()),
+        Method::DelayedQ => Box::new(DelayedQ::with_action_delay(&spec.delays.action)),
         Method::Amdp => Box::new(Amdp::new(task.observation_space().feature_dim())),
         Method::Oblivious => Box::new(Oblivious::default()),
         Method::Random => Box::new(RandomPolicy { n_actions: task.num_actions() }),
