@@ -9,7 +9,7 @@ use delayrl::env::{ActionLanding, AugmentedState, DelayConfig, DelayProcess, Del
 use delayrl::envs;
 use delayrl::eval::{evaluate_env, no_greedy_fill};
 use delayrl::model::TrueModel;
-use delayrl::policy::{LandingLaw, Smbs, SmbsConfig, value_iteration};
+use delayrl::policy::{BeliefPolicy, DelayedPolicy, DelayedQ, LandingLaw, Learned, Smbs, SmbsConfig, value_iteration};
 use delayrl::rng::{Rng, RngExt, Stream, seeded};
 
 fn p(s: &str) -> DelayProcess {
@@ -161,15 +161,20 @@ fn the_landing_information_is_calibrated_against_what_the_environment_applies() 
     );
 }
 
-fn smbs_return(cfg: &DelayConfig, sample_landings: bool) -> f64 {
+/// The action delay of the value tests: uniform on 0..=6, no observation delay.
+fn wide_action_delay() -> DelayConfig {
+    DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:6"))
+}
+
+/// `policy`'s mean return on Stormy Road (r = 0.1) under `cfg`, with the true model and
+/// the exact q*, over 30,000 steps of the same episodes for every policy.
+fn stormy_road_return(mut policy: impl DelayedPolicy, cfg: &DelayConfig) -> f64 {
     let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
     let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
-    let mut smbs = Smbs::new(SmbsConfig { m: 50, alpha: 0.0 }).unwrap();
-    if sample_landings {
-        smbs = smbs.with_action_delay(&cfg.action);
-    }
+    let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
+    policy.refresh(learned).unwrap();
     let env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
-    let mut act = |info: &AugmentedState, rng: &mut Rng| smbs.act(info, &model, &q, rng);
+    let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
     evaluate_env(env, t.gamma(), 30_000, 5, &mut act, &mut no_greedy_fill("test")).unwrap().mean_return
 }
 
@@ -179,8 +184,9 @@ fn smbs_return(cfg: &DelayConfig, sample_landings: bool) -> f64 {
 /// conditioning on the chosen action applying it earned −410: worse than the approximation.
 #[test]
 fn smbs_sampling_landings_beats_the_one_step_approximation() {
-    let cfg = DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:6"));
-    let (sampled, one_step) = (smbs_return(&cfg, true), smbs_return(&cfg, false));
+    let (cfg, smbs) = (wide_action_delay(), || Smbs::new(SmbsConfig { m: 50, alpha: 0.0 }).unwrap());
+    let sampled = stormy_road_return(smbs().with_action_delay(&cfg.action), &cfg);
+    let one_step = stormy_road_return(smbs(), &cfg);
     println!("sampled landings {sampled:.1}, one step each {one_step:.1}");
     assert!(sampled > one_step + 50.0, "sampled {sampled:.1} vs one step {one_step:.1}");
 }
@@ -233,18 +239,9 @@ fn smbs_with_large_m_matches_the_exact_belief_under_a_random_action_delay() {
 /// delay uniform on 0..=6 (true model, exact q*, the same episodes as SMBS's test).
 #[test]
 fn the_exact_belief_at_the_landing_tick_beats_the_one_step_approximation() {
-    use delayrl::policy::{BeliefPolicy, DelayedPolicy, Learned};
-    let cfg = DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:6"));
-    let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
-    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
-    let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
-    let run = |mut policy: BeliefPolicy| {
-        policy.refresh(learned).unwrap();
-        let env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
-        let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
-        evaluate_env(env, t.gamma(), 30_000, 5, &mut act, &mut no_greedy_fill("test")).unwrap().mean_return
-    };
-    let (landed, one_step) = (run(BeliefPolicy::new(0.0).with_action_delay(&cfg.action)), run(BeliefPolicy::new(0.0)));
+    let cfg = wide_action_delay();
+    let landed = stormy_road_return(BeliefPolicy::new(0.0).with_action_delay(&cfg.action), &cfg);
+    let one_step = stormy_road_return(BeliefPolicy::new(0.0), &cfg);
     println!("exact belief at the landing tick {landed:.1}, one step each {one_step:.1}");
     assert!(landed > one_step + 50.0, "landing {landed:.1} vs one step {one_step:.1}");
 }
@@ -253,17 +250,9 @@ fn the_exact_belief_at_the_landing_tick_beats_the_one_step_approximation() {
 /// same task and episodes as the SMBS test.
 #[test]
 fn delayed_q_along_the_most_likely_landings_beats_the_one_step_approximation() {
-    use delayrl::policy::{DelayedPolicy, DelayedQ, Learned};
-    let cfg = DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:6"));
-    let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
-    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
-    let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
-    let run = |mut policy: DelayedQ| {
-        let env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
-        let mut act = |info: &AugmentedState, rng: &mut Rng| policy.act(info, learned, rng);
-        evaluate_env(env, t.gamma(), 30_000, 5, &mut act, &mut no_greedy_fill("test")).unwrap().mean_return
-    };
-    let (landed, one_step) = (run(DelayedQ::with_action_delay(&cfg.action)), run(DelayedQ::default()));
+    let cfg = wide_action_delay();
+    let landed = stormy_road_return(DelayedQ::with_action_delay(&cfg.action), &cfg);
+    let one_step = stormy_road_return(DelayedQ::default(), &cfg);
     println!("Delayed-Q along the most likely landings {landed:.1}, one step each {one_step:.1}");
     assert!(landed > one_step + 50.0, "landings {landed:.1} vs one step {one_step:.1}");
 }

@@ -76,7 +76,7 @@ class SMBS:
 
     def scores(self, info, model: Callable, q: Callable) -> dict:
         """``{"mean", "std", "score"}`` per action for a delayed env's info dict."""
-        state, pending, age = _parts(info)
+        state, pending, age, _ = _parts(info)
         return self._core.scores(state, pending, model, q, age)
 
     def act(self, info, model: Callable, q: Callable) -> int:

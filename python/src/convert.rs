@@ -138,8 +138,8 @@ pub fn actions_to_py<'py>(py: Python<'py>, actions: &[usize]) -> Bound<'py, PyAn
     PyArray1::from_vec(py, actions.iter().map(|&a| a as i64).collect::<Vec<_>>()).into_any()
 }
 
-/// The info dict of a delayed step: `delayed_obs`, `pending_actions`, `age`, and the
-/// undelayed `transitions` it revealed.
+/// The info dict of a delayed step: `delayed_obs`, `pending_actions`, `age`,
+/// `episode_step` (agent steps since reset), and the undelayed `transitions` it revealed.
 pub fn info_dict<'py>(
     py: Python<'py>,
     state: &AugmentedState,
@@ -150,6 +150,7 @@ pub fn info_dict<'py>(
     info.set_item("delayed_obs", obs_to_py(py, &state.state, space)?)?;
     info.set_item("pending_actions", actions_to_py(py, &state.pending_actions))?;
     info.set_item("age", state.age)?;
+    info.set_item("episode_step", state.episode_step)?;
     let list = PyList::empty(py);
     for t in transitions {
         list.append(transition_dict(py, t, space)?)?;
