@@ -122,6 +122,21 @@ impl AgentSpec {
         }
         match self.method {
             Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),
+            Method::OptimalAmdp if crate::policy::landing_amdp::solves(&self.delays) => {
+                let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
+                let size =
+                    crate::policy::landing_amdp_size(table.n_states(), table.n_actions(), self.delays.action.max());
+                if size > self.max_amdp_states as f64 {
+                    return Err(config_err(
+                        "max_amdp_states",
+                        format!(
+                            "the optimal policy needs {size} information states, above the limit of {}",
+                            self.max_amdp_states
+                        ),
+                    ));
+                }
+                Ok(())
+            }
             Method::OptimalAmdp if self.delays.constant_split().is_none() => {
                 let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
                 crate::policy::random_amdp_size(table.n_states(), table.n_actions(), &self.delays, self.max_amdp_states)

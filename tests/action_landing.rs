@@ -256,3 +256,93 @@ fn delayed_q_along_the_most_likely_landings_beats_the_one_step_approximation() {
     println!("Delayed-Q along the most likely landings {landed:.1}, one step each {one_step:.1}");
     assert!(landed > one_step + 50.0, "landings {landed:.1} vs one step {one_step:.1}");
 }
+
+/// The optimal policy under a random action delay with observations on time: the solved
+/// value of each episode's first information state is what the policy earns in the wrapper
+/// (1,500 episodes, within 4 standard errors), and no planner earns more discounted return
+/// on the same episodes (within 3 standard errors).
+#[test]
+fn the_optimal_policy_under_a_random_action_delay_earns_its_value_and_bounds_the_planners() {
+    use delayrl::policy::{PolicySpec, build, solve_landing_amdp};
+    let cfg = DelayConfig::new(DelayProcess::Constant(0), p("uniform:0:3"));
+    let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
+    let sol = solve_landing_amdp(&t.table().unwrap(), t.gamma(), &cfg, 1e-9, 1_000_000).unwrap();
+    let mut env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
+    let (mut values, mut returns) = (vec![], vec![]);
+    let mut info = env.reset(Some(12));
+    for _ in 0..1500 {
+        values.push(sol.value_of(&info).unwrap());
+        let (mut ret, mut discount) = (0.0, 1.0);
+        loop {
+            let s = env.step(sol.act(&info).unwrap()).unwrap();
+            for tr in &s.transitions {
+                ret += discount * tr.reward;
+                discount *= t.gamma();
+            }
+            if s.terminated || s.truncated {
+                break;
+            }
+            info = s.state;
+        }
+        returns.push(ret);
+        info = env.reset(None);
+    }
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let diffs: Vec<f64> = returns.iter().zip(&values).map(|(r, v)| r - v).collect();
+    let sd = (diffs.iter().map(|d| (d - mean(&diffs)).powi(2)).sum::<f64>() / (diffs.len() - 1) as f64).sqrt();
+    let se = sd / (diffs.len() as f64).sqrt();
+    println!("value {:.2}, earned {:.2} ± {se:.2}", mean(&values), mean(&returns));
+    assert!(
+        mean(&diffs).abs() <= 4.0 * se,
+        "earned {:.3} against the solved {:.3} (se {se:.3})",
+        mean(&returns),
+        mean(&values)
+    );
+    // The bound: the optimum against the planners with the landings, on the same episodes.
+    let spec = PolicySpec {
+        delay: 3,
+        smbs: SmbsConfig { m: 50, alpha: 0.0 },
+        max_amdp_states: 1_000_000,
+        delays: cfg.clone(),
+    };
+    let optimal = stormy_road_discounted(build(delayrl::policy::Method::OptimalAmdp, &spec, t.as_ref()).unwrap(), &cfg);
+    for method in
+        [delayrl::policy::Method::Smbs, delayrl::policy::Method::ExactBelief, delayrl::policy::Method::DelayedQ]
+    {
+        let other = stormy_road_discounted(build(method, &spec, t.as_ref()).unwrap(), &cfg);
+        println!("optimal {:.2} ± {:.2}, {method} {:.2}", optimal.0, optimal.1, other.0);
+        assert!(other.0 <= optimal.0 + 3.0 * (optimal.1 + other.1), "{method} {other:?} above the optimum {optimal:?}");
+    }
+}
+
+/// Mean discounted return and its standard error, as [`stormy_road_return`] runs it.
+fn stormy_road_discounted(mut policy: Box<dyn DelayedPolicy>, cfg: &DelayConfig) -> (f64, f64) {
+    let t: Arc<dyn Task> = envs::make_task("stormy-road", Some(0.1)).unwrap();
+    let (model, q) = (TrueModel::new(t.clone()), value_iteration(&t.table().unwrap(), t.gamma(), 1e-9));
+    let learned = Learned { q: Some(&q), model: Some(&model), augmented: None };
+    policy.refresh(learned).unwrap();
+    let mut env = Delayed::new(envs::make("stormy-road", Some(0.1)).unwrap(), cfg.clone()).unwrap();
+    let mut rng = seeded(5, Stream::Planning);
+    let mut returns = vec![];
+    let mut info = env.reset(Some(21));
+    for _ in 0..400 {
+        let (mut ret, mut discount) = (0.0, 1.0);
+        loop {
+            let s = env.step(policy.act(&info, learned, &mut rng).unwrap()).unwrap();
+            for tr in &s.transitions {
+                ret += discount * tr.reward;
+                discount *= t.gamma();
+            }
+            if s.terminated || s.truncated {
+                break;
+            }
+            info = s.state;
+        }
+        returns.push(ret);
+        info = env.reset(None);
+    }
+    let n = returns.len() as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let sd = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    (mean, sd / n.sqrt())
+}

@@ -20,6 +20,7 @@ pub mod delayed_q;
 pub mod exact;
 pub mod hidden_belief;
 pub mod landing;
+pub mod landing_amdp;
 pub mod random_amdp;
 pub mod smbs;
 
@@ -37,6 +38,7 @@ pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
 pub use exact::{AmdpSolution, Belief, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
 pub use hidden_belief::{HiddenBelief, HiddenBeliefPolicy};
 pub use landing::LandingLaw;
+pub use landing_amdp::{LandingAmdpSolution, landing_amdp_size, solve_landing_amdp};
 pub use random_amdp::{ArrivalLaw, RandomAmdpSolution, random_amdp_size, solve_random_amdp};
 pub use smbs::{Smbs, SmbsConfig, SmbsScores};
 
@@ -258,6 +260,8 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
             let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
             if spec.delays.constant_split().is_some() {
                 Box::new(solve_amdp(&table, task.gamma(), spec.delay, 1e-9, spec.max_amdp_states)?)
+            } else if landing_amdp::solves(&spec.delays) {
+                Box::new(solve_landing_amdp(&table, task.gamma(), &spec.delays, 1e-9, spec.max_amdp_states)?)
             } else {
                 Box::new(solve_random_amdp(&table, task.gamma(), &spec.delays, 1e-9, spec.max_amdp_states)?)
             }

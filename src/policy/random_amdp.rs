@@ -39,7 +39,7 @@ impl ArrivalLaw {
         let Some(action_delay) = delays.action.constant() else {
             return Err(config_err(
                 "action_delay",
-                "the exact references are solved for a constant action delay; under a random one the landing times would have to enter their state",
+                "the exact references under a random delay are solved for a constant action delay, or for a random i.i.d. one with no observation delay (optimal-amdp with --delay 0); otherwise the landing times would have to enter their state",
             ));
         };
         let observation = &delays.observation;
