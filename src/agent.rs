@@ -124,18 +124,8 @@ impl AgentSpec {
             Method::ExactBelief if space.discrete_n().is_none() => Err(tabular("exact-belief")),
             Method::OptimalAmdp if crate::policy::landing_amdp::solves(&self.delays) => {
                 let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;
-                let size =
-                    crate::policy::landing_amdp_size(table.n_states(), table.n_actions(), self.delays.action.max());
-                if size > self.max_amdp_states as f64 {
-                    return Err(config_err(
-                        "max_amdp_states",
-                        format!(
-                            "the optimal policy needs {size} information states, above the limit of {}",
-                            self.max_amdp_states
-                        ),
-                    ));
-                }
-                Ok(())
+                let (ns, na, max_e) = (table.n_states(), table.n_actions(), self.delays.action.max());
+                crate::policy::landing_amdp_size(ns, na, max_e, self.max_amdp_states).map(|_| ())
             }
             Method::OptimalAmdp if self.delays.constant_split().is_none() => {
                 let table = task.table().ok_or_else(|| tabular("optimal-amdp"))?;

@@ -2,6 +2,8 @@
 //! its pending actions land, and SMBS sampling those landings instead of letting each
 //! pending action act for one step.
 
+mod common;
+
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -95,11 +97,12 @@ fn the_landing_information_is_calibrated_against_what_the_environment_applies() 
     let mut rng = seeded(6, Stream::Policy);
     let mut plan = seeded(7, Stream::Planning);
     // (absolute tick, predicted P(action), one-step guess) per prediction, per episode.
-    let (mut predicted, mut applied): (Vec<(usize, [f64; 4], usize)>, Vec<usize>) = (vec![], vec![]);
+    type Prediction = (usize, [f64; 4], usize);
+    let (mut predicted, mut applied): (Vec<Prediction>, Vec<usize>) = (vec![], vec![]);
     let (mut mass, mut var, mut count) = ([0.0; 4], [0.0; 4], [0.0; 4]);
     // The probability each predictor gave the action that applied, summed.
     let (mut sampled_hit, mut one_step_hit) = (0.0, 0.0);
-    let mut settle = |predicted: &mut Vec<(usize, [f64; 4], usize)>, applied: &[usize]| {
+    let mut settle = |predicted: &mut Vec<Prediction>, applied: &[usize]| {
         for (tick, probs, guess) in predicted.drain(..) {
             let Some(&truth) = applied.get(tick) else { continue };
             for a in 0..4 {
@@ -272,32 +275,13 @@ fn the_optimal_policy_under_a_random_action_delay_earns_its_value_and_bounds_the
     let mut info = env.reset(Some(12));
     for _ in 0..1500 {
         values.push(sol.value_of(&info).unwrap());
-        let (mut ret, mut discount) = (0.0, 1.0);
-        loop {
-            let s = env.step(sol.act(&info).unwrap()).unwrap();
-            for tr in &s.transitions {
-                ret += discount * tr.reward;
-                discount *= t.gamma();
-            }
-            if s.terminated || s.truncated {
-                break;
-            }
-            info = s.state;
-        }
-        returns.push(ret);
+        returns.push(common::discounted_episode(&mut env, info, t.gamma(), &mut |i| sol.act(i).unwrap()));
         info = env.reset(None);
     }
-    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
     let diffs: Vec<f64> = returns.iter().zip(&values).map(|(r, v)| r - v).collect();
-    let sd = (diffs.iter().map(|d| (d - mean(&diffs)).powi(2)).sum::<f64>() / (diffs.len() - 1) as f64).sqrt();
-    let se = sd / (diffs.len() as f64).sqrt();
-    println!("value {:.2}, earned {:.2} ± {se:.2}", mean(&values), mean(&returns));
-    assert!(
-        mean(&diffs).abs() <= 4.0 * se,
-        "earned {:.3} against the solved {:.3} (se {se:.3})",
-        mean(&returns),
-        mean(&values)
-    );
+    let ((diff, se), value, earned) = (mean_se(&diffs), mean_se(&values).0, mean_se(&returns).0);
+    println!("value {value:.2}, earned {earned:.2} ± {se:.2}");
+    assert!(diff.abs() <= 4.0 * se, "earned {earned:.3} against the solved {value:.3} (se {se:.3})");
     // The bound: the optimum against the planners with the landings, on the same episodes.
     let spec = PolicySpec {
         delay: 3,
@@ -305,7 +289,7 @@ fn the_optimal_policy_under_a_random_action_delay_earns_its_value_and_bounds_the
         max_amdp_states: 1_000_000,
         delays: cfg.clone(),
     };
-    let optimal = stormy_road_discounted(build(delayrl::policy::Method::OptimalAmdp, &spec, t.as_ref()).unwrap(), &cfg);
+    let optimal = stormy_road_discounted(Box::new(sol), &cfg);
     for method in
         [delayrl::policy::Method::Smbs, delayrl::policy::Method::ExactBelief, delayrl::policy::Method::DelayedQ]
     {
@@ -326,23 +310,17 @@ fn stormy_road_discounted(mut policy: Box<dyn DelayedPolicy>, cfg: &DelayConfig)
     let mut returns = vec![];
     let mut info = env.reset(Some(21));
     for _ in 0..400 {
-        let (mut ret, mut discount) = (0.0, 1.0);
-        loop {
-            let s = env.step(policy.act(&info, learned, &mut rng).unwrap()).unwrap();
-            for tr in &s.transitions {
-                ret += discount * tr.reward;
-                discount *= t.gamma();
-            }
-            if s.terminated || s.truncated {
-                break;
-            }
-            info = s.state;
-        }
-        returns.push(ret);
+        let mut act = |i: &AugmentedState| policy.act(i, learned, &mut rng).unwrap();
+        returns.push(common::discounted_episode(&mut env, info, t.gamma(), &mut act));
         info = env.reset(None);
     }
-    let n = returns.len() as f64;
-    let mean = returns.iter().sum::<f64>() / n;
-    let sd = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    mean_se(&returns)
+}
+
+/// The sample mean and its standard error.
+fn mean_se(x: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     (mean, sd / n.sqrt())
 }

@@ -1,6 +1,8 @@
 //! Random delays (docs/design.md §1.4): the delay processes, the varying engine of the delay
 //! wrapper against the bare environment, and the planners under it.
 
+mod common;
+
 use std::process::Command;
 use std::sync::Arc;
 
@@ -451,20 +453,9 @@ fn the_optimal_policys_value_is_what_it_earns_in_the_wrapper_under_random_delays
         let mut env = Delayed::new(envs::make(task, Some(0.1)).unwrap(), cfg).unwrap();
         let mut diffs = vec![];
         for episode in 0..1_500u64 {
-            let mut info = env.reset(Some(episode));
+            let info = env.reset(Some(episode));
             let predicted = sol.q_values(&info).unwrap().into_iter().fold(f64::MIN, f64::max);
-            let (mut ret, mut discount) = (0.0, 1.0);
-            loop {
-                let s = env.step(sol.act(&info).unwrap()).unwrap();
-                for tr in &s.transitions {
-                    ret += discount * tr.reward;
-                    discount *= t.gamma();
-                }
-                if s.terminated || s.truncated {
-                    break;
-                }
-                info = s.state;
-            }
+            let ret = common::discounted_episode(&mut env, info, t.gamma(), &mut |i| sol.act(i).unwrap());
             diffs.push(ret - predicted);
         }
         let n = diffs.len() as f64;

@@ -48,6 +48,18 @@ fn draw(weights: impl Iterator<Item = (usize, f64)>, rng: &mut Rng) -> Option<us
     }
 }
 
+/// One landing time per pending action, or an error.
+fn check_lengths(landing: &ActionLanding, pending: &[usize]) -> Result<()> {
+    if landing.pending.len() != pending.len() {
+        return Err(mismatch(format!(
+            "{} pending actions but landing times for {}",
+            pending.len(),
+            landing.pending.len()
+        )));
+    }
+    Ok(())
+}
+
 /// A point mass at `tick`.
 fn point(tick: usize) -> Vec<f64> {
     let mut law = vec![0.0; tick + 1];
@@ -86,14 +98,22 @@ impl LandingLaw {
     /// tie), so with the later delays i.i.d. from the law it applies with probability
     /// `∏_{j<e} P(E > j)`, and the law is weighted by that.
     fn draw_applying(&self, rng: &mut Rng) -> usize {
+        draw(self.applying_weights().into_iter().enumerate(), rng).unwrap_or(0)
+    }
+
+    /// `P(E = e) · ∏_{j<e} P(E > j)`: the chosen action's delay law weighted by the chance
+    /// that it applies, unnormalised.
+    fn applying_weights(&self) -> Vec<f64> {
         let (mut survive, mut below) = (1.0, 0.0);
-        let weighted = self.probs.iter().enumerate().map(|(e, &p)| {
-            let w = (e, p * survive);
-            below += p;
-            survive *= (1.0 - below).max(0.0);
-            w
-        });
-        draw(weighted, rng).unwrap_or(0)
+        self.probs
+            .iter()
+            .map(|&p| {
+                let w = p * survive;
+                below += p;
+                survive *= (1.0 - below).max(0.0);
+                w
+            })
+            .collect()
     }
 
     /// The law of each pending action's landing tick, `P(ℓ = τ)` for `τ = 0..`: a fill
@@ -124,17 +144,7 @@ impl LandingLaw {
     /// The chosen action's delay given that it applies (see [`LandingLaw::draw_applying`]),
     /// normalised.
     fn applying(&self) -> Vec<f64> {
-        let (mut survive, mut below) = (1.0, 0.0);
-        let mut w: Vec<f64> = self
-            .probs
-            .iter()
-            .map(|&p| {
-                let x = p * survive;
-                below += p;
-                survive *= (1.0 - below).max(0.0);
-                x
-            })
-            .collect();
+        let mut w = self.applying_weights();
         let total: f64 = w.iter().sum();
         w.iter_mut().for_each(|x| *x /= total);
         w
@@ -150,13 +160,7 @@ impl LandingLaw {
         pending: &[usize],
         landing: &ActionLanding,
     ) -> Result<Belief> {
-        if landing.pending.len() != pending.len() {
-            return Err(mismatch(format!(
-                "{} pending actions but landing times for {}",
-                pending.len(),
-                landing.pending.len()
-            )));
-        }
+        check_lengths(landing, pending)?;
         let n = exact.table().n_states();
         let lands = self.landing_ticks(landing);
         let applying = self.applying();
@@ -260,13 +264,7 @@ impl LandingLaw {
         pending: &[usize],
         mut delay: impl FnMut(usize) -> usize,
     ) -> Result<Vec<usize>> {
-        if landing.pending.len() != pending.len() {
-            return Err(mismatch(format!(
-                "{} pending actions but landing times for {}",
-                pending.len(),
-                landing.pending.len()
-            )));
-        }
+        check_lengths(landing, pending)?;
         let behind = landing.ticks_behind;
         Ok(landing
             .pending

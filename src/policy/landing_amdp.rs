@@ -41,10 +41,19 @@ pub struct LandingAmdpSolution {
 /// One outcome of an action: its probability, reward and next state (`None`: ended).
 type Outcome = (f64, f64, Option<usize>);
 
-/// The number of information states for `n_states`, `n_actions` and the largest delay.
-pub fn landing_amdp_size(n_states: usize, n_actions: usize, max_delay: usize) -> f64 {
+/// The number of information states for `n_states`, `n_actions` and the largest delay,
+/// or an error when it is above `max_states`: the one size check of the config and the
+/// solver.
+pub fn landing_amdp_size(n_states: usize, n_actions: usize, max_delay: usize, max_states: usize) -> Result<f64> {
     let lists: f64 = (0..=max_delay).map(|l| (l + 1) as f64 * (n_actions as f64).powi(l as i32)).sum();
-    n_states as f64 * n_actions as f64 * lists
+    let size = n_states as f64 * n_actions as f64 * lists;
+    if size > max_states as f64 {
+        return Err(config_err(
+            "max_amdp_states",
+            format!("the optimal policy needs {size} information states, above the limit of {max_states}"),
+        ));
+    }
+    Ok(size)
 }
 
 /// Whether this solver applies: an i.i.d. random action delay and no observation delay.
@@ -179,13 +188,7 @@ pub fn solve_landing_amdp(
         ));
     }
     let (ns, na, max_e) = (table.n_states(), table.n_actions(), delays.action.max());
-    let size = landing_amdp_size(ns, na, max_e);
-    if size > max_states as f64 {
-        return Err(config_err(
-            "max_amdp_states",
-            format!("the optimal policy needs {size} information states, above the limit of {max_states}"),
-        ));
-    }
+    landing_amdp_size(ns, na, max_e, max_states)?;
     // Every list of at most `max E` actions, the first `F` of them fill actions.
     let mut lists: Vec<Vec<Entry>> = vec![vec![]];
     for len in 1..=max_e {

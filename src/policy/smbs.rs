@@ -116,11 +116,15 @@ impl Smbs {
         // Planning: roll the pending actions through μ, all M paths at once.
         let mut paths = Paths::replicate(&info.state, m);
         let pending = super::rollout_actions(info, super::Method::Smbs)?;
-        match (&self.landing, &info.landing) {
+        // The law is lent out of `self` for the roll (a move, not a copy), and put back.
+        match (self.landing.take(), &info.landing) {
             (Some(law), Some(landing)) => {
-                self.roll_sampled_landings(law.clone(), landing, pending, &mut paths, model, rng)?
+                let rolled = self.roll_sampled_landings(&law, landing, pending, &mut paths, model, rng);
+                self.landing = Some(law);
+                rolled?
             }
-            _ => {
+            (law, _) => {
+                self.landing = law;
                 for &a in pending {
                     if paths.terminated.iter().all(|&t| t) {
                         break;
@@ -164,7 +168,7 @@ impl Smbs {
     /// ended for the model, then released) while the longer ones roll on.
     fn roll_sampled_landings(
         &mut self,
-        law: LandingLaw,
+        law: &LandingLaw,
         landing: &crate::env::ActionLanding,
         pending: &[usize],
         paths: &mut Paths,

@@ -118,3 +118,25 @@ pub fn finished_runs(out: &std::path::Path) -> Vec<(String, std::time::SystemTim
     v.sort();
     v
 }
+
+/// Runs one episode of `env` from its information state `info` under `act`, and returns the
+/// discounted return: one factor `γ` per revealed transition, as the evaluation discounts.
+pub fn discounted_episode<E: delayrl::env::Env>(
+    env: &mut delayrl::env::Delayed<E>,
+    mut info: delayrl::env::AugmentedState,
+    gamma: f64,
+    act: &mut dyn FnMut(&delayrl::env::AugmentedState) -> usize,
+) -> f64 {
+    let (mut ret, mut discount) = (0.0, 1.0);
+    loop {
+        let s = env.step(act(&info)).unwrap();
+        for tr in &s.transitions {
+            ret += discount * tr.reward;
+            discount *= gamma;
+        }
+        if s.terminated || s.truncated {
+            return ret;
+        }
+        info = s.state;
+    }
+}
