@@ -15,7 +15,7 @@ use crate::io;
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
 use crate::nn::{Network, Trainable, Weights};
 use crate::policy::{DelayedPolicy, Learned, Method, MlpQ, PolicySpec, SmbsConfig, amdp_features};
-use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
+use crate::q::{Batch, Ddqn, DdqnConfig, QFeatures, Replay};
 use crate::rng::Rng;
 
 /// Which model `μ` to learn or use.
@@ -87,6 +87,11 @@ pub struct AgentSpec {
 }
 
 impl AgentSpec {
+    /// How the Q-networks read the state: `ddqn.features`, else the task's default.
+    pub fn q_features(&self, task: &dyn Task) -> QFeatures {
+        self.ddqn.features.unwrap_or_else(|| QFeatures::default_for(task.name()))
+    }
+
     /// Checks the spec against `task` without building anything: every setting's range,
     /// the model against the state space, and the exact references against the task (the
     /// optimal AMDP's size is counted, not solved).
@@ -95,6 +100,9 @@ impl AgentSpec {
         self.ddqn.validate()?;
         self.gaussian.validate()?;
         let space = task.observation_space();
+        if self.method.learns() {
+            self.q_features(task).code(&space, 0)?;
+        }
         if self.method.uses_model() {
             resolve_model(self.model, &space, task)?;
         }
@@ -218,8 +226,10 @@ impl Agent {
         let n_actions = task.num_actions();
         let state_dim = space.feature_dim();
         let q_dim = if spec.method == Method::Amdp { state_dim + spec.amdp_slots * n_actions } else { state_dim };
+        let features = spec.q_features(task.as_ref());
         let q = if spec.method.learns() {
-            Some(Ddqn::new(q_dim, n_actions, task.gamma(), spec.ddqn.clone(), rng)?)
+            let code = features.code(&space, q_dim - state_dim)?;
+            Some(Ddqn::coded(q_dim, code, n_actions, task.gamma(), spec.ddqn.clone(), rng)?)
         } else {
             None
         };
@@ -238,7 +248,14 @@ impl Agent {
         let fill = if spec.delays.total() > 0 { spec.delays.fill } else { QueueFill::Random };
         let fill_q = match (fill, spec.method) {
             (QueueFill::Greedy, Method::Amdp) => Some(FillQ::Beside(
-                Box::new(Ddqn::new(state_dim, n_actions, task.gamma(), spec.ddqn.clone(), rng)?),
+                Box::new(Ddqn::coded(
+                    state_dim,
+                    features.code(&space, 0)?,
+                    n_actions,
+                    task.gamma(),
+                    spec.ddqn.clone(),
+                    rng,
+                )?),
                 Replay::new(state_dim, spec.ddqn.buffer_size),
             )),
             (QueueFill::Greedy, m) if m.learns() => Some(FillQ::Own),

@@ -107,7 +107,7 @@ impl Error {
             | Error::Format { .. }
             | Error::Mismatch(_)
             | Error::Missing { .. } => 2,
-            Error::Nn(NnError::Checkpoint { .. }) => 2,
+            Error::Nn(NnError::Checkpoint { .. } | NnError::Shape(_)) => 2,
             Error::Nn(NnError::Candle(_))
             | Error::Io { .. }
             | Error::Plot { .. }

@@ -41,6 +41,9 @@ pub struct TaskInfo {
     pub range: &'static str,
     /// Where the definition comes from.
     pub source: &'static str,
+    /// The Q-networks' default input code (`ddqn.features`): `Some((tilings, bins))` for
+    /// a tile code of the state's box, `None` for the raw features.
+    pub q_tiles: Option<(usize, usize)>,
 }
 
 /// Every task, in the paper's order.
@@ -53,6 +56,7 @@ pub const TASKS: &[TaskInfo] = &[
         grid: &[0.05, 0.10, 0.15],
         range: "[0, 1/3]",
         source: "paper's description; every number ours",
+        q_tiles: None,
     },
     TaskInfo {
         name: "frozen-lake",
@@ -62,6 +66,7 @@ pub const TASKS: &[TaskInfo] = &[
         grid: &[0.05, 0.10, 0.15],
         range: "[0, 0.5]",
         source: "Gymnasium FrozenLake-v1 + paper's hole rule",
+        q_tiles: None,
     },
     TaskInfo {
         name: "cartpole",
@@ -71,6 +76,7 @@ pub const TASKS: &[TaskInfo] = &[
         grid: &[0.1, 0.2, 0.3],
         range: "[0, inf)",
         source: "Gymnasium CartPole-v1; noise scale ours",
+        q_tiles: None,
     },
     TaskInfo {
         name: "puddle-world",
@@ -80,6 +86,8 @@ pub const TASKS: &[TaskInfo] = &[
         grid: &[0.005, 0.01, 0.02],
         range: "[0, inf)",
         source: "Degris et al. 2012 / RLPark; noise ours",
+        // Raw coordinates never find the goal (docs/design.md §5.41).
+        q_tiles: Some((4, 10)),
     },
     TaskInfo {
         name: "cliff",
@@ -89,6 +97,7 @@ pub const TASKS: &[TaskInfo] = &[
         grid: &[0.05, 0.2],
         range: "[0, 1]",
         source: "Sutton & Barto 6.6; slip rule ours",
+        q_tiles: None,
     },
 ];
 

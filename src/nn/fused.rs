@@ -10,8 +10,9 @@
 //! `z_k = a_k W_kᵀ + b_k` (`rows × out_k`), and `a_{k+1} = relu(z_k)` except after the last
 //! layer.
 
+use super::Network;
 use super::kernel::matmul;
-use super::mlp::{Mlp, dense_layer};
+use super::mlp::{Mlp, dense_layer, sparse_layer_row};
 
 /// The activations of one forward pass, for the backward pass that follows it.
 #[derive(Clone, Debug, Default)]
@@ -24,6 +25,11 @@ pub struct Tape {
     /// `∂z` transposed.
     grad_t: Vec<f32>,
     rows: usize,
+    /// A coded network's active input features, row after row (`acts[0]` stays empty):
+    /// row `r`'s are `idx[starts[r]..starts[r + 1]]`, with their values in `val`.
+    idx: Vec<u32>,
+    val: Vec<f32>,
+    starts: Vec<usize>,
 }
 
 impl Tape {
@@ -39,17 +45,36 @@ impl Mlp {
     /// [`Network::predict`](super::Network::predict)'s bit for bit.
     pub fn forward_tape<'t>(&self, x: &[f32], rows: usize, tape: &'t mut Tape) -> &'t [f32] {
         let layers = self.dims().len() - 1;
-        assert_eq!(x.len(), rows * self.dims()[0], "forward_tape: x must be rows × input_dim");
+        assert_eq!(x.len(), rows * self.input_dim(), "forward_tape: x must be rows × input_dim");
         tape.rows = rows;
         tape.acts.resize_with(layers + 1, Vec::new);
         tape.acts[0].clear();
-        tape.acts[0].extend_from_slice(x);
+        let code = self.code();
+        if code.is_none() {
+            tape.acts[0].extend_from_slice(x);
+        }
+        let Tape { acts, idx, val, starts, .. } = &mut *tape;
         for k in 0..layers {
-            let (below, above) = tape.acts.split_at_mut(k + 1);
+            let (below, above) = acts.split_at_mut(k + 1);
             let y = &mut above[0];
             y.clear();
             y.resize(rows * self.dims()[k + 1], 0.0);
-            dense_layer(self, k, &below[k], y, rows, k + 1 < layers);
+            match code {
+                Some(code) if k == 0 => {
+                    idx.clear();
+                    val.clear();
+                    starts.clear();
+                    let din = code.input_dim();
+                    for (r, yr) in y.chunks_exact_mut(self.dims()[1]).enumerate() {
+                        let from = idx.len();
+                        starts.push(from);
+                        code.active(&x[r * din..(r + 1) * din], idx, val);
+                        sparse_layer_row(self, &idx[from..], &val[from..], yr, k + 1 < layers);
+                    }
+                    starts.push(idx.len());
+                }
+                _ => dense_layer(self, k, &below[k], y, rows, k + 1 < layers),
+            }
         }
         tape.output()
     }
@@ -66,7 +91,7 @@ impl Mlp {
         assert_eq!(dout.len(), rows * self.dims()[layers], "backward: dout must be rows × output_dim");
         grads.clear();
         grads.resize(self.theta().len(), 0.0);
-        let Tape { acts, grad, grad_below, grad_t, .. } = tape;
+        let Tape { acts, grad, grad_below, grad_t, idx, val, starts, .. } = tape;
         grad.clear();
         grad.extend_from_slice(dout);
         let theta = self.theta();
@@ -88,7 +113,18 @@ impl Mlp {
                 }
             }
             let (gw, gb) = grads[ow..ob + out].split_at_mut(ob - ow);
-            matmul(grad_t, out, rows, &acts[k], inp, inp, gw);
+            if k == 0 && self.code().is_some() {
+                // ∂W[o][i] = Σ_rows ∂z[r][o]·x[r][i] over the few active features i.
+                for (r, dz) in grad.chunks_exact(out).enumerate() {
+                    for (&i, &v) in idx[starts[r]..starts[r + 1]].iter().zip(&val[starts[r]..starts[r + 1]]) {
+                        for (o, &g) in dz.iter().enumerate() {
+                            gw[o * inp + i as usize] += g * v;
+                        }
+                    }
+                }
+            } else {
+                matmul(grad_t, out, rows, &acts[k], inp, inp, gw);
+            }
             for (b, col) in gb.iter_mut().zip(grad_t.chunks_exact(rows)) {
                 *b = col.iter().sum();
             }

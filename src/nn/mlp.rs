@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{DType, Device, Tensor, Var};
 
+use super::tiles::TileCode;
 use super::{Network, NnError, Trainable};
 use crate::rng::{Rng, RngExt};
 
@@ -22,6 +23,9 @@ use crate::rng::{Rng, RngExt};
 pub struct Workspace {
     a: Vec<f32>,
     b: Vec<f32>,
+    /// One row's active tile features (a coded network).
+    idx: Vec<u32>,
+    val: Vec<f32>,
 }
 
 /// One layer's inference copy: the weight transposed to `[in][out]` so the inner loop runs
@@ -48,6 +52,9 @@ pub struct Mlp {
     /// Whether `vars` lag behind `theta` (set by fused steps, cleared by `push_vars`).
     stale: AtomicBool,
     fast: Vec<Dense>,
+    /// The fixed input code ahead of the first layer, if any; `dims[0]` is then its
+    /// feature width, and the network takes the raw input.
+    code: Option<TileCode>,
 }
 
 impl Mlp {
@@ -66,9 +73,23 @@ impl Mlp {
                 Var::from_tensor(&Tensor::from_vec(bias, fan_out, &Device::Cpu)?)?,
             ));
         }
-        let mut mlp = Self { dims, vars, theta: vec![], stale: AtomicBool::new(false), fast: vec![] };
+        let mut mlp = Self { dims, vars, theta: vec![], stale: AtomicBool::new(false), fast: vec![], code: None };
         mlp.sync()?;
         Ok(mlp)
+    }
+
+    /// An MLP on the tile features of its input (`code`, [`super::tiles`]):
+    /// `code.input_dim()` raw inputs, the first layer over `code.feature_dim()` features,
+    /// initialised as [`Mlp::new`] initialises a layer of that fan-in.
+    pub fn coded(code: TileCode, hidden: &[usize], output: usize, rng: &mut Rng) -> Result<Self, NnError> {
+        let mut mlp = Self::new(code.feature_dim(), hidden, output, rng)?;
+        mlp.code = Some(code);
+        Ok(mlp)
+    }
+
+    /// The input code, if the network has one.
+    pub fn code(&self) -> Option<&TileCode> {
+        self.code.as_ref()
     }
 
     /// The master weights, in the module doc's layout.
@@ -205,8 +226,12 @@ impl Trainable for Mlp {
         self.push_vars();
         self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
     }
+    /// A coded network's rows are coded first (dense), so `forward_t` sees the features.
     fn forward_rows(&self, x: &[f32], rows: usize) -> candle_core::Result<Tensor> {
-        self.forward_t(&Tensor::from_slice(x, (rows, self.input_dim()), &Device::Cpu)?)
+        match &self.code {
+            Some(code) => self.forward_t(&Tensor::from_vec(code.dense(x, rows), (rows, self.dims[0]), &Device::Cpu)?),
+            None => self.forward_t(&Tensor::from_slice(x, (rows, self.input_dim()), &Device::Cpu)?),
+        }
     }
     fn after_update(&mut self) -> Result<(), NnError> {
         self.sync()
@@ -255,14 +280,14 @@ impl Trainable for Mlp {
 
 impl Network for Mlp {
     fn input_dim(&self) -> usize {
-        self.dims[0]
+        self.code.as_ref().map_or(self.dims[0], TileCode::input_dim)
     }
     fn output_dim(&self) -> usize {
         self.dims[self.dims.len() - 1]
     }
     fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace) {
         assert_eq!(x.len(), rows * self.input_dim(), "predict: x must be rows × input_dim");
-        let Workspace { a, b } = ws;
+        let Workspace { a, b, idx, val } = ws;
         a.clear();
         a.extend_from_slice(x);
         let last = self.fast.len() - 1;
@@ -270,7 +295,17 @@ impl Network for Mlp {
             let dst: &mut Vec<f32> = if k == last { out } else { b };
             dst.clear();
             dst.resize(rows * layer.out, 0.0);
-            dense(layer, a, dst, rows, k != last);
+            match &self.code {
+                Some(code) if k == 0 => {
+                    for (r, y) in dst.chunks_exact_mut(layer.out).enumerate() {
+                        idx.clear();
+                        val.clear();
+                        code.active(&a[r * code.input_dim()..(r + 1) * code.input_dim()], idx, val);
+                        sparse_row(layer, idx, val, y, k != last);
+                    }
+                }
+                _ => dense(layer, a, dst, rows, k != last),
+            }
             if k != last {
                 std::mem::swap(a, b);
             }
@@ -282,6 +317,26 @@ impl Network for Mlp {
 /// loop where the CPU has it: the default x86-64 target only assumes SSE2.
 pub(super) fn dense_layer(mlp: &Mlp, k: usize, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
     dense(&mlp.fast[k], x, y, rows, relu)
+}
+
+/// A coded network's first layer for one row, from its active features `(idx, val)`:
+/// `y = b + Σ val·W[:, idx]` (then ReLU), the features in ascending order.
+pub(super) fn sparse_layer_row(mlp: &Mlp, idx: &[u32], val: &[f32], y: &mut [f32], relu: bool) {
+    sparse_row(&mlp.fast[0], idx, val, y, relu)
+}
+
+fn sparse_row(layer: &Dense, idx: &[u32], val: &[f32], y: &mut [f32], relu: bool) {
+    let out = layer.out;
+    y[..out].copy_from_slice(&layer.b[..out]);
+    for (&i, &v) in idx.iter().zip(val) {
+        let w = &layer.wt[i as usize * layer.pad..i as usize * layer.pad + out];
+        for (o, &w) in y[..out].iter_mut().zip(w) {
+            *o += v * w;
+        }
+    }
+    if relu {
+        y[..out].iter_mut().for_each(|v| *v = v.max(0.0));
+    }
 }
 
 fn dense(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {

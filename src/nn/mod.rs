@@ -26,10 +26,12 @@ pub mod fused;
 pub(crate) mod kernel;
 pub mod math;
 mod mlp;
+pub mod tiles;
 
 pub use cnn::NatureCnn;
 pub use fused::{Adam, Tape};
 pub use mlp::{Mlp, Workspace};
+pub use tiles::TileCode;
 
 use std::path::Path;
 
@@ -126,4 +128,7 @@ pub enum NnError {
         /// What is wrong with it.
         why: String,
     },
+    /// A network or input code cannot have this shape.
+    #[error("{0}")]
+    Shape(String),
 }

@@ -12,9 +12,10 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use serde::{Deserialize, Serialize};
 
 use super::replay::Batch;
+use crate::env::Space;
 use crate::error::{Result, check_finite, config_err};
 use crate::limits;
-use crate::nn::{Adam, Mlp, Tape, Trainable, Workspace, fused};
+use crate::nn::{Adam, Mlp, Tape, TileCode, Trainable, Workspace, fused};
 use crate::rng::Rng;
 use crate::stats::argmax;
 
@@ -70,6 +71,91 @@ pub struct DdqnConfig {
     pub exploration_fraction: f64,
     /// Learn from rewards clipped to their sign (evaluations report the raw return).
     pub clip_rewards: bool,
+    /// How the MLP Q-network reads a vector state (`None`: the task's default,
+    /// [`QFeatures::default_for`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub features: Option<QFeatures>,
+}
+
+/// How an MLP Q-network reads the state: `"raw"` or `"tiles:T:B"` in a config.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum QFeatures {
+    /// The state's own features: the coordinates of a vector, one-hot for a discrete state.
+    Raw,
+    /// A tile code of a bounded vector state ([`crate::nn::tiles`]).
+    Tiles {
+        /// Grids, each shifted by `1/tilings` of a cell.
+        tilings: usize,
+        /// Cells per axis of each grid.
+        bins: usize,
+    },
+}
+
+impl QFeatures {
+    /// The registry's default for task `name` (raw for a task it does not list).
+    pub fn default_for(name: &str) -> Self {
+        match crate::envs::info(name).ok().and_then(|i| i.q_tiles) {
+            Some((tilings, bins)) => Self::Tiles { tilings, bins },
+            None => Self::Raw,
+        }
+    }
+
+    /// The input code for states of `space`, followed by `rest` inputs passed through
+    /// (AMDP's pending actions); `None` for raw features. Tiles need a box with finite
+    /// bounds.
+    pub fn code(self, space: &Space, rest: usize) -> Result<Option<TileCode>> {
+        let Self::Tiles { tilings, bins } = self else { return Ok(None) };
+        let Space::Box { low, high, .. } = space else {
+            return Err(config_err(
+                "ddqn.features",
+                format!("tiles need a vector state; this task's is {space} (use \"raw\")"),
+            ));
+        };
+        TileCode::new(low, high, tilings, bins, rest).map(Some).map_err(|e| config_err("ddqn.features", e))
+    }
+}
+
+impl std::str::FromStr for QFeatures {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let bad = || {
+            format!(
+                "ddqn.features = '{s}' is not a Q-network input: use \"raw\" or \"tiles:TILINGS:BINS\" (e.g. \"tiles:4:10\")"
+            )
+        };
+        if s == "raw" {
+            return Ok(Self::Raw);
+        }
+        let rest = s.strip_prefix("tiles:").ok_or_else(bad)?;
+        let (t, b) = rest.split_once(':').ok_or_else(bad)?;
+        match (t.parse::<usize>(), b.parse::<usize>()) {
+            (Ok(tilings), Ok(bins)) if tilings >= 1 && bins >= 1 => Ok(Self::Tiles { tilings, bins }),
+            _ => Err(bad()),
+        }
+    }
+}
+
+impl TryFrom<String> for QFeatures {
+    type Error = String;
+    fn try_from(s: String) -> std::result::Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<QFeatures> for String {
+    fn from(f: QFeatures) -> String {
+        f.to_string()
+    }
+}
+
+impl std::fmt::Display for QFeatures {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Raw => write!(f, "raw"),
+            Self::Tiles { tilings, bins } => write!(f, "tiles:{tilings}:{bins}"),
+        }
+    }
 }
 
 impl Default for DdqnConfig {
@@ -90,6 +176,7 @@ impl Default for DdqnConfig {
             end_epsilon: 0.02,
             exploration_fraction: 0.1,
             clip_rewards: false,
+            features: None,
         }
     }
 }
@@ -193,10 +280,41 @@ impl Ddqn<Mlp> {
     /// actions, discounting by `gamma` unless the config overrides it. Weights are drawn
     /// from `rng`, the online network's first.
     pub fn new(input_dim: usize, n_actions: usize, gamma: f64, cfg: DdqnConfig, rng: &mut Rng) -> Result<Self> {
+        Self::coded(input_dim, None, n_actions, gamma, cfg, rng)
+    }
+
+    /// [`Ddqn::new`] on networks that read their input through `code` (raw when `None`;
+    /// then its input width must be `input_dim`).
+    pub fn coded(
+        input_dim: usize,
+        code: Option<TileCode>,
+        n_actions: usize,
+        gamma: f64,
+        cfg: DdqnConfig,
+        rng: &mut Rng,
+    ) -> Result<Self> {
         cfg.validate()?;
-        let online = Mlp::new(input_dim, &cfg.hidden, n_actions, rng)?;
-        let target = Mlp::new(input_dim, &cfg.hidden, n_actions, rng)?;
+        let online = q_network(input_dim, code.clone(), &cfg.hidden, n_actions, rng)?;
+        let target = q_network(input_dim, code, &cfg.hidden, n_actions, rng)?;
         Self::from_networks(online, target, gamma, cfg)
+    }
+}
+
+/// An MLP Q-network of `hidden` widths, on `input_dim` raw inputs or on their `code`.
+pub fn q_network(
+    input_dim: usize,
+    code: Option<TileCode>,
+    hidden: &[usize],
+    n_actions: usize,
+    rng: &mut Rng,
+) -> Result<Mlp> {
+    match code {
+        Some(code) if code.input_dim() != input_dim => Err(config_err(
+            "ddqn.features",
+            format!("the tile code takes {} inputs, the network {input_dim}", code.input_dim()),
+        )),
+        Some(code) => Ok(Mlp::coded(code, hidden, n_actions, rng)?),
+        None => Ok(Mlp::new(input_dim, hidden, n_actions, rng)?),
     }
 }
 

@@ -5,6 +5,6 @@ pub mod ddqn;
 pub mod frame_replay;
 pub mod replay;
 
-pub use ddqn::{Backend, Ddqn, DdqnConfig, TargetUpdate};
+pub use ddqn::{Backend, Ddqn, DdqnConfig, QFeatures, TargetUpdate, q_network};
 pub use frame_replay::{FrameReplay, FrameSample};
 pub use replay::{Batch, Replay, Ring};

@@ -132,10 +132,17 @@ impl TrainConfig {
         Ok(envs::make_task(&self.env, self.r)?)
     }
 
-    /// The config with `r` made explicit.
+    /// The config with `r` made explicit, and the Q-networks' input where the task's
+    /// default is not the raw state (so a run's hash changes with that default; the raw
+    /// default stays implicit, as configs written before `ddqn.features` existed have it).
     pub fn resolved(&self) -> Result<Self> {
-        let r = self.r.unwrap_or(envs::info(&self.env)?.default);
-        Ok(Self { r: Some(r), ..self.clone() })
+        let info = envs::info(&self.env)?;
+        let r = self.r.unwrap_or(info.default);
+        let mut ddqn = self.ddqn.clone();
+        if ddqn.features.is_none() && info.q_tiles.is_some() {
+            ddqn.features = Some(crate::q::QFeatures::default_for(&self.env));
+        }
+        Ok(Self { r: Some(r), ddqn, ..self.clone() })
     }
 
     /// The delay settings.

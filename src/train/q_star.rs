@@ -63,6 +63,8 @@ impl TrainQConfig {
         crate::limits::at_most("eval_episodes", self.eval_episodes, crate::limits::MAX_EPISODES)?;
         self.ddqn.validate()?;
         let task = envs::make_task(&self.env, Some(self.r))?;
+        let features = self.ddqn.features.unwrap_or_else(|| crate::q::QFeatures::default_for(&self.env));
+        features.code(&task.observation_space(), 0)?;
         let as_run = super::TrainConfig {
             env: self.env.clone(),
             r: Some(self.r),
@@ -218,8 +220,15 @@ pub fn load_q(dir: &Path) -> Result<(TrainQConfig, Mlp)> {
     let cfg: TrainQConfig = RunDir::open(dir).read_config()?;
     cfg.validate()?;
     let task = envs::make_task(&cfg.env, Some(cfg.r))?;
-    let dim = task.observation_space().feature_dim();
-    let mut q = Mlp::new(dim, &cfg.ddqn.hidden, task.num_actions(), &mut seeded(0, Stream::Init))?;
+    let space = task.observation_space();
+    let features = cfg.ddqn.features.unwrap_or_else(|| crate::q::QFeatures::default_for(&cfg.env));
+    let mut q = crate::q::q_network(
+        space.feature_dim(),
+        features.code(&space, 0)?,
+        &cfg.ddqn.hidden,
+        task.num_actions(),
+        &mut seeded(0, Stream::Init),
+    )?;
     q.load(&RunDir::open(dir).file("q.safetensors"))?;
     Ok((cfg, q))
 }
