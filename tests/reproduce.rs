@@ -29,10 +29,10 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
-    // 4 tasks × 6 candidates × 2 seeds, each row named by its candidate, and the results'
+    // 4 tasks × 7 candidates × 2 seeds, each row named by its candidate, and the results'
     // AMDP runs trained with the declared setting, not the DDQN default.
     let tuning: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::AmdpTuning).collect();
-    assert_eq!(tuning.len(), 48);
+    assert_eq!(tuning.len(), 56);
     assert!(tuning.iter().all(|r| r.method == Method::Amdp && r.variant.starts_with("lr ")));
     // Every AMDP run the reproduction trains outside the sweep takes its task's declared
     // setting; the sweep's own runs use seeds apart from the results'.

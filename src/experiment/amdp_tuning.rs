@@ -50,27 +50,32 @@ impl Candidate {
 }
 
 /// The sweep: learning rates {2.5e-4, 5e-4 (the DDQN default), 1e-3} × widths {64 (the
-/// paper's), 128}. 256 units made a Stormy Road run at d = 5 ten times slower than 64 (677
-/// against 7,000 steps/s), too slow for a sweep that runs with every reproduction.
-pub const CANDIDATES: [Candidate; 6] = [
+/// paper's), 128}, and 2e-3 at 64, the rate Puddle World's `q*` needs
+/// ([`super::q_learning_rate`]), so that AMDP may have it too. 256 units made a Stormy Road
+/// run at d = 5 ten times slower than 64 (677 against 7,000 steps/s), too slow for a sweep
+/// that runs with every reproduction.
+pub const CANDIDATES: [Candidate; 7] = [
     Candidate { learning_rate: 2.5e-4, width: 64 },
     Candidate { learning_rate: 5e-4, width: 64 },
     Candidate { learning_rate: 1e-3, width: 64 },
     Candidate { learning_rate: 2.5e-4, width: 128 },
     Candidate { learning_rate: 5e-4, width: 128 },
     Candidate { learning_rate: 1e-3, width: 128 },
+    Candidate { learning_rate: 2e-3, width: 64 },
 ];
 
 /// The setting AMDP trains with in the reproduction, per results task, from the sweep at
 /// paper scale on 2026-12-16 (docs/design.md §5.40 has its numbers): CartPole's best by far
 /// (500 in 3 of 3 seeds against 140 at the default), Stormy Road's best mean, and on Frozen
 /// Lake, where all six candidates score 0.68–0.72, the cheaper of the two best. Puddle World
-/// keeps the default: no candidate leaves the −1,000 of an episode that times out.
+/// takes its best mean from the sweep of 2026-12-17, after its Q-networks read a tile code
+/// (lr 5e-4 at 2×128: −348 ± 479 over 3 seeds; every candidate −1,028 to −348, none
+/// significantly apart).
 pub const DECLARED: [(&str, Candidate); 4] = [
     ("stormy-road", Candidate { learning_rate: 2.5e-4, width: 128 }),
     ("cartpole", Candidate { learning_rate: 1e-3, width: 128 }),
     ("frozen-lake", Candidate { learning_rate: 2.5e-4, width: 64 }),
-    ("puddle-world", Candidate { learning_rate: 5e-4, width: 64 }),
+    ("puddle-world", Candidate { learning_rate: 5e-4, width: 128 }),
 ];
 
 /// The declared setting of `env`, if it is a results task.
@@ -116,7 +121,7 @@ pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
                     method: Method::Amdp,
                     seed,
                     fill: super::default_fill(env),
-                    ..params.base()
+                    ..params.base_for(env)
                 };
                 c.apply(&mut config);
                 config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;

@@ -90,7 +90,7 @@ pub fn runs(params: &ScaleParams) -> Result<Vec<Run>> {
                 method,
                 seed,
                 fill: super::default_fill(env),
-                ..params.base()
+                ..params.base_for(env)
             });
             config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
             runs.push(Run { id, config });

@@ -243,6 +243,24 @@ impl ScaleParams {
         cfg.ddqn.train_freq = self.train_freq;
         cfg
     }
+
+    /// [`ScaleParams::base`] for task `env`, with its declared Q learning rate
+    /// ([`q_learning_rate`]).
+    pub fn base_for(&self, env: &str) -> TrainConfig {
+        let mut cfg = TrainConfig { env: env.into(), ..self.base() };
+        cfg.ddqn.learning_rate = q_learning_rate(env);
+        cfg
+    }
+}
+
+/// The Adam learning rate of a task's learned Q-networks in the reproduction (ours, issue
+/// 10 §3): the Double DQN default, 5e-4, except on Puddle World. There, with updates every
+/// 4 steps, the undelayed `q*` at 5e-4 never found the goal in 1e5 steps (seed 0; 1e-3:
+/// 1 of 2 seeds), and at 2e-3 it reached −36 to −39 in 5 of 5 seeds (docs/design.md §5.41).
+/// Chosen on the undelayed task before any delayed run; AMDP's own sweep
+/// ([`amdp_tuning`]) overrides it for AMDP.
+pub fn q_learning_rate(env: &str) -> f64 {
+    if env == "puddle-world" { 2e-3 } else { crate::q::DdqnConfig::default().learning_rate }
 }
 
 /// The pending-action fill each task's runs use, chosen so that no method's return is

@@ -52,7 +52,7 @@ fn grid_runs(params: &ScaleParams, env: &str, rs: &[f64], delays: &[usize], meth
                         method,
                         seed,
                         fill: super::default_fill(env),
-                        ..params.base()
+                        ..params.base_for(env)
                     });
                     config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
                     runs.push(Run { id, config });
@@ -131,7 +131,7 @@ pub fn scale_runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run
     for task in result_tasks(only_tasks) {
         let rs = task_rs(params, task)?;
         runs.extend(grid_runs(params, task, &rs, &[0], &[Method::Random])?);
-        let base = TrainConfig { env: task.into(), ..params.base() };
+        let base = params.base_for(task);
         match base.task()?.table() {
             Some(table) => {
                 let solvable = |d: usize| {

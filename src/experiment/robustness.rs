@@ -58,7 +58,7 @@ fn seed_config(params: &ScaleParams, seed: u64) -> Result<TrainConfig> {
         r: Some(R),
         delay: crate::env::DelayProcess::Constant(DELAY),
         seed,
-        ..params.base()
+        ..params.base_for("stormy-road")
     };
     cfg.validate()?;
     cfg.resolved()
