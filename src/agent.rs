@@ -101,7 +101,8 @@ impl AgentSpec {
         self.gaussian.validate()?;
         let space = task.observation_space();
         if self.method.learns() {
-            self.q_features(task).code(&space, 0)?;
+            let rest = if self.method == Method::Amdp { self.amdp_slots * task.num_actions() } else { 0 };
+            self.q_features(task).code(&space, rest)?;
         }
         if self.method.uses_model() {
             resolve_model(self.model, &space, task)?;

@@ -141,6 +141,44 @@ fn coded_ddqn_updates_on_both_backends_agree() {
     assert!(wrong.load(&path).is_err());
 }
 
+/// Runs the `delayrl` binary with `args`; its exit code, stdout and stderr.
+fn delayrl(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl")).args(args).output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+#[test]
+fn coded_runs_load_for_evaluation_and_old_configs_load_as_raw() {
+    let dir = scratch("load");
+    let path = |name: &str| dir.join(name).display().to_string();
+    // A `train` run of Puddle World records its code, and `eval` rebuilds it.
+    let train = ["train", "--env", "puddle-world", "--method", "delayed-q", "--delay", "2", "--steps", "300"];
+    let (code, _, err) = delayrl(&[&train[..], &["--out", &path("tiles")]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let config = std::fs::read_to_string(dir.join("tiles/config.toml")).unwrap();
+    assert!(config.contains("features = \"tiles:4:10\""), "{config}");
+    let (code, out, err) = delayrl(&["eval", &path("tiles"), "--steps", "200"]);
+    assert_eq!(code, Some(0), "eval of a coded run: {err}");
+    assert!(out.contains("return"), "{out}");
+    // So does `train-q`'s, through `eval-q`.
+    let (code, _, err) = delayrl(&["train-q", "--env", "puddle-world", "--steps", "300", "--out", &path("q")]);
+    assert_eq!(code, Some(0), "{err}");
+    let config = std::fs::read_to_string(dir.join("q/config.toml")).unwrap();
+    assert!(config.contains("features = \"tiles:4:10\""), "{config}");
+    let (code, _, err) = delayrl(&["eval-q", &path("q"), "--episodes", "1"]);
+    assert_eq!(code, Some(0), "eval-q of a coded run: {err}");
+    // A run trained raw whose config predates the key (no `features` line) loads raw,
+    // not with today's default: its checkpoint's first layer has 2 inputs, not 484.
+    let (code, _, err) = delayrl(&[&train[..], &["--set", "ddqn.features=\"raw\"", "--out", &path("old")]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let file = dir.join("old/config.toml");
+    let config = std::fs::read_to_string(&file).unwrap();
+    assert!(config.contains("features = \"raw\""), "{config}");
+    std::fs::write(&file, config.replace("features = \"raw\"\n", "")).unwrap();
+    let (code, _, err) = delayrl(&["eval", &path("old"), "--steps", "200"]);
+    assert_eq!(code, Some(0), "eval of a pre-features raw run: {err}");
+}
+
 #[test]
 fn bad_codes_and_configs_are_refused_in_one_line() {
     for (low, high, t, b) in [
@@ -148,6 +186,7 @@ fn bad_codes_and_configs_are_refused_in_one_line() {
         (vec![1.0], vec![1.0], 2, 4),
         (vec![0.0], vec![1.0], 0, 4),
         (vec![0.0; 9], vec![1.0; 9], 8, 100),
+        (vec![0.0], vec![1.0], 4, usize::MAX),
     ] {
         let e = TileCode::new(&low, &high, t, b, 0).unwrap_err().to_string();
         assert!(!e.contains('\n') && e.starts_with("tile code:"), "{e}");
@@ -166,6 +205,7 @@ fn bad_codes_and_configs_are_refused_in_one_line() {
         ("cartpole", "tiles:4:10", "finite bounds"),
         ("frozen-lake", "tiles:4:10", "vector state"),
         ("puddle-world", "tiles:2", "tiles:TILINGS:BINS"),
+        ("puddle-world", "tiles:4:18446744073709551615", "fewer tilings or bins"),
     ] {
         let out = dir.join(format!("{env}-{}", features.replace(':', "_")));
         let run = std::process::Command::new(bin)
@@ -181,6 +221,29 @@ fn bad_codes_and_configs_are_refused_in_one_line() {
         assert_eq!(err.trim().lines().count(), 1, "{err}");
         assert!(!out.join("config.toml").exists(), "{env}: a refused config was written");
     }
+    // The memory check counts the code's features, not the 2 raw inputs: 4 million
+    // features into 4,096 units is about 16e9 weights per network copy.
+    let out = dir.join("huge");
+    let (code, _, err) = delayrl(&[
+        "train",
+        "--env",
+        "puddle-world",
+        "--method",
+        "smbs",
+        "--delay",
+        "2",
+        "--steps",
+        "50",
+        "--set",
+        "ddqn.features=\"tiles:4:1000\"",
+        "--set",
+        "ddqn.hidden=[4096]",
+        "--out",
+        &out.display().to_string(),
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("ddqn.hidden") && err.trim().lines().count() == 1, "{err}");
+    assert!(!out.join("config.toml").exists());
 }
 
 /// The greedy return of `train-q --env puddle-world --steps 60000` with the given

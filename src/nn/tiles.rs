@@ -49,13 +49,13 @@ impl TileCode {
         if tilings == 0 || bins == 0 {
             return Err(bad(format!("{tilings} tilings of {bins} bins; both must be >= 1")));
         }
-        let cells = (0..low.len()).try_fold(1usize, |c, _| c.checked_mul(bins + 1));
+        let cells = (0..low.len()).try_fold(1usize, |c, _| c.checked_mul(bins.checked_add(1)?));
         let features = cells.and_then(|c| c.checked_mul(tilings)).and_then(|f| f.checked_add(rest));
         let cells = match (cells, features) {
             (Some(c), Some(f)) if f <= MAX_TILE_FEATURES => c,
             _ => {
                 return Err(bad(format!(
-                    "{tilings} tilings of {bins} bins over {} axes exceed {MAX_TILE_FEATURES} features",
+                    "{tilings} tilings of {bins} bins over {} axes exceed {MAX_TILE_FEATURES} features; use fewer tilings or bins",
                     low.len()
                 )));
             }

@@ -85,6 +85,12 @@ impl AtariLearner {
     /// A learner for `game` by `cfg`, its weights drawn from the run's init stream.
     pub fn new(game: &Arc<AtariGame>, cfg: &AtariTrainConfig) -> Result<Self> {
         cfg.ddqn.validate()?;
+        if matches!(cfg.ddqn.features, Some(crate::q::QFeatures::Tiles { .. })) {
+            return Err(config_err(
+                "ddqn.features",
+                "tiles code an MLP's vector state; the Nature CNN reads frames (use \"raw\")",
+            ));
+        }
         if !cfg.amdp && cfg.delay != 0 {
             return Err(config_err("delay", "q* is trained without delay: set delay = 0 or amdp = true"));
         }

@@ -239,8 +239,13 @@ impl TrainConfig {
     /// replay buffer, the Q-networks (online, target, Adam's two moments, the inference
     /// copy), the Gaussian model, a minibatch's activations, and SMBS's paths.
     pub fn memory_estimate(&self, task: &dyn Task) -> (f64, &'static str) {
-        let (dim, n) = (task.observation_space().feature_dim() as f64, task.num_actions() as f64);
+        let space = task.observation_space();
+        let (dim, n) = (space.feature_dim() as f64, task.num_actions() as f64);
         let q_dim = if self.method == Method::Amdp { dim + self.slots() as f64 * n } else { dim };
+        // The stored transitions are raw; the first layer is as wide as the input code.
+        let rest = q_dim as usize - space.feature_dim();
+        let code = self.agent_spec().q_features(task).code(&space, rest).ok().flatten();
+        let net_dim = code.map_or(q_dim, |c| c.feature_dim() as f64);
         let learns = self.method.learns();
         let q = &self.ddqn;
         let widest = |h: &[usize]| h.iter().copied().max().unwrap_or(0) as f64;
@@ -248,7 +253,7 @@ impl TrainConfig {
         let parts = [
             (if learns { q.buffer_size as f64 * (2.0 * q_dim + 3.0) * f } else { 0.0 }, "ddqn.buffer_size"),
             (
-                if learns { 5.0 * f * limits::mlp_params(q_dim as usize, &q.hidden, n as usize) } else { 0.0 },
+                if learns { 5.0 * f * limits::mlp_params(net_dim as usize, &q.hidden, n as usize) } else { 0.0 },
                 "ddqn.hidden",
             ),
             (
@@ -535,7 +540,10 @@ pub fn load_run(dir: &Path) -> Result<(TrainConfig, Agent)> {
             dir: dir.display().to_string(),
         });
     }
-    let cfg: TrainConfig = run.read_complete_config()?;
+    let mut cfg: TrainConfig = run.read_complete_config()?;
+    // Every run since `ddqn.features` existed writes a non-raw input out (`resolved`), so
+    // a config without it trained raw networks, whatever the task's default is now.
+    cfg.ddqn.features.get_or_insert(crate::q::QFeatures::Raw);
     let (cfg_r, path) = (cfg.r.unwrap_or(f64::NAN), run.file(RunDir::CONFIG));
     if (cfg.env.as_str(), cfg_r.to_bits(), cfg.max_delay(), cfg.method, cfg.seed)
         != (summary.env.as_str(), summary.r.to_bits(), summary.delay, summary.method, summary.seed)

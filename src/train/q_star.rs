@@ -41,6 +41,14 @@ pub struct TrainQConfig {
 }
 
 impl TrainQConfig {
+    /// The config with the Q-network's input made explicit, as [`super::TrainConfig::resolved`]
+    /// does: what `train-q` writes, so a reader never guesses it from today's default.
+    pub fn resolved(&self) -> Self {
+        let mut cfg = self.clone();
+        cfg.ddqn.features.get_or_insert(crate::q::QFeatures::default_for(&self.env));
+        cfg
+    }
+
     /// Checks every value, naming the offending key.
     pub fn validate(&self) -> Result<()> {
         envs::make_task(&self.env, Some(self.r))?;
@@ -217,11 +225,13 @@ pub fn load_q(dir: &Path) -> Result<(TrainQConfig, Mlp)> {
             format!("{} is a run of `delayrl train`: evaluate it with `delayrl eval`", dir.display()),
         ));
     }
-    let cfg: TrainQConfig = RunDir::open(dir).read_config()?;
+    let mut cfg: TrainQConfig = RunDir::open(dir).read_config()?;
+    // As in `load_run`: a config written without `ddqn.features` trained raw networks.
+    cfg.ddqn.features.get_or_insert(crate::q::QFeatures::Raw);
     cfg.validate()?;
     let task = envs::make_task(&cfg.env, Some(cfg.r))?;
     let space = task.observation_space();
-    let features = cfg.ddqn.features.unwrap_or_else(|| crate::q::QFeatures::default_for(&cfg.env));
+    let features = cfg.ddqn.features.unwrap_or(crate::q::QFeatures::Raw);
     let mut q = crate::q::q_network(
         space.feature_dim(),
         features.code(&space, 0)?,

@@ -127,7 +127,7 @@ fn train_q(a: TrainQArgs) -> Result<()> {
         None => DdqnConfig::default(),
     };
     let r = r.unwrap_or(envs::info(&env)?.default);
-    let cfg = TrainQConfig { env, r, steps, seed, eval_every, eval_episodes, ddqn };
+    let cfg = TrainQConfig { env, r, steps, seed, eval_every, eval_episodes, ddqn }.resolved();
     cfg.validate()?;
     let dir = RunDir::create(&out)?;
     dir.write_config(&cfg)?;
