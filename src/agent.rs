@@ -13,9 +13,9 @@ use crate::error::{Error, Result, config_err};
 use crate::eval::{EvalResult, evaluate_env};
 use crate::io;
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
-use crate::nn::{Network, Trainable, Weights};
+use crate::nn::{Network, TileCode, Trainable, Weights};
 use crate::policy::{DelayedPolicy, Learned, Method, MlpQ, PolicySpec, SmbsConfig, amdp_features};
-use crate::q::{Batch, Ddqn, DdqnConfig, QFeatures, Replay};
+use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::rng::Rng;
 
 /// Which model `μ` to learn or use.
@@ -87,9 +87,11 @@ pub struct AgentSpec {
 }
 
 impl AgentSpec {
-    /// How the Q-networks read the state: `ddqn.features`, else the task's default.
-    pub fn q_features(&self, task: &dyn Task) -> QFeatures {
-        self.ddqn.features.unwrap_or_else(|| QFeatures::default_for(task.name()))
+    /// The input code of the method's Q-network (`ddqn.features`, else the task's
+    /// default; AMDP's passes its pending actions through); `None` for raw features.
+    pub fn q_code(&self, task: &dyn Task) -> Result<Option<TileCode>> {
+        let rest = if self.method == Method::Amdp { self.amdp_slots * task.num_actions() } else { 0 };
+        self.ddqn.features_for(task.name()).code(&task.observation_space(), rest)
     }
 
     /// Checks the spec against `task` without building anything: every setting's range,
@@ -101,8 +103,7 @@ impl AgentSpec {
         self.gaussian.validate()?;
         let space = task.observation_space();
         if self.method.learns() {
-            let rest = if self.method == Method::Amdp { self.amdp_slots * task.num_actions() } else { 0 };
-            self.q_features(task).code(&space, rest)?;
+            self.q_code(task)?;
         }
         if self.method.uses_model() {
             resolve_model(self.model, &space, task)?;
@@ -227,9 +228,8 @@ impl Agent {
         let n_actions = task.num_actions();
         let state_dim = space.feature_dim();
         let q_dim = if spec.method == Method::Amdp { state_dim + spec.amdp_slots * n_actions } else { state_dim };
-        let features = spec.q_features(task.as_ref());
         let q = if spec.method.learns() {
-            let code = features.code(&space, q_dim - state_dim)?;
+            let code = spec.q_code(task.as_ref())?;
             Some(Ddqn::coded(q_dim, code, n_actions, task.gamma(), spec.ddqn.clone(), rng)?)
         } else {
             None
@@ -251,7 +251,7 @@ impl Agent {
             (QueueFill::Greedy, Method::Amdp) => Some(FillQ::Beside(
                 Box::new(Ddqn::coded(
                     state_dim,
-                    features.code(&space, 0)?,
+                    spec.ddqn.features_for(task.name()).code(&space, 0)?,
                     n_actions,
                     task.gamma(),
                     spec.ddqn.clone(),

@@ -12,7 +12,7 @@
 
 use super::Network;
 use super::kernel::matmul;
-use super::mlp::{Mlp, dense_layer, sparse_layer_row};
+use super::mlp::{ActiveRows, Mlp, coded_first_layer, dense_layer};
 
 /// The activations of one forward pass, for the backward pass that follows it.
 #[derive(Clone, Debug, Default)]
@@ -25,11 +25,8 @@ pub struct Tape {
     /// `∂z` transposed.
     grad_t: Vec<f32>,
     rows: usize,
-    /// A coded network's active input features, row after row (`acts[0]` stays empty):
-    /// row `r`'s are `idx[starts[r]..starts[r + 1]]`, with their values in `val`.
-    idx: Vec<u32>,
-    val: Vec<f32>,
-    starts: Vec<usize>,
+    /// A coded network's active input features, row by row (`acts[0]` stays empty).
+    active: ActiveRows,
 }
 
 impl Tape {
@@ -53,27 +50,16 @@ impl Mlp {
         if code.is_none() {
             tape.acts[0].extend_from_slice(x);
         }
-        let Tape { acts, idx, val, starts, .. } = &mut *tape;
+        let Tape { acts, active, .. } = &mut *tape;
         for k in 0..layers {
             let (below, above) = acts.split_at_mut(k + 1);
             let y = &mut above[0];
             y.clear();
             y.resize(rows * self.dims()[k + 1], 0.0);
-            match code {
-                Some(code) if k == 0 => {
-                    idx.clear();
-                    val.clear();
-                    starts.clear();
-                    let din = code.input_dim();
-                    for (r, yr) in y.chunks_exact_mut(self.dims()[1]).enumerate() {
-                        let from = idx.len();
-                        starts.push(from);
-                        code.active(&x[r * din..(r + 1) * din], idx, val);
-                        sparse_layer_row(self, &idx[from..], &val[from..], yr, k + 1 < layers);
-                    }
-                    starts.push(idx.len());
-                }
-                _ => dense_layer(self, k, &below[k], y, rows, k + 1 < layers),
+            if k == 0 && code.is_some() {
+                coded_first_layer(self, x, rows, y, k + 1 < layers, active);
+            } else {
+                dense_layer(self, k, &below[k], y, rows, k + 1 < layers);
             }
         }
         tape.output()
@@ -91,7 +77,7 @@ impl Mlp {
         assert_eq!(dout.len(), rows * self.dims()[layers], "backward: dout must be rows × output_dim");
         grads.clear();
         grads.resize(self.theta().len(), 0.0);
-        let Tape { acts, grad, grad_below, grad_t, idx, val, starts, .. } = tape;
+        let Tape { acts, grad, grad_below, grad_t, active, .. } = tape;
         grad.clear();
         grad.extend_from_slice(dout);
         let theta = self.theta();
@@ -116,7 +102,8 @@ impl Mlp {
             if k == 0 && self.code().is_some() {
                 // ∂W[o][i] = Σ_rows ∂z[r][o]·x[r][i] over the few active features i.
                 for (r, dz) in grad.chunks_exact(out).enumerate() {
-                    for (&i, &v) in idx[starts[r]..starts[r + 1]].iter().zip(&val[starts[r]..starts[r + 1]]) {
+                    let (idx, val) = active.row(r);
+                    for (&i, &v) in idx.iter().zip(val) {
                         for (o, &g) in dz.iter().enumerate() {
                             gw[o * inp + i as usize] += g * v;
                         }

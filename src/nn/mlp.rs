@@ -23,9 +23,25 @@ use crate::rng::{Rng, RngExt};
 pub struct Workspace {
     a: Vec<f32>,
     b: Vec<f32>,
-    /// One row's active tile features (a coded network).
-    idx: Vec<u32>,
-    val: Vec<f32>,
+    /// A coded network's active input features.
+    active: ActiveRows,
+}
+
+/// The active input features of a coded network's rows: row `r`'s are
+/// `idx[starts[r]..starts[r + 1]]`, with their values in `val`.
+#[derive(Default, Debug, Clone)]
+pub(super) struct ActiveRows {
+    pub(super) idx: Vec<u32>,
+    pub(super) val: Vec<f32>,
+    pub(super) starts: Vec<usize>,
+}
+
+impl ActiveRows {
+    /// Row `r`'s active features and their values.
+    pub(super) fn row(&self, r: usize) -> (&[u32], &[f32]) {
+        let span = self.starts[r]..self.starts[r + 1];
+        (&self.idx[span.clone()], &self.val[span])
+    }
 }
 
 /// One layer's inference copy: the weight transposed to `[in][out]` so the inner loop runs
@@ -287,23 +303,19 @@ impl Network for Mlp {
     }
     fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace) {
         assert_eq!(x.len(), rows * self.input_dim(), "predict: x must be rows × input_dim");
-        let Workspace { a, b, idx, val } = ws;
+        let Workspace { a, b, active } = ws;
         a.clear();
-        a.extend_from_slice(x);
+        if self.code.is_none() {
+            a.extend_from_slice(x);
+        }
         let last = self.fast.len() - 1;
         for (k, layer) in self.fast.iter().enumerate() {
             let dst: &mut Vec<f32> = if k == last { out } else { b };
             dst.clear();
             dst.resize(rows * layer.out, 0.0);
             match &self.code {
-                Some(code) if k == 0 => {
-                    for (r, y) in dst.chunks_exact_mut(layer.out).enumerate() {
-                        idx.clear();
-                        val.clear();
-                        code.active(&a[r * code.input_dim()..(r + 1) * code.input_dim()], idx, val);
-                        sparse_row(layer, idx, val, y, k != last);
-                    }
-                }
+                // The coded layer reads the raw rows themselves; `a` holds nothing yet.
+                Some(code) if k == 0 => coded_layer(layer, code, x, rows, dst, k != last, active),
                 _ => dense(layer, a, dst, rows, k != last),
             }
             if k != last {
@@ -319,10 +331,36 @@ pub(super) fn dense_layer(mlp: &Mlp, k: usize, x: &[f32], y: &mut [f32], rows: u
     dense(&mlp.fast[k], x, y, rows, relu)
 }
 
-/// A coded network's first layer for one row, from its active features `(idx, val)`:
-/// `y = b + Σ val·W[:, idx]` (then ReLU), the features in ascending order.
-pub(super) fn sparse_layer_row(mlp: &Mlp, idx: &[u32], val: &[f32], y: &mut [f32], relu: bool) {
-    sparse_row(&mlp.fast[0], idx, val, y, relu)
+/// A coded network's first layer over `rows` raw inputs `x`, into `y` (`rows × out`): each
+/// row's active features go into `active` (replacing what it held), and then
+/// `y = b + Σ val·W[:, idx]` (then ReLU), the features in ascending order. The backward
+/// pass reads `active` again.
+pub(super) fn coded_first_layer(mlp: &Mlp, x: &[f32], rows: usize, y: &mut [f32], relu: bool, active: &mut ActiveRows) {
+    let code = mlp.code.as_ref().expect("a coded network");
+    coded_layer(&mlp.fast[0], code, x, rows, y, relu, active)
+}
+
+fn coded_layer(
+    layer: &Dense,
+    code: &TileCode,
+    x: &[f32],
+    rows: usize,
+    y: &mut [f32],
+    relu: bool,
+    active: &mut ActiveRows,
+) {
+    let ActiveRows { idx, val, starts } = active;
+    idx.clear();
+    val.clear();
+    starts.clear();
+    let din = code.input_dim();
+    for (r, yr) in y[..rows * layer.out].chunks_exact_mut(layer.out).enumerate() {
+        let from = idx.len();
+        starts.push(from);
+        code.active(&x[r * din..(r + 1) * din], idx, val);
+        sparse_row(layer, &idx[from..], &val[from..], yr, relu);
+    }
+    starts.push(idx.len());
 }
 
 fn sparse_row(layer: &Dense, idx: &[u32], val: &[f32], y: &mut [f32], relu: bool) {

@@ -240,6 +240,11 @@ impl DdqnConfig {
         check_exploration("ddqn", self.start_epsilon, self.end_epsilon, self.exploration_fraction)
     }
 
+    /// How the Q-network reads task `env`'s state: `features`, else the task's default.
+    pub fn features_for(&self, env: &str) -> QFeatures {
+        self.features.unwrap_or_else(|| QFeatures::default_for(env))
+    }
+
     /// The linear ε schedule at environment step `step` of `total`.
     pub fn epsilon(&self, step: usize, total: usize) -> f64 {
         linear_epsilon(self.start_epsilon, self.end_epsilon, self.exploration_fraction, step, total)

@@ -139,8 +139,8 @@ impl TrainConfig {
         let info = envs::info(&self.env)?;
         let r = self.r.unwrap_or(info.default);
         let mut ddqn = self.ddqn.clone();
-        if ddqn.features.is_none() && info.q_tiles.is_some() {
-            ddqn.features = Some(crate::q::QFeatures::default_for(&self.env));
+        if info.q_tiles.is_some() {
+            ddqn.features = Some(ddqn.features_for(&self.env));
         }
         Ok(Self { r: Some(r), ddqn, ..self.clone() })
     }
@@ -243,8 +243,7 @@ impl TrainConfig {
         let (dim, n) = (space.feature_dim() as f64, task.num_actions() as f64);
         let q_dim = if self.method == Method::Amdp { dim + self.slots() as f64 * n } else { dim };
         // The stored transitions are raw; the first layer is as wide as the input code.
-        let rest = q_dim as usize - space.feature_dim();
-        let code = self.agent_spec().q_features(task).code(&space, rest).ok().flatten();
+        let code = self.agent_spec().q_code(task).ok().flatten();
         let net_dim = code.map_or(q_dim, |c| c.feature_dim() as f64);
         let learns = self.method.learns();
         let q = &self.ddqn;

@@ -45,7 +45,7 @@ impl TrainQConfig {
     /// does: what `train-q` writes, so a reader never guesses it from today's default.
     pub fn resolved(&self) -> Self {
         let mut cfg = self.clone();
-        cfg.ddqn.features.get_or_insert(crate::q::QFeatures::default_for(&self.env));
+        cfg.ddqn.features = Some(self.ddqn.features_for(&self.env));
         cfg
     }
 
@@ -71,8 +71,7 @@ impl TrainQConfig {
         crate::limits::at_most("eval_episodes", self.eval_episodes, crate::limits::MAX_EPISODES)?;
         self.ddqn.validate()?;
         let task = envs::make_task(&self.env, Some(self.r))?;
-        let features = self.ddqn.features.unwrap_or_else(|| crate::q::QFeatures::default_for(&self.env));
-        features.code(&task.observation_space(), 0)?;
+        self.ddqn.features_for(&self.env).code(&task.observation_space(), 0)?;
         let as_run = super::TrainConfig {
             env: self.env.clone(),
             r: Some(self.r),
@@ -227,11 +226,10 @@ pub fn load_q(dir: &Path) -> Result<(TrainQConfig, Mlp)> {
     }
     let mut cfg: TrainQConfig = RunDir::open(dir).read_config()?;
     // As in `load_run`: a config written without `ddqn.features` trained raw networks.
-    cfg.ddqn.features.get_or_insert(crate::q::QFeatures::Raw);
+    let features = *cfg.ddqn.features.get_or_insert(crate::q::QFeatures::Raw);
     cfg.validate()?;
     let task = envs::make_task(&cfg.env, Some(cfg.r))?;
     let space = task.observation_space();
-    let features = cfg.ddqn.features.unwrap_or(crate::q::QFeatures::Raw);
     let mut q = crate::q::q_network(
         space.feature_dim(),
         features.code(&space, 0)?,
