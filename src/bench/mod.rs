@@ -213,7 +213,8 @@ pub fn bench_smbs(m: usize, alpha: f64, delays: &[usize], decisions: usize) -> R
 /// Floating-point operations of one SMBS decision: `M` paths through the model for each
 /// of the `d` pending actions, then the Q-network once on every path's end state; a
 /// layer of `i` inputs and `o` outputs costs `2·i·o` per row (biases and decoding not
-/// counted).
+/// counted). The count of the dense products: the kernels skip zero inputs and the
+/// first step that all paths share, so a rate from it is an effective one.
 pub fn smbs_flops(model_dims: &[usize], q_dims: &[usize], m: usize, d: usize) -> f64 {
     let macs = |dims: &[usize]| dims.windows(2).map(|w| w[0] * w[1]).sum::<usize>() as f64;
     2.0 * m as f64 * (d as f64 * macs(model_dims) + macs(q_dims))
@@ -223,7 +224,8 @@ pub fn smbs_flops(model_dims: &[usize], q_dims: &[usize], m: usize, d: usize) ->
 /// five 256×256×256 products, which fit in cache, so the figure is the kernel's peak here.
 pub fn peak_gflops() -> f64 {
     let n = 256;
-    let a: Vec<f32> = (0..n * n).map(|i| (i % 7) as f32 * 0.1).collect();
+    // No zeros: the kernel skips them, and the peak is of the full product.
+    let a: Vec<f32> = (0..n * n).map(|i| (i % 7 + 1) as f32 * 0.1).collect();
     let mut y = vec![0.0f32; n * n];
     let mut best = f64::INFINITY;
     for _ in 0..5 {

@@ -541,8 +541,21 @@ impl Model for GaussianModel {
         let Scratch { x, out, ws, raw, std } = &mut *guard;
         self.write_inputs(data, actions, x);
         let n = actions.len();
-        self.net.predict(x, n, out, ws);
         let (f, dim, width) = (&self.fast, self.dim, 2 * self.dim + 1);
+        // SMBS's first step starts all M paths from one state under one action: then one
+        // row through the network serves them all (a row's output does not depend on the
+        // rows beside it), a 1/d share of the decision saved.
+        let w_in = dim + self.n_actions;
+        let first = &x[..w_in.min(x.len())];
+        if n > 1 && x.chunks_exact(w_in).all(|row| row.iter().zip(first).all(|(a, b)| a.to_bits() == b.to_bits())) {
+            self.net.predict(first, 1, out, ws);
+            out.resize(n * width, 0.0);
+            for i in 1..n {
+                out.copy_within(0..width, i * width);
+            }
+        } else {
+            self.net.predict(x, n, out, ws);
+        }
         // Every path's standard deviations first, one contiguous (so vectorised) pass per
         // coordinate; the draws below keep their order: per path, per coordinate.
         // Padded to whole vectors, so that no path takes the slow scalar remainder loop.

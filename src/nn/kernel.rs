@@ -3,7 +3,8 @@
 //!
 //! Why not a gemm crate: at these sizes (64 × 64 × 64) packing and dispatch cost more than
 //! the product. Here two rows of `y` at a time accumulate in registers across the whole
-//! `k` loop, each slice of `m` loaded once for both, as the inference kernel does.
+//! `k` loop, each slice of `m` loaded once for both, as the inference kernel does, and
+//! the terms zero in both rows are skipped ([`pair_masks`]).
 
 /// Output columns per wide register block (four AVX registers).
 const WIDE: usize = 32;
@@ -32,57 +33,133 @@ unsafe fn matmul_avx2(x: &[f32], rows: usize, k: usize, m: &[f32], ms: usize, n:
 
 #[inline(always)]
 fn matmul_generic<const FMA: bool>(x: &[f32], rows: usize, k: usize, m: &[f32], ms: usize, n: usize, y: &mut [f32]) {
+    if k == 0 {
+        y[..rows * n].fill(0.0);
+        return;
+    }
     let mut r = 0;
     while r < rows {
         // An odd last row rides as both rows of the pair; only one output is kept.
         let r1 = if r + 1 < rows { r + 1 } else { r };
         let (x0, x1) = (&x[r * k..(r + 1) * k], &x[r1 * k..(r1 + 1) * k]);
-        let mut c = 0;
-        while c + WIDE <= n {
-            block::<WIDE, FMA>(x0, x1, m, ms, c, y, r, r1, n);
-            c += WIDE;
-        }
-        while c + LANES <= n {
-            block::<LANES, FMA>(x0, x1, m, ms, c, y, r, r1, n);
-            c += LANES;
-        }
-        for col in c..n {
-            let (mut a0, mut a1) = (0.0f32, 0.0f32);
-            for i in 0..k {
-                a0 = madd::<FMA>(x0[i], m[i * ms + col], a0);
-                a1 = madd::<FMA>(x1[i], m[i * ms + col], a1);
+        // Spans of the inner dimension, each skipping the terms zero in both rows; the
+        // next span carries on from the partial sums in `y`, so every output is one chain
+        // of multiply-adds in ascending order.
+        for base in (0..k).step_by(SPAN) {
+            let end = (base + SPAN).min(k);
+            let mut masks = [0u64; SPAN / 64];
+            let masks = pair_masks::<FMA>(&x0[base..end], &x1[base..end], &mut masks);
+            let at = Pair { x0, x1, r, r1, n, base, first: base == 0 };
+            let mut c = 0;
+            while c + WIDE <= n {
+                block::<WIDE, FMA>(&at, masks, m, ms, c, y);
+                c += WIDE;
             }
-            y[r * n + col] = a0;
-            y[r1 * n + col] = a1;
+            while c + LANES <= n {
+                block::<LANES, FMA>(&at, masks, m, ms, c, y);
+                c += LANES;
+            }
+            for col in c..n {
+                let mut a = if at.first { [0.0; 1] } else { [y[r * n + col]] };
+                let mut b = if at.first { [0.0; 1] } else { [y[r1 * n + col]] };
+                for_each_set(masks, base, |i| {
+                    a[0] = madd::<FMA>(x0[i], m[i * ms + col], a[0]);
+                    b[0] = madd::<FMA>(x1[i], m[i * ms + col], b[0]);
+                });
+                y[r * n + col] = a[0];
+                y[r1 * n + col] = b[0];
+            }
         }
         r += 2;
     }
 }
 
-/// Columns `c..c + W` of rows `r` and `r1`.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn block<const W: usize, const FMA: bool>(
-    x0: &[f32],
-    x1: &[f32],
-    m: &[f32],
-    ms: usize,
-    c: usize,
-    y: &mut [f32],
+/// The inner dimension's longest span whose nonzero masks live on the stack.
+pub(super) const SPAN: usize = 512;
+
+/// Where one span of a pair of rows goes: rows `r` and `r1` of `x` and `y`, inner indices
+/// from `base`; `first` when no earlier span has written `y`.
+struct Pair<'a> {
+    x0: &'a [f32],
+    x1: &'a [f32],
     r: usize,
     r1: usize,
     n: usize,
-) {
-    let (mut a0, mut a1) = ([0.0f32; W], [0.0f32; W]);
-    for (i, (&u, &v)) in x0.iter().zip(x1).enumerate() {
+    base: usize,
+    first: bool,
+}
+
+/// Columns `c..c + W` of the pair's rows, over the span's nonzero terms.
+#[inline(always)]
+fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], ms: usize, c: usize, y: &mut [f32]) {
+    let Pair { x0, x1, r, r1, n, base, first } = *at;
+    let load = |row: usize| -> [f32; W] { y[row * n + c..row * n + c + W].try_into().expect("W wide") };
+    let (mut a0, mut a1) = if first { ([0.0f32; W], [0.0f32; W]) } else { (load(r), load(r1)) };
+    for_each_set(masks, base, |i| {
         let w: &[f32; W] = m[i * ms + c..i * ms + c + W].try_into().expect("W wide");
+        let (u, v) = (x0[i], x1[i]);
         for j in 0..W {
             a0[j] = madd::<FMA>(u, w[j], a0[j]);
             a1[j] = madd::<FMA>(v, w[j], a1[j]);
         }
-    }
+    });
     y[r * n + c..r * n + c + W].copy_from_slice(&a0);
     y[r1 * n + c..r1 * n + c + W].copy_from_slice(&a1);
+}
+
+/// The bit masks of the terms nonzero in `x0` or `x1` (one `u64` per 64, at most
+/// [`SPAN`] long), into `masks`; returns the used part.
+///
+/// Why skip zeros: behind a ReLU about half of a layer's inputs, and of the gradients
+/// through it, are exactly zero, and `fma(0, w, a) = a`, so skipping them leaves every
+/// output's chain of multiply-adds, in order, as it was (a zero term could only flip the
+/// sign of an exactly zero sum) for less work. Masks, not a branch per term: the zeros
+/// fall unpredictably.
+#[inline(always)]
+pub(super) fn pair_masks<'m, const FMA: bool>(x0: &[f32], x1: &[f32], masks: &'m mut [u64; SPAN / 64]) -> &'m [u64] {
+    let len = x0.len().min(SPAN);
+    for (j, (c0, c1)) in x0[..len].chunks(64).zip(x1[..len].chunks(64)).enumerate() {
+        masks[j] = nonzero_mask::<FMA>(c0) | nonzero_mask::<FMA>(c1);
+    }
+    &masks[..len.div_ceil(64)]
+}
+
+/// Calls `f(base + j·64 + b)` for each set bit `b` of `masks[j]`, in ascending order.
+#[inline(always)]
+pub(super) fn for_each_set(masks: &[u64], base: usize, mut f: impl FnMut(usize)) {
+    for (j, &mask) in masks.iter().enumerate() {
+        let mut mask = mask;
+        while mask != 0 {
+            f(base + j * 64 + mask.trailing_zeros() as usize);
+            mask &= mask - 1;
+        }
+    }
+}
+
+/// Bit `i` set where `c[i] != 0` (NaN included), for `c` at most 64 long.
+#[inline(always)]
+fn nonzero_mask<const FMA: bool>(c: &[f32]) -> u64 {
+    #[cfg(target_arch = "x86_64")]
+    if FMA {
+        use std::arch::x86_64::{_CMP_NEQ_UQ, _mm256_cmp_ps, _mm256_loadu_ps, _mm256_movemask_ps, _mm256_setzero_ps};
+        let (mut m, mut i) = (0u64, 0);
+        while i + 8 <= c.len() {
+            // SAFETY: the FMA build runs only where AVX2 was detected, and `i + 8 <= len`.
+            let bits = unsafe {
+                _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_NEQ_UQ>(
+                    _mm256_loadu_ps(c.as_ptr().add(i)),
+                    _mm256_setzero_ps(),
+                ))
+            };
+            m |= (bits as u32 as u64) << i;
+            i += 8;
+        }
+        for (k, &v) in c[i..].iter().enumerate() {
+            m |= ((v != 0.0) as u64) << (i + k);
+        }
+        return m;
+    }
+    c.iter().enumerate().fold(0u64, |m, (i, &v)| m | (((v != 0.0) as u64) << i))
 }
 
 /// `a·b + acc`, one fused instruction in the FMA build (without the instruction,
@@ -95,6 +172,50 @@ pub(super) fn madd<const FMA: bool>(a: f32, b: f32, acc: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `matmul`'s output and the plain chain `a = madd(x[r][i], m[i][c], a)` over every
+    /// `i` in order, zeros included, both in the `FMA` build.
+    #[inline(always)]
+    fn both<const FMA: bool>(x: &[f32], rows: usize, k: usize, m: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+        let mut y = vec![f32::NAN; rows * n];
+        matmul_generic::<FMA>(x, rows, k, m, n, n, &mut y);
+        let want = (0..rows * n)
+            .map(|o| (0..k).fold(0.0, |a, i| madd::<FMA>(x[o / n * k + i], m[i * n + o % n], a)))
+            .collect();
+        (y, want)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn both_fma(x: &[f32], rows: usize, k: usize, m: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+        both::<true>(x, rows, k, m, n)
+    }
+
+    #[test]
+    fn skipping_zero_terms_gives_the_full_chains_bits() {
+        let fma = cfg!(target_arch = "x86_64")
+            && std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma");
+        // Inner dimensions within one span and across two (the second carries on from `y`),
+        // every column class, odd rows, and a row of zeros only.
+        for (rows, k, n) in [(5, 64, 41), (3, 600, 9), (1, 70, 33), (4, 513, 8)] {
+            let x: Vec<f32> = (0..rows * k)
+                .map(|v| if v < k || v % 3 == 0 { 0.0 } else { ((v * 7 % 13) as f32 - 6.0) / 4.0 })
+                .map(|v| if rows == 1 { v + 1.0 } else { v })
+                .collect();
+            let m: Vec<f32> = (0..k * n).map(|v| ((v * 5 % 11) as f32 - 5.0) / 8.0).collect();
+            let mut runs = vec![("generic", both::<false>(&x, rows, k, &m, n))];
+            #[cfg(target_arch = "x86_64")]
+            if fma {
+                // SAFETY: the features were detected just above.
+                runs.push(("fma", unsafe { both_fma(&x, rows, k, &m, n) }));
+            }
+            for (build, (y, want)) in runs {
+                let differ = y.iter().zip(&want).position(|(a, b)| a.to_bits() != b.to_bits());
+                assert_eq!(differ, None, "{build}: ({rows}, {k}, {n})");
+            }
+        }
+    }
 
     #[test]
     fn matmul_matches_the_naive_product_for_every_shape_class() {

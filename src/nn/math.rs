@@ -12,7 +12,11 @@ const MAGIC: f32 = 12_582_912.0;
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.3, 88.7);
-    let n = (x * std::f32::consts::LOG2_E + MAGIC) - MAGIC;
+    let t = x * std::f32::consts::LOG2_E + MAGIC;
+    let n = t - MAGIC;
+    // The integer n from t's low mantissa bits (t = 1.5·2²³ + n exactly): the same value as
+    // `n as i32`, without the saturating conversion that kept the loop scalar.
+    let ni = t.to_bits() as i32 - MAGIC.to_bits() as i32;
     // x − n·ln 2 in two parts, so the reduction loses no bits.
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
     let p = 1.987_569_2e-4;
@@ -22,7 +26,7 @@ pub fn exp(x: f32) -> f32 {
     let p = p * r + 1.666_666_5e-1;
     let p = p * r + 5e-1;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    y * f32::from_bits(((ni + 127) as u32) << 23)
 }
 
 /// `ln w` for a finite `w > 0`.

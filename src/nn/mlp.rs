@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{DType, Device, Tensor, Var};
 
+use super::kernel;
 use super::tiles::TileCode;
 use super::{Network, NnError, Trainable};
 use crate::rng::{Rng, RngExt};
@@ -304,19 +305,19 @@ impl Network for Mlp {
     fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace) {
         assert_eq!(x.len(), rows * self.input_dim(), "predict: x must be rows × input_dim");
         let Workspace { a, b, active } = ws;
-        a.clear();
-        if self.code.is_none() {
-            a.extend_from_slice(x);
-        }
         let last = self.fast.len() - 1;
         for (k, layer) in self.fast.iter().enumerate() {
-            let dst: &mut Vec<f32> = if k == last { out } else { b };
-            dst.clear();
-            dst.resize(rows * layer.out, 0.0);
+            let dst: &mut Vec<f32> = if k == last { &mut *out } else { &mut *b };
+            // Every layer writes all of its output, so a buffer of the right size is reused
+            // as it is, not zeroed first.
+            if dst.len() != rows * layer.out {
+                dst.clear();
+                dst.resize(rows * layer.out, 0.0);
+            }
             match &self.code {
-                // The coded layer reads the raw rows themselves; `a` holds nothing yet.
                 Some(code) if k == 0 => coded_layer(layer, code, x, rows, dst, k != last, active),
-                _ => dense(layer, a, dst, rows, k != last),
+                // The first layer reads the caller's rows in place.
+                _ => dense(layer, if k == 0 { x } else { a }, dst, rows, k != last),
             }
             if k != last {
                 std::mem::swap(a, b);
@@ -411,6 +412,25 @@ const LANES: usize = 8;
 fn dense_generic<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
     let (inp, out) = (layer.inp, layer.out);
     let mut r = 0;
+    if layer.pad > 2 * LANES && (MIN_SPARSE..=kernel::SPAN).contains(&inp) {
+        while r + 2 <= rows {
+            let (y0, y1) = y[r * out..(r + 2) * out].split_at_mut(out);
+            sparse_rows2::<FMA>(
+                layer,
+                &x[r * inp..(r + 1) * inp],
+                &x[(r + 1) * inp..(r + 2) * inp],
+                y0,
+                Some(y1),
+                relu,
+            );
+            r += 2;
+        }
+        if r < rows {
+            let xr = &x[r * inp..(r + 1) * inp];
+            sparse_rows2::<FMA>(layer, xr, xr, &mut y[r * out..(r + 1) * out], None, relu);
+        }
+        return;
+    }
     if layer.pad <= 2 * LANES {
         while r + 4 <= rows {
             let xr = |k: usize| &x[(r + k) * inp..(r + k + 1) * inp];
@@ -453,6 +473,80 @@ fn dense_generic<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32], rows:
     if relu {
         y[..rows * out].iter_mut().for_each(|v| *v = v.max(0.0));
     }
+}
+
+/// The narrowest input the sparse loop takes: below it (a first layer over a few state
+/// coordinates) the masks cost more than the zeros save. Inputs wider than
+/// [`kernel::SPAN`] take the dense loop.
+const MIN_SPARSE: usize = 16;
+
+/// Two rows of a wide layer, skipping the inputs zero in both ([`kernel::pair_masks`]
+/// says why that changes no bit): about half of them behind a ReLU, and rows from one
+/// start share most of theirs.
+#[inline(always)]
+fn sparse_rows2<const FMA: bool>(
+    layer: &Dense,
+    x0: &[f32],
+    x1: &[f32],
+    y0: &mut [f32],
+    mut y1: Option<&mut [f32]>,
+    relu: bool,
+) {
+    let inp = layer.inp;
+    let (x0, x1) = (&x0[..inp], &x1[..inp]);
+    let mut masks = [0u64; kernel::SPAN / 64];
+    let masks = kernel::pair_masks::<FMA>(x0, x1, &mut masks);
+    let mut o0 = 0;
+    while o0 < layer.pad {
+        let w = if o0 + COLS <= layer.pad { COLS } else { LANES };
+        let (mut a0, mut a1) = ([0.0f32; COLS], [0.0f32; COLS]);
+        if w == COLS {
+            accumulate2::<COLS, FMA>(layer, o0, masks, x0, x1, &mut a0, &mut a1);
+        } else {
+            let (mut l0, mut l1) = ([0.0f32; LANES], [0.0f32; LANES]);
+            accumulate2::<LANES, FMA>(layer, o0, masks, x0, x1, &mut l0, &mut l1);
+            a0[..LANES].copy_from_slice(&l0);
+            a1[..LANES].copy_from_slice(&l1);
+        }
+        let valid = w.min(layer.out.saturating_sub(o0));
+        let put = |y: &mut [f32], a: &[f32]| {
+            for (dst, &v) in y[o0..o0 + valid].iter_mut().zip(a) {
+                *dst = if relu { v.max(0.0) } else { v };
+            }
+        };
+        put(y0, &a0);
+        if let Some(y1) = y1.as_deref_mut() {
+            put(y1, &a1);
+        }
+        o0 += w;
+    }
+}
+
+/// `a0[j] = b[o0 + j] + Σ x0[i]·W[i][o0 + j]` and the same for row 1, over the inputs `i`
+/// set in `masks`, in ascending order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn accumulate2<const W: usize, const FMA: bool>(
+    layer: &Dense,
+    o0: usize,
+    masks: &[u64],
+    x0: &[f32],
+    x1: &[f32],
+    a0: &mut [f32; W],
+    a1: &mut [f32; W],
+) {
+    let pad = layer.pad;
+    let bias: [f32; W] = layer.b[o0..o0 + W].try_into().expect("W wide");
+    let (mut b0, mut b1) = (bias, bias);
+    kernel::for_each_set(masks, 0, |i| {
+        let (u, v) = (x0[i], x1[i]);
+        let w: &[f32; W] = layer.wt[i * pad + o0..i * pad + o0 + W].try_into().expect("W wide");
+        for k in 0..W {
+            b0[k] = kernel::madd::<FMA>(u, w[k], b0[k]);
+            b1[k] = kernel::madd::<FMA>(v, w[k], b1[k]);
+        }
+    });
+    (*a0, *a1) = (b0, b1);
 }
 
 /// Two rows at once: wide blocks of `COLS` outputs, then narrow blocks of `LANES`.
@@ -534,4 +628,69 @@ fn block4<const W: usize, const FMA: bool>(layer: &Dense, o0: usize, x: [&[f32];
     y1[o0..o0 + valid].copy_from_slice(&a1[..valid]);
     y2[o0..o0 + valid].copy_from_slice(&a2[..valid]);
     y3[o0..o0 + valid].copy_from_slice(&a3[..valid]);
+}
+
+#[cfg(test)]
+mod sparse_tests {
+    use super::*;
+
+    /// The sparse loop's output and the dense loop's over every row pair, as before zeros
+    /// were skipped, both in the `FMA` build.
+    #[inline(always)]
+    fn both<const FMA: bool>(layer: &Dense, x: &[f32], rows: usize, relu: bool) -> (Vec<f32>, Vec<f32>) {
+        let (inp, out) = (layer.inp, layer.out);
+        let mut y = vec![f32::NAN; rows * out];
+        dense_generic::<FMA>(layer, x, &mut y, rows, relu);
+        let mut want = vec![f32::NAN; rows * out];
+        let mut r = 0;
+        while r < rows {
+            let r1 = if r + 1 < rows { r + 1 } else { r };
+            let mut y1 = vec![0.0; out];
+            let (x0, x1) = (&x[r * inp..(r + 1) * inp], &x[r1 * inp..(r1 + 1) * inp]);
+            rows2::<FMA>(layer, x0, x1, &mut want[r * out..(r + 1) * out], Some(&mut y1));
+            if r1 != r {
+                want[r1 * out..(r1 + 1) * out].copy_from_slice(&y1);
+            }
+            r += 2;
+        }
+        if relu {
+            want.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        (y, want)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn both_fma(layer: &Dense, x: &[f32], rows: usize, relu: bool) -> (Vec<f32>, Vec<f32>) {
+        both::<true>(layer, x, rows, relu)
+    }
+
+    #[test]
+    fn skipping_zero_inputs_gives_the_dense_loops_bits() {
+        let mut rng = crate::rng::seeded(1, crate::rng::Stream::Init);
+        let fma = cfg!(target_arch = "x86_64")
+            && std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma");
+        // Inputs below, inside and above the sparse range; widths with and without a
+        // narrow tail block; odd and even row counts; rows sharing some zeros.
+        for (inp, out, rows) in [(64, 64, 50), (64, 72, 7), (20, 33, 3), (600, 40, 4), (128, 128, 1)] {
+            let mlp = Mlp::new(inp, &[], out, &mut rng).unwrap();
+            let layer = &mlp.fast[0];
+            let x: Vec<f32> = (0..rows * inp)
+                .map(|i| if (i * 7919 + i / inp * 13) % 5 < 2 { 0.0 } else { rng.random_range(-1.0..1.0f32) })
+                .collect();
+            for relu in [false, true] {
+                let mut runs = vec![("generic", both::<false>(layer, &x, rows, relu))];
+                #[cfg(target_arch = "x86_64")]
+                if fma {
+                    // SAFETY: the features were detected just above.
+                    runs.push(("fma", unsafe { both_fma(layer, &x, rows, relu) }));
+                }
+                for (build, (y, want)) in runs {
+                    let differ = y.iter().zip(&want).position(|(a, b)| a.to_bits() != b.to_bits());
+                    assert_eq!(differ, None, "{build}: inp {inp}, out {out}, rows {rows}, relu {relu}");
+                }
+            }
+        }
+    }
 }

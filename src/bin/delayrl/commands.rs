@@ -480,10 +480,13 @@ fn bench_smbs(a: BenchSmbsArgs) -> Result<()> {
     }
     println!("SMBS M={m} alpha={alpha}, Gaussian model 6-64-64-9 and Q 4-64-64-2, one thread");
     println!("f32 peak of our matrix kernel on this core (256^3 product): {peak:.1} GFLOP/s");
+    println!(
+        "(FLOP counts are of the dense products; the kernels skip zero inputs and the paths' shared first step, so the rate is an effective one)"
+    );
     for (d, rate) in rates {
         let gflops = rate * flops(d) / 1e9;
         println!(
-            "  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision; {:.2} MFLOP each, {gflops:.1} GFLOP/s = {:.0}% of peak",
+            "  d={d:2} M={m}: {rate:9.0} decisions/s = {:7.1} us/decision; {:.2} MFLOP each, {gflops:.1} GFLOP/s effective = {:.0}% of peak",
             1e6 / rate,
             flops(d) / 1e6,
             100.0 * gflops / peak
