@@ -543,23 +543,18 @@ impl Model for GaussianModel {
         let n = actions.len();
         let (f, dim, width) = (&self.fast, self.dim, 2 * self.dim + 1);
         // SMBS's first step starts all M paths from one state under one action: then one
-        // row through the network serves them all (a row's output does not depend on the
-        // rows beside it), a 1/d share of the decision saved.
+        // row through the network and its decoding serve them all (a row's output does not
+        // depend on the rows beside it), a 1/d share of the decision saved.
         let w_in = dim + self.n_actions;
         let first = &x[..w_in.min(x.len())];
-        if n > 1 && x.chunks_exact(w_in).all(|row| row.iter().zip(first).all(|(a, b)| a.to_bits() == b.to_bits())) {
-            self.net.predict(first, 1, out, ws);
-            out.resize(n * width, 0.0);
-            for i in 1..n {
-                out.copy_within(0..width, i * width);
-            }
-        } else {
-            self.net.predict(x, n, out, ws);
-        }
-        // Every path's standard deviations first, one contiguous (so vectorised) pass per
+        let shared =
+            n > 1 && x.chunks_exact(w_in).all(|row| row.iter().zip(first).all(|(a, b)| a.to_bits() == b.to_bits()));
+        let rows = if shared { 1 } else { n };
+        self.net.predict(&x[..rows * w_in], rows, out, ws);
+        // Every row's standard deviations first, one contiguous (so vectorised) pass per
         // coordinate; the draws below keep their order: per path, per coordinate.
-        // Padded to whole vectors, so that no path takes the slow scalar remainder loop.
-        let n8 = n.div_ceil(8) * 8;
+        // Padded to whole vectors, so that no row takes the slow scalar remainder loop.
+        let n8 = rows.div_ceil(8) * 8;
         raw.resize(n8, 0.0);
         std.resize(dim * n8, 0.0);
         for k in 0..dim {
@@ -568,13 +563,15 @@ impl Model for GaussianModel {
             }
             crate::nn::math::soft_bounded_std(raw, f.max_lv[k], f.min_lv[k], &mut std[k * n8..(k + 1) * n8]);
         }
-        for (i, row) in out.chunks_exact(width).enumerate() {
+        for i in 0..n {
             if paths.terminated[i] {
                 continue;
             }
+            let j = if shared { 0 } else { i };
+            let row = &out[j * width..(j + 1) * width];
             for k in 0..dim {
                 let z: f32 = StandardNormal.sample(rng);
-                let delta = (row[k] + std[k * n8 + i] * z) * f.d_std[k] + f.d_mean[k];
+                let delta = (row[k] + std[k * n8 + j] * z) * f.d_std[k] + f.d_mean[k];
                 let x = &mut data[i * dim + k];
                 *x = (*x + delta).clamp(self.low[k], self.high[k]);
             }

@@ -178,20 +178,31 @@ impl Mlp {
         Ok(())
     }
 
-    /// Rebuilds the inference copy from `theta`, reusing its buffers.
+    /// Rebuilds the inference copy from `theta`, reusing its buffers. It runs after every
+    /// optimiser step, so the transposition goes in 8 × 8 tiles (each read and each write a
+    /// short contiguous run), and a buffer of the right size keeps its zero padding.
     fn refresh_fast(&mut self) {
+        const TILE: usize = 8;
         let layers = self.dims.len() - 1;
         self.fast.resize_with(layers, || Dense { wt: vec![], b: vec![], inp: 0, out: 0, pad: 0 });
         for k in 0..layers {
             let (ow, ob, inp, out) = self.layer(k);
             let pad = out.div_ceil(LANES) * LANES;
             let d = &mut self.fast[k];
-            (d.inp, d.out, d.pad) = (inp, out, pad);
-            d.wt.clear();
-            d.wt.resize(inp * pad, 0.0);
-            for (o, row) in self.theta[ow..ob].chunks_exact(inp).enumerate() {
-                for (i, &w) in row.iter().enumerate() {
-                    d.wt[i * pad + o] = w;
+            if (d.inp, d.out, d.pad) != (inp, out, pad) || d.wt.len() != inp * pad {
+                (d.inp, d.out, d.pad) = (inp, out, pad);
+                d.wt.clear();
+                d.wt.resize(inp * pad, 0.0);
+            }
+            let w = &self.theta[ow..ob];
+            for o0 in (0..out).step_by(TILE) {
+                for i0 in (0..inp).step_by(TILE) {
+                    for o in o0..(o0 + TILE).min(out) {
+                        let src = &w[o * inp + i0..o * inp + (i0 + TILE).min(inp)];
+                        for (i, &v) in (i0..).zip(src) {
+                            d.wt[i * pad + o] = v;
+                        }
+                    }
                 }
             }
             d.b.clear();
@@ -262,11 +273,26 @@ impl Trainable for Mlp {
             });
         }
         let (a, b) = (tau as f32, (1.0 - tau) as f32);
-        self.update_theta(|mine| {
-            for (m, &t) in mine.iter_mut().zip(&other.theta) {
+        let mix = |mine: &mut [f32], theirs: &[f32]| {
+            for (m, &t) in mine.iter_mut().zip(theirs) {
                 *m = if tau == 1.0 { t } else { t * a + *m * b };
             }
-        });
+        };
+        mix(&mut self.theta, &other.theta);
+        self.stale.store(true, Ordering::Release);
+        // The mix is elementwise, so mixing the inference copies gives the bits that
+        // transposing the mixed master would (padding stays 0·a + 0·b = 0), without the
+        // transposition, once per update.
+        if self.fast.len() == other.fast.len()
+            && self.fast.iter().zip(&other.fast).all(|(m, t)| m.wt.len() == t.wt.len())
+        {
+            for (m, t) in self.fast.iter_mut().zip(&other.fast) {
+                mix(&mut m.wt, &t.wt);
+                mix(&mut m.b, &t.b);
+            }
+        } else {
+            self.refresh_fast();
+        }
         Ok(())
     }
     fn all_finite(&self) -> Result<bool, NnError> {
