@@ -221,14 +221,16 @@ pub fn smbs_flops(model_dims: &[usize], q_dims: &[usize], m: usize, d: usize) ->
 }
 
 /// The machine's f32 rate through our matrix kernel on one core, in GFLOP/s: the best of
-/// five 256×256×256 products, which fit in cache, so the figure is the kernel's peak here.
+/// twenty 256×256×256 products, which fit in cache, so the figure is the kernel's peak here.
 pub fn peak_gflops() -> f64 {
     let n = 256;
     // No zeros: the kernel skips them, and the peak is of the full product.
     let a: Vec<f32> = (0..n * n).map(|i| (i % 7 + 1) as f32 * 0.1).collect();
     let mut y = vec![0.0f32; n * n];
     let mut best = f64::INFINITY;
-    for _ in 0..5 {
+    // The best of 20: one product is about a millisecond, and a shared machine's noise
+    // only ever slows a run down.
+    for _ in 0..20 {
         let t = Instant::now();
         crate::nn::kernel::matmul(&a, n, n, &a, n, n, &mut y);
         best = best.min(t.elapsed().as_secs_f64());

@@ -111,7 +111,8 @@ fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], m
 /// [`SPAN`] long), into `masks`; returns the used part.
 ///
 /// Why skip zeros: behind a ReLU about half of a layer's inputs, and of the gradients
-/// through it, are exactly zero, and `fma(0, w, a) = a`, so skipping them leaves every
+/// through it, are exactly zero, and `fma(0, w, a) = a` for a finite `w` (the divergence
+/// checks keep the weights finite), so skipping them leaves every
 /// output's chain of multiply-adds, in order, as it was (a zero term could only flip the
 /// sign of an exactly zero sum) for less work. Masks, not a branch per term: the zeros
 /// fall unpredictably.
@@ -125,6 +126,8 @@ pub(super) fn pair_masks<'m, const FMA: bool>(x0: &[f32], x1: &[f32], masks: &'m
 }
 
 /// Calls `f(base + j·64 + b)` for each set bit `b` of `masks[j]`, in ascending order.
+/// Its one call of `f` inlines into the caller's FMA build; a closure called from two places
+/// was compiled on its own, without the feature, and `mul_add` became a library call.
 #[inline(always)]
 pub(super) fn for_each_set(masks: &[u64], base: usize, mut f: impl FnMut(usize)) {
     for (j, &mask) in masks.iter().enumerate() {
