@@ -544,10 +544,13 @@ impl<E: Env> Delayed<E> {
         self.env_steps += 1;
         // The environment rewrites its step buffer every step, so the buffers can trade.
         std::mem::swap(&mut t.next_state, &mut self.scratch.obs);
-        (t.reward, t.terminated, t.truncated) = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);
-        self.live = !(t.terminated || t.truncated);
+        // Kept in locals for `out` too: read back from `t` after the state copy, the load
+        // waited on the stores before it (measured: 40% of this function's time).
+        let ends = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);
+        (t.reward, t.terminated, t.truncated) = ends;
+        self.live = !(ends.1 || ends.2);
         self.observed.clone_from(&t.next_state);
-        (out.reward, out.terminated, out.truncated) = (t.reward, t.terminated, t.truncated);
+        (out.reward, out.terminated, out.truncated) = ends;
         self.write_augmented_state(&mut out.state);
         Ok(())
     }
@@ -579,10 +582,16 @@ impl<E: Env> Delayed<E> {
     fn write_augmented_state(&self, out: &mut AugmentedState) {
         out.state.clone_from(&self.observed);
         out.age = Some(self.pending.len());
-        out.pending_actions.clear();
-        let (front, back) = self.pending.as_slices();
-        out.pending_actions.extend_from_slice(front);
-        out.pending_actions.extend_from_slice(back);
+        if out.pending_actions.len() == self.pending.len() {
+            // The usual step: the same length as last time, copied element by element (a
+            // handful of actions; two `memmove` calls cost more).
+            for (dst, &a) in out.pending_actions.iter_mut().zip(&self.pending) {
+                *dst = a;
+            }
+        } else {
+            out.pending_actions.clear();
+            out.pending_actions.extend(self.pending.iter().copied());
+        }
     }
 
     fn apply(&mut self, action: usize) -> Result<(), EnvError> {

@@ -112,6 +112,9 @@ impl Clone for Obs {
     #[inline(always)]
     fn clone_from(&mut self, source: &Self) {
         match (self, source) {
+            // In place, without the general arm's out-of-line clone and drop: a tabular
+            // task's whole step is a few nanoseconds, and the wrapper copies states twice.
+            (Self::Discrete(mine), Self::Discrete(theirs)) => *mine = *theirs,
             (Self::Vector(mine), Self::Vector(theirs)) if mine.len() == theirs.len() => mine.copy_from_slice(theirs),
             (Self::Vector(mine), Self::Vector(theirs)) => mine.clone_from(theirs),
             (me, source) => *me = source.clone(),
