@@ -597,6 +597,39 @@ mod tests {
     }
 
     #[test]
+    fn paths_from_one_state_draw_what_each_path_alone_draws() {
+        // The batched call sends identical rows through the network once; one path at a
+        // time never does. The draws run per path in the same order, so both must agree
+        // bit for bit, from one start (the shared first step) and from spread states.
+        let space = Space::Box { low: vec![-5.0; 3], high: vec![5.0; 3], dtype: crate::env::Dtype::F32 };
+        let mut model = GaussianModel::new(&space, 2, GaussianConfig::default(), &mut seeded(1, Stream::Init)).unwrap();
+        model.update(&batch(3, 2, 64, 2)).unwrap();
+        let (m, start) = (7, Obs::Vector(vec![0.3, -0.2, 1.1]));
+        // One action for all paths (the first step is shared), or one per path from the
+        // start (identical states, different rows: not shared).
+        let plans: [&dyn Fn(usize, usize) -> usize; 2] = [&|step, _| step % 2, &|step, i| (step + i) % 2];
+        for (p, plan) in plans.iter().enumerate() {
+            let mut paths = Paths::replicate(&start, m);
+            let mut singles: Vec<Paths> = (0..m).map(|_| Paths::replicate(&start, 1)).collect();
+            let (mut rng_batch, mut rng_single) = (seeded(5, Stream::Planning), seeded(5, Stream::Planning));
+            for step in 0..4 {
+                let actions: Vec<usize> = (0..m).map(|i| plan(step, i)).collect();
+                model.sample_batch(&mut paths, &actions, &mut rng_batch).unwrap();
+                for (single, &a) in singles.iter_mut().zip(&actions) {
+                    model.sample_batch(single, &[a], &mut rng_single).unwrap();
+                }
+                let PathStates::Vector { data, .. } = &paths.states else { unreachable!() };
+                for (i, single) in singles.iter().enumerate() {
+                    let PathStates::Vector { data: one, .. } = &single.states else { unreachable!() };
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&data[i * 3..(i + 1) * 3]), bits(one), "plan {p}, step {step}, path {i}");
+                    assert_eq!(paths.terminated[i], single.terminated[0], "plan {p}, step {step}, path {i}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn the_hand_written_gradient_matches_candle_autograd() {
         let space = Space::Box { low: vec![-5.0; 3], high: vec![5.0; 3], dtype: crate::env::Dtype::F32 };
         // A raw log-variance spread across both soft bounds, so every branch carries weight.

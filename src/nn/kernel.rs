@@ -111,11 +111,13 @@ fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], m
 /// [`SPAN`] long), into `masks`; returns the used part.
 ///
 /// Why skip zeros: behind a ReLU about half of a layer's inputs, and of the gradients
-/// through it, are exactly zero, and `fma(0, w, a) = a` for a finite `w` (the divergence
-/// checks keep the weights finite), so skipping them leaves every
+/// through it, are exactly zero, and `fma(0, w, a) = a` for a finite `w`, so skipping them
+/// leaves every
 /// output's chain of multiply-adds, in order, as it was (a zero term could only flip the
-/// sign of an exactly zero sum) for less work. Masks, not a branch per term: the zeros
-/// fall unpredictably.
+/// sign of an exactly zero sum) for less work. A non-finite value opposite a skipped zero
+/// (a network already diverging) no longer turns the output into NaN; each update's loss
+/// check and each evaluation's weight check still catch the divergence, a little later.
+/// Masks, not a branch per term: the zeros fall unpredictably.
 #[inline(always)]
 pub(super) fn pair_masks<'m, const FMA: bool>(x0: &[f32], x1: &[f32], masks: &'m mut [u64; SPAN / 64]) -> &'m [u64] {
     let len = x0.len().min(SPAN);
@@ -199,12 +201,12 @@ mod tests {
         let fma = cfg!(target_arch = "x86_64")
             && std::is_x86_feature_detected!("avx2")
             && std::is_x86_feature_detected!("fma");
-        // Inner dimensions within one span and across two (the second carries on from `y`),
-        // every column class, odd rows, and a row of zeros only.
-        for (rows, k, n) in [(5, 64, 41), (3, 600, 9), (1, 70, 33), (4, 513, 8)] {
+        // Inner dimensions within one span and across two (the second carries on from `y`,
+        // in the wide block too), every column class, odd rows, and a row of zeros only.
+        for (rows, k, n) in [(5, 64, 41), (3, 600, 9), (3, 600, 40), (1, 70, 33), (4, 513, 8)] {
+            // A first row of zeros only (where there are more), and every third term zero.
             let x: Vec<f32> = (0..rows * k)
-                .map(|v| if v < k || v % 3 == 0 { 0.0 } else { ((v * 7 % 13) as f32 - 6.0) / 4.0 })
-                .map(|v| if rows == 1 { v + 1.0 } else { v })
+                .map(|v| if (v < k && rows > 1) || v % 3 == 0 { 0.0 } else { ((v * 7 % 13) as f32 - 6.0) / 4.0 })
                 .collect();
             let m: Vec<f32> = (0..k * n).map(|v| ((v * 5 % 11) as f32 - 5.0) / 8.0).collect();
             let mut runs = vec![("generic", both::<false>(&x, rows, k, &m, n))];

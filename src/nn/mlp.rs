@@ -266,7 +266,9 @@ impl Trainable for Mlp {
     }
     /// On the master weights, without candle: `θ ← τ·θ_other + (1 − τ)·θ` in `f32`.
     fn polyak_from(&mut self, other: &Self, tau: f64) -> Result<(), NnError> {
-        if other.theta.len() != self.theta.len() {
+        // The same dimensions, not only as many weights: the inference copies are mixed
+        // below, and two shapes with one weight count lay them out differently.
+        if other.dims != self.dims || other.theta.len() != self.theta.len() {
             return Err(NnError::Checkpoint {
                 path: String::new(),
                 why: "polyak_from: networks differ in shape".into(),
@@ -657,8 +659,25 @@ fn block4<const W: usize, const FMA: bool>(layer: &Dense, o0: usize, x: [&[f32];
 }
 
 #[cfg(test)]
-mod sparse_tests {
+mod tests {
     use super::*;
+
+    #[test]
+    fn polyak_refuses_another_shape_with_as_many_weights() {
+        // 8-16-8 and 16-8-16 both hold 280 weights; mixing their inference copies would
+        // scramble them.
+        let mut rng = crate::rng::seeded(1, crate::rng::Stream::Init);
+        let mut a = Mlp::new(8, &[16], 8, &mut rng).unwrap();
+        let b = Mlp::new(16, &[8], 16, &mut rng).unwrap();
+        assert_eq!(a.theta().len(), b.theta().len());
+        assert!(a.polyak_from(&b, 0.5).is_err());
+        let c = Mlp::new(8, &[16], 8, &mut rng).unwrap();
+        a.polyak_from(&c, 0.5).unwrap();
+        // The mixed inference copy is what transposing the mixed master gives.
+        let mixed: Vec<Vec<f32>> = a.fast.iter().map(|d| d.wt.clone()).collect();
+        a.refresh_fast();
+        assert_eq!(mixed, a.fast.iter().map(|d| d.wt.clone()).collect::<Vec<_>>());
+    }
 
     /// The sparse loop's output and the dense loop's over every row pair, as before zeros
     /// were skipped, both in the `FMA` build.
@@ -697,9 +716,10 @@ mod sparse_tests {
         let fma = cfg!(target_arch = "x86_64")
             && std::is_x86_feature_detected!("avx2")
             && std::is_x86_feature_detected!("fma");
-        // Inputs below, inside and above the sparse range; widths with and without a
-        // narrow tail block; odd and even row counts; rows sharing some zeros.
-        for (inp, out, rows) in [(64, 64, 50), (64, 72, 7), (20, 33, 3), (600, 40, 4), (128, 128, 1)] {
+        // Inputs inside the sparse range; below and above it (6, 600: the dense loop, so
+        // the dispatch is checked); widths with and without a narrow tail block; odd and
+        // even row counts; rows sharing some zeros.
+        for (inp, out, rows) in [(64, 64, 50), (64, 72, 7), (20, 33, 3), (6, 64, 5), (600, 40, 4), (128, 128, 1)] {
             let mlp = Mlp::new(inp, &[], out, &mut rng).unwrap();
             let layer = &mlp.fast[0];
             let x: Vec<f32> = (0..rows * inp)
