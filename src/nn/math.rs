@@ -15,7 +15,8 @@ pub fn exp(x: f32) -> f32 {
     let t = x * std::f32::consts::LOG2_E + MAGIC;
     let n = t - MAGIC;
     // The integer n from t's low mantissa bits (t = 1.5·2²³ + n exactly): the same value as
-    // `n as i32`, without the saturating conversion that kept the loop scalar.
+    // `n as i32`, without the saturating conversion, which compiled to scalar converts and
+    // selects inside the vector loop.
     let ni = t.to_bits() as i32 - MAGIC.to_bits() as i32;
     // x − n·ln 2 in two parts, so the reduction loses no bits.
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;

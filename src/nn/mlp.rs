@@ -268,7 +268,7 @@ impl Trainable for Mlp {
     fn polyak_from(&mut self, other: &Self, tau: f64) -> Result<(), NnError> {
         // The same dimensions, not only as many weights: the inference copies are mixed
         // below, and two shapes with one weight count lay them out differently.
-        if other.dims != self.dims || other.theta.len() != self.theta.len() {
+        if other.dims != self.dims {
             return Err(NnError::Checkpoint {
                 path: String::new(),
                 why: "polyak_from: networks differ in shape".into(),
@@ -282,18 +282,12 @@ impl Trainable for Mlp {
         };
         mix(&mut self.theta, &other.theta);
         self.stale.store(true, Ordering::Release);
-        // The mix is elementwise, so mixing the inference copies gives the bits that
-        // transposing the mixed master would (padding stays 0·a + 0·b = 0), without the
-        // transposition, once per update.
-        if self.fast.len() == other.fast.len()
-            && self.fast.iter().zip(&other.fast).all(|(m, t)| m.wt.len() == t.wt.len())
-        {
-            for (m, t) in self.fast.iter_mut().zip(&other.fast) {
-                mix(&mut m.wt, &t.wt);
-                mix(&mut m.b, &t.b);
-            }
-        } else {
-            self.refresh_fast();
+        // The mix is elementwise, so mixing the inference copies (laid out alike, from the
+        // same dimensions) gives the bits that transposing the mixed master would (padding
+        // stays 0·a + 0·b = 0), without the transposition, once per update.
+        for (m, t) in self.fast.iter_mut().zip(&other.fast) {
+            mix(&mut m.wt, &t.wt);
+            mix(&mut m.b, &t.b);
         }
         Ok(())
     }
