@@ -12,7 +12,7 @@ use crate::error::Result;
 use crate::nn::NatureCnn;
 use crate::nn::cnn::PIXELS;
 use crate::policy::{CnnQ, Smbs, SmbsConfig};
-use crate::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
+use crate::q::{Backend, Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use crate::rng::{RngExt, Stream, seeded};
 
 /// Emulator frames per second: `(bare ALE, through AtariGame + TimeLimit + Delayed(5))`,
@@ -69,8 +69,10 @@ pub fn bench_smbs(game: &str, m: usize, d: usize, workers: usize, decisions: usi
     Ok(decisions as f64 / t.elapsed().as_secs_f64())
 }
 
-/// Microseconds per DDQN update (batch 32) and per Q evaluation of `m` states.
-pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
+/// Microseconds per DDQN update (batch 32) on the fused trainer and, with `reference`, in
+/// the same process on candle's graph (the reference backend), and per Q evaluation of
+/// `m` states.
+pub fn bench_cnn(game: &str, updates: usize, m: usize, reference: bool) -> Result<CnnBench> {
     let task = AtariGame::new(game, AtariConfig::default())?;
     let n = task.num_actions();
     let mut rng = seeded(0, Stream::Policy);
@@ -92,26 +94,44 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize) -> Result<(f64, f64)> {
         });
         state = if out.terminated { task.initial_state(&mut rng) } else { out.next };
     }
-    let mut init = seeded(0, Stream::Init);
-    let (online, target) = (NatureCnn::new(n, 0, &mut init)?, NatureCnn::new(n, 0, &mut init)?);
-    let mut dqn = Ddqn::from_networks(online, target, task.gamma(), DdqnConfig::atari())?;
     let mut batch = Batch::default();
-    replay.sample_into(32, n, &mut rng, &mut batch);
-    dqn.update(&batch)?;
-    let t = Instant::now();
-    for _ in 0..updates {
+    let mut time_updates = |backend| -> Result<(f64, Ddqn<NatureCnn>)> {
+        let mut init = seeded(0, Stream::Init);
+        let (online, target) = (NatureCnn::new(n, 0, &mut init)?, NatureCnn::new(n, 0, &mut init)?);
+        let mut dqn = Ddqn::with_backend(online, target, task.gamma(), DdqnConfig::atari(), backend)?;
+        let mut rng = seeded(1, Stream::Replay);
+        // One update first, so that buffers have grown.
         replay.sample_into(32, n, &mut rng, &mut batch);
         dqn.update(&batch)?;
-    }
-    let update_us = t.elapsed().as_secs_f64() * 1e6 / updates as f64;
+        let t = Instant::now();
+        for _ in 0..updates {
+            replay.sample_into(32, n, &mut rng, &mut batch);
+            dqn.update(&batch)?;
+        }
+        Ok((t.elapsed().as_secs_f64() * 1e6 / updates as f64, dqn))
+    };
+    let (update_us, dqn) = time_updates(Backend::Fused)?;
+    let candle_update_us = if reference { Some(time_updates(Backend::Candle)?.0) } else { None };
     let x: Vec<f32> = batch.obs[..].iter().copied().cycle().take(m * PIXELS).collect();
     let (mut out, mut ws) = (vec![], crate::nn::Workspace::default());
+    crate::nn::Network::predict(dqn.q(), &x, m, &mut out, &mut ws);
     let t = Instant::now();
     let reps = 20;
     for _ in 0..reps {
         crate::nn::Network::predict(dqn.q(), &x, m, &mut out, &mut ws);
     }
-    Ok((update_us, t.elapsed().as_secs_f64() * 1e6 / reps as f64))
+    Ok(CnnBench { update_us, candle_update_us, q_us: t.elapsed().as_secs_f64() * 1e6 / reps as f64 })
+}
+
+/// What [`bench_cnn`] measured, in microseconds.
+#[derive(Clone, Copy, Debug)]
+pub struct CnnBench {
+    /// One DDQN update (batch 32) on the fused trainer, the default.
+    pub update_us: f64,
+    /// The same update through candle's graph and `AdamW`, when asked for.
+    pub candle_update_us: Option<f64>,
+    /// Q of `m` states.
+    pub q_us: f64,
 }
 
 /// What `delayrl bench-atari` measured.
@@ -123,21 +143,21 @@ pub struct AtariBench {
     pub wrapped_frames_per_sec: f64,
     /// `(d, decisions/s with 1 worker, with 2 workers)` (empty with `frames_only`).
     pub smbs: Vec<(usize, f64, f64)>,
-    /// Microseconds per DDQN update (batch 32) and per Q evaluation of `m` states.
-    pub cnn_us: Option<(f64, f64)>,
+    /// The CNN's update and Q evaluation.
+    pub cnn: Option<CnnBench>,
 }
 
 /// Runs every Atari benchmark (`delayrl bench-atari`); SMBS and the CNN are skipped with
 /// `frames_only`.
 pub fn bench_all(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<AtariBench> {
     let (raw, wrapped) = bench_frames(game, frames)?;
-    let mut out = AtariBench { raw_frames_per_sec: raw, wrapped_frames_per_sec: wrapped, smbs: vec![], cnn_us: None };
+    let mut out = AtariBench { raw_frames_per_sec: raw, wrapped_frames_per_sec: wrapped, smbs: vec![], cnn: None };
     if frames_only {
         return Ok(out);
     }
     for d in [5, 25] {
         out.smbs.push((d, bench_smbs(game, m, d, 1, decisions)?, bench_smbs(game, m, d, 2, decisions)?));
     }
-    out.cnn_us = Some(bench_cnn(game, 20, m)?);
+    out.cnn = Some(bench_cnn(game, 20, m, true)?);
     Ok(out)
 }

@@ -152,10 +152,14 @@ impl TrainItem {
 struct Costs {
     env_step: f64,
     update: f64,
+    /// The Q pass of one state (a greedy action) and of SMBS's `M` final states.
+    q_one: f64,
+    q_paths: f64,
 }
 
-fn measure_costs(game: &Arc<AtariGame>) -> Result<Costs> {
-    let (update_us, _) = crate::bench::atari::bench_cnn(game.game(), 3, 1)?;
+fn measure_costs(game: &Arc<AtariGame>, m: usize) -> Result<Costs> {
+    let cnn = crate::bench::atari::bench_cnn(game.game(), 3, m, false)?;
+    let one = crate::bench::atari::bench_cnn(game.game(), 1, 1, false)?;
     let t = Instant::now();
     let mut rng = crate::rng::seeded(0, crate::rng::Stream::Env);
     let mut s = game.initial_state(&mut rng);
@@ -164,28 +168,42 @@ fn measure_costs(game: &Arc<AtariGame>) -> Result<Costs> {
         s = if out.terminated { game.initial_state(&mut rng) } else { out.next };
     }
     let env_step = t.elapsed().as_secs_f64() / 200.0;
-    Ok(Costs { env_step, update: update_us / 1e6 })
+    Ok(Costs { env_step, update: cnn.update_us / 1e6, q_one: one.q_us / 1e6, q_paths: cnn.q_us / 1e6 })
 }
 
-/// Projected single-core seconds of the whole experiment.
+/// Projected single-core seconds of the whole experiment. Every training step is charged a
+/// greedy Q pass (an upper bound: ε-random steps skip it).
 fn projection(sc: &AtariScale, c: &Costs) -> f64 {
     let runs = (sc.games.len() * (1 + sc.delays.len())) as f64;
     let updates = sc.steps.saturating_sub(sc.learning_starts) as f64 / 4.0;
     let periodic = sc.steps.checked_div(sc.eval_every).map_or(0.0, |n| (n * sc.eval_steps) as f64);
-    let train = runs * (sc.steps as f64 * c.env_step + updates * c.update + periodic * c.env_step);
+    let step = c.env_step + c.q_one;
+    let train = runs * (sc.steps as f64 * step + updates * c.update + periodic * step);
     let evals: f64 = sc
         .delays
         .iter()
         .map(|&d| {
-            // M paths of d model steps, each an env step; the Q pass of M states costs about
-            // an eighth of an update (measured: 12 ms against 110 ms).
-            let smbs = sc.m as f64 * d as f64 * c.env_step + c.update / 8.0;
-            let dq = d as f64 * c.env_step;
-            sc.final_eval_steps as f64 * (smbs + dq + 3.0 * c.env_step)
+            // Each method steps the game once per decision. SMBS rolls M paths of d model
+            // steps (each an env step) and values their M final states; Delayed-Q rolls one
+            // path and values one state; AMDP values its augmented state.
+            let smbs = sc.m as f64 * d as f64 * c.env_step + c.q_paths;
+            let dq = d as f64 * c.env_step + c.q_one;
+            sc.final_eval_steps as f64 * (smbs + dq + c.q_one + 3.0 * c.env_step)
         })
         .sum::<f64>()
         * sc.games.len() as f64;
     train + evals
+}
+
+/// The projected CPU seconds of the Atari experiment at each of `scales`, from costs
+/// measured here on the first game (what `reproduce` prints before it runs, and
+/// `bench-atari` after its figures).
+pub fn projected_cpu_seconds(scales: &[Scale]) -> Result<Vec<f64>> {
+    let Some(first) = scales.first() else { return Ok(vec![]) };
+    let sc = AtariScale::of(*first);
+    let game = Arc::new(AtariGame::new(sc.games[0], sc.game_config())?);
+    let costs = measure_costs(&game, sc.m)?;
+    Ok(scales.iter().map(|&s| projection(&AtariScale::of(s), &costs)).collect())
 }
 
 /// Runs the experiment into `out/atari` and returns its rows.
@@ -203,16 +221,19 @@ pub fn run(scale: Scale, out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
 
 /// Prints the projected time of the whole experiment, from costs measured here.
 fn print_projection(sc: &AtariScale, game: &Arc<AtariGame>, jobs: usize) -> Result<()> {
-    let costs = measure_costs(game)?;
+    let costs = measure_costs(game, sc.m)?;
     let cpu = projection(sc, &costs);
     let human =
         |secs: f64| if secs > 7200.0 { format!("{:.1} h", secs / 3600.0) } else { format!("{:.1} min", secs / 60.0) };
     eprintln!(
-        "atari: projected CPU time {} ({} wall on {jobs} jobs, if the machine has {jobs} cores); measured here: {:.2} ms per env step, {:.0} ms per CNN update",
+        "atari: projected CPU time {} ({} wall on {jobs} jobs, if the machine has {jobs} cores); measured here: {:.2} ms per env step, {:.0} ms per CNN update, {:.1} ms per Q of 1 state and {:.1} ms of {} states",
         human(cpu),
         human(cpu / jobs as f64),
         costs.env_step * 1e3,
-        costs.update * 1e3
+        costs.update * 1e3,
+        costs.q_one * 1e3,
+        costs.q_paths * 1e3,
+        sc.m
     );
     Ok(())
 }

@@ -6,21 +6,33 @@
 //! `n_actions`. Weights are initialised as PyTorch initialises `Conv2d` and `Linear`
 //! (uniform in `±1/√fan_in`), from our generator, and keep PyTorch's shapes.
 //!
-//! The convolutions run as im2col + matrix product, not as candle's `conv2d`: on the CPU its
-//! backward pass (a transposed convolution, computed even for the input pixels) made one
-//! batch-32 update cost 287 ms, against the matrix products' fraction of that. The first
-//! layer's patches are gathered outside the graph, since pixels need no gradient; the next
-//! two gather with `index_select`, whose backward is a cheap `index_add`. Activations are
-//! position-major (NHWC), so `fc1` sees the flattened features in `(y, x, channel)` order
-//! where PyTorch's would be `(channel, y, x)`.
+//! The convolutions run as im2col + matrix product. Activations are position-major (NHWC),
+//! so `fc1` sees the flattened features in `(y, x, channel)` order where PyTorch's would be
+//! `(channel, y, x)`.
+//!
+//! Two views of one set of weights, as for the MLP:
+//! - `theta`, the master copy: each layer's weight (PyTorch's shape, row-major, so a conv
+//!   weight is `[out][channel · ky · kx]`) then its bias, layer after layer. Inference and
+//!   the fused trainer ([`fused`]: forward, backward, on [`super::gemm`]) read it directly.
+//! - `vars`, candle variables for the reference path: [`NatureCnn::forward_t`] in candle's
+//!   graph (autograd, `AdamW`), against which the tests check the fused gradients, and
+//!   checkpoints. They follow `theta` lazily, when asked for.
+//!
+//! Why fused: through candle's graph one batch-32 update cost 261 ms on a 2-core Zen 1
+//! (graph nodes, a megabyte allocation per op, `index_add`, `AdamW` as a dozen tensor
+//! ops over 1.7 M weights); see design §5.43 for the fused figures.
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{DType, Device, Tensor, Var};
 
-use super::{Network, NnError, Trainable, Workspace};
+use super::{Fused, Network, NnError, Trainable, Workspace};
 use crate::rng::{Rng, RngExt};
+
+mod fused;
+pub use fused::CnnTape;
 
 /// Input planes, height and width.
 pub const INPUT: [usize; 3] = [4, 84, 84];
@@ -40,9 +52,14 @@ const HIDDEN: usize = 512;
 pub struct NatureCnn {
     extra: usize,
     actions: usize,
-    /// conv1..3 then fc1, fc2, each `(weight, bias)`.
+    /// conv1..3 then fc1, fc2, each `(weight, bias)`; see the module doc.
     vars: Vec<(Var, Var)>,
-    /// Gather indices of conv2's and conv3's patches into the previous layer's activations.
+    /// The master weights; see the module doc for the layout.
+    theta: Vec<f32>,
+    /// Whether `vars` lag behind `theta` (set when `theta` moves, cleared by `push_vars`).
+    stale: AtomicBool,
+    /// Gather indices of conv2's and conv3's patches into the previous layer's activations
+    /// (one image's), for the candle path.
     patches: [Tensor; 2],
 }
 
@@ -69,14 +86,18 @@ fn patch_indices(side: usize, c: usize, k: usize, stride: usize) -> Vec<u32> {
     idx
 }
 
-/// conv1's patches of `[rows, 4, 84, 84]` pixels as `[rows · 400, 256]`, weight order
-/// `(channel, ky, kx)`.
-fn first_patches(x: &[f32], rows: usize) -> Vec<f32> {
+/// conv1's patches of `rows` inputs (each `[4, 84, 84]` pixels, the rows `stride` values
+/// apart) as `[rows · 400, 256]`, weight order `(channel, ky, kx)`, into `cols`.
+fn first_patches(x: &[f32], rows: usize, row_stride: usize, cols: &mut Vec<f32>) {
     let (side, c, k, stride, out) = (SIDES[0], INPUT[0], CONVS[0].1, CONVS[0].2, SIDES[1]);
     let width = c * k * k;
-    let mut cols = vec![0f32; rows * out * out * width];
+    // Every value is written below, so a buffer of the right size is reused as it is.
+    if cols.len() != rows * out * out * width {
+        cols.clear();
+        cols.resize(rows * out * out * width, 0.0);
+    }
     for r in 0..rows {
-        let img = &x[r * PIXELS..(r + 1) * PIXELS];
+        let img = &x[r * row_stride..r * row_stride + PIXELS];
         for oy in 0..out {
             for ox in 0..out {
                 let dst = &mut cols[((r * out + oy) * out + ox) * width..][..width];
@@ -89,7 +110,6 @@ fn first_patches(x: &[f32], rows: usize) -> Vec<f32> {
             }
         }
     }
-    cols
 }
 
 fn uniform(shape: &[usize], fan_in: usize, rng: &mut Rng) -> Result<Var, NnError> {
@@ -113,27 +133,63 @@ impl NatureCnn {
         for (inp, out) in [(CONV_OUT + extra, HIDDEN), (HIDDEN, actions)] {
             vars.push((uniform(&[out, inp], inp, rng)?, uniform(&[out], inp, rng)?));
         }
-        let patches = [
-            Tensor::from_vec(
-                patch_indices(SIDES[1], CONVS[0].0, CONVS[1].1, CONVS[1].2),
-                SIDES[2] * SIDES[2] * CONVS[0].0 * CONVS[1].1 * CONVS[1].1,
-                &Device::Cpu,
-            )?,
-            Tensor::from_vec(
-                patch_indices(SIDES[2], CONVS[1].0, CONVS[2].1, CONVS[2].2),
-                SIDES[3] * SIDES[3] * CONVS[1].0 * CONVS[2].1 * CONVS[2].1,
-                &Device::Cpu,
-            )?,
-        ];
-        Ok(Self { extra, actions, vars, patches })
+        let gather = |side: usize, c: usize, (_, k, stride): (usize, usize, usize)| {
+            let idx = patch_indices(side, c, k, stride);
+            Tensor::from_vec(idx.clone(), idx.len(), &Device::Cpu)
+        };
+        let patches = [gather(SIDES[1], CONVS[0].0, CONVS[1])?, gather(SIDES[2], CONVS[1].0, CONVS[2])?];
+        let mut net = Self { extra, actions, vars, theta: vec![], stale: AtomicBool::new(false), patches };
+        net.sync()?;
+        Ok(net)
     }
     /// Extra features after the convolutions.
     pub fn extra(&self) -> usize {
         self.extra
     }
-    /// The forward pass: `patches` (conv1's input patches, from [`NatureCnn::inputs`]) and
-    /// `extra` `[B, extra]` (or `None` when the network has none) → `[B, actions]`.
+    /// The master weights, in the module doc's layout.
+    pub fn theta(&self) -> &[f32] {
+        &self.theta
+    }
+    /// `(inputs, outputs)` of layer `k` (conv1..3, fc1, fc2) as a matrix product: a conv's
+    /// inputs are one patch.
+    fn dims(&self, k: usize) -> (usize, usize) {
+        [(256, 32), (512, 64), (576, 64), (CONV_OUT + self.extra, HIDDEN), (HIDDEN, self.actions)][k]
+    }
+    /// `(weight offset, bias offset, inputs, outputs)` of layer `k` in `theta`.
+    fn layer(&self, k: usize) -> (usize, usize, usize, usize) {
+        let off: usize = (0..k).map(|j| self.dims(j)).map(|(i, o)| i * o + o).sum();
+        let (inp, out) = self.dims(k);
+        (off, off + inp * out, inp, out)
+    }
+    /// Refreshes `theta` from the candle variables (after a candle step or a load).
+    fn sync(&mut self) -> Result<(), NnError> {
+        self.theta.clear();
+        for (w, b) in &self.vars {
+            self.theta.extend(w.as_tensor().flatten_all()?.to_vec1::<f32>()?);
+            self.theta.extend(b.as_tensor().to_vec1::<f32>()?);
+        }
+        self.stale.store(false, Ordering::Release);
+        Ok(())
+    }
+    /// Brings the candle variables up to date with `theta`, if it moved.
+    fn push_vars(&self) {
+        if !self.stale.swap(false, Ordering::AcqRel) {
+            return;
+        }
+        for (k, (w, b)) in self.vars.iter().enumerate() {
+            let (ow, ob, _, out) = self.layer(k);
+            // Shapes and dtypes match by construction, so these cannot fail.
+            let wt = Tensor::from_slice(&self.theta[ow..ob], w.dims(), &Device::Cpu).expect("weight shape");
+            let bt = Tensor::from_slice(&self.theta[ob..ob + out], out, &Device::Cpu).expect("bias shape");
+            w.set(&wt).expect("weight shape");
+            b.set(&bt).expect("bias shape");
+        }
+    }
+    /// The forward pass in candle's graph, the reference the fused pass is checked against:
+    /// `patches` (conv1's input patches, from [`NatureCnn::inputs`]) and `extra`
+    /// `[B, extra]` (or `None` when the network has none) → `[B, actions]`.
     pub fn forward_t(&self, patches: &Tensor, extra: Option<&Tensor>) -> candle_core::Result<Tensor> {
+        self.push_vars();
         let rows = patches.dim(0)? / (SIDES[1] * SIDES[1]);
         let layer = |x: &Tensor, k: usize| -> candle_core::Result<Tensor> {
             let (w, b) = &self.vars[k];
@@ -159,27 +215,26 @@ impl NatureCnn {
     pub fn inputs(&self, x: &[f32], rows: usize) -> candle_core::Result<(Tensor, Option<Tensor>)> {
         let width = PIXELS + self.extra;
         assert_eq!(x.len(), rows * width, "inputs: x must be rows × (PIXELS + extra)");
-        let (pixels, extra): (Vec<f32>, Vec<f32>) = if self.extra == 0 {
-            (first_patches(x, rows), vec![])
-        } else {
-            let mut px = Vec::with_capacity(rows * PIXELS);
-            let mut ex = Vec::with_capacity(rows * self.extra);
-            for row in x.chunks_exact(width) {
-                px.extend_from_slice(&row[..PIXELS]);
-                ex.extend_from_slice(&row[PIXELS..]);
-            }
-            (first_patches(&px, rows), ex)
-        };
+        let mut pixels = vec![];
+        first_patches(x, rows, width, &mut pixels);
         let k = CONVS[0].1;
         let patches = Tensor::from_vec(pixels, (rows * SIDES[1] * SIDES[1], INPUT[0] * k * k), &Device::Cpu)?;
-        let extra =
-            if self.extra > 0 { Some(Tensor::from_vec(extra, (rows, self.extra), &Device::Cpu)?) } else { None };
+        let extra = if self.extra > 0 {
+            let ex: Vec<f32> = x.chunks_exact(width).flat_map(|row| &row[PIXELS..]).copied().collect();
+            Some(Tensor::from_vec(ex, (rows, self.extra), &Device::Cpu)?)
+        } else {
+            None
+        };
         Ok((patches, extra))
     }
     fn names() -> [&'static str; 5] {
         ["conv1", "conv2", "conv3", "fc1", "fc2"]
     }
 }
+
+/// Rows per forward pass in [`Network::predict`]: a batch's conv1 patches take 400 KB a
+/// row, so larger calls run in slices of this many rows.
+const PREDICT_ROWS: usize = 32;
 
 impl Network for NatureCnn {
     fn input_dim(&self) -> usize {
@@ -188,28 +243,64 @@ impl Network for NatureCnn {
     fn output_dim(&self) -> usize {
         self.actions
     }
-    fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, _ws: &mut Workspace) {
-        assert_eq!(x.len(), rows * self.input_dim(), "predict: x must be rows × input_dim");
-        let q = self
-            .inputs(x, rows)
-            .and_then(|(p, e)| self.forward_t(&p, e.as_ref()))
-            .and_then(|q| q.flatten_all()?.to_vec1::<f32>())
-            .expect("candle CPU ops on well-shaped inputs do not fail");
+    /// The fused forward pass (no candle), in slices of [`PREDICT_ROWS`] rows.
+    fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace) {
+        let width = self.input_dim();
+        assert_eq!(x.len(), rows * width, "predict: x must be rows × input_dim");
         out.clear();
-        out.extend_from_slice(&q);
+        for chunk in x.chunks(PREDICT_ROWS * width) {
+            out.extend_from_slice(fused::forward(self, chunk, chunk.len() / width, ws.cnn()));
+        }
+    }
+}
+
+impl Fused for NatureCnn {
+    type Tape = CnnTape;
+    fn forward_tape<'t>(&self, x: &[f32], rows: usize, tape: &'t mut CnnTape) -> &'t [f32] {
+        fused::forward(self, x, rows, tape)
+    }
+    fn backward(&self, tape: &mut CnnTape, dout: &[f32], grads: &mut Vec<f32>) {
+        fused::backward(self, tape, dout, grads)
+    }
+    fn theta(&self) -> &[f32] {
+        &self.theta
+    }
+    fn update_theta(&mut self, f: impl FnOnce(&mut [f32])) {
+        f(&mut self.theta);
+        self.stale.store(true, Ordering::Release);
     }
 }
 
 impl Trainable for NatureCnn {
     fn vars(&self) -> Vec<Var> {
+        self.push_vars();
         self.vars.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
     }
     fn forward_rows(&self, x: &[f32], rows: usize) -> candle_core::Result<Tensor> {
         let (patches, extra) = self.inputs(x, rows)?;
         self.forward_t(&patches, extra.as_ref())
     }
+    fn after_update(&mut self) -> Result<(), NnError> {
+        self.sync()
+    }
+    /// On the master weights, without candle: `θ ← τ·θ_other + (1 − τ)·θ` in `f32`.
+    fn polyak_from(&mut self, other: &Self, tau: f64) -> Result<(), NnError> {
+        if (other.extra, other.actions) != (self.extra, self.actions) {
+            return Err(NnError::Shape("polyak_from: networks differ in shape".into()));
+        }
+        let (a, b) = (tau as f32, (1.0 - tau) as f32);
+        for (m, &t) in self.theta.iter_mut().zip(&other.theta) {
+            *m = if tau == 1.0 { t } else { t * a + *m * b };
+        }
+        self.stale.store(true, Ordering::Release);
+        Ok(())
+    }
+    fn all_finite(&self) -> Result<bool, NnError> {
+        Ok(self.theta.iter().all(|v| v.is_finite()))
+    }
     /// Writes the weights to a safetensors file (`conv1.weight`, …, `fc2.bias`).
     fn save(&self, path: &Path) -> Result<(), NnError> {
+        self.push_vars();
         let mut t = HashMap::new();
         for (name, (w, b)) in Self::names().iter().zip(&self.vars) {
             t.insert(format!("{name}.weight"), w.as_tensor().clone());
@@ -218,10 +309,12 @@ impl Trainable for NatureCnn {
         candle_core::safetensors::save(&t, path)?;
         Ok(())
     }
-    /// Reads weights written by `save` for a network of the same shape.
+    /// Reads weights written by `save` for a network of the same shape. Every tensor is
+    /// checked before any is set, so a refused file leaves the network as it was.
     fn load(&mut self, path: &Path) -> Result<(), NnError> {
         let bad = |why: String| NnError::Checkpoint { path: path.display().to_string(), why };
         let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(format!("unreadable ({e})")))?;
+        let mut found = vec![];
         for (name, (w, b)) in Self::names().iter().zip(&self.vars) {
             for (suffix, var) in [("weight", w), ("bias", b)] {
                 let key = format!("{name}.{suffix}");
@@ -234,9 +327,12 @@ impl Trainable for NatureCnn {
                         var.dims()
                     )));
                 }
-                var.set(v)?;
+                found.push((var.clone(), v));
             }
         }
-        Ok(())
+        for (var, v) in found {
+            var.set(v)?;
+        }
+        self.sync()
     }
 }

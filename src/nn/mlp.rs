@@ -26,6 +26,15 @@ pub struct Workspace {
     b: Vec<f32>,
     /// A coded network's active input features.
     active: ActiveRows,
+    /// The Nature CNN's activations.
+    cnn: super::CnnTape,
+}
+
+impl Workspace {
+    /// The buffers of a Nature CNN's forward pass.
+    pub(super) fn cnn(&mut self) -> &mut super::CnnTape {
+        &mut self.cnn
+    }
 }
 
 /// The active input features of a coded network's rows: row `r`'s are
@@ -294,9 +303,6 @@ impl Trainable for Mlp {
     fn all_finite(&self) -> Result<bool, NnError> {
         Ok(self.theta.iter().all(|v| v.is_finite()))
     }
-    fn fused(&mut self) -> Option<&mut Mlp> {
-        Some(self)
-    }
     /// Writes the weights to a safetensors file.
     fn save(&self, path: &Path) -> Result<(), NnError> {
         let tensors: std::collections::HashMap<String, Tensor> = self.tensors("").into_iter().collect();
@@ -317,6 +323,23 @@ impl Trainable for Mlp {
     }
 }
 
+/// The fused trainer of [`super::fused`].
+impl super::Fused for Mlp {
+    type Tape = super::Tape;
+    fn forward_tape<'t>(&self, x: &[f32], rows: usize, tape: &'t mut super::Tape) -> &'t [f32] {
+        Mlp::forward_tape(self, x, rows, tape)
+    }
+    fn backward(&self, tape: &mut super::Tape, dout: &[f32], grads: &mut Vec<f32>) {
+        Mlp::backward(self, tape, dout, grads)
+    }
+    fn theta(&self) -> &[f32] {
+        &self.theta
+    }
+    fn update_theta(&mut self, f: impl FnOnce(&mut [f32])) {
+        Mlp::update_theta(self, f)
+    }
+}
+
 impl Network for Mlp {
     fn input_dim(&self) -> usize {
         self.code.as_ref().map_or(self.dims[0], TileCode::input_dim)
@@ -326,7 +349,7 @@ impl Network for Mlp {
     }
     fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace) {
         assert_eq!(x.len(), rows * self.input_dim(), "predict: x must be rows × input_dim");
-        let Workspace { a, b, active } = ws;
+        let Workspace { a, b, active, .. } = ws;
         let last = self.fast.len() - 1;
         for (k, layer) in self.fast.iter().enumerate() {
             let dst: &mut Vec<f32> = if k == last { &mut *out } else { &mut *b };

@@ -5,12 +5,13 @@
 //! [`Trainable`] is what the Double DQN learner needs: the variables, a differentiable
 //! forward pass, target updates and checkpoints.
 //!
-//! [`Mlp`] implements both, and trains by default through [`fused`]: forward, backward,
-//! clipping and Adam on plain `f32` buffers, because for 2×64 networks candle's per-op
-//! overhead is several times the arithmetic. candle stays the reference backend
-//! ([`crate::q::Backend::Candle`]); the tests check the fused gradients and steps against
-//! its autograd and `AdamW`. [`NatureCnn`] trains through candle. Another backend (burn,
-//! tch, CUDA) implements the same traits.
+//! [`Mlp`] and [`NatureCnn`] implement both, and train by default through [`Fused`]:
+//! forward, backward, clipping and Adam on plain `f32` buffers ([`fused`] for the MLP, on
+//! our own kernel; [`cnn`]'s on the `gemm` crate), because candle's per-op overhead is
+//! several times the arithmetic of a 2×64 network and dominated the CNN's update. candle
+//! stays the reference backend ([`crate::q::Backend::Candle`]); the tests check the fused
+//! gradients and steps against its autograd and `AdamW`. Another backend (burn, tch, CUDA)
+//! implements the same traits.
 //!
 //! ```
 //! use delayrl::nn::{Mlp, Network, Workspace};
@@ -23,12 +24,13 @@
 
 pub mod cnn;
 pub mod fused;
+pub(crate) mod gemm;
 pub(crate) mod kernel;
 pub mod math;
 mod mlp;
 pub mod tiles;
 
-pub use cnn::NatureCnn;
+pub use cnn::{CnnTape, NatureCnn};
 pub use fused::{Adam, Tape};
 pub use mlp::{Mlp, Workspace};
 pub use tiles::TileCode;
@@ -48,9 +50,28 @@ pub trait Network: Send + Sync {
     fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace);
 }
 
+/// A network trained without candle's graph: a forward pass that records its activations
+/// on a tape, the backward pass into flat gradients, and the master weights an optimiser
+/// ([`Adam`]) steps.
+pub trait Fused {
+    /// What a forward pass keeps for its backward pass; reused from update to update.
+    type Tape: Default + Send;
+    /// The forward pass of `rows` row-major inputs (`rows × input_dim`), recorded in
+    /// `tape`; returns the output, `rows × output_dim`.
+    fn forward_tape<'t>(&self, x: &[f32], rows: usize, tape: &'t mut Self::Tape) -> &'t [f32];
+    /// Back-propagates `dout = ∂L/∂output` through the pass recorded in `tape`, writing
+    /// `∂L/∂θ` into `grads` in [`Fused::theta`]'s layout (overwritten).
+    fn backward(&self, tape: &mut Self::Tape, dout: &[f32], grads: &mut Vec<f32>);
+    /// The master weights, flat.
+    fn theta(&self) -> &[f32];
+    /// Changes the master weights through `f` (an optimiser step), keeping every other
+    /// view of them consistent.
+    fn update_theta(&mut self, f: impl FnOnce(&mut [f32]));
+}
+
 /// A network that a gradient learner can train: its variables, a forward pass in candle's
-/// graph, target-network updates and checkpoints.
-pub trait Trainable: Network + Sized {
+/// graph, a fused trainer, target-network updates and checkpoints.
+pub trait Trainable: Network + Fused + Sized {
     /// The trainable variables, in a fixed order.
     fn vars(&self) -> Vec<Var>;
     /// The differentiable forward pass of `rows` row-major inputs (`rows × input_dim`),
@@ -60,12 +81,6 @@ pub trait Trainable: Network + Sized {
     /// MLP refreshes its inference copy here.
     fn after_update(&mut self) -> Result<(), NnError> {
         Ok(())
-    }
-    /// The network's fused trainer, where it has one ([`Mlp`] does: see [`fused`]); the
-    /// learner then trains without candle's graph. `None`, the default, trains through
-    /// candle.
-    fn fused(&mut self) -> Option<&mut Mlp> {
-        None
     }
     /// Writes the weights to a safetensors file.
     fn save(&self, path: &Path) -> Result<(), NnError>;

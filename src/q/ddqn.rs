@@ -15,7 +15,7 @@ use super::replay::Batch;
 use crate::env::Space;
 use crate::error::{Result, check_finite, config_err};
 use crate::limits;
-use crate::nn::{Adam, Mlp, Tape, TileCode, Trainable, Workspace, fused};
+use crate::nn::{Adam, Fused, Mlp, TileCode, Trainable, Workspace, fused};
 use crate::rng::Rng;
 use crate::stats::argmax;
 
@@ -254,26 +254,25 @@ impl DdqnConfig {
 /// Which code trains the online network.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Backend {
-    /// The network's fused trainer ([`crate::nn::fused`]), where it has one; the default.
+    /// The network's fused trainer ([`crate::nn::Fused`]); the default.
     Fused,
-    /// candle's autograd and `AdamW`: the reference the fused trainer is checked against,
-    /// and the only one for networks without a fused trainer.
+    /// candle's autograd and `AdamW`: the reference the fused trainer is checked against.
     Candle,
 }
 
-/// The optimiser of one backend, with its buffers.
-enum Optimiser {
+/// The optimiser of one backend, with its buffers (`T`: the fused trainer's tape).
+enum Optimiser<T> {
     Candle(AdamW),
-    Fused { adam: Adam, tape: Tape, dout: Vec<f32>, grads: Vec<f32> },
+    Fused { adam: Adam, tape: T, dout: Vec<f32>, grads: Vec<f32> },
 }
 
 /// A Double DQN learner: online and target Q-networks and their optimiser.
-pub struct Ddqn<N = Mlp> {
+pub struct Ddqn<N: Fused = Mlp> {
     cfg: DdqnConfig,
     gamma: f64,
     online: N,
     target: N,
-    opt: Optimiser,
+    opt: Optimiser<N::Tape>,
     updates: usize,
     ws: Workspace,
     next_online: Vec<f32>,
@@ -330,20 +329,18 @@ impl<N: Trainable> Ddqn<N> {
         Self::with_backend(online, target, gamma, cfg, Backend::Fused)
     }
 
-    /// [`Ddqn::from_networks`] on a chosen backend; [`Backend::Fused`] falls back to candle
-    /// for a network without a fused trainer.
-    pub fn with_backend(mut online: N, mut target: N, gamma: f64, cfg: DdqnConfig, backend: Backend) -> Result<Self> {
+    /// [`Ddqn::from_networks`] on a chosen backend.
+    pub fn with_backend(online: N, mut target: N, gamma: f64, cfg: DdqnConfig, backend: Backend) -> Result<Self> {
         cfg.validate()?;
         target.copy_from(&online)?;
-        let fused_len = online.fused().map(|m| m.theta().len());
-        let opt = match (backend, fused_len) {
-            (Backend::Fused, Some(n)) => Optimiser::Fused {
-                adam: Adam::new(cfg.learning_rate, n),
-                tape: Tape::default(),
+        let opt = match backend {
+            Backend::Fused => Optimiser::Fused {
+                adam: Adam::new(cfg.learning_rate, Fused::theta(&online).len()),
+                tape: N::Tape::default(),
                 dout: vec![],
                 grads: vec![],
             },
-            _ => Optimiser::Candle(AdamW::new(
+            Backend::Candle => Optimiser::Candle(AdamW::new(
                 online.vars(),
                 ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..ParamsAdamW::default() },
             )?),
@@ -412,15 +409,15 @@ impl<N: Trainable> Ddqn<N> {
         let value = match &mut self.opt {
             Optimiser::Candle(opt) => candle_step(&mut self.online, opt, batch, y, &self.cfg)?,
             Optimiser::Fused { adam, tape, dout, grads } => {
-                let net = self.online.fused().expect("a fused optimiser only for a fused network");
-                let q = net.forward_tape(&batch.obs, b, tape);
+                let net = &mut self.online;
+                let q = Fused::forward_tape(net, &batch.obs, b, tape);
                 let value = huber_grad(q, &batch.actions, &y, n_actions, self.cfg.huber_delta, dout);
                 check_finite(value as f64, "q", "the Huber loss")?;
-                net.backward(tape, dout, grads);
+                Fused::backward(net, tape, dout, grads);
                 if let Some(max_norm) = self.cfg.max_grad_norm {
                     fused::clip_global_norm(grads, max_norm);
                 }
-                net.update_theta(|theta| adam.step(theta, grads));
+                Fused::update_theta(net, |theta| adam.step(theta, grads));
                 value
             }
         };

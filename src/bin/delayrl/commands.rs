@@ -562,11 +562,23 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
             two / one
         );
     }
-    if let Some((update, forward)) = b.cnn_us {
+    if let Some(c) = b.cnn {
+        let candle = c.candle_update_us.unwrap_or(f64::NAN);
         println!(
-            "  Nature CNN: one DDQN update (batch 32) {:.1} ms; Q of {m} states {:.2} ms",
-            update / 1e3,
-            forward / 1e3
+            "  Nature CNN: one DDQN update (batch 32) {:.1} ms fused, {:.1} ms through candle's graph (ratio {:.2}); Q of {m} states {:.2} ms",
+            c.update_us / 1e3,
+            candle / 1e3,
+            candle / c.update_us,
+            c.q_us / 1e3
+        );
+    }
+    if !frames_only {
+        use delayrl::experiment::Scale;
+        let cpu = delayrl::experiment::atari::projected_cpu_seconds(&[Scale::Quick, Scale::Paper])?;
+        println!(
+            "  reproduce --only atari, projected from costs measured here: quick {:.1} CPU-hours, paper {:.0} CPU-hours",
+            cpu[0] / 3600.0,
+            cpu[1] / 3600.0
         );
     }
     Ok(())
