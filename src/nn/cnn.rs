@@ -13,7 +13,7 @@
 //! Two views of one set of weights, as for the MLP:
 //! - `theta`, the master copy: each layer's weight (PyTorch's shape, row-major, so a conv
 //!   weight is `[out][channel · ky · kx]`) then its bias, layer after layer. Inference and
-//!   the fused trainer ([`fused`]: forward, backward, on [`super::gemm`]) read it directly.
+//!   the fused trainer (`cnn::fused`: forward, backward, on `nn::gemm`) read it directly.
 //! - `vars`, candle variables for the reference path: [`NatureCnn::forward_t`] in candle's
 //!   graph (autograd, `AdamW`), against which the tests check the fused gradients, and
 //!   checkpoints. They follow `theta` lazily, when asked for.
@@ -243,7 +243,7 @@ impl Network for NatureCnn {
     fn output_dim(&self) -> usize {
         self.actions
     }
-    /// The fused forward pass (no candle), in slices of [`PREDICT_ROWS`] rows.
+    /// The fused forward pass (no candle), in slices of 32 rows.
     fn predict(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, ws: &mut Workspace) {
         let width = self.input_dim();
         assert_eq!(x.len(), rows * width, "predict: x must be rows × input_dim");
