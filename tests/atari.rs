@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use delayrl::atari::preprocess::{FRAME_LEN, max_pool};
 use delayrl::atari::{self, AtariConfig, AtariGame, PAPER_GAMES, StepTrace};
-use delayrl::env::{DelayConfig, Delayed, Env, Obs, Space, Task};
+use delayrl::env::{DelayConfig, Delayed, DelayedVectorEnv, Env, Obs, Space, Task};
 use delayrl::rng::{RngExt, Stream, seeded};
 
 fn pixels(obs: &Obs) -> &[u8] {
@@ -42,6 +42,35 @@ fn every_paper_rom_loads_and_steps() {
         }
         assert!(distinct, "{game}: 60 steps never changed the screen");
     }
+}
+
+#[test]
+fn a_vector_of_games_steps_alike_on_one_thread_and_two() {
+    // Sticky actions on: each sub-environment draws from its own generator, whichever
+    // thread steps it.
+    let run = |threads: usize| {
+        let envs = (0..3)
+            .map(|_| {
+                Delayed::new(atari::make("ms-pacman", AtariConfig::default()).unwrap().1, DelayConfig::constant(2))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .unwrap();
+        let mut v = DelayedVectorEnv::new(envs, threads).unwrap();
+        v.reset(Some(4));
+        let mut rng = seeded(4, Stream::Policy);
+        let mut seen = vec![];
+        for _ in 0..40 {
+            let actions: Vec<usize> = (0..3).map(|_| rng.random_range(0..v.num_actions())).collect();
+            v.step(&actions).unwrap();
+            seen.extend(v.steps().map(|s| (pixels(&s.step.state.state).to_vec(), s.step.reward)));
+        }
+        seen
+    };
+    let one = run(1);
+    assert!(one == run(2), "two threads stepped the games differently");
+    // The last round: sub-environments 0 and 1, seeded apart and acting apart.
+    let n = one.len();
+    assert!(one[n - 3].0 != one[n - 2].0, "sub-environments seeded apart should differ");
 }
 
 #[test]

@@ -1,14 +1,10 @@
-//! `delayrl.vector`'s core: `N` delayed tasks stepped in Rust, spread over threads.
-//!
-//! Each sub-environment is its own [`Delayed`] with its own seed (`seed + i`, as
-//! Gymnasium seeds a vector env), and a thread only ever steps whole sub-environments,
-//! so the results do not depend on the thread count. Episodes restart in Gymnasium's
-//! `NEXT_STEP` autoreset mode: the step after an episode ends resets that
-//! sub-environment, ignores its action, and reports reward 0 and no flags.
+//! `delayrl.vector`'s core: the library's [`DelayedVectorEnv`] (`N` delayed tasks stepped
+//! in Rust, spread over threads, seeded `seed + i`, Gymnasium's `NEXT_STEP` autoreset),
+//! with its steps gathered into numpy arrays.
 
 use std::sync::Mutex;
 
-use delayrl::env::{AugmentedState, Delayed, DelayedStep, Env, Obs, Space};
+use delayrl::env::{AugmentedState, DelayedVectorEnv, Env, Obs, Space};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -16,24 +12,25 @@ use pyo3::types::{PyDict, PyTuple};
 
 use crate::convert::space_to_py;
 use crate::env::{build, delay_config};
-use crate::{env_err, guard};
+use crate::{chain_err, env_err, guard};
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreVectorEnv>()
 }
 
-struct Sub {
-    env: Delayed<Box<dyn Env>>,
-    out: DelayedStep,
-    /// The episode ended on the last step: the next one resets.
-    ended: bool,
-}
-
 struct Inner {
-    subs: Vec<Sub>,
+    vec: DelayedVectorEnv<Box<dyn Env>>,
     space: Space,
     n_actions: usize,
-    threads: usize,
+}
+
+/// An error of the vector: `NeedsReset` as Python's `RuntimeError`, as a single env
+/// raises it, anything else as `ValueError`.
+fn vec_err(e: delayrl::error::Error) -> PyErr {
+    match e {
+        delayrl::error::Error::Env(e) => env_err(e),
+        e => chain_err(e),
+    }
 }
 
 /// The batch a step or reset returns, filled per sub-environment.
@@ -55,26 +52,8 @@ impl Inner {
         }
     }
 
-    /// Runs `f` on every sub-environment, `threads` of them at a time.
-    fn each(&mut self, f: impl Fn(usize, &mut Sub) -> Result<(), delayrl::env::EnvError> + Sync) -> PyResult<()> {
-        let chunk = self.subs.len().div_ceil(self.threads.max(1)).max(1);
-        let results: Vec<Result<(), delayrl::env::EnvError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = self
-                .subs
-                .chunks_mut(chunk)
-                .enumerate()
-                .map(|(c, subs)| {
-                    let f = &f;
-                    scope.spawn(move || subs.iter_mut().enumerate().try_for_each(|(j, sub)| f(c * chunk + j, sub)))
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().expect("a sub-environment step panicked")).collect()
-        });
-        results.into_iter().collect::<Result<(), _>>().map_err(env_err)
-    }
-
     fn batch(&self) -> Batch {
-        let (n, dim, d) = (self.subs.len(), self.dim(), self.subs[0].env.delay());
+        let (n, dim, d) = (self.vec.len(), self.dim(), self.vec.delay());
         let mut b = Batch {
             obs: Vec::with_capacity(n * dim),
             reward: Vec::with_capacity(n),
@@ -83,16 +62,16 @@ impl Inner {
             pending: vec![-1; n * d],
             age: Vec::with_capacity(n),
         };
-        for (i, sub) in self.subs.iter().enumerate() {
-            let s: &AugmentedState = &sub.out.state;
+        for (i, sub) in self.vec.steps().enumerate() {
+            let s: &AugmentedState = &sub.step.state;
             match &s.state {
                 Obs::Discrete(k) => b.obs.push(*k as f64),
                 Obs::Vector(v) => b.obs.extend_from_slice(v),
                 Obs::Image(_) => unreachable!("vector envs refuse image tasks"),
             }
-            b.reward.push(sub.out.reward);
-            b.terminated.push(sub.out.terminated);
-            b.truncated.push(sub.out.truncated);
+            b.reward.push(sub.step.reward);
+            b.terminated.push(sub.step.terminated);
+            b.truncated.push(sub.step.truncated);
             for (k, &a) in s.pending_actions.iter().take(d).enumerate() {
                 b.pending[i * d + k] = a as i64;
             }
@@ -102,7 +81,7 @@ impl Inner {
     }
 
     fn to_py<'py>(&self, py: Python<'py>, b: Batch) -> PyResult<Bound<'py, PyTuple>> {
-        let n = self.subs.len();
+        let n = self.vec.len();
         let obs = match &self.space {
             Space::Discrete { .. } => {
                 PyArray1::from_vec(py, b.obs.iter().map(|&x| x as i64).collect::<Vec<_>>()).into_any()
@@ -114,7 +93,7 @@ impl Inner {
             }
             _ => PyArray1::from_vec(py, b.obs).reshape([n, self.dim()])?.into_any(),
         };
-        let d = self.subs[0].env.delay();
+        let d = self.vec.delay();
         let info = PyDict::new(py);
         info.set_item("pending_actions", PyArray1::from_vec(py, b.pending).reshape([n, d])?)?;
         info.set_item("age", PyArray1::from_vec(py, b.age))?;
@@ -161,30 +140,24 @@ impl CoreVectorEnv {
             }
             delayrl::limits::at_most("num_envs", num_envs, 1 << 16).map_err(crate::chain_err)?;
             let cfg = delay_config(delay, action_delay, fill, timestamps)?;
-            let subs = (0..num_envs)
-                .map(|_| {
-                    Ok(Sub {
-                        env: build(name, r, cfg.clone(), max_episode_steps)?,
-                        out: DelayedStep::default(),
-                        ended: false,
-                    })
-                })
-                .collect::<PyResult<Vec<_>>>()?;
-            let space = subs[0].env.inner().observation_space();
+            let envs =
+                (0..num_envs).map(|_| build(name, r, cfg.clone(), max_episode_steps)).collect::<PyResult<Vec<_>>>()?;
+            let space = envs[0].inner().observation_space();
             if matches!(space, Space::Image { .. }) {
                 return Err(PyValueError::new_err(format!(
                     "{name}: the vector env serves tasks with discrete or box states"
                 )));
             }
-            let n_actions = subs[0].env.num_actions();
-            Ok(Self { inner: Mutex::new(Inner { subs, space, n_actions, threads }) })
+            let n_actions = envs[0].num_actions();
+            let vec = DelayedVectorEnv::new(envs, threads).map_err(vec_err)?;
+            Ok(Self { inner: Mutex::new(Inner { vec, space, n_actions }) })
         })
     }
 
     /// `(single observation space, number of actions, max delay)`.
     fn spaces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
         let inner = crate::lock(&self.inner)?;
-        (space_to_py(py, &inner.space)?, inner.n_actions, inner.subs[0].env.delay()).into_pyobject(py)
+        (space_to_py(py, &inner.space)?, inner.n_actions, inner.vec.delay()).into_pyobject(py)
     }
 
     /// Resets every sub-environment, sub-environment `i` with `seed + i` when a seed is
@@ -194,13 +167,7 @@ impl CoreVectorEnv {
         guard(|| {
             let mut guard = crate::lock(&self.inner)?;
             let inner: &mut Inner = &mut guard;
-            py.detach(|| {
-                inner.each(|i, sub| {
-                    sub.out.state = sub.env.reset(seed.map(|s| s.wrapping_add(i as u64)));
-                    (sub.out.reward, sub.out.terminated, sub.out.truncated, sub.ended) = (0.0, false, false, false);
-                    Ok(())
-                })
-            })?;
+            py.detach(|| inner.vec.reset(seed));
             let b = inner.batch();
             let t = inner.to_py(py, b)?;
             Ok((t.get_item(0)?, t.get_item(4)?))
@@ -214,11 +181,11 @@ impl CoreVectorEnv {
             let mut guard = crate::lock(&self.inner)?;
             let inner: &mut Inner = &mut guard;
             let actions = actions.as_slice()?.to_vec();
-            if actions.len() != inner.subs.len() {
+            if actions.len() != inner.vec.len() {
                 return Err(PyValueError::new_err(format!(
                     "actions: {} given for {} sub-environments",
                     actions.len(),
-                    inner.subs.len()
+                    inner.vec.len()
                 )));
             }
             let n_actions = inner.n_actions;
@@ -228,19 +195,8 @@ impl CoreVectorEnv {
                     n_actions - 1
                 )));
             }
-            py.detach(|| {
-                inner.each(|i, sub| {
-                    if sub.ended {
-                        sub.out.state = sub.env.reset(None);
-                        sub.out.transitions.clear();
-                        (sub.out.reward, sub.out.terminated, sub.out.truncated, sub.ended) = (0.0, false, false, false);
-                        return Ok(());
-                    }
-                    sub.env.step_into(actions[i] as usize, &mut sub.out)?;
-                    sub.ended = sub.out.terminated || sub.out.truncated;
-                    Ok(())
-                })
-            })?;
+            let actions: Vec<usize> = actions.iter().map(|&a| a as usize).collect();
+            py.detach(|| inner.vec.step(&actions)).map_err(vec_err)?;
             let b = inner.batch();
             inner.to_py(py, b)
         })

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use crate::atari::preprocess::FRAME_LEN;
 use crate::atari::{AtariConfig, AtariGame, EmulatorModel, ale::Emulator};
-use crate::env::{AugmentedState, DelayConfig, Delayed, Obs, Task};
+use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedVectorEnv, Obs, Task};
 use crate::error::Result;
 use crate::nn::NatureCnn;
 use crate::nn::cnn::PIXELS;
@@ -43,6 +43,27 @@ pub fn bench_frames(game: &str, frames: usize) -> Result<(f64, f64)> {
     }
     let wrapped = (steps * task.config().frameskip) as f64 / t.elapsed().as_secs_f64();
     Ok((raw, wrapped))
+}
+
+/// Agent steps per second of a vector of `n` delayed games (d = 5), random actions: on one
+/// thread, then on two (the vector's results are the same either way).
+pub fn bench_vector(game: &str, n: usize, rounds: usize) -> Result<(f64, f64)> {
+    let mut rates = [0.0; 2];
+    for (threads, rate) in [1, 2].into_iter().zip(&mut rates) {
+        let envs = (0..n)
+            .map(|_| Ok(Delayed::new(crate::atari::make(game, AtariConfig::default())?.1, DelayConfig::constant(5))?))
+            .collect::<Result<Vec<_>>>()?;
+        let mut v = DelayedVectorEnv::new(envs, threads)?;
+        v.reset(Some(0));
+        let mut rng = seeded(0, Stream::Policy);
+        let t = Instant::now();
+        for _ in 0..rounds {
+            let actions: Vec<usize> = (0..n).map(|_| rng.random_range(0..v.num_actions())).collect();
+            v.step(&actions)?;
+        }
+        *rate = (rounds * n) as f64 / t.elapsed().as_secs_f64();
+    }
+    Ok((rates[0], rates[1]))
 }
 
 /// SMBS decisions per second with `m` paths at delay `d` on `workers` threads, over
@@ -141,6 +162,9 @@ pub struct AtariBench {
     pub raw_frames_per_sec: f64,
     /// Emulator frames per second through AtariGame + TimeLimit + Delayed(5).
     pub wrapped_frames_per_sec: f64,
+    /// Agent steps/s of a vector of 2 delayed games on 1 thread and on 2 (`None` with
+    /// `frames_only`).
+    pub vector: Option<(f64, f64)>,
     /// `(d, decisions/s with 1 worker, with 2 workers)` (empty with `frames_only`).
     pub smbs: Vec<(usize, f64, f64)>,
     /// The CNN's update and Q evaluation.
@@ -151,10 +175,12 @@ pub struct AtariBench {
 /// `frames_only`.
 pub fn bench_all(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<AtariBench> {
     let (raw, wrapped) = bench_frames(game, frames)?;
-    let mut out = AtariBench { raw_frames_per_sec: raw, wrapped_frames_per_sec: wrapped, smbs: vec![], cnn: None };
+    let mut out =
+        AtariBench { raw_frames_per_sec: raw, wrapped_frames_per_sec: wrapped, vector: None, smbs: vec![], cnn: None };
     if frames_only {
         return Ok(out);
     }
+    out.vector = Some(bench_vector(game, 2, frames / 8)?);
     for d in [5, 25] {
         out.smbs.push((d, bench_smbs(game, m, d, 1, decisions)?, bench_smbs(game, m, d, 2, decisions)?));
     }

@@ -14,6 +14,7 @@ pub mod space;
 mod table;
 mod time_limit;
 mod varying;
+pub mod vector;
 
 use std::sync::Arc;
 
@@ -24,6 +25,7 @@ pub use delay_process::{DelayProcess, DelaySampler, Timestamps};
 pub use space::{Dtype, Frames, Obs, Space, scale_pixels};
 pub use table::{TableEntry, TransitionTable};
 pub use time_limit::TimeLimit;
+pub use vector::{DelayedVectorEnv, SubStep};
 
 use crate::rng::{Rng, Stream, seeded};
 

@@ -554,6 +554,12 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
         wrapped / raw,
         wrapped / 4.0
     );
+    if let Some((one, two)) = b.vector {
+        println!(
+            "  vector of 2 delayed games: {one:.0} agent steps/s on 1 thread, {two:.0} on 2 (speed-up {:.2})",
+            two / one
+        );
+    }
     for (d, one, two) in b.smbs {
         println!(
             "  SMBS M={m} d={d:2}: 1 worker {one:7.2} decisions/s ({:6.1} ms), 2 workers {two:7.2} decisions/s ({:6.1} ms), speed-up {:.2}",
