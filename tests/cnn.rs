@@ -2,7 +2,9 @@
 //! candle's graph, gradients from candle's autograd, and whole Double DQN updates on both
 //! backends. No emulator is needed: the inputs are random frames.
 
-use candle_core::{Device, Tensor};
+mod common;
+
+use common::candle_grads;
 use delayrl::nn::cnn::PIXELS;
 use delayrl::nn::{CnnTape, Fused, NatureCnn, Network, Trainable, Workspace};
 use delayrl::q::{Backend, Batch, Ddqn, DdqnConfig, TargetUpdate};
@@ -34,17 +36,6 @@ fn assert_close_per_tensor(net: &NatureCnn, a: &[f32], b: &[f32], rel: f32, what
         }
         at += n;
     }
-}
-
-/// candle's `∂(Σ q ⊙ dout)/∂θ`, flattened in `theta` order.
-fn candle_grads(net: &NatureCnn, x: &[f32], rows: usize, dout: &[f32]) -> Vec<f32> {
-    let g = Tensor::from_slice(dout, (rows, net.output_dim()), &Device::Cpu).unwrap();
-    let loss = (net.forward_rows(x, rows).unwrap() * g).unwrap().sum_all().unwrap();
-    let grads = loss.backward().unwrap();
-    net.vars()
-        .iter()
-        .flat_map(|v| grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap())
-        .collect()
 }
 
 #[test]

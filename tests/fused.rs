@@ -1,7 +1,10 @@
 //! The fused MLP trainer against candle, its reference: gradients from candle's autograd,
 //! and whole Double DQN updates (Huber loss, clipping, Adam, Polyak) on both backends.
 
+mod common;
+
 use candle_core::{Device, Tensor};
+use common::candle_grads;
 use delayrl::nn::{Adam, Mlp, Network, Tape, Trainable, Workspace};
 use delayrl::q::{Backend, Batch, Ddqn, DdqnConfig, Replay, TargetUpdate};
 use delayrl::rng::{RngExt, Stream, seeded};
@@ -14,19 +17,6 @@ fn assert_close(a: &[f32], b: &[f32], rel: f32, what: &str) {
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         assert!((x - y).abs() <= rel * scale, "{what}[{i}]: fused {x} vs candle {y} (scale {scale})");
     }
-}
-
-/// candle's gradient of `Σ out ⊙ dout`, i.e. `∂L/∂θ` for an upstream gradient `dout`,
-/// flattened in `Mlp::theta` order.
-fn candle_grads(net: &Mlp, x: &[f32], rows: usize, dout: &[f32]) -> Vec<f32> {
-    let xt = Tensor::from_slice(x, (rows, net.input_dim()), &Device::Cpu).unwrap();
-    let g = Tensor::from_slice(dout, (rows, net.output_dim()), &Device::Cpu).unwrap();
-    let loss = (net.forward_t(&xt).unwrap() * g).unwrap().sum_all().unwrap();
-    let grads = loss.backward().unwrap();
-    net.vars()
-        .iter()
-        .flat_map(|v| grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap())
-        .collect()
 }
 
 #[test]

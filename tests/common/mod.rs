@@ -140,3 +140,18 @@ pub fn discounted_episode<E: delayrl::env::Env>(
         info = s.state;
     }
 }
+
+/// candle's gradient of `Σ out ⊙ dout` with respect to every variable of `net`, i.e.
+/// `∂L/∂θ` for an upstream gradient `dout`, flattened in `Trainable::vars` order (which is
+/// the fused trainers' `theta` order): the reference the fused backward passes are
+/// checked against.
+pub fn candle_grads<N: delayrl::nn::Trainable>(net: &N, x: &[f32], rows: usize, dout: &[f32]) -> Vec<f32> {
+    use candle_core::{Device, Tensor};
+    let g = Tensor::from_slice(dout, (rows, net.output_dim()), &Device::Cpu).unwrap();
+    let loss = (net.forward_rows(x, rows).unwrap() * g).unwrap().sum_all().unwrap();
+    let grads = loss.backward().unwrap();
+    net.vars()
+        .iter()
+        .flat_map(|v| grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap())
+        .collect()
+}
