@@ -6,7 +6,8 @@
 //! step with sticky actions off: with a repeat probability below 1/2 the chosen action is
 //! the most likely one on every frame.
 //!
-//! [`EmulatorModel::sample_batch`] spreads the paths over `workers` threads. Each path gets
+//! [`EmulatorModel::sample_batch`] spreads the paths over `workers` persistent threads
+//! ([`crate::par::Workers`]). Each path gets
 //! a generator seeded from the caller's, in path order, so the futures do not depend on the
 //! number of workers. Every step restores its path's snapshot into whichever emulator of
 //! the game's pool is free, so no path depends on which emulator ran it (tested).
@@ -23,13 +24,13 @@ use crate::rng::{Rng, RngExt, SeedableRng};
 #[derive(Clone)]
 pub struct EmulatorModel {
     game: Arc<AtariGame>,
-    workers: usize,
+    workers: crate::par::Workers,
 }
 
 impl EmulatorModel {
     /// The model of `game`, rolling paths out on `workers` threads (at least 1).
     pub fn new(game: Arc<AtariGame>, workers: usize) -> Self {
-        Self { game, workers: workers.max(1) }
+        Self { game, workers: crate::par::Workers::new(workers) }
     }
     /// Loads emulators so that `paths` rollouts have one each.
     pub fn warm(&self, paths: usize) -> Result<()> {
@@ -51,36 +52,22 @@ impl Model for EmulatorModel {
             return Err(mismatch("the emulator model steps Atari states only"));
         };
         let seeds: Vec<u64> = (0..states.len()).map(|_| rng.random()).collect();
-        let live: Vec<usize> = (0..states.len()).filter(|&i| !paths.terminated[i]).collect();
-        let chunk = live.len().div_ceil(self.workers).max(1);
-        let game = &self.game;
-        let results: Vec<Result<Vec<(usize, ModelStep)>>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = live
-                .chunks(chunk)
-                .map(|ids| {
-                    let states = &*states;
-                    let seeds = &seeds;
-                    scope.spawn(move || {
-                        ids.iter()
-                            .map(|&i| {
-                                let mut r = Rng::seed_from_u64(seeds[i]);
-                                let o =
-                                    game.transition(&crate::env::Obs::Image(states[i].clone()), actions[i], &mut r)?;
-                                Ok((i, ModelStep { next: o.next, terminated: o.terminated }))
-                            })
-                            .collect::<Result<Vec<_>>>()
-                    })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))).collect()
-        });
-        for part in results {
-            for (i, step) in part? {
-                if let crate::env::Obs::Image(f) = step.next {
-                    states[i] = f;
-                }
-                paths.terminated[i] = step.terminated;
+        // One job per live path: its index, then its step once taken.
+        let mut jobs: Vec<(usize, Option<ModelStep>)> =
+            (0..states.len()).filter(|&i| !paths.terminated[i]).map(|i| (i, None)).collect();
+        let (game, states_ref) = (&self.game, &*states);
+        self.workers.for_each(&mut jobs, |_, (i, step)| {
+            let mut r = Rng::seed_from_u64(seeds[*i]);
+            let o = game.transition(&crate::env::Obs::Image(states_ref[*i].clone()), actions[*i], &mut r)?;
+            *step = Some(ModelStep { next: o.next, terminated: o.terminated });
+            Ok::<(), crate::error::Error>(())
+        })?;
+        for (i, step) in jobs {
+            let step = step.expect("every job ran");
+            if let crate::env::Obs::Image(f) = step.next {
+                states[i] = f;
             }
+            paths.terminated[i] = step.terminated;
         }
         Ok(())
     }

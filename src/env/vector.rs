@@ -47,7 +47,7 @@ pub struct SubStep<'a> {
 /// threads.
 pub struct DelayedVectorEnv<E: Env> {
     subs: Vec<Sub<E>>,
-    threads: usize,
+    workers: crate::par::Workers,
 }
 
 impl<E: Env> DelayedVectorEnv<E> {
@@ -75,7 +75,7 @@ impl<E: Env> DelayedVectorEnv<E> {
             .into_iter()
             .map(|env| Sub { env, out: DelayedStep::default(), ended: false, autoreset: false })
             .collect();
-        Ok(Self { subs, threads })
+        Ok(Self { subs, workers: crate::par::Workers::new(threads) })
     }
     /// Number of sub-environments.
     pub fn len(&self) -> usize {
@@ -107,26 +107,10 @@ impl<E: Env> DelayedVectorEnv<E> {
         (0..self.subs.len()).map(|i| self.get(i))
     }
 
-    /// Runs `f` on every sub-environment, a contiguous slice of them per thread; the first
-    /// error in sub-environment order is returned.
+    /// Runs `f` on every sub-environment, a contiguous slice of them per worker thread; the
+    /// first error in sub-environment order is returned.
     fn each(&mut self, f: impl Fn(usize, &mut Sub<E>) -> Result<()> + Sync) -> Result<()> {
-        let chunk = self.subs.len().div_ceil(self.threads).max(1);
-        if chunk >= self.subs.len() {
-            return self.subs.iter_mut().enumerate().try_for_each(|(i, sub)| f(i, sub));
-        }
-        let results: Vec<Result<()>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = self
-                .subs
-                .chunks_mut(chunk)
-                .enumerate()
-                .map(|(c, subs)| {
-                    let f = &f;
-                    scope.spawn(move || subs.iter_mut().enumerate().try_for_each(|(j, sub)| f(c * chunk + j, sub)))
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))).collect()
-        });
-        results.into_iter().collect()
+        self.workers.for_each(&mut self.subs, f)
     }
 
     /// Resets every sub-environment, sub-environment `i` with `seed + i` when a seed is
