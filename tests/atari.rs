@@ -145,6 +145,58 @@ fn restored_snapshots_replay_the_same_frames() {
 }
 
 #[test]
+fn restoring_the_state_an_emulator_is_in_is_skipped_and_changes_nothing() {
+    use delayrl::atari::ale::Emulator;
+    let rom = atari::rom_path("freeway").unwrap();
+    let (mut e, mut fresh) = (Emulator::load(&rom).unwrap(), Emulator::load(&rom).unwrap());
+    let play = |emu: &mut Emulator| {
+        for k in 0..40 {
+            emu.act([0, 2, 2, 5][k % 4]);
+        }
+        let mut s = vec![];
+        emu.clone_into(&mut s);
+        let mut screen = vec![0u8; emu.screen_size().0 * emu.screen_size().1];
+        emu.screen_gray(&mut screen);
+        (s, screen)
+    };
+    let (state, _) = play(&mut e);
+    // `e` is in `state`: the restore is skipped, and the next frames are those of an
+    // emulator that restored `state` for real.
+    e.restore(&state).unwrap();
+    assert_eq!(e.restores(), 0, "the restore of the state the emulator is in ran");
+    fresh.restore(&state).unwrap();
+    assert_eq!(fresh.restores(), 1);
+    assert!(play(&mut e) == play(&mut fresh), "skipping the restore changed the frames");
+    // Once it has acted, the same bytes are restored for real.
+    e.restore(&state).unwrap();
+    assert_eq!(e.restores(), 1);
+}
+
+#[test]
+fn a_game_stepping_its_own_last_state_matches_one_that_restores_it() {
+    // `own` steps one trajectory with its one emulator, so every step starts from the state
+    // that emulator just wrote (and skips the restore); `other` steps somewhere else before
+    // each step, so it must restore. Sticky actions on, the same draws for both, every paper
+    // game, episode ends and resets included: the skip keeps "a step depends on its
+    // snapshot alone".
+    for game in PAPER_GAMES {
+        let own = AtariGame::new(game, AtariConfig::default()).unwrap();
+        let other = AtariGame::new(game, AtariConfig::default()).unwrap();
+        let mut rng = seeded(3, Stream::Env);
+        let elsewhere = other.initial_state(&mut seeded(9, Stream::Env));
+        let mut s = own.initial_state(&mut rng);
+        for t in 0..150 {
+            let (a, seed) = ([0, 1, 1, 2][t % 4] % own.num_actions(), rng.random::<u64>());
+            other.transition(&elsewhere, 0, &mut seeded(0, Stream::Env)).unwrap();
+            let theirs = other.transition(&s, a, &mut seeded(seed, Stream::Env)).unwrap();
+            let mine = own.transition(&s, a, &mut seeded(seed, Stream::Env)).unwrap();
+            assert!(mine == theirs, "{game} step {t}: the outcomes differ");
+            s = if mine.terminated { own.initial_state(&mut rng) } else { mine.next };
+        }
+    }
+}
+
+#[test]
 fn sticky_rollouts_from_one_snapshot_differ() {
     let game = Arc::new(AtariGame::new("road-runner", AtariConfig::default()).unwrap());
     let mut rng = seeded(2, Stream::Env);

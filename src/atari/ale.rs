@@ -51,6 +51,11 @@ pub struct Emulator {
     handle: *mut c_void,
     height: usize,
     width: usize,
+    /// The serialised state the emulator is known to be in (the last one it cloned or
+    /// restored, until it acts or resets), so that restoring it again can be skipped.
+    holds: Vec<u8>,
+    /// Restores that ran (not skipped).
+    restores: u64,
 }
 
 // An ALE instance has no thread affinity; it is only ever used through `&mut self`.
@@ -84,10 +89,11 @@ impl Emulator {
         }
         let (mut height, mut width) = (0, 0);
         unsafe { drl_ale_screen_size(handle, &mut height, &mut width) };
-        Ok(Self { handle, height, width })
+        Ok(Self { handle, height, width, holds: Vec::new(), restores: 0 })
     }
     /// One emulator frame under the ALE action id `action`; its reward.
     pub fn act(&mut self, action: i32) -> i32 {
+        self.holds.clear();
         unsafe { drl_ale_act(self.handle, action) }
     }
     /// The game has ended (not a frame cap: the shim sets none).
@@ -96,6 +102,7 @@ impl Emulator {
     }
     /// Restarts the game.
     pub fn reset(&mut self) {
+        self.holds.clear();
         unsafe { drl_ale_reset(self.handle) }
     }
     /// Lives left, where the game counts them.
@@ -122,15 +129,37 @@ impl Emulator {
         let mut data: *const u8 = std::ptr::null();
         let len = unsafe { drl_ale_clone(self.handle, &mut data) };
         if len > 0 {
-            out.extend_from_slice(unsafe { std::slice::from_raw_parts(data, len) });
+            let bytes = unsafe { std::slice::from_raw_parts(data, len) };
+            out.extend_from_slice(bytes);
+            self.holds.clear();
+            self.holds.extend_from_slice(bytes);
         }
     }
-    /// Restores a state written by [`Emulator::clone_into`] for the same ROM.
+    /// Restores a state written by [`Emulator::clone_into`] for the same ROM: a no-op when
+    /// the emulator is in that state already (it last cloned or restored exactly these bytes
+    /// and has not acted since), as on every live step of one environment, where parsing
+    /// ALE's text serialisation back cost about 5% of a step.
     pub fn restore(&mut self, state: &[u8]) -> Result<()> {
+        if !state.is_empty() && self.holds == state {
+            return Ok(());
+        }
+        self.holds.clear();
+        self.restores += 1;
         let mut err = [0u8; 512];
         let rc =
             unsafe { drl_ale_restore(self.handle, state.as_ptr(), state.len(), err.as_mut_ptr().cast(), err.len()) };
-        if rc == 0 { Ok(()) } else { Err(Error::Emulator(format!("ALE could not restore a state: {}", message(&err)))) }
+        if rc != 0 {
+            return Err(Error::Emulator(format!("ALE could not restore a state: {}", message(&err))));
+        }
+        self.holds.extend_from_slice(state);
+        Ok(())
+    }
+}
+
+impl Emulator {
+    /// How many [`Emulator::restore`] calls parsed a state (the others were skipped).
+    pub fn restores(&self) -> u64 {
+        self.restores
     }
 }
 
