@@ -337,6 +337,23 @@ fn cli_refuses_an_unknown_game_in_one_line() {
 }
 
 #[test]
+fn bench_atari_prints_one_json_object_with_json() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl"))
+        .args(["bench-atari", "--game", "freeway", "--frames", "400", "--frames-only", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.trim().lines().count(), 1, "{text}");
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["bench"], "atari");
+    assert!(v["raw_frames_per_sec"].as_f64().is_some_and(|r| r > 0.0), "{v}");
+    assert!(v["wrapped_frames_per_sec"].as_f64().is_some_and(|r| r > 0.0), "{v}");
+    // --frames-only measures nothing else, and says so with nulls.
+    assert!(v["cnn"].is_null() && v["projected_cpu_hours"].is_null(), "{v}");
+}
+
+#[test]
 fn cli_refuses_a_file_that_is_not_a_known_rom() {
     // ALE itself would end the process on such a file; we check its MD5 first.
     let dir = std::env::temp_dir().join(format!("delayrl-badrom-{}", std::process::id()));

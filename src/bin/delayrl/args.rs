@@ -426,4 +426,7 @@ pub struct BenchAtariArgs {
     /// Measure the emulator throughput only (what `scripts/bench-peers.sh ale` compares).
     #[arg(long)]
     pub frames_only: bool,
+    /// Print one JSON object instead of the table, to compare figures across commits.
+    #[arg(long)]
+    pub json: bool,
 }

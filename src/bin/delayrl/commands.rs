@@ -529,8 +529,8 @@ fn bench_envs(a: BenchEnvsArgs) -> Result<()> {
 }
 
 fn bench_atari(a: BenchAtariArgs) -> Result<()> {
-    let BenchAtariArgs { game, frames, m, decisions, frames_only } = a;
-    atari_bench(&game, frames as usize, m, decisions as usize, frames_only)?;
+    let BenchAtariArgs { game, frames, m, decisions, frames_only, json } = a;
+    atari_bench(&game, frames as usize, m, decisions as usize, frames_only, json)?;
     Ok(())
 }
 
@@ -545,8 +545,39 @@ fn progress_bar(len: u64) -> ProgressBar {
 }
 
 #[cfg(feature = "atari")]
-fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool) -> Result<()> {
+fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_only: bool, json: bool) -> Result<()> {
+    use delayrl::experiment::Scale;
     let b = delayrl::bench::atari::bench_all(game, frames, m, decisions, frames_only)?;
+    let cpu = if frames_only {
+        None
+    } else {
+        Some(delayrl::experiment::atari::projected_cpu_seconds(&[Scale::Quick, Scale::Paper])?)
+    };
+    if json {
+        let smbs: Vec<_> = b
+            .smbs
+            .iter()
+            .map(|&(d, one, two)| serde_json::json!({ "d": d, "m": m, "decisions_per_sec": [one, two] }))
+            .collect();
+        let cnn = b.cnn.map(|c| {
+            serde_json::json!({ "update_us": c.update_us, "candle_update_us": c.candle_update_us, "q_us": c.q_us, "q_states": m })
+        });
+        let projected = cpu.map(|c| serde_json::json!({ "quick": c[0] / 3600.0, "paper": c[1] / 3600.0 }));
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "atari",
+                "game": game,
+                "raw_frames_per_sec": b.raw_frames_per_sec,
+                "wrapped_frames_per_sec": b.wrapped_frames_per_sec,
+                "vector_agent_steps_per_sec": b.vector.map(|(one, two)| [one, two]),
+                "smbs": smbs,
+                "cnn": cnn,
+                "projected_cpu_hours": projected,
+            })
+        );
+        return Ok(());
+    }
     println!("{game}: sticky 0.2, frameskip 4, one thread unless workers say otherwise");
     let (raw, wrapped) = (b.raw_frames_per_sec, b.wrapped_frames_per_sec);
     println!(
@@ -578,9 +609,7 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
             c.q_us / 1e3
         );
     }
-    if !frames_only {
-        use delayrl::experiment::Scale;
-        let cpu = delayrl::experiment::atari::projected_cpu_seconds(&[Scale::Quick, Scale::Paper])?;
+    if let Some(cpu) = cpu {
         println!(
             "  reproduce --only atari, projected from costs measured here: quick {:.1} CPU-hours, paper {:.0} CPU-hours",
             cpu[0] / 3600.0,
@@ -591,7 +620,7 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
 }
 
 #[cfg(not(feature = "atari"))]
-fn atari_bench(_: &str, _: usize, _: usize, _: usize, _: bool) -> Result<()> {
+fn atari_bench(_: &str, _: usize, _: usize, _: usize, _: bool, _: bool) -> Result<()> {
     Err(anyhow::anyhow!(ATARI_MISSING))
 }
 
