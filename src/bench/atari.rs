@@ -141,7 +141,22 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize, reference: bool) -> Resul
     for _ in 0..reps {
         crate::nn::Network::predict(dqn.q(), &x, m, &mut out, &mut ws);
     }
-    Ok(CnnBench { update_us, candle_update_us, q_us: t.elapsed().as_secs_f64() * 1e6 / reps as f64 })
+    let q_us = t.elapsed().as_secs_f64() * 1e6 / reps as f64;
+    let gflops = cnn_update_flops(32, n) / update_us / 1e3;
+    Ok(CnnBench { update_us, candle_update_us, q_us, gflops, peak_gflops: super::gemm_peak_gflops() })
+}
+
+/// The arithmetic of one DDQN update of the Nature CNN on `batch` rows: three forward
+/// passes (the online and target networks at the next states, the online network with its
+/// tape), the weight gradients (a forward's worth) and the input gradients of every layer
+/// but conv1, each product `2·rows·in·out`.
+pub fn cnn_update_flops(batch: usize, actions: usize) -> f64 {
+    // (rows per image, inputs, outputs) of conv1..3, fc1, fc2.
+    let layers = [(400, 256, 32), (81, 512, 64), (49, 576, 64), (1, 3136, 512), (1, 512, actions)];
+    let product = |&(r, i, o): &(usize, usize, usize)| 2.0 * (batch * r * i * o) as f64;
+    let forward: f64 = layers.iter().map(product).sum();
+    let input_grads: f64 = layers[1..].iter().map(product).sum();
+    4.0 * forward + input_grads
 }
 
 /// What [`bench_cnn`] measured, in microseconds.
@@ -153,6 +168,10 @@ pub struct CnnBench {
     pub candle_update_us: Option<f64>,
     /// Q of `m` states.
     pub q_us: f64,
+    /// The fused update's rate, GFLOP/s ([`cnn_update_flops`]).
+    pub gflops: f64,
+    /// `gemm`'s peak on this machine, one thread ([`super::gemm_peak_gflops`]).
+    pub peak_gflops: f64,
 }
 
 /// What `delayrl bench-atari` measured.

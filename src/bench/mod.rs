@@ -220,6 +220,23 @@ pub fn smbs_flops(model_dims: &[usize], q_dims: &[usize], m: usize, d: usize) ->
     2.0 * m as f64 * (d as f64 * macs(model_dims) + macs(q_dims))
 }
 
+/// The machine's f32 rate through the `gemm` crate on one thread (the Nature CNN's kernel),
+/// in GFLOP/s: the best of ten 512×512×512 products.
+pub fn gemm_peak_gflops() -> f64 {
+    use crate::nn::gemm::{View, matmul};
+    let n = 512;
+    let a: Vec<f32> = (0..n * n).map(|i| (i % 7 + 1) as f32 * 0.1).collect();
+    let mut y = vec![0.0f32; n * n];
+    let mut best = f64::INFINITY;
+    for _ in 0..10 {
+        let t = Instant::now();
+        matmul(View::new(&a, n, n), View::new(&a, n, n), &mut y, false);
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(&y);
+    2.0 * (n * n * n) as f64 / best / 1e9
+}
+
 /// The machine's f32 rate through our matrix kernel on one core, in GFLOP/s: the best of
 /// twenty 256×256×256 products, which fit in cache, so the figure is the kernel's peak here.
 pub fn peak_gflops() -> f64 {

@@ -18,7 +18,7 @@
 //!   graph (autograd, `AdamW`), against which the tests check the fused gradients, and
 //!   checkpoints. They follow `theta` lazily, when asked for.
 //!
-//! Why fused: through candle's graph one batch-32 update cost 261 ms on a 2-core Zen 1
+//! Why fused: through candle's graph one batch-32 update cost 261 ms on the 2-vCPU EPYC VM
 //! (graph nodes, a megabyte allocation per op, `index_add`, `AdamW` as a dozen tensor
 //! ops over 1.7 M weights); see design §5.43 for the fused figures.
 

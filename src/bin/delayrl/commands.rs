@@ -560,7 +560,7 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
             .map(|&(d, one, two)| serde_json::json!({ "d": d, "m": m, "decisions_per_sec": [one, two] }))
             .collect();
         let cnn = b.cnn.map(|c| {
-            serde_json::json!({ "update_us": c.update_us, "candle_update_us": c.candle_update_us, "q_us": c.q_us, "q_states": m })
+            serde_json::json!({ "update_us": c.update_us, "candle_update_us": c.candle_update_us, "q_us": c.q_us, "q_states": m, "update_gflops": c.gflops, "gemm_peak_gflops": c.peak_gflops })
         });
         let projected = cpu.map(|c| serde_json::json!({ "quick": c[0] / 3600.0, "paper": c[1] / 3600.0 }));
         println!(
@@ -607,6 +607,12 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
             candle / 1e3,
             candle / c.update_us,
             c.q_us / 1e3
+        );
+        println!(
+            "  Nature CNN update: {:.1} GFLOP/s, against gemm's measured peak here of {:.1} GFLOP/s on one thread ({:.0}%)",
+            c.gflops,
+            c.peak_gflops,
+            100.0 * c.gflops / c.peak_gflops
         );
     }
     if let Some(cpu) = cpu {
