@@ -224,32 +224,25 @@ pub fn smbs_flops(model_dims: &[usize], q_dims: &[usize], m: usize, d: usize) ->
 /// in GFLOP/s: the best of ten 512×512×512 products.
 pub fn gemm_peak_gflops() -> f64 {
     use crate::nn::gemm::{View, matmul};
-    let n = 512;
-    let a: Vec<f32> = (0..n * n).map(|i| (i % 7 + 1) as f32 * 0.1).collect();
-    let mut y = vec![0.0f32; n * n];
-    let mut best = f64::INFINITY;
-    for _ in 0..10 {
-        let t = Instant::now();
-        matmul(View::new(&a, n, n), View::new(&a, n, n), &mut y, false);
-        best = best.min(t.elapsed().as_secs_f64());
-    }
-    std::hint::black_box(&y);
-    2.0 * (n * n * n) as f64 / best / 1e9
+    best_product_rate(512, 10, |a, n, y| matmul(View::new(a, n, n), View::new(a, n, n), y, false))
 }
 
 /// The machine's f32 rate through our matrix kernel on one core, in GFLOP/s: the best of
 /// twenty 256×256×256 products, which fit in cache, so the figure is the kernel's peak here.
 pub fn peak_gflops() -> f64 {
-    let n = 256;
-    // No zeros: the kernel skips them, and the peak is of the full product.
+    best_product_rate(256, 20, |a, n, y| crate::nn::kernel::matmul(a, n, n, a, n, n, y))
+}
+
+/// GFLOP/s of the fastest of `reps` products `y = a · a` of `n × n` matrices by `product`.
+/// The data has no zeros (our kernel skips them, and a peak is of the full product), and
+/// the best run is kept because a shared machine's noise only ever slows a run down.
+fn best_product_rate(n: usize, reps: usize, product: impl Fn(&[f32], usize, &mut [f32])) -> f64 {
     let a: Vec<f32> = (0..n * n).map(|i| (i % 7 + 1) as f32 * 0.1).collect();
     let mut y = vec![0.0f32; n * n];
     let mut best = f64::INFINITY;
-    // The best of 20: one product is about a millisecond, and a shared machine's noise
-    // only ever slows a run down.
-    for _ in 0..20 {
+    for _ in 0..reps {
         let t = Instant::now();
-        crate::nn::kernel::matmul(&a, n, n, &a, n, n, &mut y);
+        product(&a, n, &mut y);
         best = best.min(t.elapsed().as_secs_f64());
     }
     std::hint::black_box(&y);
