@@ -61,6 +61,9 @@ pub struct NatureCnn {
     /// Gather indices of conv2's and conv3's patches into the previous layer's activations
     /// (one image's), for the candle path.
     patches: [Tensor; 2],
+    /// conv2's and conv3's weights in the fused pass's patch order, derived from `theta`
+    /// (see `cnn::fused`); refreshed by `refresh`.
+    w_patch: [Vec<f32>; 2],
 }
 
 /// Side of each layer's output: 84 → 20 → 9 → 7.
@@ -138,7 +141,15 @@ impl NatureCnn {
             Tensor::from_vec(idx.clone(), idx.len(), &Device::Cpu)
         };
         let patches = [gather(SIDES[1], CONVS[0].0, CONVS[1])?, gather(SIDES[2], CONVS[1].0, CONVS[2])?];
-        let mut net = Self { extra, actions, vars, theta: vec![], stale: AtomicBool::new(false), patches };
+        let mut net = Self {
+            extra,
+            actions,
+            vars,
+            theta: vec![],
+            stale: AtomicBool::new(false),
+            patches,
+            w_patch: Default::default(),
+        };
         net.sync()?;
         Ok(net)
     }
@@ -169,7 +180,14 @@ impl NatureCnn {
             self.theta.extend(b.as_tensor().to_vec1::<f32>()?);
         }
         self.stale.store(false, Ordering::Release);
+        self.refresh();
         Ok(())
+    }
+    /// Re-derives the permuted conv weights after `theta` moved.
+    fn refresh(&mut self) {
+        let mut w = std::mem::take(&mut self.w_patch);
+        fused::patch_order_weights(self, &mut w);
+        self.w_patch = w;
     }
     /// Brings the candle variables up to date with `theta`, if it moved.
     fn push_vars(&self) {
@@ -268,6 +286,7 @@ impl Fused for NatureCnn {
     fn update_theta(&mut self, f: impl FnOnce(&mut [f32])) {
         f(&mut self.theta);
         self.stale.store(true, Ordering::Release);
+        self.refresh();
     }
 }
 
@@ -293,6 +312,7 @@ impl Trainable for NatureCnn {
             *m = if tau == 1.0 { t } else { t * a + *m * b };
         }
         self.stale.store(true, Ordering::Release);
+        self.refresh();
         Ok(())
     }
     fn all_finite(&self) -> Result<bool, NnError> {

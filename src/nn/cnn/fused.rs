@@ -13,9 +13,9 @@
 //!
 //! conv2's and conv3's patches are gathered in `(ky, kx, channel)` order, not PyTorch's
 //! `(channel, ky, kx)`: in an NHWC map one kernel row of a patch is then one contiguous run
-//! of `k · channels` values, copied whole. Their weights are permuted to match on the tape
-//! at each forward pass (70 k values, against the 1.3 M-value gather this saves), and their
-//! gradients permuted back, so `theta` keeps PyTorch's layout.
+//! of `k · channels` values, copied whole. The network keeps their weights permuted to
+//! match beside `theta` (refreshed whenever `theta` moves, not at every pass), and their
+//! gradients are permuted back, so `theta` keeps PyTorch's layout.
 //!
 //! The backward pass goes layer by layer from the top: `∂z = ∂a ⊙ [a > 0]`, `∂W = ∂zᵀ · x`,
 //! `∂b = Σ_rows ∂z`, and `∂x = ∂z · W`, which for conv2 and conv3 is added back onto the
@@ -128,8 +128,6 @@ pub struct CnnTape {
     h: Vec<f32>,
     a4: Vec<f32>,
     q: Vec<f32>,
-    /// conv2's and conv3's weights in patch order (see the module doc).
-    w_patch: [Vec<f32>; 2],
     /// Two gradient buffers that the backward pass alternates between, and a weight
     /// gradient in patch order.
     grad: Vec<f32>,
@@ -151,6 +149,14 @@ fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
         v.resize(n, 0.0);
     }
     v
+}
+
+/// conv2's and conv3's weights of `net`'s `theta` in patch order, into `out` (reusing its
+/// buffers): what the network keeps beside `theta` whenever `theta` moves.
+pub(super) fn patch_order_weights(net: &NatureCnn, out: &mut [Vec<f32>; 2]) {
+    for (k, conv) in [(1, CONV2), (2, CONV3)] {
+        conv.weight_to_patch_order(params(net, k).0, &mut out[k - 1]);
+    }
 }
 
 /// `y = x · wᵀ + b` over `rows` rows of `x` (`w`: `out × in`), then ReLU if `relu`.
@@ -182,13 +188,10 @@ pub(super) fn forward<'t>(net: &NatureCnn, x: &[f32], rows: usize, t: &'t mut Cn
     let (w, b) = params(net, 0);
     first_patches(x, rows, width, &mut t.p1);
     dense(&t.p1, rows * POSITIONS1, w, b, &mut t.a1, true);
-    for (k, conv) in [(1, CONV2), (2, CONV3)] {
-        conv.weight_to_patch_order(params(net, k).0, &mut t.w_patch[k - 1]);
-    }
     CONV2.gather(&t.a1, rows, &mut t.p2);
-    dense(&t.p2, rows * CONV2.positions(), &t.w_patch[0], params(net, 1).1, &mut t.a2, true);
+    dense(&t.p2, rows * CONV2.positions(), &net.w_patch[0], params(net, 1).1, &mut t.a2, true);
     CONV3.gather(&t.a2, rows, &mut t.p3);
-    dense(&t.p3, rows * CONV3.positions(), &t.w_patch[1], params(net, 2).1, &mut t.a3, true);
+    dense(&t.p3, rows * CONV3.positions(), &net.w_patch[1], params(net, 2).1, &mut t.a3, true);
     // fc1's input: each image's 3136 conv features, then its extra features.
     let fc_in = CONV_OUT + net.extra;
     let h = sized(&mut t.h, rows * fc_in);
@@ -241,7 +244,7 @@ pub(super) fn backward(net: &NatureCnn, t: &mut CnnTape, dout: &[f32], grads: &m
     let (rows, actions) = (t.rows, net.actions);
     assert_eq!(dout.len(), rows * actions, "backward: dout must be rows × output_dim");
     let grads = sized(grads, net.theta.len());
-    let CnnTape { p1, a1, p2, a2, p3, a3, h, a4, w_patch, grad, grad_other, grad_w, .. } = t;
+    let CnnTape { p1, a1, p2, a2, p3, a3, h, a4, grad, grad_other, grad_w, .. } = t;
     // fc2, then fc1 through its ReLU.
     let (gw, gb) = grads_of(net, 4, grads);
     weight_grads(a4, dout, rows, gw, gb);
@@ -261,7 +264,7 @@ pub(super) fn backward(net: &NatureCnn, t: &mut CnnTape, dout: &[f32], grads: &m
         grad_w.resize(gw.len(), 0.0);
         weight_grads(patches, grad, prows, grad_w, gb);
         conv.weight_to_pytorch_order(grad_w, gw);
-        input_grads(grad, prows, &w_patch[k - 1], out, conv.patch(), grad_other);
+        input_grads(grad, prows, &net.w_patch[k - 1], out, conv.patch(), grad_other);
         conv.scatter(grad_other, rows, grad);
         relu_back(grad, below);
     }
