@@ -33,6 +33,17 @@ struct Sub<E: Env> {
     autoreset: bool,
 }
 
+impl<E: Env> Sub<E> {
+    /// Starts a new episode (seeded when `seed` is given): the step it returns holds the
+    /// first augmented state, reward 0, no flags and no transitions.
+    fn restart(&mut self, seed: Option<u64>, autoreset: bool) {
+        self.out.state = self.env.reset(seed);
+        self.out.transitions.clear();
+        (self.out.reward, self.out.terminated, self.out.truncated) = (0.0, false, false);
+        (self.ended, self.autoreset) = (false, autoreset);
+    }
+}
+
 /// What sub-environment `i`'s last reset or step returned.
 #[derive(Clone, Copy, Debug)]
 pub struct SubStep<'a> {
@@ -118,10 +129,7 @@ impl<E: Env> DelayedVectorEnv<E> {
     pub fn reset(&mut self, seed: Option<u64>) {
         // Resets cannot fail.
         let _ = self.each(|i, sub| {
-            sub.out.state = sub.env.reset(seed.map(|s| s.wrapping_add(i as u64)));
-            sub.out.transitions.clear();
-            (sub.out.reward, sub.out.terminated, sub.out.truncated) = (0.0, false, false);
-            (sub.ended, sub.autoreset) = (false, false);
+            sub.restart(seed.map(|s| s.wrapping_add(i as u64)), false);
             Ok(())
         });
     }
@@ -142,10 +150,7 @@ impl<E: Env> DelayedVectorEnv<E> {
         }
         self.each(|i, sub| {
             if sub.ended {
-                sub.out.state = sub.env.reset(None);
-                sub.out.transitions.clear();
-                (sub.out.reward, sub.out.terminated, sub.out.truncated) = (0.0, false, false);
-                (sub.ended, sub.autoreset) = (false, true);
+                sub.restart(None, true);
                 return Ok(());
             }
             sub.env.step_into(actions[i], &mut sub.out)?;
