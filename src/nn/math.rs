@@ -89,12 +89,30 @@ unsafe fn soft_bounded_std_avx2(raw: &[f32], max: f32, min: f32, out: &mut [f32]
     soft_bounded_std_generic(raw, max, min, out)
 }
 
+/// In five passes over `out`, each a short loop. As one loop with the whole chain per value
+/// (two softplus and an `exp`, about 100 operations) the vectorised body spilled and ran at
+/// half the speed of its parts (measured: 12.5 ns a value, against 2.8 for a softplus pass
+/// and 0.7 for an `exp` pass). The operations and their order are the same, so the bits are.
 #[inline(always)]
 fn soft_bounded_std_generic(raw: &[f32], max: f32, min: f32, out: &mut [f32]) {
+    let n = raw.len().min(out.len());
+    let (raw, out) = (&raw[..n], &mut out[..n]);
     for (o, &r) in out.iter_mut().zip(raw) {
-        let lv = max - softplus(max - r);
-        let lv = min + softplus(lv - min);
-        *o = exp(0.5 * lv);
+        *o = max - r;
+    }
+    // Plain loops: a closure here may be compiled without the caller's target features.
+    for o in out.iter_mut() {
+        *o = softplus(*o);
+    }
+    // lv = max − softplus(max − raw); then lv − min.
+    for o in out.iter_mut() {
+        *o = max - *o - min;
+    }
+    for o in out.iter_mut() {
+        *o = softplus(*o);
+    }
+    for o in out.iter_mut() {
+        *o = exp(0.5 * (min + *o));
     }
 }
 

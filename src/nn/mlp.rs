@@ -583,9 +583,23 @@ fn accumulate2<const W: usize, const FMA: bool>(
     let pad = layer.pad;
     let bias: [f32; W] = layer.b[o0..o0 + W].try_into().expect("W wide");
     let (mut b0, mut b1) = (bias, bias);
-    kernel::for_each_set(masks, 0, |i| {
-        let (u, v) = (x0[i], x1[i]);
-        let w: &[f32; W] = layer.wt[i * pad + o0..i * pad + o0 + W].try_into().expect("W wide");
+    // Every index is checked once here instead of at each read in the loop below, where
+    // the bounds checks were a fifth of its instructions: the masks are copied with any bit
+    // at or past `inp` cleared, and the slices are long enough for every index below it.
+    let inp = layer.inp;
+    assert!(inp <= kernel::SPAN && x0.len() >= inp && x1.len() >= inp && layer.wt.len() >= inp * pad);
+    assert!(o0 + W <= pad);
+    let mut below = [0u64; kernel::SPAN / 64];
+    for (j, (dst, &m)) in below.iter_mut().zip(masks).enumerate() {
+        let keep = inp.saturating_sub(j * 64);
+        *dst = if keep >= 64 { m } else { m & ((1u64 << keep) - 1) };
+    }
+    kernel::for_each_set(&below[..inp.div_ceil(64)], 0, |i| {
+        // SAFETY: every set bit of `below` is below `inp`, so i < x0.len(), i < x1.len()
+        // and i·pad + o0 + W ≤ inp·pad ≤ wt.len(), by the asserts above.
+        let (u, v, w) = unsafe {
+            (*x0.get_unchecked(i), *x1.get_unchecked(i), &*(layer.wt.as_ptr().add(i * pad + o0) as *const [f32; W]))
+        };
         for k in 0..W {
             b0[k] = kernel::madd::<FMA>(u, w[k], b0[k]);
             b1[k] = kernel::madd::<FMA>(v, w[k], b1[k]);
@@ -623,9 +637,9 @@ fn block2<const W: usize, const FMA: bool>(
     let (x0, x1) = (&x0[..inp], &x1[..inp]);
     let bias: [f32; W] = layer.b[o0..o0 + W].try_into().expect("W wide");
     let (mut a0, mut a1) = (bias, bias);
-    for i in 0..inp {
-        let w: &[f32; W] = layer.wt[i * pad + o0..i * pad + o0 + W].try_into().expect("W wide");
-        let (u, v) = (x0[i], x1[i]);
+    // Rows of `wt` by iterator, so that no index is checked inside the loop.
+    for ((row, &u), &v) in layer.wt.chunks_exact(pad).zip(x0).zip(x1) {
+        let w: &[f32; W] = row[o0..o0 + W].try_into().expect("W wide");
         for j in 0..W {
             if FMA {
                 a0[j] = u.mul_add(w[j], a0[j]);
@@ -650,8 +664,8 @@ fn block4<const W: usize, const FMA: bool>(layer: &Dense, o0: usize, x: [&[f32];
     let (x0, x1, x2, x3) = (&x[0][..inp], &x[1][..inp], &x[2][..inp], &x[3][..inp]);
     let bias: [f32; W] = layer.b[o0..o0 + W].try_into().expect("W wide");
     let (mut a0, mut a1, mut a2, mut a3) = (bias, bias, bias, bias);
-    for i in 0..inp {
-        let w: &[f32; W] = layer.wt[i * pad + o0..i * pad + o0 + W].try_into().expect("W wide");
+    for (i, row) in layer.wt.chunks_exact(pad).take(inp).enumerate() {
+        let w: &[f32; W] = row[o0..o0 + W].try_into().expect("W wide");
         let (u0, u1, u2, u3) = (x0[i], x1[i], x2[i], x3[i]);
         for j in 0..W {
             if FMA {
@@ -755,5 +769,24 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn mask_bits_past_the_inputs_are_never_read() {
+        // The loop reads without bounds checks; its safety rests on clearing every bit at or
+        // past `inp` first. Masks with all bits set must give the all-inputs sum, and no
+        // read past the 20 inputs or their weights.
+        let mut rng = crate::rng::seeded(2, crate::rng::Stream::Init);
+        let mlp = Mlp::new(20, &[], 32, &mut rng).unwrap();
+        let layer = &mlp.fast[0];
+        let x0: Vec<f32> = (0..20).map(|i| i as f32 * 0.1 - 1.0).collect();
+        let x1: Vec<f32> = (0..20).map(|i| 0.5 - i as f32 * 0.05).collect();
+        let (mut a0, mut a1, mut b0, mut b1) = ([0.0; COLS], [0.0; COLS], [0.0; COLS], [0.0; COLS]);
+        accumulate2::<COLS, false>(layer, 0, &[u64::MAX; kernel::SPAN / 64], &x0, &x1, &mut a0, &mut a1);
+        accumulate2::<COLS, false>(layer, 0, &[(1 << 20) - 1], &x0, &x1, &mut b0, &mut b1);
+        assert_eq!((a0, a1), (b0, b1));
+        let want: Vec<f32> =
+            (0..COLS).map(|o| (0..20).fold(layer.b[o], |acc, i| acc + x0[i] * layer.wt[i * layer.pad + o])).collect();
+        assert_eq!(a0.to_vec(), want);
     }
 }
