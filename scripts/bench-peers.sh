@@ -44,16 +44,24 @@ if [ "$what" = dqn ] || [ "$what" = all ]; then
 fi
 
 if [ "$what" = smbs ] || [ "$what" = all ]; then
-  ours=$($bin bench-smbs --m 50 --alpha 1.0 --delays 5,25)
-  echo "$ours"
+  # This machine's speed drifts by up to 1.6x over minutes, so delayrl is measured right
+  # before and right after each peer, and the ratio uses the mean of the two.
+  smbs_ours() { $bin bench-smbs --m 50 --alpha 1.0 --delays 5,25; }
+  rate_at() { echo "$1" | sed -n "s/.*d= *$2 M=50: *\([0-9]*\) decisions.*/\1/p"; }
+  before=$(smbs_ours)
+  echo "$before"
   for backend in numpy torch; do
     peer=$("$venv/bin/python" "$peers/bench_smbs.py" "$backend" 1)
     echo "$peer"
+    after=$(smbs_ours)
+    echo "$after"
     for d in 5 25; do
       theirs=$(echo "$peer" | sed -n "s/.*d= *$d M=50: wall decisions\/s median= *\([0-9]*\).*/\1/p")
-      mine=$(echo "$ours" | sed -n "s/.*d= *$d M=50: *\([0-9]*\) decisions.*/\1/p")
-      echo "SMBS d=$d decisions/s: delayrl $(ratio "$mine" "$theirs") ($backend)"
+      b=$(rate_at "$before" "$d") a=$(rate_at "$after" "$d")
+      mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
+      echo "SMBS d=$d decisions/s: delayrl $(ratio "$mine" "$theirs") ($backend; delayrl $b before, $a after)"
     done
+    before=$after
   done
 fi
 

@@ -306,10 +306,20 @@ impl GaussianModel {
 
     fn write_inputs(&self, states: &[f32], actions: &[usize], x: &mut Vec<f32>) {
         let (dim, na) = (self.dim, self.n_actions);
+        let rows = (states.len() / dim.max(1)).min(actions.len());
+        // Sized once and written in place: two `extend`s per row cost more than the
+        // arithmetic (about 3% of an SMBS decision).
         x.clear();
-        for (row, &a) in states.chunks_exact(dim).zip(actions) {
-            x.extend(row.iter().enumerate().map(|(k, v)| (v - self.fast.in_mean[k]) / self.fast.in_std[k]));
-            x.extend((0..na).map(|j| (j == a) as u8 as f32));
+        x.resize(rows * (dim + na), 0.0);
+        let (mean, std) = (&self.fast.in_mean[..dim], &self.fast.in_std[..dim]);
+        for ((dst, row), &a) in x.chunks_exact_mut(dim + na).zip(states.chunks_exact(dim)).zip(actions) {
+            let (coords, onehot) = dst.split_at_mut(dim);
+            for (((c, &v), &m), &s) in coords.iter_mut().zip(row).zip(mean).zip(std) {
+                *c = (v - m) / s;
+            }
+            if let Some(slot) = onehot.get_mut(a) {
+                *slot = 1.0;
+            }
         }
     }
 
