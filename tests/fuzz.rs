@@ -105,6 +105,8 @@ proptest! {
             let _ = file.expand();
         }
         let _ = std::fs::remove_file(&path);
+        // Empty once the case's file is gone; the suite leaves nothing in the temp dir.
+        let _ = std::fs::remove_dir(&dir);
     }
 }
 
@@ -161,7 +163,9 @@ proptest! {
     fn cli_arguments_never_panic(first in prop::sample::select(WORDS[..7].to_vec()),
                                  rest in prop::collection::vec(prop::sample::select(WORDS.to_vec()), 0..6)) {
         let words: Vec<&str> = std::iter::once(first).chain(rest).collect();
-        let dir = std::env::temp_dir().join(format!("delayrl-fuzz-cli-{}", std::process::id()));
+        // One directory per case, removed before the checks below.
+        let dir = std::env::temp_dir()
+            .join(format!("delayrl-fuzz-cli-{}-{}", std::process::id(), rand_suffix(&words.join(" "))));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("keep"), "").unwrap();
         let _lock = delayrl::io::lock_dir(&dir.join("locked")).unwrap();
@@ -174,6 +178,8 @@ proptest! {
             args.extend(["--out".into(), dir.join("locked").display().to_string()]);
         }
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl")).args(&args).output().unwrap();
+        drop(_lock);
+        let _ = std::fs::remove_dir_all(&dir);
         let code = out.status.code();
         let err = String::from_utf8_lossy(&out.stderr);
         prop_assert!(matches!(code, Some(0..=2)), "{args:?}: exit {code:?}: {err}");

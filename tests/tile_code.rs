@@ -8,12 +8,28 @@ use delayrl::nn::{Mlp, Network, Tape, TileCode, Trainable, Workspace};
 use delayrl::q::{Backend, Batch, Ddqn, DdqnConfig, QFeatures, Replay};
 use delayrl::rng::{RngExt, Stream, seeded};
 
-/// A fresh directory for one test, under the system's temporary directory.
-fn scratch(name: &str) -> std::path::PathBuf {
+/// A fresh directory for one test, under the system's temporary directory, removed when
+/// the test ends (the guard drops), so that runs of the suite leave nothing behind.
+struct Scratch(std::path::PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn scratch(name: &str) -> Scratch {
     let dir = std::env::temp_dir().join(format!("delayrl-tiles-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    Scratch(dir)
 }
 
 fn assert_close(a: &[f32], b: &[f32], rel: f32, what: &str) {
@@ -130,7 +146,8 @@ fn coded_ddqn_updates_on_both_backends_agree() {
     }
     assert_close(fused.q().theta(), reference.q().theta(), 1e-4, "weights after 30 updates");
     // A checkpoint of a coded network loads into one built from the same code.
-    let path = scratch("checkpoint").join("q.safetensors");
+    let dir = scratch("checkpoint");
+    let path = dir.join("q.safetensors");
     fused.q().save(&path).unwrap();
     let mut loaded = Mlp::coded(code(6), &[32, 32], 3, &mut seeded(0, Stream::Init)).unwrap();
     loaded.load(&path).unwrap();
