@@ -119,6 +119,20 @@ void drl_ale_screen_gray(void* h, uint8_t* out) {
     std::memcpy(out, handle->gray.data(), handle->gray.size());
 }
 
+// Copies the screen's palette indices (height × width bytes) into `out`: with the table of
+// drl_ale_gray_palette, delayrl converts them itself, faster than ALE's per-pixel colour
+// arithmetic, which was about 7% of an Atari step.
+void drl_ale_screen_raw(void* h, uint8_t* out) {
+    const auto& screen = static_cast<Handle*>(h)->ale.getScreen();
+    std::memcpy(out, screen.getArray(), screen.width() * screen.height());
+}
+
+// Writes ALE's grayscale value of each of the 256 palette indices into `out`.
+void drl_ale_gray_palette(void* h, uint8_t* out) {
+    auto& palette = static_cast<Handle*>(h)->ale.theOSystem->colourPalette();
+    for (int i = 0; i < 256; ++i) out[i] = palette.getGrayscale(i);
+}
+
 // Serialises the emulator state, without the ALE random generator, into the handle;
 // returns its length and points `*data` at it (valid until the next call).
 size_t drl_ale_clone(void* h, const uint8_t** data) {

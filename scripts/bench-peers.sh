@@ -17,7 +17,7 @@ case "$what" in ale|all) pkgs="$pkgs ale-py==0.12.1" ;; esac
 cargo build --release -q
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1
 bin=./target/release/delayrl
-ratio() { python3 -c "import sys; a, b = float(sys.argv[1]), float(sys.argv[2]); print(f'{a:,.0f} vs {b:,.0f} -> {a / b:.1f}x')" "$1" "$2"; }
+ratio() { python3 -c "import sys; a, b = float(sys.argv[1]), float(sys.argv[2]); print(f'{a:,.0f} vs {b:,.0f} -> {a / b:.2f}x')" "$1" "$2"; }
 
 if [ "$what" = env ] || [ "$what" = all ]; then
   gym_out=$("$venv/bin/python" "$peers/bench_env.py" "$steps")
@@ -66,13 +66,19 @@ if [ "$what" = smbs ] || [ "$what" = all ]; then
 fi
 
 if [ "$what" = ale ] || [ "$what" = all ]; then
+  # delayrl right before and right after the peer, as for SMBS: the machine drifts.
+  ale_ours() { bash scripts/atari.sh bench-atari --game freeway --frames 80000 --frames-only; }
+  ale_rate() { echo "$1" | sed -n 's/.*; \([0-9]*\) agent steps\/s).*/\1/p'; }
+  before=$(ale_ours)
+  echo "$before"
   peer=$("$venv/bin/python" "$peers/bench_ale.py" 20000)
   echo "$peer"
-  ours=$(bash scripts/atari.sh bench-atari --game freeway --frames 80000 --frames-only)
-  echo "$ours"
+  after=$(ale_ours)
+  echo "$after"
   theirs=$(echo "$peer" | sed -n 's/.*obs_type=grayscale.*median=\([0-9]*\) agent-steps.*/\1/p')
-  mine=$(echo "$ours" | sed -n 's/.*; \([0-9]*\) agent steps\/s).*/\1/p')
-  echo "Freeway agent steps/s (frameskip 4, sticky; ours also max-pools, resizes to 84x84, stacks 4 and delays by 5): delayrl $(ratio "$mine" "$theirs") (ale-py grayscale)"
+  b=$(ale_rate "$before") a=$(ale_rate "$after")
+  mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
+  echo "Freeway agent steps/s (frameskip 4, sticky; ours also max-pools, resizes to 84x84, stacks 4 and delays by 5): delayrl $(ratio "$mine" "$theirs") (ale-py grayscale; delayrl $b before, $a after)"
 fi
 
 if [ "$what" = python ] || [ "$what" = all ]; then

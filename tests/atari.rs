@@ -6,7 +6,8 @@ mod common;
 
 use std::sync::Arc;
 
-use delayrl::atari::preprocess::{FRAME_LEN, max_pool};
+use delayrl::atari::ale::Emulator;
+use delayrl::atari::preprocess::{FRAME_LEN, Resizer, max_pool, max_pool_gray};
 use delayrl::atari::{self, AtariConfig, AtariGame, PAPER_GAMES, StepTrace};
 use delayrl::env::{DelayConfig, Delayed, DelayedVectorEnv, Env, Obs, Space, Task};
 use delayrl::rng::{RngExt, Stream, seeded};
@@ -256,6 +257,51 @@ fn preprocessing_shapes_and_max_pool() {
     // A step pushes one new frame and keeps the newest three.
     let next = game.transition(&s, 1, &mut seeded(0, Stream::Env)).unwrap().next;
     assert_eq!(&pixels(&next)[..3 * FRAME_LEN], &f.pixels[FRAME_LEN..]);
+}
+
+#[test]
+fn our_grayscale_and_pool_give_ales_bytes_on_every_paper_game() {
+    // The screens go through ALE's palette table in Rust; ALE's own conversion, pixel by
+    // pixel, is the reference. Over 200 random frames of every paper game, the converted
+    // screens, their pool and its resize must equal the old pipeline's (ALE's grayscale,
+    // then `max_pool`, then the resize) byte for byte.
+    for game in PAPER_GAMES {
+        let mut emu = Emulator::load(&atari::rom_path(game).unwrap()).unwrap();
+        let (h, w) = emu.screen_size();
+        let resizer = Resizer::new(h, w);
+        let ids = emu.minimal_actions();
+        let mut rng = seeded(5, Stream::Policy);
+        let (mut raw, mut older_raw) = (vec![0u8; h * w], vec![0u8; h * w]);
+        let (mut ours, mut ales, mut older_ales) = (vec![0u8; h * w], vec![0u8; h * w], vec![0u8; h * w]);
+        let (mut pooled, mut pooled_ales) = (vec![0u8; h * w], vec![0u8; h * w]);
+        let (mut frame, mut frame_ales, mut tmp) = (vec![0u8; FRAME_LEN], vec![0u8; FRAME_LEN], vec![]);
+        let mut distinct = std::collections::HashSet::new();
+        for step in 0..200 {
+            emu.act(ids[rng.random_range(0..ids.len())]);
+            if emu.game_over() {
+                emu.reset();
+            }
+            emu.screen_raw(&mut raw);
+            emu.screen_gray(&mut ours);
+            emu.screen_gray_ale(&mut ales);
+            assert!(ours == ales, "{game}, frame {step}: grayscale differs from ALE's");
+            distinct.extend(ales.iter().copied());
+            let older = (step > 0).then_some(&older_raw[..]);
+            max_pool_gray(emu.gray_table(), &raw, older, &mut pooled);
+            if step > 0 {
+                max_pool(&ales, &older_ales, &mut pooled_ales);
+            } else {
+                pooled_ales.copy_from_slice(&ales);
+            }
+            assert!(pooled == pooled_ales, "{game}, frame {step}: pool differs");
+            resizer.resize_with(&pooled, &mut frame, &mut tmp);
+            resizer.resize(&pooled_ales, &mut frame_ales);
+            assert!(frame == frame_ales, "{game}, frame {step}: resize differs");
+            std::mem::swap(&mut raw, &mut older_raw);
+            std::mem::swap(&mut ales, &mut older_ales);
+        }
+        assert!(distinct.len() > 2, "{game}: the screens showed only {} gray levels", distinct.len());
+    }
 }
 
 #[test]

@@ -20,6 +20,8 @@ unsafe extern "C" {
     fn drl_ale_minimal_actions(h: *mut c_void, out: *mut i32, cap: usize) -> usize;
     fn drl_ale_screen_size(h: *mut c_void, height: *mut usize, width: *mut usize);
     fn drl_ale_screen_gray(h: *mut c_void, out: *mut u8);
+    fn drl_ale_screen_raw(h: *mut c_void, out: *mut u8);
+    fn drl_ale_gray_palette(h: *mut c_void, out: *mut u8);
     fn drl_ale_clone(h: *mut c_void, data: *mut *const u8) -> usize;
     fn drl_ale_restore(h: *mut c_void, data: *const u8, len: usize, err: *mut c_char, cap: usize) -> i32;
 }
@@ -56,6 +58,8 @@ pub struct Emulator {
     holds: Vec<u8>,
     /// Restores that ran (not skipped).
     restores: u64,
+    /// ALE's grayscale value of each palette index.
+    gray: [u8; 256],
 }
 
 // An ALE instance has no thread affinity; it is only ever used through `&mut self`.
@@ -89,7 +93,9 @@ impl Emulator {
         }
         let (mut height, mut width) = (0, 0);
         unsafe { drl_ale_screen_size(handle, &mut height, &mut width) };
-        Ok(Self { handle, height, width, holds: Vec::new(), restores: 0 })
+        let mut gray = [0u8; 256];
+        unsafe { drl_ale_gray_palette(handle, gray.as_mut_ptr()) };
+        Ok(Self { handle, height, width, holds: Vec::new(), restores: 0, gray })
     }
     /// One emulator frame under the ALE action id `action`; its reward.
     pub fn act(&mut self, action: i32) -> i32 {
@@ -119,8 +125,27 @@ impl Emulator {
     pub fn screen_size(&self) -> (usize, usize) {
         (self.height, self.width)
     }
-    /// Writes the grayscale screen (`height × width` bytes) into `out`.
+    /// Writes the grayscale screen (`height × width` bytes) into `out`: ALE's palette
+    /// indices through ALE's grayscale table, the bytes of [`Emulator::screen_gray_ale`].
     pub fn screen_gray(&self, out: &mut [u8]) {
+        self.screen_raw(out);
+        for v in out.iter_mut() {
+            *v = self.gray[*v as usize];
+        }
+    }
+    /// Writes the screen's palette indices (`height × width` bytes) into `out`; see
+    /// [`Emulator::gray_table`].
+    pub fn screen_raw(&self, out: &mut [u8]) {
+        assert_eq!(out.len(), self.height * self.width, "screen buffer size");
+        unsafe { drl_ale_screen_raw(self.handle, out.as_mut_ptr()) }
+    }
+    /// ALE's grayscale value of each palette index.
+    pub fn gray_table(&self) -> &[u8; 256] {
+        &self.gray
+    }
+    /// The grayscale screen as ALE converts it, pixel by pixel (the reference that
+    /// [`Emulator::screen_gray`] is tested against).
+    pub fn screen_gray_ale(&self, out: &mut [u8]) {
         assert_eq!(out.len(), self.height * self.width, "screen buffer size");
         unsafe { drl_ale_screen_gray(self.handle, out.as_mut_ptr()) }
     }

@@ -26,7 +26,7 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use super::ale::{ACTION_NAMES, Emulator};
-use super::preprocess::{FRAME, FRAME_LEN, Resizer, STACK, max_pool, push_frame, repeat_frame};
+use super::preprocess::{FRAME, FRAME_LEN, Resizer, STACK, max_pool_gray, push_frame_with, repeat_frame};
 use crate::env::{EnvError, Frames, Obs, Outcome, Space, Task};
 use crate::error::{Error, Result, config_err};
 use crate::rng::Rng;
@@ -245,13 +245,13 @@ impl AtariGame {
         &self,
         state: &Obs,
         action: usize,
-        mut sticky: Option<&mut Rng>,
+        sticky: Option<&mut Rng>,
         trace: Option<&mut StepTrace>,
     ) -> std::result::Result<Outcome, EnvError> {
         self.check_action(action)?;
         let frames = self.frames_of(state)?;
         let (emu_state, previous) = frames.snapshot.split_at(frames.snapshot.len() - 1);
-        let mut previous = (previous[0] as usize).min(self.actions.len() - 1);
+        let previous = (previous[0] as usize).min(self.actions.len() - 1);
         let mut lease = self.lease().map_err(|e| EnvError::Emulator(e.to_string()))?;
         let emu = lease.emu();
         emu.restore(emu_state).map_err(|e| EnvError::Emulator(e.to_string()))?;
@@ -260,8 +260,33 @@ impl AtariGame {
             t.executed.clear();
             t.previous = previous;
         }
+        SCRATCH.with_borrow_mut(|scratch| {
+            let pixels = &frames.pixels;
+            self.frames_and_pool(emu, action, previous, sticky, trace, pixels, scratch)
+        })
+    }
+
+    /// The frame-skip loop of [`AtariGame::advance`] from the restored emulator, then the
+    /// max-pool, resize, stack and snapshot, through the thread's `scratch` buffers.
+    #[allow(clippy::too_many_arguments)]
+    fn frames_and_pool(
+        &self,
+        emu: &mut Emulator,
+        action: usize,
+        mut previous: usize,
+        mut sticky: Option<&mut Rng>,
+        mut trace: Option<&mut StepTrace>,
+        stack: &[u8],
+        scratch: &mut Scratch,
+    ) -> std::result::Result<Outcome, EnvError> {
         let (h, w) = self.screen;
-        let mut last_two: [Option<Vec<u8>>; 2] = [None, None];
+        let Scratch { shots, pooled, resize } = scratch;
+        for shot in shots.iter_mut().chain([&mut *pooled]) {
+            shot.resize(h * w, 0);
+        }
+        // The screens grabbed so far this step (the last two frames, or the one the game
+        // ended on), newest in `shots[1]`.
+        let mut grabbed = 0;
         let mut reward = 0.0;
         let n = self.cfg.frameskip;
         let p = self.cfg.repeat_action_probability;
@@ -279,26 +304,37 @@ impl AtariGame {
             reward += emu.act(self.actions[previous]) as f64;
             let over = emu.game_over();
             if k + 2 >= n || over {
-                let mut screen = vec![0u8; h * w];
-                emu.screen_gray(&mut screen);
-                last_two = [last_two[1].take(), Some(screen)];
+                shots.swap(0, 1);
+                emu.screen_raw(&mut shots[1]);
+                grabbed += 1;
             }
             if over {
                 break;
             }
         }
         let terminated = emu.game_over();
-        let newest = last_two[1].take().expect("the last frame is always grabbed");
-        let mut pooled = newest.clone();
-        if let Some(older) = &last_two[0] {
-            max_pool(&newest, older, &mut pooled);
-        }
-        let mut frame = vec![0u8; FRAME_LEN];
-        self.resizer.resize(&pooled, &mut frame);
-        let pixels = push_frame(&frames.pixels, &frame);
+        let older = (grabbed >= 2).then_some(&shots[0][..]);
+        max_pool_gray(emu.gray_table(), &shots[1], older, pooled);
+        let pixels = push_frame_with(stack, |newest| self.resizer.resize_with(pooled, newest, resize));
         let next = self.snapshot(emu, pixels, previous);
         Ok(Outcome { next, reward, terminated })
     }
+}
+
+/// One thread's buffers for [`AtariGame::advance`], reused from step to step: allocating
+/// and zeroing them at every step was about 2% of it.
+#[derive(Default)]
+struct Scratch {
+    /// The last two grabbed screens, as palette indices.
+    shots: [Vec<u8>; 2],
+    /// Their grayscale max-pool.
+    pooled: Vec<u8>,
+    /// The resize's column pass.
+    resize: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
 }
 
 impl Task for AtariGame {

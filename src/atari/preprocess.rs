@@ -19,6 +19,27 @@ pub fn max_pool(a: &[u8], b: &[u8], out: &mut [u8]) {
     }
 }
 
+/// The grayscale max-pool of two screens of palette indices, through `gray` (an
+/// index's grayscale value): `out[i] = max(gray[newest[i]], gray[older[i]])`, or
+/// `gray[newest[i]]` alone without an older screen. One pass over the indices, which is
+/// [`max_pool`] of the two converted screens, without converting them first.
+pub fn max_pool_gray(gray: &[u8; 256], newest: &[u8], older: Option<&[u8]>, out: &mut [u8]) {
+    assert_eq!(newest.len(), out.len(), "max_pool_gray: buffers differ in length");
+    match older {
+        Some(older) => {
+            assert_eq!(older.len(), out.len(), "max_pool_gray: buffers differ in length");
+            for ((o, &x), &y) in out.iter_mut().zip(newest).zip(older) {
+                *o = gray[x as usize].max(gray[y as usize]);
+            }
+        }
+        None => {
+            for (o, &x) in out.iter_mut().zip(newest) {
+                *o = gray[x as usize];
+            }
+        }
+    }
+}
+
 /// Most source pixels one output pixel covers on an axis: a scale below 3 covers at most 4.
 const TAPS: usize = 4;
 
@@ -60,23 +81,50 @@ pub struct Resizer {
     height: usize,
     width: usize,
     rows: Axis,
-    cols: Axis,
+    /// The column taps by slot: `col_at[k][o]` and `col_w[k][o]` are output column `o`'s
+    /// `k`-th tap, so that the column pass runs one vector loop per slot.
+    col_at: [[usize; FRAME]; TAPS],
+    col_w: [[f32; FRAME]; TAPS],
 }
 
 impl Resizer {
     /// A resizer for `height × width` screens (each side less than 3 × 84).
     pub fn new(height: usize, width: usize) -> Self {
-        Self { height, width, rows: Axis::new(height, FRAME), cols: Axis::new(width, FRAME) }
+        let cols = Axis::new(width, FRAME);
+        let (mut col_at, mut col_w) = ([[0; FRAME]; TAPS], [[0.0; FRAME]; TAPS]);
+        for (o, taps) in cols.taps.iter().enumerate() {
+            for (k, &(i, w)) in taps.iter().enumerate() {
+                (col_at[k][o], col_w[k][o]) = (i, w);
+            }
+        }
+        Self { height, width, rows: Axis::new(height, FRAME), col_at, col_w }
     }
     /// Resizes `src` (`height × width`) into `out` ([`FRAME_LEN`] bytes), rounding to nearest.
     pub fn resize(&self, src: &[u8], out: &mut [u8]) {
+        self.resize_with(src, out, &mut Vec::new());
+    }
+    /// [`Resizer::resize`] with `tmp` as its working buffer, reused across calls.
+    pub fn resize_with(&self, src: &[u8], out: &mut [u8], tmp: &mut Vec<f32>) {
         assert_eq!(out.len(), FRAME_LEN, "resize: output must be 84 x 84");
         assert_eq!(src.len(), self.height * self.width, "resize: input size");
         // Columns first, into `height × 84`; then rows, a weighted sum of whole rows.
-        let mut tmp = vec![0f32; self.height * FRAME];
+        // Each column output is `((−0 + p₀) + p₁) + …` over its taps in order, as a
+        // scalar `sum` of them gives, but one tap slot at a time over all 84 outputs, so that
+        // the multiply-adds vectorise (the scalar gathers were 7% of an Atari step). Unused
+        // slots read pixel 0 with weight 0 and add +0, as the scalar sum's padding did.
+        tmp.clear();
+        tmp.resize(self.height * FRAME, 0.0);
+        let mut pixel = [0f32; FRAME];
         for (line, dst) in src.chunks_exact(self.width).zip(tmp.chunks_exact_mut(FRAME)) {
-            for (d, taps) in dst.iter_mut().zip(&self.cols.taps) {
-                *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
+            let dst: &mut [f32; FRAME] = dst.try_into().expect("84 wide");
+            dst.fill(-0.0);
+            for (at, w) in self.col_at.iter().zip(&self.col_w) {
+                for (p, &i) in pixel.iter_mut().zip(at) {
+                    *p = line[i] as f32;
+                }
+                for ((d, &p), &w) in dst.iter_mut().zip(&pixel).zip(w) {
+                    *d += p * w;
+                }
             }
         }
         let mut acc = [0f32; FRAME];
@@ -97,10 +145,17 @@ impl Resizer {
 
 /// The stack after `old` with `frame` pushed as the newest: drops the oldest frame.
 pub fn push_frame(old: &[u8], frame: &[u8]) -> Vec<u8> {
+    push_frame_with(old, |newest| newest.copy_from_slice(frame))
+}
+
+/// The stack after `old` with a newest frame that `write` fills in place
+/// ([`FRAME_LEN`] bytes), so that the frame is never built apart and copied.
+pub fn push_frame_with(old: &[u8], write: impl FnOnce(&mut [u8])) -> Vec<u8> {
     assert_eq!(old.len(), STACK * FRAME_LEN, "push_frame: stack size");
     let mut out = Vec::with_capacity(old.len());
     out.extend_from_slice(&old[FRAME_LEN..]);
-    out.extend_from_slice(frame);
+    out.resize(old.len(), 0);
+    write(&mut out[(STACK - 1) * FRAME_LEN..]);
     out
 }
 
@@ -130,6 +185,35 @@ mod tests {
                 assert!((s - 1.0).abs() < 1e-5, "{src}->{dst}: {s}");
             }
         }
+    }
+
+    #[test]
+    fn the_vectorised_column_pass_gives_the_scalar_sums_bits() {
+        // The column pass as it was: each output the scalar sum of its taps, in order.
+        let (h, w) = (210, 160);
+        let r = Resizer::new(h, w);
+        let cols = Axis::new(w, FRAME);
+        let mut state = 12345u32;
+        let src: Vec<u8> = (0..h * w)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (state >> 24) as u8
+            })
+            .collect();
+        let mut want = vec![0f32; h * FRAME];
+        for (line, dst) in src.chunks_exact(w).zip(want.chunks_exact_mut(FRAME)) {
+            for (d, taps) in dst.iter_mut().zip(&cols.taps) {
+                *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
+            }
+        }
+        let (mut out, mut tmp) = (vec![0u8; FRAME_LEN], vec![]);
+        r.resize_with(&src, &mut out, &mut tmp);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&tmp), bits(&want));
+        // A reused buffer gives the same frame.
+        let mut again = vec![0u8; FRAME_LEN];
+        r.resize_with(&src, &mut again, &mut tmp);
+        assert_eq!(again, out);
     }
 
     #[test]
