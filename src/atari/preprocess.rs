@@ -81,23 +81,13 @@ pub struct Resizer {
     height: usize,
     width: usize,
     rows: Axis,
-    /// The column taps by slot: `col_at[k][o]` and `col_w[k][o]` are output column `o`'s
-    /// `k`-th tap, so that the column pass runs one vector loop per slot.
-    col_at: [[usize; FRAME]; TAPS],
-    col_w: [[f32; FRAME]; TAPS],
+    cols: Axis,
 }
 
 impl Resizer {
     /// A resizer for `height × width` screens (each side less than 3 × 84).
     pub fn new(height: usize, width: usize) -> Self {
-        let cols = Axis::new(width, FRAME);
-        let (mut col_at, mut col_w) = ([[0; FRAME]; TAPS], [[0.0; FRAME]; TAPS]);
-        for (o, taps) in cols.taps.iter().enumerate() {
-            for (k, &(i, w)) in taps.iter().enumerate() {
-                (col_at[k][o], col_w[k][o]) = (i, w);
-            }
-        }
-        Self { height, width, rows: Axis::new(height, FRAME), col_at, col_w }
+        Self { height, width, rows: Axis::new(height, FRAME), cols: Axis::new(width, FRAME) }
     }
     /// Resizes `src` (`height × width`) into `out` ([`FRAME_LEN`] bytes), rounding to nearest.
     pub fn resize(&self, src: &[u8], out: &mut [u8]) {
@@ -108,23 +98,11 @@ impl Resizer {
         assert_eq!(out.len(), FRAME_LEN, "resize: output must be 84 x 84");
         assert_eq!(src.len(), self.height * self.width, "resize: input size");
         // Columns first, into `height × 84`; then rows, a weighted sum of whole rows.
-        // Each column output is `((−0 + p₀) + p₁) + …` over its taps in order, as a
-        // scalar `sum` of them gives, but one tap slot at a time over all 84 outputs, so that
-        // the multiply-adds vectorise (the scalar gathers were 7% of an Atari step). Unused
-        // slots read pixel 0 with weight 0 and add +0, as the scalar sum's padding did.
         tmp.clear();
         tmp.resize(self.height * FRAME, 0.0);
-        let mut pixel = [0f32; FRAME];
         for (line, dst) in src.chunks_exact(self.width).zip(tmp.chunks_exact_mut(FRAME)) {
-            let dst: &mut [f32; FRAME] = dst.try_into().expect("84 wide");
-            dst.fill(-0.0);
-            for (at, w) in self.col_at.iter().zip(&self.col_w) {
-                for (p, &i) in pixel.iter_mut().zip(at) {
-                    *p = line[i] as f32;
-                }
-                for ((d, &p), &w) in dst.iter_mut().zip(&pixel).zip(w) {
-                    *d += p * w;
-                }
+            for (d, taps) in dst.iter_mut().zip(&self.cols.taps) {
+                *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
             }
         }
         let mut acc = [0f32; FRAME];
@@ -188,32 +166,15 @@ mod tests {
     }
 
     #[test]
-    fn the_vectorised_column_pass_gives_the_scalar_sums_bits() {
-        // The column pass as it was: each output the scalar sum of its taps, in order.
-        let (h, w) = (210, 160);
-        let r = Resizer::new(h, w);
-        let cols = Axis::new(w, FRAME);
-        let mut state = 12345u32;
-        let src: Vec<u8> = (0..h * w)
-            .map(|_| {
-                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (state >> 24) as u8
-            })
-            .collect();
-        let mut want = vec![0f32; h * FRAME];
-        for (line, dst) in src.chunks_exact(w).zip(want.chunks_exact_mut(FRAME)) {
-            for (d, taps) in dst.iter_mut().zip(&cols.taps) {
-                *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
-            }
-        }
-        let (mut out, mut tmp) = (vec![0u8; FRAME_LEN], vec![]);
-        r.resize_with(&src, &mut out, &mut tmp);
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&tmp), bits(&want));
-        // A reused buffer gives the same frame.
-        let mut again = vec![0u8; FRAME_LEN];
+    fn a_reused_buffer_gives_the_same_frame() {
+        let r = Resizer::new(210, 160);
+        let src: Vec<u8> = (0..210 * 160).map(|i| (i * 37 % 251) as u8).collect();
+        let (mut first, mut again, mut fresh) = (vec![0u8; FRAME_LEN], vec![0u8; FRAME_LEN], vec![0u8; FRAME_LEN]);
+        let mut tmp = vec![];
+        r.resize_with(&src, &mut first, &mut tmp);
         r.resize_with(&src, &mut again, &mut tmp);
-        assert_eq!(again, out);
+        r.resize(&src, &mut fresh);
+        assert_eq!((&first, &again), (&fresh, &fresh));
     }
 
     #[test]
