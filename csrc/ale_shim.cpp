@@ -127,10 +127,14 @@ void drl_ale_screen_raw(void* h, uint8_t* out) {
     std::memcpy(out, screen.getArray(), screen.width() * screen.height());
 }
 
-// Writes ALE's grayscale value of each of the 256 palette indices into `out`.
+// Writes ALE's grayscale value of each of the 256 palette indices into `out`. ALE's palette
+// stores each colour at an even index and its gray at the odd index after it, and its
+// grayscale screen reads the gray of pixel value p at p + 1 (`getGrayscale(p)`); screen
+// pixels are always even. `getRGB(i | 1)` reads that same entry for every even i, and an
+// entry in bounds for every odd one (`getGrayscale(255)` would read one past the table).
 void drl_ale_gray_palette(void* h, uint8_t* out) {
     auto& palette = static_cast<Handle*>(h)->ale.theOSystem->colourPalette();
-    for (int i = 0; i < 256; ++i) out[i] = palette.getGrayscale(i);
+    for (int i = 0; i < 256; ++i) out[i] = static_cast<uint8_t>(palette.getRGB(i | 1) & 0xFF);
 }
 
 // Serialises the emulator state, without the ALE random generator, into the handle;

@@ -313,6 +313,9 @@ impl AtariGame {
             }
         }
         let terminated = emu.game_over();
+        // The last frame is always grabbed (a frame skip is at least 2: `validate`), so
+        // `shots[1]` is this step's screen, never a stale one from the thread's last step.
+        debug_assert!(grabbed > 0, "no screen grabbed in a step");
         let older = (grabbed >= 2).then_some(&shots[0][..]);
         max_pool_gray(emu.gray_table(), &shots[1], older, pooled);
         let pixels = push_frame_with(stack, |newest| self.resizer.resize_with(pooled, newest, resize));

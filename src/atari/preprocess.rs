@@ -167,14 +167,27 @@ mod tests {
 
     #[test]
     fn a_reused_buffer_gives_the_same_frame() {
-        let r = Resizer::new(210, 160);
-        let src: Vec<u8> = (0..210 * 160).map(|i| (i * 37 % 251) as u8).collect();
-        let (mut first, mut again, mut fresh) = (vec![0u8; FRAME_LEN], vec![0u8; FRAME_LEN], vec![0u8; FRAME_LEN]);
-        let mut tmp = vec![];
-        r.resize_with(&src, &mut first, &mut tmp);
-        r.resize_with(&src, &mut again, &mut tmp);
-        r.resize(&src, &mut fresh);
-        assert_eq!((&first, &again), (&fresh, &fresh));
+        // The buffer holds another screen's columns, and then another size's: each frame
+        // must still be the one a fresh buffer gives.
+        let (r, small) = (Resizer::new(210, 160), Resizer::new(100, 90));
+        let a: Vec<u8> = (0..210 * 160).map(|i| (i * 37 % 251) as u8).collect();
+        let b: Vec<u8> = (0..210 * 160).map(|i| (i * 91 % 241) as u8).collect();
+        let c: Vec<u8> = (0..100 * 90).map(|i| (i * 13 % 239) as u8).collect();
+        let fresh = |r: &Resizer, src: &[u8]| {
+            let mut out = vec![0u8; FRAME_LEN];
+            r.resize(src, &mut out);
+            out
+        };
+        let (mut out, mut tmp) = (vec![0u8; FRAME_LEN], vec![]);
+        r.resize_with(&a, &mut out, &mut tmp);
+        assert_eq!(out, fresh(&r, &a));
+        r.resize_with(&b, &mut out, &mut tmp);
+        assert_eq!(out, fresh(&r, &b));
+        assert_ne!(fresh(&r, &a), fresh(&r, &b));
+        small.resize_with(&c, &mut out, &mut tmp);
+        assert_eq!(out, fresh(&small, &c));
+        r.resize_with(&a, &mut out, &mut tmp);
+        assert_eq!(out, fresh(&r, &a));
     }
 
     #[test]

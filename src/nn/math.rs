@@ -91,7 +91,7 @@ unsafe fn soft_bounded_std_avx2(raw: &[f32], max: f32, min: f32, out: &mut [f32]
 
 /// In five passes over `out`, each a short loop. As one loop with the whole chain per value
 /// (two softplus and an `exp`, about 100 operations) the vectorised body spilled and ran at
-/// half the speed of its parts (measured: 12.5 ns a value, against 2.8 for a softplus pass
+/// half the speed of its parts (measured: 12.8 ns a value, against 2.8 for a softplus pass
 /// and 0.7 for an `exp` pass). The operations and their order are the same, so the bits are.
 #[inline(always)]
 fn soft_bounded_std_generic(raw: &[f32], max: f32, min: f32, out: &mut [f32]) {

@@ -587,7 +587,8 @@ fn accumulate2<const W: usize, const FMA: bool>(
     // the bounds checks were a fifth of its instructions: the masks are copied with any bit
     // at or past `inp` cleared, and the slices are long enough for every index below it.
     let inp = layer.inp;
-    assert!(inp <= kernel::SPAN && x0.len() >= inp && x1.len() >= inp && layer.wt.len() >= inp * pad);
+    assert!(inp <= kernel::SPAN && x0.len() >= inp && x1.len() >= inp);
+    assert!(inp.checked_mul(pad).is_some_and(|n| layer.wt.len() >= n));
     assert!(o0 + W <= pad);
     let mut below = [0u64; kernel::SPAN / 64];
     for (j, (dst, &m)) in below.iter_mut().zip(masks).enumerate() {
@@ -774,19 +775,28 @@ mod tests {
     #[test]
     fn mask_bits_past_the_inputs_are_never_read() {
         // The loop reads without bounds checks; its safety rests on clearing every bit at or
-        // past `inp` first. Masks with all bits set must give the all-inputs sum, and no
-        // read past the 20 inputs or their weights.
+        // past `inp` first. Here the rows and the weights go on past `inp` (so a stray read
+        // stays in bounds) with NaN there: any bit left set would turn its output NaN. All
+        // masks are all ones; inp = 20 ends inside the first word, 100 inside the second,
+        // 128 on a word's end.
         let mut rng = crate::rng::seeded(2, crate::rng::Stream::Init);
-        let mlp = Mlp::new(20, &[], 32, &mut rng).unwrap();
-        let layer = &mlp.fast[0];
-        let x0: Vec<f32> = (0..20).map(|i| i as f32 * 0.1 - 1.0).collect();
-        let x1: Vec<f32> = (0..20).map(|i| 0.5 - i as f32 * 0.05).collect();
-        let (mut a0, mut a1, mut b0, mut b1) = ([0.0; COLS], [0.0; COLS], [0.0; COLS], [0.0; COLS]);
-        accumulate2::<COLS, false>(layer, 0, &[u64::MAX; kernel::SPAN / 64], &x0, &x1, &mut a0, &mut a1);
-        accumulate2::<COLS, false>(layer, 0, &[(1 << 20) - 1], &x0, &x1, &mut b0, &mut b1);
-        assert_eq!((a0, a1), (b0, b1));
-        let want: Vec<f32> =
-            (0..COLS).map(|o| (0..20).fold(layer.b[o], |acc, i| acc + x0[i] * layer.wt[i * layer.pad + o])).collect();
-        assert_eq!(a0.to_vec(), want);
+        for inp in [20, 100, 128] {
+            let (pad, span) = (COLS, kernel::SPAN);
+            let mut wt: Vec<f32> = (0..span * pad).map(|_| rng.random_range(-1.0..1.0f32)).collect();
+            wt[inp * pad..].fill(f32::NAN);
+            let b: Vec<f32> = (0..pad).map(|_| rng.random_range(-1.0..1.0f32)).collect();
+            let layer = Dense { wt, b, inp, out: pad, pad };
+            let row = |s: f32| -> Vec<f32> {
+                (0..span).map(|i| if i < inp { s * i as f32 - 1.0 } else { f32::NAN }).collect()
+            };
+            let (x0, x1) = (row(0.03), row(-0.02));
+            let (mut a0, mut a1) = ([0.0; COLS], [0.0; COLS]);
+            accumulate2::<COLS, false>(&layer, 0, &[u64::MAX; kernel::SPAN / 64], &x0, &x1, &mut a0, &mut a1);
+            let want = |x: &[f32]| -> Vec<f32> {
+                (0..COLS).map(|o| (0..inp).fold(layer.b[o], |acc, i| acc + x[i] * layer.wt[i * pad + o])).collect()
+            };
+            assert_eq!(a0.to_vec(), want(&x0), "inp {inp}, row 0");
+            assert_eq!(a1.to_vec(), want(&x1), "inp {inp}, row 1");
+        }
     }
 }
