@@ -304,6 +304,64 @@ fn our_grayscale_and_pool_give_ales_bytes_on_every_paper_game() {
     }
 }
 
+/// The newest frame a step from `state` should push, rebuilt apart: a fresh emulator
+/// restores the state's snapshot, replays the frames the step's trace says it applied, and
+/// pools ALE's own grayscale of the last two frames (or of the one the game ended on).
+fn rebuilt_frame(game: &AtariGame, state: &Obs, trace: &StepTrace) -> Vec<u8> {
+    let Obs::Image(f) = state else { panic!("not an image") };
+    let mut emu = Emulator::load(game.rom()).unwrap();
+    emu.restore(&f.snapshot[..f.snapshot.len() - 1]).unwrap();
+    let (h, w) = emu.screen_size();
+    let n = game.config().frameskip;
+    let mut grabbed: Vec<Vec<u8>> = vec![];
+    for (k, &a) in trace.executed.iter().enumerate() {
+        emu.act(game.ale_actions()[a]);
+        if k + 2 >= n || emu.game_over() {
+            let mut screen = vec![0u8; h * w];
+            emu.screen_gray_ale(&mut screen);
+            grabbed.push(screen);
+        }
+    }
+    let newest = grabbed.pop().expect("the last frame is grabbed");
+    let mut pooled = newest.clone();
+    if let Some(older) = grabbed.pop() {
+        max_pool(&newest, &older, &mut pooled);
+    }
+    let mut frame = vec![0u8; FRAME_LEN];
+    Resizer::new(h, w).resize(&pooled, &mut frame);
+    frame
+}
+
+#[test]
+fn a_step_pushes_the_pool_of_its_last_frames_also_when_the_game_ends_inside_it() {
+    // Freeway ends on its clock. With an odd frame skip, the end falls before the step's
+    // last two frames for some skip; there the step must pool the one frame the game ended
+    // on, not a screen left over from an earlier step.
+    let mut ended_early = 0;
+    for frameskip in [5, 7, 9] {
+        let cfg = AtariConfig { frameskip, noop_max: 0, ..no_sticky() };
+        let game = AtariGame::new("freeway", cfg).unwrap();
+        let mut state = game.initial_state(&mut seeded(0, Stream::Env));
+        let mut rng = seeded(9, Stream::Policy);
+        for step in 0.. {
+            let mut trace = StepTrace::default();
+            let a = rng.random_range(0..game.num_actions());
+            let out = game.advance(&state, a, None, Some(&mut trace)).unwrap();
+            // Every 50th step, and every step near the end, is rebuilt apart.
+            if step % 50 == 0 || out.terminated {
+                let newest = &pixels(&out.next)[3 * FRAME_LEN..];
+                assert!(newest == rebuilt_frame(&game, &state, &trace), "skip {frameskip}, step {step}");
+            }
+            if out.terminated {
+                ended_early += (trace.executed.len() + 2 <= frameskip) as usize;
+                break;
+            }
+            state = out.next;
+        }
+    }
+    assert!(ended_early > 0, "no episode ended before its step's last two frames");
+}
+
 #[test]
 fn delay_wrapper_on_an_atari_game_shows_the_state_d_steps_late() {
     let d = 5;
