@@ -121,13 +121,9 @@ impl Resizer {
     }
 }
 
-/// The stack after `old` with `frame` pushed as the newest: drops the oldest frame.
-pub fn push_frame(old: &[u8], frame: &[u8]) -> Vec<u8> {
-    push_frame_with(old, |newest| newest.copy_from_slice(frame))
-}
-
 /// The stack after `old` with a newest frame that `write` fills in place
-/// ([`FRAME_LEN`] bytes), so that the frame is never built apart and copied.
+/// ([`FRAME_LEN`] bytes): drops the oldest frame, and the new one is never built apart and
+/// copied.
 pub fn push_frame_with(old: &[u8], write: impl FnOnce(&mut [u8])) -> Vec<u8> {
     assert_eq!(old.len(), STACK * FRAME_LEN, "push_frame: stack size");
     let mut out = Vec::with_capacity(old.len());
