@@ -178,25 +178,29 @@ fn ddqn_updates_fit_a_fixed_batch() {
 }
 
 #[test]
-fn training_is_deterministic_for_a_seed() {
+fn training_is_deterministic_for_a_seed_on_one_thread_or_two() {
     let game = Arc::new(AtariGame::new("freeway", AtariConfig::default()).unwrap());
     let mut cfg =
         AtariTrainConfig { steps: 48, delay: 3, amdp: true, eval_every: 0, seed: 3, ..AtariTrainConfig::default() };
     cfg.ddqn.learning_starts = 24;
-    let run = || {
-        let (net, summary) = train(&game, &cfg, None, &indicatif::ProgressBar::hidden()).unwrap();
+    let run = |threads: usize| {
+        let workers = delayrl::par::Workers::new(threads);
+        let (net, summary) = train(&game, &cfg, None, &indicatif::ProgressBar::hidden(), &workers).unwrap();
         let x = random_input(1, 3 * game.num_actions(), 1);
         let (mut q, mut ws) = (vec![], Workspace::default());
         net.predict(&x, 1, &mut q, &mut ws);
         (q, summary.updates)
     };
-    let (a, updates) = run();
+    let (a, updates) = run(1);
     // Updates at steps 24, 28, …, 44: from learning_starts on, every train_freq steps.
     assert_eq!(updates, 6);
-    assert_eq!(a, run().0);
+    assert_eq!(a, run(1).0);
+    // The products and patch copies split over two threads give the same bits.
+    let b = run(2).0;
+    assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "{a:?} on one thread, {b:?} on two");
     // q* is trained without delay; asking otherwise is an error, not a silent change.
     let bad = AtariTrainConfig { amdp: false, delay: 5, ..cfg.clone() };
-    assert!(train(&game, &bad, None, &indicatif::ProgressBar::hidden()).is_err());
+    assert!(train(&game, &bad, None, &indicatif::ProgressBar::hidden(), &delayrl::par::Workers::new(1)).is_err());
 }
 
 #[test]

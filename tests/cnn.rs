@@ -39,14 +39,20 @@ fn assert_close_per_tensor(net: &NatureCnn, a: &[f32], b: &[f32], rel: f32, what
 }
 
 #[test]
-fn fused_forward_matches_candles_graph_and_predict_bit_for_bit() {
-    for (actions, extra, rows) in [(6, 0, 3), (4, 12, 2)] {
-        let net = NatureCnn::new(actions, extra, &mut seeded(1, Stream::Init)).unwrap();
+fn fused_forward_matches_candles_graph_and_predict_bit_for_bit_on_one_thread_or_two() {
+    // Predict runs conv1 two images at a time, the training pass on the whole batch; two
+    // threads split both. Every combination must give the one-thread training pass's bits.
+    for (actions, extra, rows) in [(6, 0, 3), (4, 12, 2), (5, 0, 7)] {
+        let mut net = NatureCnn::new(actions, extra, &mut seeded(1, Stream::Init)).unwrap();
         let x = inputs(rows, extra, 2);
         let (mut tape, mut out, mut ws) = (CnnTape::default(), vec![], Workspace::default());
         let q = net.forward_tape(&x, rows, &mut tape).to_vec();
-        net.predict(&x, rows, &mut out, &mut ws);
-        assert_eq!(q, out, "predict and the training forward pass differ");
+        for threads in [1, 2] {
+            net.set_workers(delayrl::par::Workers::new(threads));
+            net.predict(&x, rows, &mut out, &mut ws);
+            assert_eq!(q, out, "predict on {threads} thread(s) and the training forward pass differ");
+            assert_eq!(q, net.forward_tape(&x, rows, &mut tape), "the training pass on {threads} thread(s)");
+        }
         let want = net.forward_rows(&x, rows).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
         for (a, b) in q.iter().zip(&want) {
             assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{a} vs candle's {b}");
@@ -151,4 +157,23 @@ fn ddqn_updates_on_both_backends_agree() {
             at += n;
         }
     }
+}
+
+#[test]
+fn fused_updates_on_two_threads_land_on_the_one_thread_weights() {
+    let cfg = DdqnConfig { learning_rate: 1e-4, ..DdqnConfig::atari() };
+    let run = |threads: usize| {
+        let mut init = seeded(6, Stream::Init);
+        let (mut online, mut target) =
+            (NatureCnn::new(4, 8, &mut init).unwrap(), NatureCnn::new(4, 8, &mut init).unwrap());
+        let workers = delayrl::par::Workers::new(threads);
+        online.set_workers(workers.clone());
+        target.set_workers(workers);
+        let mut dqn = Ddqn::with_backend(online, target, 0.99, cfg.clone(), Backend::Fused).unwrap();
+        let losses: Vec<u32> = (0..3).map(|step| dqn.update(&batch(8, 4, 8, step)).unwrap().to_bits()).collect();
+        (losses, Fused::theta(dqn.q()).to_vec())
+    };
+    let (one, two) = (run(1), run(2));
+    assert_eq!(one.0, two.0, "losses");
+    assert!(one.1.iter().zip(&two.1).all(|(a, b)| a.to_bits() == b.to_bits()), "weights differ");
 }

@@ -11,6 +11,7 @@ use crate::env::{AugmentedState, DelayConfig, Delayed, DelayedVectorEnv, Obs, Ta
 use crate::error::Result;
 use crate::nn::NatureCnn;
 use crate::nn::cnn::PIXELS;
+use crate::par::Workers;
 use crate::policy::{CnnQ, Smbs, SmbsConfig};
 use crate::q::{Backend, Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use crate::rng::{RngExt, Stream, seeded};
@@ -116,9 +117,12 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize, reference: bool) -> Resul
         state = if out.terminated { task.initial_state(&mut rng) } else { out.next };
     }
     let mut batch = Batch::default();
-    let mut time_updates = |backend| -> Result<(f64, Ddqn<NatureCnn>)> {
+    let mut time_updates = |backend, threads: usize| -> Result<(f64, Ddqn<NatureCnn>)> {
         let mut init = seeded(0, Stream::Init);
-        let (online, target) = (NatureCnn::new(n, 0, &mut init)?, NatureCnn::new(n, 0, &mut init)?);
+        let (mut online, mut target) = (NatureCnn::new(n, 0, &mut init)?, NatureCnn::new(n, 0, &mut init)?);
+        let workers = Workers::new(threads);
+        online.set_workers(workers.clone());
+        target.set_workers(workers);
         let mut dqn = Ddqn::with_backend(online, target, task.gamma(), DdqnConfig::atari(), backend)?;
         let mut rng = seeded(1, Stream::Replay);
         // One update first, so that buffers have grown.
@@ -131,8 +135,15 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize, reference: bool) -> Resul
         }
         Ok((t.elapsed().as_secs_f64() * 1e6 / updates as f64, dqn))
     };
-    let (update_us, dqn) = time_updates(Backend::Fused)?;
-    let candle_update_us = if reference { Some(time_updates(Backend::Candle)?.0) } else { None };
+    let (update_us, dqn) = time_updates(Backend::Fused, 1)?;
+    let (update_us_2, dqn_2) = time_updates(Backend::Fused, 2)?;
+    // Same seeds, same batches: the two-thread update must land on the same weights.
+    if dqn.q().theta() != dqn_2.q().theta() {
+        return Err(crate::error::Error::Mismatch(
+            "bench-atari: the CNN's update on 2 threads gave other weights than on 1".into(),
+        ));
+    }
+    let candle_update_us = if reference { Some(time_updates(Backend::Candle, 1)?.0) } else { None };
     let x: Vec<f32> = batch.obs[..].iter().copied().cycle().take(m * PIXELS).collect();
     let (mut out, mut ws) = (vec![], crate::nn::Workspace::default());
     crate::nn::Network::predict(dqn.q(), &x, m, &mut out, &mut ws);
@@ -143,7 +154,7 @@ pub fn bench_cnn(game: &str, updates: usize, m: usize, reference: bool) -> Resul
     }
     let q_us = t.elapsed().as_secs_f64() * 1e6 / reps as f64;
     let gflops = cnn_update_flops(32, n) / update_us / 1e3;
-    Ok(CnnBench { update_us, candle_update_us, q_us, gflops, peak_gflops: super::gemm_peak_gflops() })
+    Ok(CnnBench { update_us, update_us_2, candle_update_us, q_us, gflops, peak_gflops: super::gemm_peak_gflops() })
 }
 
 /// The arithmetic of one DDQN update of the Nature CNN on `batch` rows: three forward
@@ -162,8 +173,11 @@ pub fn cnn_update_flops(batch: usize, actions: usize) -> f64 {
 /// What [`bench_cnn`] measured, in microseconds.
 #[derive(Clone, Copy, Debug)]
 pub struct CnnBench {
-    /// One DDQN update (batch 32) on the fused trainer, the default.
+    /// One DDQN update (batch 32) on the fused trainer, one thread.
     pub update_us: f64,
+    /// The same update with the products split over two threads
+    /// ([`NatureCnn::set_workers`]).
+    pub update_us_2: f64,
     /// The same update through candle's graph and `AdamW`, when asked for.
     pub candle_update_us: Option<f64>,
     /// Q of `m` states.

@@ -267,6 +267,7 @@ fn train_one(
     out: &Path,
     item: &TrainItem,
     bar: &indicatif::ProgressBar,
+    workers: &crate::par::Workers,
 ) -> Result<()> {
     // A trained network is reused only for the config that trained it.
     if trained(sc, out, item) {
@@ -276,16 +277,27 @@ fn train_one(
     let cfg = sc.train_config(item.amdp_delay.unwrap_or(0), item.amdp_delay.is_some());
     let dir = RunDir::recreate(item.dir(out).path())?;
     dir.write_config(&cfg)?;
-    train(game, &cfg, Some(&dir), bar)?;
+    train(game, &cfg, Some(&dir), bar, workers)?;
     Ok(())
+}
+
+/// The cores this process may use (1 when unknown).
+fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// Stage one: every `q*` and AMDP network, `jobs` at a time; finished runs are kept.
 fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
     let items = train_items(sc);
     let bar = progress((items.len() * sc.steps) as u64, "atari train");
-    let trained =
-        crate::par::map(&items, jobs, |item| train_one(sc, &game_of(games, item.game)?, out, item, &bar), || {});
+    // The CNN's passes take the cores the parallel runs leave (the bits do not depend on it).
+    let workers = crate::par::Workers::new((available_cores() / jobs).max(1));
+    let trained = crate::par::map(
+        &items,
+        jobs,
+        |item| train_one(sc, &game_of(games, item.game)?, out, item, &bar, &workers),
+        || {},
+    );
     bar.finish_and_clear();
     trained.into_iter().collect::<Result<Vec<()>>>()?;
     Ok(())
@@ -322,8 +334,7 @@ fn cached_eval(sc: &AtariScale, out: &Path, g: &str, d: usize, method: Method) -
 fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let evals = eval_items(sc);
     // SMBS's rollouts take the cores the parallel evaluations leave.
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let workers = (cores / jobs).max(1);
+    let workers = (available_cores() / jobs).max(1);
     let bar = progress(evals.len() as u64, "atari eval");
     let results = crate::par::map(
         &evals,
@@ -435,7 +446,7 @@ pub fn run_item(scale: Scale, out: &Path, stage: Stage, index: usize) -> Result<
             let items = train_items(&sc);
             let item = items.get(index).ok_or_else(|| past_last(index, items.len()))?;
             let Some((_lock, game)) = start(format!("train-{index}"), item.game)? else { return Ok(()) };
-            train_one(&sc, &game, out, item, &indicatif::ProgressBar::hidden())
+            train_one(&sc, &game, out, item, &indicatif::ProgressBar::hidden(), &crate::par::Workers::new(1))
         }
         Stage::Eval => {
             let items = eval_items(&sc);

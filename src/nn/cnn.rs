@@ -29,6 +29,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use candle_core::{DType, Device, Tensor, Var};
 
 use super::{Fused, Network, NnError, Trainable, Workspace};
+use crate::par::Workers;
 use crate::rng::{Rng, RngExt};
 
 mod fused;
@@ -64,6 +65,9 @@ pub struct NatureCnn {
     /// conv2's and conv3's weights in the fused pass's patch order, derived from `theta`
     /// (see `cnn::fused`); refreshed by `refresh`.
     w_patch: [Vec<f32>; 2],
+    /// The threads the fused passes split their large products and patch copies over
+    /// (one by default); the bits do not depend on how many ([`NatureCnn::set_workers`]).
+    workers: Workers,
 }
 
 /// Side of each layer's output: 84 → 20 → 9 → 7.
@@ -92,23 +96,30 @@ fn patch_indices(side: usize, c: usize, k: usize, stride: usize) -> Vec<u32> {
 /// conv1's patches of `rows` inputs (each `[4, 84, 84]` pixels, the rows `stride` values
 /// apart) as `[rows · 400, 256]`, weight order `(channel, ky, kx)`, into `cols`.
 fn first_patches(x: &[f32], rows: usize, row_stride: usize, cols: &mut Vec<f32>) {
+    // Every value is written below, so a buffer of the right size is reused as it is.
+    if cols.len() != rows * FIRST_PATCHES {
+        cols.clear();
+        cols.resize(rows * FIRST_PATCHES, 0.0);
+    }
+    first_patches_into(x, 0, row_stride, cols);
+}
+
+/// Values of one input's conv1 patches.
+const FIRST_PATCHES: usize = SIDES[1] * SIDES[1] * INPUT[0] * CONVS[0].1 * CONVS[0].1;
+
+/// [`first_patches`] of the inputs from `first` on, as many as `cols` has room for.
+fn first_patches_into(x: &[f32], first: usize, row_stride: usize, cols: &mut [f32]) {
     let (side, c, k, stride, out) = (SIDES[0], INPUT[0], CONVS[0].1, CONVS[0].2, SIDES[1]);
     let width = c * k * k;
-    // Every value is written below, so a buffer of the right size is reused as it is.
-    if cols.len() != rows * out * out * width {
-        cols.clear();
-        cols.resize(rows * out * out * width, 0.0);
-    }
-    for r in 0..rows {
-        let img = &x[r * row_stride..r * row_stride + PIXELS];
-        for oy in 0..out {
-            for ox in 0..out {
-                let dst = &mut cols[((r * out + oy) * out + ox) * width..][..width];
-                for ch in 0..c {
-                    for ky in 0..k {
-                        let src = ch * side * side + (oy * stride + ky) * side + ox * stride;
-                        dst[(ch * k + ky) * k..][..k].copy_from_slice(&img[src..src + k]);
-                    }
+    for (r, patches) in cols.chunks_exact_mut(FIRST_PATCHES).enumerate() {
+        let start = (first + r) * row_stride;
+        let img = &x[start..start + PIXELS];
+        for (pos, dst) in patches.chunks_exact_mut(width).enumerate() {
+            let (oy, ox) = (pos / out, pos % out);
+            for ch in 0..c {
+                for ky in 0..k {
+                    let src = ch * side * side + (oy * stride + ky) * side + ox * stride;
+                    dst[(ch * k + ky) * k..][..k].copy_from_slice(&img[src..src + k]);
                 }
             }
         }
@@ -149,9 +160,18 @@ impl NatureCnn {
             stale: AtomicBool::new(false),
             patches,
             w_patch: Default::default(),
+            workers: Workers::new(1),
         };
         net.sync()?;
         Ok(net)
+    }
+    /// Runs the fused forward and backward passes on `workers` (shared with their clones),
+    /// which split each large matrix product and each batch's patch copies in two halves.
+    /// The halves depend on the shapes alone, so every pass gives the same bits with any
+    /// number of threads; two threads shorten a batch-32 update where two cores are free
+    /// (`delayrl bench-atari` measures both).
+    pub fn set_workers(&mut self, workers: Workers) {
+        self.workers = workers;
     }
     /// Extra features after the convolutions.
     pub fn extra(&self) -> usize {
@@ -267,7 +287,7 @@ impl Network for NatureCnn {
         assert_eq!(x.len(), rows * width, "predict: x must be rows × input_dim");
         out.clear();
         for chunk in x.chunks(PREDICT_ROWS * width) {
-            out.extend_from_slice(fused::forward(self, chunk, chunk.len() / width, ws.cnn()));
+            out.extend_from_slice(fused::forward(self, chunk, chunk.len() / width, ws.cnn(), false));
         }
     }
 }
@@ -275,7 +295,7 @@ impl Network for NatureCnn {
 impl Fused for NatureCnn {
     type Tape = CnnTape;
     fn forward_tape<'t>(&self, x: &[f32], rows: usize, tape: &'t mut CnnTape) -> &'t [f32] {
-        fused::forward(self, x, rows, tape)
+        fused::forward(self, x, rows, tape, true)
     }
     fn backward(&self, tape: &mut CnnTape, dout: &[f32], grads: &mut Vec<f32>) {
         fused::backward(self, tape, dout, grads)

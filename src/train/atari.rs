@@ -29,6 +29,7 @@ use crate::eval::EvalResult;
 use crate::model::Model;
 use crate::nn::cnn::PIXELS;
 use crate::nn::{NatureCnn, Network, Trainable, Weights};
+use crate::par::Workers;
 use crate::policy::{self, CnnQ, DelayedPolicy, Learned, Method, PolicySpec, SmbsConfig};
 use crate::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use crate::rng::{Rng, RngExt, Stream, seeded};
@@ -82,8 +83,9 @@ pub struct AtariLearner {
 }
 
 impl AtariLearner {
-    /// A learner for `game` by `cfg`, its weights drawn from the run's init stream.
-    pub fn new(game: &Arc<AtariGame>, cfg: &AtariTrainConfig) -> Result<Self> {
+    /// A learner for `game` by `cfg`, its weights drawn from the run's init stream, its
+    /// networks' passes split over `workers` (the weights do not depend on how many).
+    pub fn new(game: &Arc<AtariGame>, cfg: &AtariTrainConfig, workers: &Workers) -> Result<Self> {
         cfg.ddqn.validate()?;
         if matches!(cfg.ddqn.features, Some(crate::q::QFeatures::Tiles { .. })) {
             return Err(config_err(
@@ -96,7 +98,9 @@ impl AtariLearner {
         }
         let (n, d) = (game.num_actions(), if cfg.amdp { cfg.delay } else { 0 });
         let mut init = seeded(cfg.seed, Stream::Init);
-        let (online, target) = (NatureCnn::new(n, d * n, &mut init)?, NatureCnn::new(n, d * n, &mut init)?);
+        let (mut online, mut target) = (NatureCnn::new(n, d * n, &mut init)?, NatureCnn::new(n, d * n, &mut init)?);
+        online.set_workers(workers.clone());
+        target.set_workers(workers.clone());
         let method = if cfg.amdp { Method::Amdp } else { Method::Oblivious };
         let spec = PolicySpec {
             delay: d,
@@ -173,12 +177,14 @@ impl Learner for AtariLearner {
 
 /// Trains a network on `game` through the training loop, into `dir` when given; `progress`
 /// advances once per agent step. Periodic evaluations run `eval_steps` agent steps, each
-/// from a fresh seed of the run's evaluation stream.
+/// from a fresh seed of the run's evaluation stream. The network's updates and forward
+/// passes run on `workers`, which changes their speed, never their bits.
 pub fn train(
     game: &Arc<AtariGame>,
     cfg: &AtariTrainConfig,
     dir: Option<&RunDir>,
     progress: &ProgressBar,
+    workers: &Workers,
 ) -> Result<(NatureCnn, RunSummary)> {
     let start = std::time::Instant::now();
     if cfg.max_episode_steps != game.config().max_episode_steps {
@@ -187,7 +193,7 @@ pub fn train(
             format!("is {} but the game caps episodes at {}", cfg.max_episode_steps, game.config().max_episode_steps),
         ));
     }
-    let mut learner = AtariLearner::new(game, cfg)?;
+    let mut learner = AtariLearner::new(game, cfg, workers)?;
     let mut env = Delayed::new(crate::env::wrap(game.clone()), DelayConfig::constant(cfg.delay))?;
     let mut eval_seed = seeded(cfg.seed, Stream::Eval);
     let method = if cfg.amdp { Method::Amdp } else { Method::Oblivious };

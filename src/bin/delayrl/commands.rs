@@ -560,7 +560,7 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
             .map(|&(d, one, two)| serde_json::json!({ "d": d, "m": m, "decisions_per_sec": [one, two] }))
             .collect();
         let cnn = b.cnn.map(|c| {
-            serde_json::json!({ "update_us": c.update_us, "candle_update_us": c.candle_update_us, "q_us": c.q_us, "q_states": m, "update_gflops": c.gflops, "gemm_peak_gflops": c.peak_gflops })
+            serde_json::json!({ "update_us": c.update_us, "update_us_2_threads": c.update_us_2, "candle_update_us": c.candle_update_us, "q_us": c.q_us, "q_states": m, "update_gflops": c.gflops, "gemm_peak_gflops": c.peak_gflops })
         });
         let projected = cpu.map(|c| serde_json::json!({ "quick": c[0] / 3600.0, "paper": c[1] / 3600.0 }));
         println!(
@@ -602,8 +602,10 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
     if let Some(c) = b.cnn {
         let candle = c.candle_update_us.unwrap_or(f64::NAN);
         println!(
-            "  Nature CNN: one DDQN update (batch 32) {:.1} ms fused, {:.1} ms through candle's graph (ratio {:.2}); Q of {m} states {:.2} ms",
+            "  Nature CNN: one DDQN update (batch 32) {:.1} ms fused ({:.1} ms on 2 threads, speed-up {:.2}), {:.1} ms through candle's graph (ratio {:.2}); Q of {m} states {:.2} ms",
             c.update_us / 1e3,
+            c.update_us_2 / 1e3,
+            c.update_us / c.update_us_2,
             candle / 1e3,
             candle / c.update_us,
             c.q_us / 1e3

@@ -22,8 +22,9 @@
 //! activations the patches were gathered from (col2im). conv1's input is pixels, so its
 //! `∂x` is never formed.
 
-use super::{CONV_OUT, CONVS, HIDDEN, NatureCnn, SIDES, first_patches};
-use crate::nn::gemm::{View, matmul};
+use super::{CONV_OUT, CONVS, FIRST_PATCHES, HIDDEN, NatureCnn, SIDES, first_patches_into};
+use crate::nn::gemm::{View, matmul, matmul_on};
+use crate::par::Workers;
 
 /// conv1's output positions per image.
 const POSITIONS1: usize = SIDES[1] * SIDES[1];
@@ -91,26 +92,30 @@ impl Conv {
     }
     /// im2col: every image's patches, `[rows · positions, patch]`, from `src`
     /// (`rows × input`).
-    fn gather(&self, src: &[f32], rows: usize, dst: &mut Vec<f32>) {
-        let (run, dst) = (self.run(), sized(dst, rows * self.positions() * self.patch()));
-        for (img, out) in src.chunks_exact(self.input()).zip(dst.chunks_exact_mut(self.positions() * self.patch())) {
-            for (start, chunk) in self.runs().zip(out.chunks_exact_mut(run)) {
-                chunk.copy_from_slice(&img[start..start + run]);
+    fn gather(&self, on: &Workers, src: &[f32], rows: usize, dst: &mut Vec<f32>) {
+        let (run, per) = (self.run(), self.positions() * self.patch());
+        by_halves(on, sized(dst, rows * per), rows, per, |first, dst| {
+            for (img, out) in src[first * self.input()..].chunks_exact(self.input()).zip(dst.chunks_exact_mut(per)) {
+                for (start, chunk) in self.runs().zip(out.chunks_exact_mut(run)) {
+                    chunk.copy_from_slice(&img[start..start + run]);
+                }
             }
-        }
+        });
     }
     /// col2im, the adjoint of [`Conv::gather`]: every patch value added back where it was
     /// gathered from, into `dst` (`rows × input`, zeroed first).
-    fn scatter(&self, src: &[f32], rows: usize, dst: &mut Vec<f32>) {
-        let (run, dst) = (self.run(), sized(dst, rows * self.input()));
-        dst.fill(0.0);
-        for (img, grads) in dst.chunks_exact_mut(self.input()).zip(src.chunks_exact(self.positions() * self.patch())) {
-            for (start, chunk) in self.runs().zip(grads.chunks_exact(run)) {
-                for (d, &g) in img[start..start + run].iter_mut().zip(chunk) {
-                    *d += g;
+    fn scatter(&self, on: &Workers, src: &[f32], rows: usize, dst: &mut Vec<f32>) {
+        let (run, per) = (self.run(), self.positions() * self.patch());
+        by_halves(on, sized(dst, rows * self.input()), rows, self.input(), |first, dst| {
+            dst.fill(0.0);
+            for (img, grads) in dst.chunks_exact_mut(self.input()).zip(src[first * per..].chunks_exact(per)) {
+                for (start, chunk) in self.runs().zip(grads.chunks_exact(run)) {
+                    for (d, &g) in img[start..start + run].iter_mut().zip(chunk) {
+                        *d += g;
+                    }
                 }
             }
-        }
+        });
     }
 }
 
@@ -142,6 +147,23 @@ impl CnnTape {
     }
 }
 
+/// `f(first, part)` on `on` for the two halves of `rows` images whose outputs are `per`
+/// values each in `dst`: `part` holds the outputs of the images from `first` on. Each
+/// image's outputs depend on that image alone, so the halves give the bits of one pass.
+fn by_halves(on: &Workers, dst: &mut [f32], rows: usize, per: usize, f: impl Fn(usize, &mut [f32]) + Sync) {
+    if rows < 2 || on.threads() < 2 {
+        return f(0, dst);
+    }
+    let mid = rows.div_ceil(2);
+    let (lo, hi) = dst.split_at_mut(mid * per);
+    let mut parts = [(0, lo), (mid, hi)];
+    let done: Result<(), std::convert::Infallible> = on.for_each(&mut parts, |_, (first, part)| {
+        f(*first, part);
+        Ok(())
+    });
+    let Ok(()) = done;
+}
+
 /// Resizes `v` to `n` values, reusing its allocation; callers overwrite every value.
 fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
     if v.len() != n {
@@ -160,16 +182,52 @@ pub(super) fn patch_order_weights(net: &NatureCnn, out: &mut [Vec<f32>; 2]) {
 }
 
 /// `y = x · wᵀ + b` over `rows` rows of `x` (`w`: `out × in`), then ReLU if `relu`.
-fn dense(x: &[f32], rows: usize, w: &[f32], b: &[f32], y: &mut Vec<f32>, relu: bool) {
+fn dense(on: &Workers, x: &[f32], rows: usize, w: &[f32], b: &[f32], y: &mut Vec<f32>, relu: bool) {
+    let y = sized(y, rows * b.len());
+    dense_into(Some(on), x, rows, w, b, y, relu);
+}
+
+/// [`dense`] into `y` (`rows × out`), with the product split over `on` or, without it, on
+/// the calling thread; the bits are the same either way.
+fn dense_into(on: Option<&Workers>, x: &[f32], rows: usize, w: &[f32], b: &[f32], y: &mut [f32], relu: bool) {
     let out = b.len();
-    let y = sized(y, rows * out);
     for row in y.chunks_exact_mut(out) {
         row.copy_from_slice(b);
     }
-    matmul(View::new(x, rows, w.len() / out), View::new(w, out, w.len() / out).t(), y, true);
+    let (a, wt) = (View::new(x, rows, w.len() / out), View::new(w, out, w.len() / out).t());
+    match on {
+        Some(on) => matmul_on(on, a, wt, y, true),
+        None => matmul(a, wt, y, true),
+    }
     if relu {
         y.iter_mut().for_each(|v| *v = v.max(0.0));
     }
+}
+
+/// Images per slice of conv1 in a pass that keeps no tape: one image's patches take 400 KB,
+/// so a slice's stay in cache instead of a batch's 13 MB going out to memory and back.
+const SLICE: usize = 2;
+
+thread_local! {
+    /// A slice's conv1 patches, per thread.
+    static SLICE_PATCHES: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// conv1's activations of `rows` inputs into `a1`, `SLICE` images at a time, without keeping
+/// the patches. Each slice's product has more than 64 rows, so `gemm` sums every output as in
+/// the whole batch's product: the bits are those of the taped pass (tested).
+fn conv1_untaped(on: &Workers, x: &[f32], rows: usize, width: usize, (w, b): (&[f32], &[f32]), a1: &mut Vec<f32>) {
+    let per = POSITIONS1 * b.len();
+    by_halves(on, sized(a1, rows * per), rows, per, |first, dst| {
+        SLICE_PATCHES.with_borrow_mut(|patches| {
+            for (j, y) in dst.chunks_mut(SLICE * per).enumerate() {
+                let images = y.len() / per;
+                let patches = sized(patches, images * FIRST_PATCHES);
+                first_patches_into(x, first + j * SLICE, width, patches);
+                dense_into(None, patches, images * POSITIONS1, w, b, y, true);
+            }
+        })
+    });
 }
 
 /// Layer `k`'s weight and bias in `theta`.
@@ -179,19 +237,27 @@ fn params(net: &NatureCnn, k: usize) -> (&[f32], &[f32]) {
 }
 
 /// The forward pass of `rows` inputs (`rows × input_dim`), keeping every activation in
-/// `t`; returns `q`, `rows × actions`.
-pub(super) fn forward<'t>(net: &NatureCnn, x: &[f32], rows: usize, t: &'t mut CnnTape) -> &'t [f32] {
+/// `t` for [`backward`] (with `taped`; otherwise conv1's patches are not kept); returns
+/// `q`, `rows × actions`.
+pub(super) fn forward<'t>(net: &NatureCnn, x: &[f32], rows: usize, t: &'t mut CnnTape, taped: bool) -> &'t [f32] {
     use crate::nn::Network;
     let width = net.input_dim();
     assert_eq!(x.len(), rows * width, "forward_tape: x must be rows × input_dim");
     t.rows = rows;
+    let on = &net.workers;
     let (w, b) = params(net, 0);
-    first_patches(x, rows, width, &mut t.p1);
-    dense(&t.p1, rows * POSITIONS1, w, b, &mut t.a1, true);
-    CONV2.gather(&t.a1, rows, &mut t.p2);
-    dense(&t.p2, rows * CONV2.positions(), &net.w_patch[0], params(net, 1).1, &mut t.a2, true);
-    CONV3.gather(&t.a2, rows, &mut t.p3);
-    dense(&t.p3, rows * CONV3.positions(), &net.w_patch[1], params(net, 2).1, &mut t.a3, true);
+    if taped {
+        by_halves(on, sized(&mut t.p1, rows * FIRST_PATCHES), rows, FIRST_PATCHES, |first, dst| {
+            first_patches_into(x, first, width, dst)
+        });
+        dense(on, &t.p1, rows * POSITIONS1, w, b, &mut t.a1, true);
+    } else {
+        conv1_untaped(on, x, rows, width, (w, b), &mut t.a1);
+    }
+    CONV2.gather(on, &t.a1, rows, &mut t.p2);
+    dense(on, &t.p2, rows * CONV2.positions(), &net.w_patch[0], params(net, 1).1, &mut t.a2, true);
+    CONV3.gather(on, &t.a2, rows, &mut t.p3);
+    dense(on, &t.p3, rows * CONV3.positions(), &net.w_patch[1], params(net, 2).1, &mut t.a3, true);
     // fc1's input: each image's 3136 conv features, then its extra features.
     let fc_in = CONV_OUT + net.extra;
     let h = sized(&mut t.h, rows * fc_in);
@@ -200,16 +266,16 @@ pub(super) fn forward<'t>(net: &NatureCnn, x: &[f32], rows: usize, t: &'t mut Cn
         h[CONV_OUT..].copy_from_slice(&x[width - net.extra..]);
     }
     let ((w3, b3), (w4, b4)) = (params(net, 3), params(net, 4));
-    dense(&t.h, rows, w3, b3, &mut t.a4, true);
-    dense(&t.a4, rows, w4, b4, &mut t.q, false);
+    dense(on, &t.h, rows, w3, b3, &mut t.a4, true);
+    dense(on, &t.a4, rows, w4, b4, &mut t.q, false);
     &t.q
 }
 
 /// `∂W = ∂zᵀ · x` and `∂b = Σ_rows ∂z` from `∂z` (`rows × out`) and the input `x`
 /// (`rows × in`), into `gw` (`out × in`) and `gb` (`out`), overwritten.
-fn weight_grads(x: &[f32], dz: &[f32], rows: usize, gw: &mut [f32], gb: &mut [f32]) {
+fn weight_grads(on: &Workers, x: &[f32], dz: &[f32], rows: usize, gw: &mut [f32], gb: &mut [f32]) {
     let out = gb.len();
-    matmul(View::new(dz, rows, out).t(), View::new(x, rows, gw.len() / out), gw, false);
+    matmul_on(on, View::new(dz, rows, out).t(), View::new(x, rows, gw.len() / out), gw, false);
     gb.fill(0.0);
     for row in dz.chunks_exact(out) {
         for (b, &g) in gb.iter_mut().zip(row) {
@@ -225,9 +291,9 @@ fn grads_of<'g>(net: &NatureCnn, k: usize, grads: &'g mut [f32]) -> (&'g mut [f3
 }
 
 /// `∂x = ∂z · w` (`w`: `out × in`) for the first `cols` inputs, into `dx` (`rows × cols`).
-fn input_grads(dz: &[f32], rows: usize, w: &[f32], out: usize, cols: usize, dx: &mut Vec<f32>) {
+fn input_grads(on: &Workers, dz: &[f32], rows: usize, w: &[f32], out: usize, cols: usize, dx: &mut Vec<f32>) {
     let dx = sized(dx, rows * cols);
-    matmul(View::new(dz, rows, out), View::strided(w, out, cols, w.len() / out, 1), dx, false);
+    matmul_on(on, View::new(dz, rows, out), View::strided(w, out, cols, w.len() / out, 1), dx, false);
 }
 
 /// Through a ReLU whose output was `a`: `g ← g ⊙ [a > 0]`. A select, not a branch: about
@@ -244,16 +310,17 @@ pub(super) fn backward(net: &NatureCnn, t: &mut CnnTape, dout: &[f32], grads: &m
     let (rows, actions) = (t.rows, net.actions);
     assert_eq!(dout.len(), rows * actions, "backward: dout must be rows × output_dim");
     let grads = sized(grads, net.theta.len());
+    let on = &net.workers;
     let CnnTape { p1, a1, p2, a2, p3, a3, h, a4, grad, grad_other, grad_w, .. } = t;
     // fc2, then fc1 through its ReLU.
     let (gw, gb) = grads_of(net, 4, grads);
-    weight_grads(a4, dout, rows, gw, gb);
-    input_grads(dout, rows, params(net, 4).0, actions, HIDDEN, grad);
+    weight_grads(on, a4, dout, rows, gw, gb);
+    input_grads(on, dout, rows, params(net, 4).0, actions, HIDDEN, grad);
     relu_back(grad, a4);
     let (gw, gb) = grads_of(net, 3, grads);
-    weight_grads(h, grad, rows, gw, gb);
+    weight_grads(on, h, grad, rows, gw, gb);
     // fc1's gradient reaches conv3 through its conv features only, not the extra inputs.
-    input_grads(grad, rows, params(net, 3).0, HIDDEN, CONV_OUT, grad_other);
+    input_grads(on, grad, rows, params(net, 3).0, HIDDEN, CONV_OUT, grad_other);
     std::mem::swap(grad, grad_other);
     relu_back(grad, a3);
     // conv3, then conv2: each weight gradient in patch order, then PyTorch's; each input
@@ -262,13 +329,13 @@ pub(super) fn backward(net: &NatureCnn, t: &mut CnnTape, dout: &[f32], grads: &m
         let (prows, out) = (rows * conv.positions(), net.dims(k).1);
         let (gw, gb) = grads_of(net, k, grads);
         grad_w.resize(gw.len(), 0.0);
-        weight_grads(patches, grad, prows, grad_w, gb);
+        weight_grads(on, patches, grad, prows, grad_w, gb);
         conv.weight_to_pytorch_order(grad_w, gw);
-        input_grads(grad, prows, &net.w_patch[k - 1], out, conv.patch(), grad_other);
-        conv.scatter(grad_other, rows, grad);
+        input_grads(on, grad, prows, &net.w_patch[k - 1], out, conv.patch(), grad_other);
+        conv.scatter(on, grad_other, rows, grad);
         relu_back(grad, below);
     }
     // conv1, whose input (the pixels) needs no gradient.
     let (gw, gb) = grads_of(net, 0, grads);
-    weight_grads(p1, grad, rows * POSITIONS1, gw, gb);
+    weight_grads(on, p1, grad, rows * POSITIONS1, gw, gb);
 }
