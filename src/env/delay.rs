@@ -28,6 +28,7 @@ use rand::RngExt;
 
 use super::delay_process::{DelayProcess, Timestamps};
 use super::varying::Varying;
+use super::window::ActionWindow;
 use super::{Env, EnvError, Obs};
 use crate::rng::{Rng, Stream, seeded};
 
@@ -283,7 +284,7 @@ pub struct Delayed<E> {
     /// Applied, not yet seen by the agent.
     arrivals: VecDeque<Transition>,
     /// Sent, effect not yet seen: the action part of `I_t`.
-    pending: VecDeque<usize>,
+    pending: ActionWindow,
     /// The latest state the agent has seen.
     observed: Obs,
     env_done: bool,
@@ -327,7 +328,7 @@ impl<E: Env> Delayed<E> {
             fill_rng: seeded(0, Stream::QueueFill),
             action_queue: VecDeque::new(),
             arrivals: VecDeque::new(),
-            pending: VecDeque::new(),
+            pending: ActionWindow::default(),
             observed,
             env_done: true,
             live: false,
@@ -376,8 +377,8 @@ impl<E: Env> Delayed<E> {
         let n = self.env.num_actions();
         // Both engines fill `max E + max D` actions (the varying one's window).
         let d = self.cfg.total();
-        let fill: Vec<usize> = (0..d).map(|_| self.cfg.fill.act(n, &mut self.fill_rng)).collect();
         if let Some(v) = &mut self.varying {
+            let fill: Vec<usize> = (0..d).map(|_| self.cfg.fill.act(n, &mut self.fill_rng)).collect();
             let mut fill = fill.into_iter();
             let mut choose = |_: &Obs| Ok(fill.next().unwrap_or(0));
             // Cannot fail: the environment was just reset and the fill actions are in range.
@@ -387,22 +388,27 @@ impl<E: Env> Delayed<E> {
             return info;
         }
         let (action_delay, observation_delay) = self.cfg.constant_split().expect("constant without the varying engine");
-        self.pending = fill.iter().copied().collect();
+        // Drawn straight into the window, in the same order: a reset allocates nothing.
+        self.pending.reset(d);
+        for _ in 0..d {
+            self.pending.push(self.cfg.fill.act(n, &mut self.fill_rng));
+        }
         self.arrivals.clear();
         self.env_done = false;
         self.live = true;
         self.env_steps = 0;
         // The observation delay means the first `observation_delay` fill actions have
         // already reached the environment; their results are still on their way.
-        let (applied, queued) = fill.split_at(observation_delay);
-        debug_assert_eq!(queued.len(), action_delay);
-        for &a in applied {
+        for i in 0..observation_delay {
             if !self.env_done {
                 // Cannot fail: the environment was just reset and fill actions are in range.
-                let _ = self.apply(a);
+                let _ = self.apply(self.pending.as_slice()[i]);
             }
         }
-        self.action_queue = queued.iter().copied().collect();
+        let queued = &self.pending.as_slice()[observation_delay..];
+        debug_assert_eq!(queued.len(), action_delay);
+        self.action_queue.clear();
+        self.action_queue.extend(queued.iter().copied());
         self.augmented_state()
     }
 
@@ -439,7 +445,7 @@ impl<E: Env> Delayed<E> {
             info.episode_step = Some(0);
             return Ok(info);
         }
-        self.pending.clear();
+        self.pending.reset(self.cfg.total());
         self.arrivals.clear();
         self.action_queue.clear();
         (self.env_done, self.env_steps) = (false, 0);
@@ -451,7 +457,7 @@ impl<E: Env> Delayed<E> {
                 last = choose(self.env.obs())?;
                 self.apply(last)?;
             }
-            self.pending.push_back(last);
+            self.pending.push(last);
         }
         self.live = true;
         Ok(self.augmented_state())
@@ -489,10 +495,7 @@ impl<E: Env> Delayed<E> {
         }
         // An action sent after the episode ended is dropped with the rest of the queue.
         let mut transition = self.arrivals.pop_front().expect("one arrival per step while the episode is live");
-        if self.cfg.total() > 0 {
-            self.pending.pop_front();
-            self.pending.push_back(action);
-        }
+        self.pending.rotate(action);
         self.observed.clone_from(&transition.next_state);
         if transition.terminated || transition.truncated {
             self.live = false;
@@ -521,13 +524,7 @@ impl<E: Env> Delayed<E> {
     /// `out`'s buffer; the stream is the general path's, bit for bit (the split-equivalence
     /// property test compares them).
     fn step_action_side(&mut self, action: usize, out: &mut DelayedStep) -> Result<(), EnvError> {
-        let reaching_env = match self.pending.pop_front() {
-            Some(oldest) => {
-                self.pending.push_back(action);
-                oldest
-            }
-            None => action,
-        };
+        let reaching_env = self.pending.rotate(action);
         out.transitions.truncate(1);
         if out.transitions.is_empty() {
             out.transitions.push(Transition::default());
@@ -581,16 +578,14 @@ impl<E: Env> Delayed<E> {
     /// The constant path's `I_t` into a caller's buffer.
     fn write_augmented_state(&self, out: &mut AugmentedState) {
         out.state.clone_from(&self.observed);
-        out.age = Some(self.pending.len());
-        if out.pending_actions.len() == self.pending.len() {
-            // The usual step: the same length as last time, copied element by element (a
-            // handful of actions; two `memmove` calls cost more).
-            for (dst, &a) in out.pending_actions.iter_mut().zip(&self.pending) {
-                *dst = a;
-            }
+        let pending = self.pending.as_slice();
+        out.age = Some(pending.len());
+        if out.pending_actions.len() == pending.len() {
+            // The usual step: the same length as last time, one contiguous copy.
+            out.pending_actions.copy_from_slice(pending);
         } else {
             out.pending_actions.clear();
-            out.pending_actions.extend(self.pending.iter().copied());
+            out.pending_actions.extend_from_slice(pending);
         }
     }
 

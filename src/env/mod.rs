@@ -15,6 +15,7 @@ mod table;
 mod time_limit;
 mod varying;
 pub mod vector;
+mod window;
 
 use std::sync::Arc;
 
