@@ -308,6 +308,9 @@ impl Fused for NatureCnn {
         self.stale.store(true, Ordering::Release);
         self.refresh();
     }
+    fn workers(&self) -> Option<&Workers> {
+        Some(&self.workers)
+    }
 }
 
 impl Trainable for NatureCnn {

@@ -13,6 +13,7 @@
 use super::Network;
 use super::kernel::matmul;
 use super::mlp::{ActiveRows, Mlp, coded_first_layer, dense_layer};
+use crate::par::Workers;
 
 /// The activations of one forward pass, for the backward pass that follows it.
 #[derive(Clone, Debug, Default)]
@@ -163,6 +164,13 @@ impl Adam {
 
     /// One step of `theta` along `grads`.
     pub fn step(&mut self, theta: &mut [f32], grads: &[f32]) {
+        self.step_on(None, theta, grads)
+    }
+
+    /// [`Adam::step`], split in two halves of the parameters over `workers` when given
+    /// (a Nature CNN's 1.7 M): each parameter's arithmetic is its own, so the bits are the
+    /// same on any number of threads.
+    pub fn step_on(&mut self, workers: Option<&Workers>, theta: &mut [f32], grads: &[f32]) {
         assert_eq!(theta.len(), self.m.len(), "Adam::step: theta has another size than the optimiser");
         assert_eq!(grads.len(), self.m.len(), "Adam::step: grads have another size than the optimiser");
         self.t += 1;
@@ -173,16 +181,29 @@ impl Adam {
         let (b1, c1, b2, c2) = (beta1 as f32, (1.0 - beta1) as f32, beta2 as f32, (1.0 - beta2) as f32);
         let (lr, eps) = (self.lr as f32, eps as f32);
         let k = AdamStep { scale_m, scale_v, b1, c1, b2, c2, lr, eps };
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports the features this build of the loop uses.
-                return unsafe { k.run_avx2(theta, &mut self.m, &mut self.v, grads) };
+        let n = theta.len();
+        match workers.filter(|w| w.threads() > 1 && n >= SPLIT_ADAM) {
+            Some(workers) => {
+                let mid = n / 2;
+                let (t0, t1) = theta.split_at_mut(mid);
+                let (m0, m1) = self.m.split_at_mut(mid);
+                let (v0, v1) = self.v.split_at_mut(mid);
+                let (g0, g1) = grads.split_at(mid);
+                let mut halves = [(t0, m0, v0, g0), (t1, m1, v1, g1)];
+                let done: Result<(), std::convert::Infallible> = workers.for_each(&mut halves, |_, (t, m, v, g)| {
+                    k.dispatch(t, m, v, g);
+                    Ok(())
+                });
+                let Ok(()) = done;
             }
+            None => k.dispatch(theta, &mut self.m, &mut self.v, grads),
         }
-        k.run(theta, &mut self.m, &mut self.v, grads)
     }
 }
+
+/// The fewest parameters [`Adam::step_on`] splits: below it a thread's wake-up costs more
+/// than half the step.
+const SPLIT_ADAM: usize = 1 << 16;
 
 /// One Adam step's constants, as `f32`.
 struct AdamStep {
@@ -197,6 +218,18 @@ struct AdamStep {
 }
 
 impl AdamStep {
+    /// The step over these parameters, on the widest build the CPU runs.
+    fn dispatch(&self, theta: &mut [f32], m: &mut [f32], v: &mut [f32], grads: &[f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports the features this build of the loop uses.
+                return unsafe { self.run_avx2(theta, m, v, grads) };
+            }
+        }
+        self.run(theta, m, v, grads)
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2(&self, theta: &mut [f32], m: &mut [f32], v: &mut [f32], grads: &[f32]) {
@@ -211,5 +244,29 @@ impl AdamStep {
             let adjusted = (*m * self.scale_m) / ((*v * self.scale_v).sqrt() + self.eps);
             *th -= adjusted * self.lr;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adam_split_over_two_threads_takes_the_one_thread_steps() {
+        use crate::rng::{RngExt, Stream, seeded};
+        // Past the split threshold, an odd count, and gradients that change sign and size.
+        let n = SPLIT_ADAM + 12_345;
+        let mut rng = seeded(4, Stream::Init);
+        let start: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (mut one, mut two) = (start.clone(), start);
+        let (mut a, mut b) = (Adam::new(1e-3, n), Adam::new(1e-3, n));
+        let workers = Workers::new(2);
+        for _ in 0..3 {
+            let grads: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0).powi(3)).collect();
+            a.step(&mut one, &grads);
+            b.step_on(Some(&workers), &mut two, &grads);
+        }
+        assert!(one.iter().zip(&two).all(|(x, y)| x.to_bits() == y.to_bits()), "the split step moved other bits");
+        assert!(a.m.iter().zip(&b.m).chain(a.v.iter().zip(&b.v)).all(|(x, y)| x.to_bits() == y.to_bits()));
     }
 }

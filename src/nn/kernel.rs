@@ -49,7 +49,7 @@ fn matmul_generic<const FMA: bool>(x: &[f32], rows: usize, k: usize, m: &[f32], 
             let end = (base + SPAN).min(k);
             let mut masks = [0u64; SPAN / 64];
             let masks = pair_masks::<FMA>(&x0[base..end], &x1[base..end], &mut masks);
-            let at = Pair { x0, x1, r, r1, n, base, first: base == 0 };
+            let at = Pair { x0, x1, r, r1, n, base, end, first: base == 0 };
             let mut c = 0;
             while c + WIDE <= n {
                 block::<WIDE, FMA>(&at, masks, m, ms, c, y);
@@ -78,7 +78,7 @@ fn matmul_generic<const FMA: bool>(x: &[f32], rows: usize, k: usize, m: &[f32], 
 pub(super) const SPAN: usize = 512;
 
 /// Where one span of a pair of rows goes: rows `r` and `r1` of `x` and `y`, inner indices
-/// from `base`; `first` when no earlier span has written `y`.
+/// `base..end`; `first` when no earlier span has written `y`.
 struct Pair<'a> {
     x0: &'a [f32],
     x1: &'a [f32],
@@ -86,18 +86,32 @@ struct Pair<'a> {
     r1: usize,
     n: usize,
     base: usize,
+    end: usize,
     first: bool,
 }
 
 /// Columns `c..c + W` of the pair's rows, over the span's nonzero terms.
 #[inline(always)]
 fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], ms: usize, c: usize, y: &mut [f32]) {
-    let Pair { x0, x1, r, r1, n, base, first } = *at;
+    let Pair { x0, x1, r, r1, n, base, end, first } = *at;
     let load = |row: usize| -> [f32; W] { y[row * n + c..row * n + c + W].try_into().expect("W wide") };
     let (mut a0, mut a1) = if first { ([0.0f32; W], [0.0f32; W]) } else { (load(r), load(r1)) };
-    for_each_set(masks, base, |i| {
-        let w: &[f32; W] = m[i * ms + c..i * ms + c + W].try_into().expect("W wide");
-        let (u, v) = (x0[i], x1[i]);
+    // Every index is checked once here instead of at each read in the loop below (as in
+    // `mlp::accumulate2`): the masks are copied with any bit at or past the span's end
+    // cleared, and the slices hold every index below it.
+    assert!(base <= end && end - base <= SPAN && x0.len() >= end && x1.len() >= end);
+    assert!(end == 0 || (end - 1).checked_mul(ms).and_then(|v| v.checked_add(c + W)).is_some_and(|v| v <= m.len()));
+    let keep_bits = end - base;
+    let mut below = [0u64; SPAN / 64];
+    for (j, (dst, &mask)) in below.iter_mut().zip(masks).enumerate() {
+        let keep = keep_bits.saturating_sub(j * 64);
+        *dst = if keep >= 64 { mask } else { mask & ((1u64 << keep) - 1) };
+    }
+    for_each_set(&below[..masks.len().min(SPAN / 64)], base, |i| {
+        // SAFETY: every set bit of `below` gives base ≤ i < end, so i < x0.len(),
+        // i < x1.len() and i·ms + c + W ≤ (end − 1)·ms + c + W ≤ m.len(), by the asserts.
+        let (u, v, w) =
+            unsafe { (*x0.get_unchecked(i), *x1.get_unchecked(i), &*(m.as_ptr().add(i * ms + c) as *const [f32; W])) };
         for j in 0..W {
             a0[j] = madd::<FMA>(u, w[j], a0[j]);
             a1[j] = madd::<FMA>(v, w[j], a1[j]);
@@ -235,6 +249,52 @@ mod tests {
                     let want: f64 = (0..k).map(|i| x[r * k + i] as f64 * m[i * ms + c] as f64).sum();
                     assert!((y[r * n + c] as f64 - want).abs() < 1e-4, "({rows},{k},{n}) at ({r},{c})");
                 }
+            }
+        }
+    }
+
+    /// A span's masks with every bit set, and NaN in `x` and `m` past the span's end: the
+    /// block must read only the terms inside the span, in both builds.
+    #[test]
+    fn mask_bits_past_the_span_are_never_read() {
+        fn run<const FMA: bool>(end: usize) -> (Vec<f32>, Vec<f32>) {
+            let (n, ms) = (LANES, LANES);
+            let len = end + 70;
+            let x0: Vec<f32> = (0..len).map(|i| if i < end { (i % 5) as f32 - 2.0 } else { f32::NAN }).collect();
+            let x1: Vec<f32> = (0..len).map(|i| if i < end { (i % 3) as f32 - 1.0 } else { f32::NAN }).collect();
+            let m: Vec<f32> = (0..len * ms)
+                .map(|v| if v < end * ms { ((v * 5 % 11) as f32 - 5.0) / 8.0 } else { f32::NAN })
+                .collect();
+            let masks = [u64::MAX; SPAN / 64];
+            let at = Pair { x0: &x0, x1: &x1, r: 0, r1: 1, n, base: 0, end, first: true };
+            let mut y = vec![0.0; 2 * n];
+            block::<LANES, FMA>(&at, &masks[..end.div_ceil(64).max(1)], &m, ms, 0, &mut y);
+            let want = (0..2 * n)
+                .map(|o| {
+                    let x = if o < n { &x0 } else { &x1 };
+                    (0..end).fold(0.0, |a, i| madd::<FMA>(x[i], m[i * ms + o % n], a))
+                })
+                .collect();
+            (y, want)
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn run_fma(end: usize) -> (Vec<f32>, Vec<f32>) {
+            run::<true>(end)
+        }
+        let fma = cfg!(target_arch = "x86_64")
+            && std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma");
+        for end in [1, 20, 64, 100, 128] {
+            let mut runs = vec![run::<false>(end)];
+            #[cfg(target_arch = "x86_64")]
+            if fma {
+                // SAFETY: the features were detected just above.
+                runs.push(unsafe { run_fma(end) });
+            }
+            for (y, want) in runs {
+                assert!(y.iter().all(|v| v.is_finite()), "end {end}: a term past the span was read: {y:?}");
+                assert!(y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()), "end {end}");
             }
         }
     }

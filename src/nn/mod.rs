@@ -67,6 +67,11 @@ pub trait Fused {
     /// Changes the master weights through `f` (an optimiser step), keeping every other
     /// view of them consistent.
     fn update_theta(&mut self, f: impl FnOnce(&mut [f32]));
+    /// The threads this network's passes are split over, if any; the optimiser's step
+    /// splits over them too. None by default (one thread).
+    fn workers(&self) -> Option<&crate::par::Workers> {
+        None
+    }
 }
 
 /// A network that a gradient learner can train: its variables, a forward pass in candle's
