@@ -143,6 +143,31 @@ fn replay_rebuilds_the_next_stack_from_one_frame() {
     one_hot[n + 3] = 1.0;
     assert_eq!(&batch.obs[PIXELS..width], &one_hot[..]);
     assert_eq!(batch.actions[0] as usize, *a);
+    // The batch's buffers are reused: a second draw, from another replay with other pending
+    // actions, keeps none of the first draw's one-hot entries.
+    let mut other = FrameReplay::new(1, 2);
+    other.push(&FrameSample { pending: &[0, 2], next_pending: &[2, 0], ..replay_sample(s, *a, *r, next, *t) });
+    other.sample_into(2, n, &mut seeded(1, Stream::Replay), &mut batch);
+    let mut one_hot = vec![0.0; 2 * n];
+    (one_hot[0], one_hot[n + 2]) = (1.0, 1.0);
+    assert_eq!(&batch.obs[PIXELS..width], &one_hot[..], "a stale one-hot entry survived in obs");
+    let mut next_hot = vec![0.0; 2 * n];
+    (next_hot[2], next_hot[n]) = (1.0, 1.0);
+    assert_eq!(&batch.next[width + PIXELS..2 * width], &next_hot[..], "a stale one-hot entry survived in next");
+    assert!(batch.obs[..PIXELS] == scaled(s)[..], "the reused buffer's pixels differ");
+}
+
+/// A replay sample of one transition with no pending actions.
+fn replay_sample<'a>(s: &'a [u8], action: usize, reward: f64, next: &'a [u8], terminated: bool) -> FrameSample<'a> {
+    FrameSample {
+        pixels: s,
+        pending: &[],
+        action,
+        reward,
+        next_frame: &next[PIXELS - FRAME_LEN..],
+        next_pending: &[],
+        terminated,
+    }
 }
 
 #[test]

@@ -417,7 +417,9 @@ impl<N: Trainable> Ddqn<N> {
                 if let Some(max_norm) = self.cfg.max_grad_norm {
                     fused::clip_global_norm(grads, max_norm);
                 }
-                Fused::update_theta(net, |theta| adam.step(theta, grads));
+                // A clone of the pool's handle (an `Arc`), since the step borrows `net`.
+                let workers = Fused::workers(net).cloned();
+                Fused::update_theta(net, |theta| adam.step_on(workers.as_ref(), theta, grads));
                 value
             }
         };

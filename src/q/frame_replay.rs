@@ -85,10 +85,15 @@ impl FrameReplay {
     pub fn sample_into(&self, size: usize, n_actions: usize, rng: &mut Rng, batch: &mut Batch) {
         let (d, width) = (self.d, PIXELS + self.d * n_actions);
         batch.size = size;
-        batch.obs.clear();
-        batch.obs.resize(size * width, 0.0);
-        batch.next.clear();
-        batch.next.resize(size * width, 0.0);
+        // Every pixel is written below and every one-hot block zeroed first, so a buffer of
+        // the right length is reused as it is: zeroing a batch's 7 MB first cost about 1 ms
+        // an update.
+        for buf in [&mut batch.obs, &mut batch.next] {
+            if buf.len() != size * width {
+                buf.clear();
+                buf.resize(size * width, 0.0);
+            }
+        }
         batch.actions.clear();
         batch.rewards.clear();
         batch.terminated.clear();
@@ -103,6 +108,8 @@ impl FrameReplay {
                 &self.next_frame[i * FRAME_PIXELS..(i + 1) * FRAME_PIXELS],
                 &mut next[PIXELS - FRAME_PIXELS..PIXELS],
             );
+            obs[PIXELS..].fill(0.0);
+            next[PIXELS..].fill(0.0);
             for k in 0..d {
                 obs[PIXELS + k * n_actions + self.pending[i * d + k] as usize] = 1.0;
                 next[PIXELS + k * n_actions + self.next_pending[i * d + k] as usize] = 1.0;
