@@ -611,10 +611,11 @@ fn atari_bench(game: &str, frames: usize, m: usize, decisions: usize, frames_onl
             c.q_us / 1e3
         );
         println!(
-            "  Nature CNN update: {:.1} GFLOP/s, against gemm's measured peak here of {:.1} GFLOP/s on one thread ({:.0}%)",
+            "  Nature CNN update: {:.1} GFLOP/s, against gemm's measured peak here of {:.1} GFLOP/s on one thread ({:.0}%); {:.1} GFLOP/s on 2 threads",
             c.gflops,
             c.peak_gflops,
-            100.0 * c.gflops / c.peak_gflops
+            100.0 * c.gflops / c.peak_gflops,
+            c.gflops * c.update_us / c.update_us_2
         );
     }
     if let Some(cpu) = cpu {
