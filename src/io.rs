@@ -77,9 +77,23 @@ pub fn create_dir(dir: &Path) -> Result<()> {
 /// An exclusive lock on an output directory, held until dropped (or the process ends): a
 /// second sweep or reproduction on the same directory is refused instead of redoing, or
 /// deleting, the first one's runs in progress.
+///
+/// The file itself stays after the holder exits, emptied of its PID: deleting a file that
+/// others may have opened would let two processes each lock a different `.lock` (a
+/// well-known race of `flock` on unlinked files). An empty or stale `.lock` locks nothing.
 #[derive(Debug)]
 pub struct DirLock {
-    _file: std::fs::File,
+    file: std::fs::File,
+    exclusive: bool,
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        // Still holding the lock here, so no other holder's PID can be erased.
+        if self.exclusive {
+            let _ = self.file.set_len(0);
+        }
+    }
 }
 
 /// Takes the lock of `dir` (the file `dir/.lock`, holding the owner's PID), creating `dir`
@@ -90,14 +104,14 @@ pub fn lock_dir(dir: &Path) -> Result<DirLock> {
     let (mut file, path) = flock_dir(dir, libc::LOCK_EX)?;
     file.set_len(0).and_then(|_| file.rewind()).map_err(|e| io_err(&path, e))?;
     write!(file, "{}", std::process::id()).map_err(|e| io_err(&path, e))?;
-    Ok(DirLock { _file: file })
+    Ok(DirLock { file, exclusive: true })
 }
 
 /// Takes `dir`'s lock *shared*, beside other shared holders: what each Slurm array task
 /// of a sweep holds, so that a local `sweep` (which takes it exclusively) cannot write the
 /// same runs meanwhile. Refused with [`Error::Locked`] while an exclusive holder has it.
 pub fn lock_dir_shared(dir: &Path) -> Result<DirLock> {
-    Ok(DirLock { _file: flock_dir(dir, libc::LOCK_SH)?.0 })
+    Ok(DirLock { file: flock_dir(dir, libc::LOCK_SH)?.0, exclusive: false })
 }
 
 /// Opens `dir/.lock` and flocks it with `op` without blocking.

@@ -36,6 +36,7 @@ pub mod model;
 pub mod nn;
 pub mod par;
 pub mod policy;
+pub mod progress;
 pub mod q;
 pub mod rng;
 pub mod rollout;

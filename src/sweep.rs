@@ -225,8 +225,11 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
             RunState::Missing => pending.push(run),
         }
     }
+    // The redone clause only when some run's config changed: on a fresh directory "0 redone:
+    // config changed" read as if something had been wrong.
+    let redone = if changed > 0 { format!(", {changed} redone: config changed") } else { String::new() };
     eprintln!(
-        "{}: {} runs cached, {changed} redone: config changed, {} to run",
+        "{}: {} runs cached{redone}, {} new to run",
         out.display(),
         runs.len() - pending.len(),
         pending.len() - changed

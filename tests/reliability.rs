@@ -218,7 +218,12 @@ fn a_second_process_on_the_same_out_is_refused_naming_the_holder() {
     let (code, _, err) = delayrl(&["reproduce", "--scale", "tiny", "--out", s(&out)]);
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("in use by process"), "{err}");
+    // The refused processes left the holder's PID in place; releasing the lock empties it,
+    // so no stale PID is left behind, and the directory can be locked again.
+    assert_eq!(std::fs::read_to_string(out.join(".lock")).unwrap(), std::process::id().to_string());
     drop(_held);
+    assert_eq!(std::fs::read_to_string(out.join(".lock")).unwrap(), "", "a released lock keeps no PID");
+    drop(delayrl::io::lock_dir(&out).unwrap());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -328,12 +333,13 @@ fn a_finished_run_is_reused_only_for_the_config_that_made_it() {
     // The same config again: every run is cached, none rewritten.
     let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out)]);
     assert_eq!(code, 0, "{err}");
-    assert!(err.contains("6 runs cached, 0 redone"), "{err}");
+    assert!(err.contains("6 runs cached, 0 new to run"), "{err}");
+    assert!(!err.contains("redone"), "nothing was redone: {err}");
     assert_eq!(common::finished_runs(&out), first);
     // Another config: every run is redone, and runs.csv names the new config.
     let (code, _, err) = delayrl(&["sweep", s(&grid), "--out", s(&out), "--set", "final_eval_steps=150"]);
     assert_eq!(code, 0, "{err}");
-    assert!(err.contains("0 runs cached, 6 redone: config changed"), "{err}");
+    assert!(err.contains("0 runs cached, 6 redone: config changed, 0 new to run"), "{err}");
     let redone = common::finished_runs(&out);
     assert!(first.iter().zip(&redone).all(|(a, b)| a.1 != b.1), "every run was retrained");
     let csv2 = std::fs::read_to_string(out.join("runs.csv")).unwrap();

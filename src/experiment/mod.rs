@@ -530,15 +530,7 @@ pub fn read_rows(path: &Path) -> Result<Vec<ReproRow>> {
 }
 
 fn progress(total: u64, name: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(total);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{name:>13} {{elapsed_precise}} [{{bar:30}}] {{pos}}/{{len}} (eta {{eta}})"
-        ))
-        .expect("a valid template")
-        .progress_chars("=> "),
-    );
-    bar
+    crate::progress::bar(total, &format!("{name:>13} {{elapsed_precise}} [{{bar:30}}] {{pos}}/{{len}} (eta {{eta}})"))
 }
 
 /// Runs the chosen experiments at `opts.scale` into `opts.out`, then writes `runs.csv`,

@@ -2,7 +2,7 @@
 //! result.
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 
 use delayrl::config::{apply_sets, int_value, train_config};
 use delayrl::io;
@@ -314,12 +314,7 @@ fn sweep(a: SweepArgs) -> Result<()> {
     if only_missing || !slurm_opt.is_empty() || runs_per_task != 1 {
         anyhow::bail!("--only-missing, --slurm-opt and --runs-per-task go with --slurm (or --slurm-dry-run)");
     }
-    let bar = ProgressBar::new(runs.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs (eta {eta})")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
+    let bar = delayrl::progress::bar(runs.len() as u64, "{elapsed_precise} [{bar:30}] {pos}/{len} runs (eta {eta})");
     let rows = sweep::run_sweep(&runs, &out, jobs as usize, &bar)?;
     bar.finish_and_clear();
     let stats = sweep::setting_stats(&rows);
@@ -535,13 +530,7 @@ fn bench_atari(a: BenchAtariArgs) -> Result<()> {
 }
 
 fn progress_bar(len: u64) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
-    bar
+    delayrl::progress::bar(len, "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}")
 }
 
 #[cfg(feature = "atari")]
