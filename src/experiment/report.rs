@@ -81,12 +81,16 @@ fn header(
     // The machine is on the wall time's line: both describe this run, not its results.
     let _ = writeln!(
         w,
-        "- **Wall time**: {wall_s:.0} s in all ({}), on {}.",
+        "- **Wall time** of this invocation: {wall_s:.0} s in all ({}), on {}. Runs found finished in the output directory are reused, not timed again; the compute line below sums every run's own time.",
         timings.iter().map(|(n, t)| format!("{n} {t:.0} s")).collect::<Vec<_>>().join(", "),
         machine()
     );
     compute_lines(w, rows);
-    let _ = writeln!(w, "- **Runs**: {} rows in `runs.csv`.", rows.len());
+    let _ = writeln!(
+        w,
+        "- **Runs**: {} rows in `runs.csv`. A `NaN` cell is a measurement the row does not have: `std_return` is recorded for Cliff's episodes, the five `q_err`/`q_agree` columns for tabular runs with a learned undelayed q*, `cliff_distance` for Cliff.",
+        rows.len()
+    );
     let _ = writeln!(
         w,
         "- SMBS uses M = {} and α = 0.01 in the results; the returns are mean undiscounted episode returns of the best checkpoint's final evaluation, and \"top-4\" is the paper's statistic (the mean of the best 4 seeds).\n",
@@ -162,11 +166,15 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
     let _ = writeln!(w, "| claim | from | verdict | evidence |\n|---|---|---|---|");
     let not_run = claims.iter().filter(|c| !c.was_run(rows)).count();
     let claims: Vec<&Claim> = claims.iter().filter(|c| c.was_run(rows)).collect();
+    // A long evidence cell is cut in the table, to keep it readable, and given whole below.
+    let mut cut = vec![];
     for c in &claims {
-        let evidence = if c.evidence.len() > 600 {
-            format!("{}…", &c.evidence[..c.evidence.char_indices().nth(600).map_or(c.evidence.len(), |x| x.0)])
-        } else {
-            c.evidence.clone()
+        let evidence = match c.evidence.char_indices().nth(EVIDENCE_CELL) {
+            Some((at, _)) => {
+                cut.push(*c);
+                format!("{}… (whole below)", &c.evidence[..at])
+            }
+            None => c.evidence.clone(),
         };
         let _ = writeln!(w, "| {} | {} | **{}** | {} |", c.text, c.source, c.verdict, evidence.replace('|', "/"));
     }
@@ -181,7 +189,16 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
     if not_run > 0 {
         let _ = writeln!(w, "{not_run} further claims belong to experiments not run here.\n");
     }
+    if !cut.is_empty() {
+        let _ = writeln!(w, "### The whole evidence of the claims cut short above\n");
+        for c in cut {
+            let _ = writeln!(w, "- **{}** ({}, **{}**): {}\n", c.text, c.source, c.verdict, c.evidence);
+        }
+    }
 }
+
+/// Characters of a claim's evidence shown in the verdict table's cell.
+const EVIDENCE_CELL: usize = 600;
 
 /// The return scale and margin of every results setting (see [`super::claims::return_scale`]).
 fn scale_table(w: &mut String, rows: &[ReproRow]) {
