@@ -146,7 +146,9 @@ fn replay_rebuilds_the_next_stack_from_one_frame() {
     // The batch's buffers are reused: a second draw, from another replay with other pending
     // actions, keeps none of the first draw's one-hot entries.
     let mut other = FrameReplay::new(1, 2);
-    other.push(&FrameSample { pending: &[0, 2], next_pending: &[2, 0], ..replay_sample(s, *a, *r, next, *t) });
+    let (s2, a2, r2, next2, t2) = &data[20];
+    assert!(s2 != s, "the second draw needs other pixels to show that none are stale");
+    other.push(&FrameSample { pending: &[0, 2], next_pending: &[2, 0], ..replay_sample(s2, *a2, *r2, next2, *t2) });
     other.sample_into(2, n, &mut seeded(1, Stream::Replay), &mut batch);
     let mut one_hot = vec![0.0; 2 * n];
     (one_hot[0], one_hot[n + 2]) = (1.0, 1.0);
@@ -154,7 +156,8 @@ fn replay_rebuilds_the_next_stack_from_one_frame() {
     let mut next_hot = vec![0.0; 2 * n];
     (next_hot[2], next_hot[n]) = (1.0, 1.0);
     assert_eq!(&batch.next[width + PIXELS..2 * width], &next_hot[..], "a stale one-hot entry survived in next");
-    assert!(batch.obs[..PIXELS] == scaled(s)[..], "the reused buffer's pixels differ");
+    assert!(batch.obs[..PIXELS] == scaled(s2)[..], "the reused buffer's pixels differ");
+    assert!(batch.next[..PIXELS] == scaled(next2)[..], "the reused buffer's next pixels differ");
 }
 
 /// A replay sample of one transition with no pending actions.

@@ -42,7 +42,7 @@ fn assert_close_per_tensor(net: &NatureCnn, a: &[f32], b: &[f32], rel: f32, what
 fn fused_forward_matches_candles_graph_and_predict_bit_for_bit_on_one_thread_or_two() {
     // Predict runs conv1 two images at a time, the training pass on the whole batch; two
     // threads split both. Every combination must give the one-thread training pass's bits.
-    for (actions, extra, rows) in [(6, 0, 3), (4, 12, 2), (5, 0, 7)] {
+    for (actions, extra, rows) in [(6, 0, 3), (4, 12, 2), (5, 0, 7), (6, 0, 1)] {
         let mut net = NatureCnn::new(actions, extra, &mut seeded(1, Stream::Init)).unwrap();
         let x = inputs(rows, extra, 2);
         let (mut tape, mut out, mut ws) = (CnnTape::default(), vec![], Workspace::default());

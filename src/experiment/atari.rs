@@ -290,12 +290,17 @@ fn available_cores() -> usize {
 fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
     let items = train_items(sc);
     let bar = progress((items.len() * sc.steps) as u64, "atari train");
-    // The CNN's passes take the cores the parallel runs leave (the bits do not depend on it).
-    let workers = crate::par::Workers::new((available_cores() / jobs).max(1));
+    // Each run's CNN passes take the cores the parallel runs leave, on a pool of its own
+    // (one shared pool would queue every run's products on the same threads), and at most
+    // two threads, since the passes split in halves. The bits do not depend on it.
+    let threads = (available_cores() / jobs).clamp(1, 2);
     let trained = crate::par::map(
         &items,
         jobs,
-        |item| train_one(sc, &game_of(games, item.game)?, out, item, &bar, &workers),
+        |item| {
+            let workers = crate::par::Workers::new(threads);
+            train_one(sc, &game_of(games, item.game)?, out, item, &bar, &workers)
+        },
         || {},
     );
     bar.finish_and_clear();

@@ -31,9 +31,16 @@ impl<'a> View<'a> {
     }
     /// The first `cols` columns of a row-major matrix whose rows are `stride` apart.
     pub(crate) fn strided(data: &'a [f32], rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
-        let last = if rows == 0 || cols == 0 { 0 } else { (rows - 1) * rs + (cols - 1) * cs + 1 };
+        let last = if rows == 0 || cols == 0 {
+            Some(0)
+        } else {
+            (rows - 1)
+                .checked_mul(rs)
+                .zip((cols - 1).checked_mul(cs))
+                .and_then(|(r, c)| r.checked_add(c)?.checked_add(1))
+        };
         assert!(
-            data.len() >= last,
+            last.is_some_and(|last| data.len() >= last),
             "View: {} values cannot hold {rows} × {cols} with strides ({rs}, {cs})",
             data.len()
         );
@@ -64,6 +71,24 @@ const SPLIT_MIN: usize = 1 << 21;
 /// larger one, so a half stays well above that, keeping the whole product's bits.
 const HALF_MIN: usize = 128;
 
+/// The narrowest other output dimension [`matmul_on`] splits beside: `gemm` takes other
+/// kernels, which sum in other blocks, for a product of at most 256 outputs (its
+/// "horizontal" path) and for a matrix-vector product, so a half of a product 1 or 2 wide
+/// could leave the whole product's path. At 3 wide a half has more than 256 outputs. (A
+/// guard from reading `gemm`'s dispatch: on the test's thin shapes the halves happened to
+/// keep the bits on AVX2 even without it.)
+const SHORT_MIN: usize = 3;
+
+/// Where [`matmul_on`] splits an `m × n` product over `k` (along its larger output
+/// dimension, rows when `m ≥ n`), or `None` to leave it whole. Shapes alone decide.
+fn split_point(m: usize, n: usize, k: usize) -> Option<usize> {
+    let (long, short) = (m.max(n), m.min(n));
+    let big = m.saturating_mul(n).saturating_mul(k) >= SPLIT_MIN;
+    // Halves on a multiple of 16: `gemm`'s f32 micro-kernel tile on AVX2 (for tidiness: the
+    // bits do not depend on it).
+    (big && long >= 2 * HALF_MIN && short >= SHORT_MIN).then(|| (long / 2).next_multiple_of(16))
+}
+
 /// `c = a · b` (or `c += a · b`), as [`matmul`], with a large product split in two halves
 /// of its larger output dimension, which `workers` run side by side (one after the other
 /// on one thread). The split depends on the shape alone, and each output is summed as in
@@ -71,13 +96,10 @@ const HALF_MIN: usize = 128;
 pub(crate) fn matmul_on(workers: &Workers, a: View, b: View, c: &mut [f32], accumulate: bool) {
     assert_eq!(a.cols, b.rows, "matmul: inner dimensions differ");
     let (m, n, k) = (a.rows, b.cols, a.cols);
-    assert!(c.len() >= m * n, "matmul: c holds {} values, not {m} × {n}", c.len());
-    let long = m.max(n);
-    if m.saturating_mul(n).saturating_mul(k) < SPLIT_MIN || long < 2 * HALF_MIN {
+    assert!(m.checked_mul(n).is_some_and(|mn| c.len() >= mn), "matmul: c holds {} values, not {m} × {n}", c.len());
+    let Some(mid) = split_point(m, n, k) else {
         return matmul(a, b, c, accumulate);
-    }
-    // Halves on a multiple of 16 rows: `gemm`'s micro-kernel tile.
-    let mid = (long / 2).next_multiple_of(16);
+    };
     let halves = if m >= n {
         [(a.rows(0, mid), b, 0), (a.rows(mid, m), b, mid * n)]
     } else {
@@ -120,7 +142,7 @@ impl Dst {
 pub(crate) fn matmul(a: View, b: View, c: &mut [f32], accumulate: bool) {
     assert_eq!(a.cols, b.rows, "matmul: inner dimensions differ");
     let (m, n, k) = (a.rows, b.cols, a.cols);
-    assert!(c.len() >= m * n, "matmul: c holds {} values, not {m} × {n}", c.len());
+    assert!(m.checked_mul(n).is_some_and(|mn| c.len() >= mn), "matmul: c holds {} values, not {m} × {n}", c.len());
     if m == 0 || n == 0 {
         return;
     }
@@ -244,7 +266,7 @@ mod tests {
                 _ => (View::new(&x, m, k), View::strided(&w, k, n - 12, n, 1)),
             };
             let n = b.cols;
-            split += usize::from(m.max(n) >= 2 * HALF_MIN && m * n * k >= SPLIT_MIN);
+            split += usize::from(split_point(m, n, k).is_some());
             for accumulate in [false, true] {
                 let start: Vec<f32> = (0..m * n).map(|i| (i % 5) as f32).collect();
                 let mut whole = start.clone();
@@ -262,6 +284,23 @@ mod tests {
             }
         }
         assert_eq!(split, shapes.len(), "every product here is large enough to be split");
+    }
+
+    /// Products one or two wide, whose halves `gemm` would sum on other kernels than the
+    /// whole product: they are left whole, and so keep their bits on two workers.
+    #[test]
+    fn thin_products_are_left_whole_with_their_bits() {
+        for (m, n, k) in [(300, 1, 7000), (260, 2, 4096), (2, 600, 4096), (300, 3, 4096)] {
+            let x: Vec<f32> = (0..m * k).map(|i| ((i * 37 % 101) as f32 - 50.0) / 64.0).collect();
+            let w: Vec<f32> = (0..k * n).map(|i| ((i * 13 % 97) as f32 - 48.0) / 64.0).collect();
+            let (a, b) = (View::new(&x, m, k), View::new(&w, n, k).t());
+            assert_eq!(split_point(m, n, k).is_some(), m.min(n) >= 3, "{m}×{n}×{k}");
+            let mut whole = vec![0.0; m * n];
+            matmul(a, b, &mut whole, false);
+            let mut c = vec![0.0; m * n];
+            matmul_on(&Workers::new(2), a, b, &mut c, false);
+            assert!(c.iter().zip(&whole).all(|(u, v)| u.to_bits() == v.to_bits()), "{m}×{n}×{k}");
+        }
     }
 
     #[test]

@@ -257,7 +257,7 @@ mod tests {
     /// block must read only the terms inside the span, in both builds.
     #[test]
     fn mask_bits_past_the_span_are_never_read() {
-        fn run<const FMA: bool>(end: usize) -> (Vec<f32>, Vec<f32>) {
+        fn run<const FMA: bool>((base, end): (usize, usize)) -> (Vec<f32>, Vec<f32>) {
             let (n, ms) = (LANES, LANES);
             let len = end + 70;
             let x0: Vec<f32> = (0..len).map(|i| if i < end { (i % 5) as f32 - 2.0 } else { f32::NAN }).collect();
@@ -266,35 +266,36 @@ mod tests {
                 .map(|v| if v < end * ms { ((v * 5 % 11) as f32 - 5.0) / 8.0 } else { f32::NAN })
                 .collect();
             let masks = [u64::MAX; SPAN / 64];
-            let at = Pair { x0: &x0, x1: &x1, r: 0, r1: 1, n, base: 0, end, first: true };
+            let at = Pair { x0: &x0, x1: &x1, r: 0, r1: 1, n, base, end, first: true };
             let mut y = vec![0.0; 2 * n];
-            block::<LANES, FMA>(&at, &masks[..end.div_ceil(64).max(1)], &m, ms, 0, &mut y);
+            block::<LANES, FMA>(&at, &masks[..(end - base).div_ceil(64).max(1)], &m, ms, 0, &mut y);
             let want = (0..2 * n)
                 .map(|o| {
                     let x = if o < n { &x0 } else { &x1 };
-                    (0..end).fold(0.0, |a, i| madd::<FMA>(x[i], m[i * ms + o % n], a))
+                    (base..end).fold(0.0, |a, i| madd::<FMA>(x[i], m[i * ms + o % n], a))
                 })
                 .collect();
             (y, want)
         }
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn run_fma(end: usize) -> (Vec<f32>, Vec<f32>) {
-            run::<true>(end)
+        unsafe fn run_fma(span: (usize, usize)) -> (Vec<f32>, Vec<f32>) {
+            run::<true>(span)
         }
         let fma = cfg!(target_arch = "x86_64")
             && std::is_x86_feature_detected!("avx2")
             && std::is_x86_feature_detected!("fma");
-        for end in [1, 20, 64, 100, 128] {
-            let mut runs = vec![run::<false>(end)];
+        // Spans from 0, and a second span (from 512) whose end is counted from its base.
+        for span in [(0, 1), (0, 20), (0, 64), (0, 100), (0, 128), (512, 600)] {
+            let mut runs = vec![run::<false>(span)];
             #[cfg(target_arch = "x86_64")]
             if fma {
                 // SAFETY: the features were detected just above.
-                runs.push(unsafe { run_fma(end) });
+                runs.push(unsafe { run_fma(span) });
             }
             for (y, want) in runs {
-                assert!(y.iter().all(|v| v.is_finite()), "end {end}: a term past the span was read: {y:?}");
-                assert!(y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()), "end {end}");
+                assert!(y.iter().all(|v| v.is_finite()), "span {span:?}: a term past it was read: {y:?}");
+                assert!(y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()), "span {span:?}");
             }
         }
     }

@@ -124,6 +124,8 @@ impl Conv {
 #[derive(Clone, Debug, Default)]
 pub struct CnnTape {
     rows: usize,
+    /// Whether the last forward pass kept what [`backward`] needs (conv1's patches).
+    taped: bool,
     p1: Vec<f32>,
     a1: Vec<f32>,
     p2: Vec<f32>,
@@ -243,7 +245,7 @@ pub(super) fn forward<'t>(net: &NatureCnn, x: &[f32], rows: usize, t: &'t mut Cn
     use crate::nn::Network;
     let width = net.input_dim();
     assert_eq!(x.len(), rows * width, "forward_tape: x must be rows × input_dim");
-    t.rows = rows;
+    (t.rows, t.taped) = (rows, taped);
     let on = &net.workers;
     let (w, b) = params(net, 0);
     if taped {
@@ -309,6 +311,7 @@ fn relu_back(g: &mut [f32], a: &[f32]) {
 pub(super) fn backward(net: &NatureCnn, t: &mut CnnTape, dout: &[f32], grads: &mut Vec<f32>) {
     let (rows, actions) = (t.rows, net.actions);
     assert_eq!(dout.len(), rows * actions, "backward: dout must be rows × output_dim");
+    assert!(t.taped, "backward: the last forward pass on this tape kept no tape (predict's pass)");
     let grads = sized(grads, net.theta.len());
     let on = &net.workers;
     let CnnTape { p1, a1, p2, a2, p3, a3, h, a4, grad, grad_other, grad_w, .. } = t;
