@@ -25,23 +25,30 @@ pub fn bar(len: u64, template: &str) -> ProgressBar {
     let bar = ProgressBar::new(len);
     bar.set_style(ProgressStyle::with_template(template).expect("a valid template").progress_chars("=> "));
     if !std::io::stderr().is_terminal() {
-        bar.set_draw_target(ProgressDrawTarget::term_like_with_hz(Box::new(LogLines::new(LOG_EVERY)), 1));
+        let log = LogLines::new(LOG_EVERY, Box::new(std::io::stderr()));
+        bar.set_draw_target(ProgressDrawTarget::term_like_with_hz(Box::new(log), 1));
     }
     bar
 }
 
-/// A `TermLike` that turns redraws into occasional plain lines on stderr: cursor moves and
-/// clears are dropped, and a drawn line is written only once `every` has passed since the
-/// last one written.
-#[derive(Debug)]
+/// A `TermLike` that turns redraws into occasional plain lines on `out` (stderr): cursor
+/// moves and clears are dropped, and a drawn line is written only once `every` has passed
+/// since the last one written.
 struct LogLines {
     every: Duration,
     last: Mutex<Option<Instant>>,
+    out: Mutex<Box<dyn Write + Send>>,
+}
+
+impl std::fmt::Debug for LogLines {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LogLines").field("every", &self.every).finish_non_exhaustive()
+    }
 }
 
 impl LogLines {
-    fn new(every: Duration) -> Self {
-        Self { every, last: Mutex::new(None) }
+    fn new(every: Duration, out: Box<dyn Write + Send>) -> Self {
+        Self { every, last: Mutex::new(None), out: Mutex::new(out) }
     }
 
     /// Whether a line drawn now is due, noting it as written if so.
@@ -59,7 +66,7 @@ impl LogLines {
         if s.is_empty() || !self.due(Instant::now()) {
             return Ok(());
         }
-        writeln!(std::io::stderr().lock(), "{s}")
+        writeln!(self.out.lock().unwrap_or_else(|p| p.into_inner()), "{s}")
     }
 }
 
@@ -89,7 +96,7 @@ impl TermLike for LogLines {
         Ok(())
     }
     fn flush(&self) -> std::io::Result<()> {
-        std::io::stderr().flush()
+        self.out.lock().unwrap_or_else(|p| p.into_inner()).flush()
     }
 }
 
@@ -97,9 +104,47 @@ impl TermLike for LogLines {
 mod tests {
     use super::*;
 
+    /// A writer whose bytes the test can read back.
+    #[derive(Clone, Default)]
+    struct Shared(std::sync::Arc<Mutex<Vec<u8>>>);
+
+    impl Write for Shared {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_redraw_becomes_one_plain_line_and_blank_redraws_use_no_slot() {
+        let out = Shared::default();
+        let log = LogLines::new(Duration::from_secs(3600), Box::new(out.clone()));
+        // indicatif's carriage returns and padding, then a bar, then a redraw within the hour.
+        for s in ["\r", "   ", ""] {
+            log.write_str(s).unwrap();
+        }
+        log.clear_line().unwrap();
+        log.write_str("results 00:01 [==>  ] 3/24   ").unwrap();
+        log.move_cursor_up(1).unwrap();
+        log.write_line("results 00:02 [===> ] 4/24").unwrap();
+        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+        assert_eq!(text, "results 00:01 [==>  ] 3/24\n");
+    }
+
+    #[test]
+    fn a_bar_is_drawn_also_when_stderr_is_not_a_terminal() {
+        // Under `cargo test` stderr is captured, not a terminal (as in CI and batch logs),
+        // where indicatif's own target hides the bar.
+        let bar = bar(10, "{pos}/{len}");
+        assert!(!bar.is_hidden(), "stderr is a terminal: {}", std::io::stderr().is_terminal());
+    }
+
     #[test]
     fn a_log_gets_a_line_at_most_every_interval() {
-        let log = LogLines::new(Duration::from_secs(30));
+        let log = LogLines::new(Duration::from_secs(30), Box::new(std::io::sink()));
         let t0 = Instant::now();
         assert!(log.due(t0), "the first line is written");
         assert!(!log.due(t0 + Duration::from_secs(29)));
