@@ -122,7 +122,7 @@ cmp "$work/repro-local/runs.csv" "$work/repro/runs.csv" || fail "the Slurm repro
 # The final job trained none of the arrays' runs again.
 log=$(cat "$work/repro/slurm/logs/reproduce_$final.out")
 for exp in results return-scale amdp-tuning optimum-gap delay-robustness; do
-    grep -q "$work/repro/$exp: [0-9]* runs cached, 0 redone: config changed, 0 to run" <<<"$log" ||
+    grep -q "$work/repro/$exp: [0-9]* runs cached, 0 new to run" <<<"$log" ||
         fail "the final job did not find $exp's runs cached: $log"
 done
 [ -s "$work/repro/report.md" ] || fail "no report.md"
