@@ -101,12 +101,7 @@ fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], m
     // cleared, and the slices hold every index below it.
     assert!(base <= end && end - base <= SPAN && x0.len() >= end && x1.len() >= end);
     assert!(end == 0 || (end - 1).checked_mul(ms).and_then(|v| v.checked_add(c + W)).is_some_and(|v| v <= m.len()));
-    let keep_bits = end - base;
-    let mut below = [0u64; SPAN / 64];
-    for (j, (dst, &mask)) in below.iter_mut().zip(masks).enumerate() {
-        let keep = keep_bits.saturating_sub(j * 64);
-        *dst = if keep >= 64 { mask } else { mask & ((1u64 << keep) - 1) };
-    }
+    let below = masks_below(masks, end - base);
     for_each_set(&below[..masks.len().min(SPAN / 64)], base, |i| {
         // SAFETY: every set bit of `below` gives base ≤ i < end, so i < x0.len(),
         // i < x1.len() and i·ms + c + W ≤ (end − 1)·ms + c + W ≤ m.len(), by the asserts.
@@ -139,6 +134,18 @@ pub(super) fn pair_masks<'m, const FMA: bool>(x0: &[f32], x1: &[f32], masks: &'m
         masks[j] = nonzero_mask::<FMA>(c0) | nonzero_mask::<FMA>(c1);
     }
     &masks[..len.div_ceil(64)]
+}
+
+/// A copy of `masks` (at most [`SPAN`] bits) with every bit at or past `bits` cleared: what
+/// the unchecked loops iterate, so that no index they read can reach past `bits`.
+#[inline(always)]
+pub(super) fn masks_below(masks: &[u64], bits: usize) -> [u64; SPAN / 64] {
+    let mut below = [0u64; SPAN / 64];
+    for (j, (dst, &mask)) in below.iter_mut().zip(masks).enumerate() {
+        let keep = bits.saturating_sub(j * 64);
+        *dst = if keep >= 64 { mask } else { mask & ((1u64 << keep) - 1) };
+    }
+    below
 }
 
 /// Calls `f(base + j·64 + b)` for each set bit `b` of `masks[j]`, in ascending order.

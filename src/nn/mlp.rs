@@ -590,11 +590,7 @@ fn accumulate2<const W: usize, const FMA: bool>(
     assert!(inp <= kernel::SPAN && x0.len() >= inp && x1.len() >= inp);
     assert!(inp.checked_mul(pad).is_some_and(|n| layer.wt.len() >= n));
     assert!(o0 + W <= pad);
-    let mut below = [0u64; kernel::SPAN / 64];
-    for (j, (dst, &m)) in below.iter_mut().zip(masks).enumerate() {
-        let keep = inp.saturating_sub(j * 64);
-        *dst = if keep >= 64 { m } else { m & ((1u64 << keep) - 1) };
-    }
+    let below = kernel::masks_below(masks, inp);
     kernel::for_each_set(&below[..inp.div_ceil(64)], 0, |i| {
         // SAFETY: every set bit of `below` is below `inp`, so i < x0.len(), i < x1.len()
         // and i·pad + o0 + W ≤ inp·pad ≤ wt.len(), by the asserts above.
