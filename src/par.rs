@@ -27,6 +27,11 @@ pub fn map<T: Sync, R: Send>(items: &[T], jobs: usize, f: impl Fn(&T) -> R + Syn
     results.into_iter().map(|(_, r)| r).collect()
 }
 
+/// The cores this process may use (1 when the system cannot say).
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// A fixed set of worker threads for work that runs many times a second (a vector env's
 /// step, a model's batch of paths): each call splits a batch into contiguous slices, one
 /// per thread, and waits for them.
@@ -63,6 +68,14 @@ impl Workers {
     /// The number of workers asked for.
     pub fn threads(&self) -> usize {
         self.threads
+    }
+    /// [`Workers::for_each`] for work that cannot fail.
+    pub fn each<T: Send>(&self, items: &mut [T], f: impl Fn(usize, &mut T) + Sync) {
+        let done: Result<(), std::convert::Infallible> = self.for_each(items, |i, t| {
+            f(i, t);
+            Ok(())
+        });
+        let Ok(()) = done;
     }
     /// Applies `f(i, &mut items[i])` to every item, a contiguous slice of `items` per worker,
     /// each slice in order; returns the first error in item order.

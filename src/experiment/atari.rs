@@ -281,11 +281,6 @@ fn train_one(
     Ok(())
 }
 
-/// The cores this process may use (1 when unknown).
-fn available_cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
 /// Stage one: every `q*` and AMDP network, `jobs` at a time; finished runs are kept.
 fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
     let items = train_items(sc);
@@ -293,7 +288,7 @@ fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usiz
     // Each run's CNN passes take the cores the parallel runs leave, on a pool of its own
     // (one shared pool would queue every run's products on the same threads), and at most
     // two threads, since the passes split in halves. The bits do not depend on it.
-    let threads = (available_cores() / jobs).clamp(1, 2);
+    let threads = (crate::par::cores() / jobs).clamp(1, 2);
     let trained = crate::par::map(
         &items,
         jobs,
@@ -339,7 +334,7 @@ fn cached_eval(sc: &AtariScale, out: &Path, g: &str, d: usize, method: Method) -
 fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let evals = eval_items(sc);
     // SMBS's rollouts take the cores the parallel evaluations leave.
-    let workers = (available_cores() / jobs).max(1);
+    let workers = (crate::par::cores() / jobs).max(1);
     let bar = progress(evals.len() as u64, "atari eval");
     let results = crate::par::map(
         &evals,

@@ -106,7 +106,7 @@ fn compute_lines(w: &mut String, rows: &[ReproRow]) {
     if total == 0.0 {
         return;
     }
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpus = crate::par::cores();
     let by = |keep: &dyn Fn(&ReproRow) -> bool| rows.iter().filter(|r| keep(r)).map(|r| r.wall_s).sum::<f64>();
     let experiments: Vec<String> = distinct(rows.iter().map(|r| r.experiment))
         .into_iter()
@@ -143,7 +143,7 @@ fn machine() -> String {
             .and_then(|l| l.split(':').nth(1))
             .map(|m| m.trim().to_string())
     });
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpus = crate::par::cores();
     format!("{} with {cpus} CPUs available", model.unwrap_or_else(|| "an unknown CPU".into()))
 }
 

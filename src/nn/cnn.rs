@@ -96,12 +96,7 @@ fn patch_indices(side: usize, c: usize, k: usize, stride: usize) -> Vec<u32> {
 /// conv1's patches of `rows` inputs (each `[4, 84, 84]` pixels, the rows `stride` values
 /// apart) as `[rows · 400, 256]`, weight order `(channel, ky, kx)`, into `cols`.
 fn first_patches(x: &[f32], rows: usize, row_stride: usize, cols: &mut Vec<f32>) {
-    // Every value is written below, so a buffer of the right size is reused as it is.
-    if cols.len() != rows * FIRST_PATCHES {
-        cols.clear();
-        cols.resize(rows * FIRST_PATCHES, 0.0);
-    }
-    first_patches_into(x, 0, row_stride, cols);
+    first_patches_into(x, 0, row_stride, fused::sized(cols, rows * FIRST_PATCHES));
 }
 
 /// Values of one input's conv1 patches.

@@ -189,12 +189,7 @@ impl Adam {
                 let (m0, m1) = self.m.split_at_mut(mid);
                 let (v0, v1) = self.v.split_at_mut(mid);
                 let (g0, g1) = grads.split_at(mid);
-                let mut halves = [(t0, m0, v0, g0), (t1, m1, v1, g1)];
-                let done: Result<(), std::convert::Infallible> = workers.for_each(&mut halves, |_, (t, m, v, g)| {
-                    k.dispatch(t, m, v, g);
-                    Ok(())
-                });
-                let Ok(()) = done;
+                workers.each(&mut [(t0, m0, v0, g0), (t1, m1, v1, g1)], |_, (t, m, v, g)| k.dispatch(t, m, v, g));
             }
             None => k.dispatch(theta, &mut self.m, &mut self.v, grads),
         }

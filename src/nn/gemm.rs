@@ -106,16 +106,14 @@ pub(crate) fn matmul_on(workers: &Workers, a: View, b: View, c: &mut [f32], accu
         [(a, b.cols(0, mid), 0), (a, b.cols(mid, n), mid)]
     };
     let dst = Dst(c.as_mut_ptr());
-    let mut parts = halves;
-    let done: Result<(), std::convert::Infallible> = workers.for_each(&mut parts, |_, &mut (a, b, offset)| {
+    let mut halves = halves;
+    workers.each(&mut halves, |_, &mut (a, b, offset)| {
         // SAFETY: `c` holds m × n values (asserted above) and stays borrowed mutably for
         // this call; the halves' outputs are disjoint blocks of it (rows `0..mid` and
         // `mid..m`, or columns `0..mid` and `mid..n`, with row stride n), so no two
         // workers write the same value, and neither operand overlaps `c`.
         unsafe { product(a, b, dst.at(offset), n, accumulate) };
-        Ok(())
     });
-    let Ok(()) = done;
 }
 
 /// `c`'s first value, handed to the worker threads of [`matmul_on`].

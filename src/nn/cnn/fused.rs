@@ -158,16 +158,11 @@ fn by_halves(on: &Workers, dst: &mut [f32], rows: usize, per: usize, f: impl Fn(
     }
     let mid = rows.div_ceil(2);
     let (lo, hi) = dst.split_at_mut(mid * per);
-    let mut parts = [(0, lo), (mid, hi)];
-    let done: Result<(), std::convert::Infallible> = on.for_each(&mut parts, |_, (first, part)| {
-        f(*first, part);
-        Ok(())
-    });
-    let Ok(()) = done;
+    on.each(&mut [(0, lo), (mid, hi)], |_, (first, part)| f(*first, part));
 }
 
 /// Resizes `v` to `n` values, reusing its allocation; callers overwrite every value.
-fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+pub(super) fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
     if v.len() != n {
         v.clear();
         v.resize(n, 0.0);
