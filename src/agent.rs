@@ -14,7 +14,7 @@ use crate::eval::{EvalResult, evaluate_env};
 use crate::io;
 use crate::model::{GaussianConfig, GaussianModel, Model, TabularModel, TrueModel};
 use crate::nn::{Network, TileCode, Trainable, Weights};
-use crate::policy::{DelayedPolicy, Learned, Method, MlpQ, PolicySpec, SmbsConfig, amdp_features};
+use crate::policy::{AmdpActions, DelayedPolicy, Learned, Method, MlpQ, PolicySpec, SmbsConfig, amdp_features};
 use crate::q::{Batch, Ddqn, DdqnConfig, Replay};
 use crate::rng::Rng;
 
@@ -70,6 +70,8 @@ pub struct AgentSpec {
     pub delay: usize,
     /// AMDP's action slots (at least `delay`).
     pub amdp_slots: usize,
+    /// How AMDP's network reads each slot.
+    pub amdp_actions: AmdpActions,
     /// The delay itself (the optimal AMDP is solved for it).
     pub delays: DelayConfig,
     /// The model kind.
@@ -90,8 +92,19 @@ impl AgentSpec {
     /// The input code of the method's Q-network (`ddqn.features`, else the task's
     /// default; AMDP's passes its pending actions through); `None` for raw features.
     pub fn q_code(&self, task: &dyn Task) -> Result<Option<TileCode>> {
-        let rest = if self.method == Method::Amdp { self.amdp_slots * task.num_actions() } else { 0 };
+        let rest = self.q_dim(task) - task.observation_space().feature_dim();
         self.ddqn.features_for(task.name()).code(&task.observation_space(), rest)
+    }
+
+    /// The width of the method's Q-network's raw input: the state's features, and AMDP's
+    /// action slots after them.
+    pub fn q_dim(&self, task: &dyn Task) -> usize {
+        let state_dim = task.observation_space().feature_dim();
+        if self.method == Method::Amdp {
+            state_dim + self.amdp_slots * self.amdp_actions.width(task.num_actions())
+        } else {
+            state_dim
+        }
     }
 
     /// Checks the spec against `task` without building anything: every setting's range,
@@ -227,7 +240,7 @@ impl Agent {
         let space = task.observation_space();
         let n_actions = task.num_actions();
         let state_dim = space.feature_dim();
-        let q_dim = if spec.method == Method::Amdp { state_dim + spec.amdp_slots * n_actions } else { state_dim };
+        let q_dim = spec.q_dim(task.as_ref());
         let q = if spec.method.learns() {
             let code = spec.q_code(task.as_ref())?;
             Some(Ddqn::coded(q_dim, code, n_actions, task.gamma(), spec.ddqn.clone(), rng)?)
@@ -244,6 +257,7 @@ impl Agent {
             smbs: spec.smbs.clone(),
             max_amdp_states: spec.max_amdp_states,
             delays: spec.delays.clone(),
+            amdp_actions: spec.amdp_actions,
         };
         let policy = crate::policy::build(spec.method, &policy_spec, task.as_ref())?;
         let fill = if spec.delays.total() > 0 { spec.delays.fill } else { QueueFill::Random };
@@ -343,8 +357,9 @@ impl Agent {
         }
         if self.spec.method == Method::Amdp {
             let (dim, n) = (self.space.feature_dim(), self.n_actions);
-            amdp_features(info, dim, n, &mut self.feat)?;
-            amdp_features(&step.state, dim, n, &mut self.next_feat)?;
+            let code = self.spec.amdp_actions;
+            amdp_features(info, dim, n, code, &mut self.feat)?;
+            amdp_features(&step.state, dim, n, code, &mut self.next_feat)?;
             self.replay.push(&self.feat, action, step.reward, &self.next_feat, step.terminated);
             if let Some(FillQ::Beside(_, replay)) = &mut self.fill_q {
                 for tr in &step.transitions {

@@ -11,7 +11,9 @@ use delayrl::env::{ActionLanding, AugmentedState, DelayConfig, DelayProcess, Del
 use delayrl::envs;
 use delayrl::eval::{evaluate_env, no_greedy_fill};
 use delayrl::model::TrueModel;
-use delayrl::policy::{BeliefPolicy, DelayedPolicy, DelayedQ, LandingLaw, Learned, Smbs, SmbsConfig, value_iteration};
+use delayrl::policy::{
+    AmdpActions, BeliefPolicy, DelayedPolicy, DelayedQ, LandingLaw, Learned, Smbs, SmbsConfig, value_iteration,
+};
 use delayrl::rng::{Rng, RngExt, Stream, seeded};
 
 fn p(s: &str) -> DelayProcess {
@@ -288,6 +290,7 @@ fn the_optimal_policy_under_a_random_action_delay_earns_its_value_and_bounds_the
         smbs: SmbsConfig { m: 50, alpha: 0.0 },
         max_amdp_states: 1_000_000,
         delays: cfg.clone(),
+        amdp_actions: AmdpActions::OneHot,
     };
     let optimal = stormy_road_discounted(Box::new(sol), &cfg);
     for method in

@@ -11,7 +11,8 @@ use delayrl::envs;
 use delayrl::eval::{EvalResult, evaluate_env, no_greedy_fill};
 use delayrl::model::TrueModel;
 use delayrl::policy::{
-    self, DelayedPolicy, HiddenBelief, Learned, Method, PolicySpec, Scratch, SmbsConfig, TableQ, value_iteration,
+    self, AmdpActions, DelayedPolicy, HiddenBelief, Learned, Method, PolicySpec, Scratch, SmbsConfig, TableQ,
+    value_iteration,
 };
 use delayrl::rng::{Rng, RngExt, Stream, seeded};
 use delayrl::stats::argmax;
@@ -39,6 +40,7 @@ fn built(method: Method, cfg: &DelayConfig, model: &TrueModel, q: &TableQ) -> Bo
         smbs: SmbsConfig { m: 50, alpha: 0.0 },
         max_amdp_states: 1_000_000,
         delays: cfg.clone(),
+        amdp_actions: AmdpActions::OneHot,
     };
     let mut p = policy::build(method, &spec, task().as_ref()).unwrap();
     p.refresh(Learned { q: Some(q), model: Some(model), augmented: None }).unwrap();
@@ -132,7 +134,13 @@ fn a_skipped_step_or_a_state_without_its_episode_step_is_refused() {
     assert!(e.contains("episode step"), "{e}");
     // The filter needs an i.i.d. delay: a Markov one is refused when the policy is built.
     let markov = delays("markov:2:0.2", Timestamps::Hidden);
-    let spec = PolicySpec { delay: 4, smbs: SmbsConfig { m: 1, alpha: 0.0 }, max_amdp_states: 1, delays: markov };
+    let spec = PolicySpec {
+        delay: 4,
+        smbs: SmbsConfig { m: 1, alpha: 0.0 },
+        max_amdp_states: 1,
+        delays: markov,
+        amdp_actions: AmdpActions::OneHot,
+    };
     let e = policy::build(Method::ExactBelief, &spec, t.as_ref()).err().expect("refused").to_string();
     assert!(e.contains("i.i.d."), "{e}");
 }

@@ -12,7 +12,7 @@ use delayrl::env::{
 };
 use delayrl::envs::{self, FrozenLake};
 use delayrl::model::TrueModel;
-use delayrl::policy::{ExactBelief, Scratch, Smbs, SmbsConfig, amdp_features, value_iteration};
+use delayrl::policy::{AmdpActions, ExactBelief, Scratch, Smbs, SmbsConfig, amdp_features, value_iteration};
 use delayrl::rng::{RngExt, Stream, seeded};
 use proptest::prelude::*;
 
@@ -331,10 +331,16 @@ fn hidden_timestamps_show_a_window_and_no_age_and_planners_say_they_need_them() 
 fn amdp_pads_fewer_pending_actions_with_a_zero_mask_and_refuses_more_than_its_slots() {
     let info = AugmentedState::new(Obs::Discrete(2), vec![1, 0]);
     let mut x = vec![9.0; 4 + 3 * 2];
-    amdp_features(&info, 4, 2, &mut x).unwrap();
+    amdp_features(&info, 4, 2, AmdpActions::OneHot, &mut x).unwrap();
     assert_eq!(x, [0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
     let long = AugmentedState::new(Obs::Discrete(2), vec![1, 0, 1, 1]);
-    let e = amdp_features(&long, 4, 2, &mut x).unwrap_err().to_string();
+    let e = amdp_features(&long, 4, 2, AmdpActions::OneHot, &mut x).unwrap_err().to_string();
+    assert!(e.contains("4 pending actions") && e.contains("3 action slots"), "{e}");
+    // The index code: one input a slot, (a + 1) / n, so that no action reads as the mask.
+    let mut y = vec![9.0; 4 + 3];
+    amdp_features(&info, 4, 2, AmdpActions::Index, &mut y).unwrap();
+    assert_eq!(y, [0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.0]);
+    let e = amdp_features(&long, 4, 2, AmdpActions::Index, &mut y).unwrap_err().to_string();
     assert!(e.contains("4 pending actions") && e.contains("3 action slots"), "{e}");
 }
 

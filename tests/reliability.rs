@@ -109,6 +109,9 @@ fn oversized_and_malformed_inputs_are_one_line_exit_2_and_write_nothing() {
             "amdp_slots",
         ),
         (vec!["train", "--env", "stormy-road", "--method", "smbs", "--set", "amdp_slots=9"], "amdp only"),
+        (vec!["train", "--env", "stormy-road", "--method", "smbs", "--set", "amdp_actions=\"index\""], "amdp only"),
+        (vec!["train", "--env", "stormy-road", "--method", "amdp", "--set", "amdp_actions=\"binary\""], "amdp_actions"),
+        (vec!["train", "--env", "stormy-road", "--set", "smbs.m=\"many\""], "smbs.m: invalid type"),
         (vec!["train", "--env", "stormy-road", "--set", "delay=-3"], "negative"),
         (vec!["train", "--resume"], "no config.toml"),
     ];

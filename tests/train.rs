@@ -251,3 +251,38 @@ fn a_tabular_run_records_its_q_error_and_learning_lowers_it() {
     let cartpole = TrainConfig { env: "cartpole".into(), r: None, ..short(Method::DelayedQ, 600) };
     assert!(q_error(&cartpole).is_none());
 }
+
+/// AMDP with its pending actions as indices (one input a slot) learns the road, writes the
+/// code into its config, and its reloaded network evaluates to the same numbers; the
+/// default code stays out of a written config, so the runs made before the key keep their
+/// hashes.
+#[test]
+fn amdp_with_index_actions_learns_reloads_and_leaves_the_one_hot_hash_alone() {
+    use delayrl::policy::AmdpActions;
+    let dir = std::env::temp_dir().join(format!("delayrl-amdp-index-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let random =
+        train(&quick(Method::Random, 0), None, &indicatif::ProgressBar::hidden()).unwrap().summary.eval.unwrap();
+    let cfg = TrainConfig { amdp_actions: AmdpActions::Index, ..quick(Method::Amdp, 0) };
+    let text = toml::to_string(&cfg.resolved().unwrap()).unwrap();
+    assert!(text.contains("amdp_actions = \"index\""), "{text}");
+    let one_hot = toml::to_string(&quick(Method::Amdp, 0).resolved().unwrap()).unwrap();
+    assert!(!one_hot.contains("amdp_actions"), "{one_hot}");
+    delayrl::train::RunDir::create(&dir).unwrap().write_config(&cfg.resolved().unwrap()).unwrap();
+    let done = train(&cfg, Some(&dir), &indicatif::ProgressBar::hidden()).unwrap();
+    let eval = done.summary.eval.unwrap();
+    assert!(
+        eval.reward_per_step > random.reward_per_step + 2.0,
+        "{:.3} per step vs random {:.3}",
+        eval.reward_per_step,
+        random.reward_per_step
+    );
+    let (loaded, mut agent) = delayrl::train::load_run(&dir).unwrap();
+    assert_eq!(loaded.amdp_actions, AmdpActions::Index);
+    let task = loaded.task().unwrap();
+    // One input a pending action after the state's features, not one block of |A|.
+    assert_eq!(loaded.agent_spec().q_dim(task.as_ref()), task.observation_space().feature_dim() + 3);
+    let again = agent.evaluate(&task, &loaded.delay_config(), loaded.final_eval_steps, loaded.final_eval_seed());
+    assert_eq!(again.unwrap(), eval);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -7,7 +7,7 @@ use delayrl::env::{
     AugmentedState, DelayConfig, DelayProcess, Delayed, DelayedStep, Env, QueueFill, Space, TaskEnv, TimeLimit,
     Timestamps,
 };
-use delayrl::policy::amdp_features;
+use delayrl::policy::{AmdpActions, amdp_features};
 use numpy::PyArray1;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -78,7 +78,8 @@ impl Inner {
         if !self.augmented {
             return obs_to_py(py, &state.state, &self.space);
         }
-        amdp_features(state, self.space.feature_dim(), self.n_actions, &mut self.features).map_err(crate::chain_err)?;
+        amdp_features(state, self.space.feature_dim(), self.n_actions, AmdpActions::OneHot, &mut self.features)
+            .map_err(crate::chain_err)?;
         Ok(PyArray1::from_slice(py, &self.features).into_any())
     }
 }

@@ -6,10 +6,11 @@
 //! the second of two, the only one of one) at the scale's first delay, with the scale's
 //! budget and `min(seeds, 3)` seeds of their own (from [`SEED_BASE`]): the results' seeds
 //! would make the check test the very runs the choice is then judged on.
-//! The candidates are the learning rate × the hidden width; the update schedule (every
-//! `train_freq` steps, Polyak τ = 0.005) is the protocol's and is shared by every method,
-//! and AMDP's one encoding of the pending actions (one-hot, appended) is the only one
-//! implemented. The results use the per-task setting declared in [`DECLARED`], chosen from
+//! The candidates are the learning rate × the hidden width, with the pending actions
+//! one-hot, and then each task's declared setting with its pending actions as indices
+//! ([`AmdpActions::Index`]), so the code of the actions is compared at the task's own
+//! rate and width; the update schedule (every `train_freq` steps, Polyak τ = 0.005) is the
+//! protocol's and is shared by every method. The results use the per-task setting declared in [`DECLARED`], chosen from
 //! a paper-scale run of this sweep; the report checks the declaration against the sweep
 //! that ran with it (the declared setting is the best, or not significantly below it by
 //! Welch's t-test at the claims' level), so a stale choice shows.
@@ -21,7 +22,7 @@ use super::claims::{LEVEL, compared};
 use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::env::DelayProcess;
 use crate::error::{Result, config_err};
-use crate::policy::Method;
+use crate::policy::{AmdpActions, Method};
 use crate::stats::{mean_std, welch};
 use crate::sweep::{Run, RunRow, run_sweep};
 use crate::train::TrainConfig;
@@ -29,23 +30,53 @@ use crate::train::TrainConfig;
 /// The tuning runs' first seed, far from the results' `0..seeds`.
 pub const SEED_BASE: u64 = 1_000;
 
-/// A candidate setting: the Adam learning rate and the width of both hidden layers.
+/// A candidate setting: the Adam learning rate, the width of both hidden layers and the
+/// code of the pending actions.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Candidate {
     /// Adam learning rate.
     pub learning_rate: f64,
     /// Units in each of the two hidden layers.
     pub width: usize,
+    /// How the network reads the pending actions.
+    pub actions: AmdpActions,
 }
 
 impl Candidate {
-    /// The label of its rows (`variant`) and of the report's table.
-    pub fn label(&self) -> String {
-        format!("lr {:e}, 2×{}", self.learning_rate, self.width)
+    /// A candidate with the pending actions one-hot.
+    const fn one_hot(learning_rate: f64, width: usize) -> Self {
+        Self { learning_rate, width, actions: AmdpActions::OneHot }
     }
+
+    /// The label of its rows (`variant`) and of the report's table; a one-hot candidate's
+    /// is the label it had before the code was a candidate's.
+    pub fn label(&self) -> String {
+        let code = match self.actions {
+            AmdpActions::OneHot => String::new(),
+            code => format!(", {} actions", code.name()),
+        };
+        format!("lr {:e}, 2×{}{code}", self.learning_rate, self.width)
+    }
+
+    /// The run id's part after the task's, as the ids of the one-hot runs were before
+    /// (so that their cached runs keep their directories).
+    fn id_part(&self) -> String {
+        let code = match self.actions {
+            AmdpActions::OneHot => String::new(),
+            code => format!(",actions={}", code.name()),
+        };
+        format!("lr={},width={}{code}", toml::Value::Float(self.learning_rate), self.width)
+    }
+
     fn apply(&self, config: &mut TrainConfig) {
         config.ddqn.learning_rate = self.learning_rate;
         config.ddqn.hidden = vec![self.width; 2];
+        config.amdp_actions = self.actions;
+    }
+
+    fn of(config: &TrainConfig) -> Option<Self> {
+        let [width, w2] = config.ddqn.hidden[..] else { return None };
+        (width == w2).then_some(Self { learning_rate: config.ddqn.learning_rate, width, actions: config.amdp_actions })
     }
 }
 
@@ -55,14 +86,22 @@ impl Candidate {
 /// run at d = 5 ten times slower than 64 (677 against 7,000 steps/s), too slow for a sweep
 /// that runs with every reproduction.
 pub const CANDIDATES: [Candidate; 7] = [
-    Candidate { learning_rate: 2.5e-4, width: 64 },
-    Candidate { learning_rate: 5e-4, width: 64 },
-    Candidate { learning_rate: 1e-3, width: 64 },
-    Candidate { learning_rate: 2.5e-4, width: 128 },
-    Candidate { learning_rate: 5e-4, width: 128 },
-    Candidate { learning_rate: 1e-3, width: 128 },
-    Candidate { learning_rate: 2e-3, width: 64 },
+    Candidate::one_hot(2.5e-4, 64),
+    Candidate::one_hot(5e-4, 64),
+    Candidate::one_hot(1e-3, 64),
+    Candidate::one_hot(2.5e-4, 128),
+    Candidate::one_hot(5e-4, 128),
+    Candidate::one_hot(1e-3, 128),
+    Candidate::one_hot(2e-3, 64),
 ];
+
+/// `env`'s candidates: [`CANDIDATES`], then its declared setting with the pending actions
+/// as indices (none for a task without a declaration).
+pub fn candidates(env: &str) -> Vec<Candidate> {
+    let mut all = CANDIDATES.to_vec();
+    all.extend(declared(env).map(|c| Candidate { actions: AmdpActions::Index, ..c }));
+    all
+}
 
 /// The setting AMDP trains with in the reproduction, per results task, from the sweep at
 /// paper scale on 2026-12-16 (docs/design.md §5.40 has its numbers): CartPole's best by far
@@ -72,10 +111,10 @@ pub const CANDIDATES: [Candidate; 7] = [
 /// (lr 5e-4 at 2×128: −348 ± 479 over 3 seeds; every candidate −1,028 to −348, none
 /// significantly apart).
 pub const DECLARED: [(&str, Candidate); 4] = [
-    ("stormy-road", Candidate { learning_rate: 2.5e-4, width: 128 }),
-    ("cartpole", Candidate { learning_rate: 1e-3, width: 128 }),
-    ("frozen-lake", Candidate { learning_rate: 2.5e-4, width: 64 }),
-    ("puddle-world", Candidate { learning_rate: 5e-4, width: 128 }),
+    ("stormy-road", Candidate::one_hot(2.5e-4, 128)),
+    ("cartpole", Candidate::one_hot(1e-3, 128)),
+    ("frozen-lake", Candidate::one_hot(2.5e-4, 64)),
+    ("puddle-world", Candidate::one_hot(5e-4, 128)),
 ];
 
 /// The declared setting of `env`, if it is a results task.
@@ -106,14 +145,9 @@ pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
     let mut runs = vec![];
     for env in super::results::result_tasks(only_tasks) {
         let (r, d) = setting(params, env)?;
-        for c in CANDIDATES {
+        for c in candidates(env) {
             for seed in (0..params.seeds.min(3)).map(|k| SEED_BASE + k) {
-                let id = format!(
-                    "env={env},delay={d},r={},lr={},width={},seed={seed}",
-                    toml::Value::Float(r),
-                    toml::Value::Float(c.learning_rate),
-                    c.width
-                );
+                let id = format!("env={env},delay={d},r={},{},seed={seed}", toml::Value::Float(r), c.id_part());
                 let mut config = TrainConfig {
                     env: env.into(),
                     r: Some(r),
@@ -143,11 +177,9 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String])
         .into_iter()
         .map(|row| {
             let config = runs.iter().find(|run| run.id == row.id).map(|run| &run.config);
-            let candidate = config.and_then(|c| {
-                CANDIDATES.iter().find(|k| k.learning_rate == c.ddqn.learning_rate && c.ddqn.hidden == [k.width; 2])
-            });
+            let candidate = config.and_then(|c| Candidate::of(c).filter(|k| candidates(&c.env).contains(k)));
             let mut r = super::results::to_row(Experiment::AmdpTuning, row);
-            r.variant = candidate.map_or_else(String::new, Candidate::label);
+            r.variant = candidate.as_ref().map_or_else(String::new, Candidate::label);
             r
         })
         .collect())
@@ -184,9 +216,9 @@ pub enum Check {
     },
 }
 
-/// The compared statistic per candidate label for `env`, in [`CANDIDATES`] order.
+/// The compared statistic per candidate label for `env`, in [`candidates`] order.
 fn values(rows: &[ReproRow], env: &str) -> Vec<(String, Vec<f64>)> {
-    CANDIDATES
+    candidates(env)
         .iter()
         .map(|c| {
             let label = c.label();
@@ -238,7 +270,7 @@ pub fn section(w: &mut String, rows: &[ReproRow]) {
     let _ = writeln!(w, "## AMDP tuning (ours)\n");
     let _ = writeln!(
         w,
-        "AMDP's Double DQN at each candidate learning rate × hidden width, per results task at its middle `r` and the first delay, with this scale's budget; the statistic is the one the task's claims compare (the discounted return on Frozen Lake, the return elsewhere), mean ± std over seeds. The results train AMDP with the setting marked **declared**, chosen from a paper-scale run of this sweep; the check says whether this run agrees (the declared setting is the best, or not significantly below it by Welch's t-test at {LEVEL}).\n"
+        "AMDP's Double DQN at each candidate learning rate × hidden width with the pending actions one-hot, and at the declared setting with them as indices ((a + 1) / |A| in one input a slot), per results task at its middle `r` and the first delay, with this scale's budget; the statistic is the one the task's claims compare (the discounted return on Frozen Lake, the return elsewhere), mean ± std over seeds. The results train AMDP with the setting marked **declared**, chosen from a paper-scale run of this sweep; the check says whether this run agrees (the declared setting is the best, or not significantly below it by Welch's t-test at {LEVEL}).\n"
     );
     let _ = writeln!(w, "| task | r | d | candidate | statistic | seeds |");
     let _ = writeln!(w, "|---|---|---|---|---|---|");
@@ -334,5 +366,30 @@ mod tests {
         let amdp = tuned(TrainConfig { method: Method::Amdp, ..base });
         let c = declared("cartpole").unwrap();
         assert_eq!((amdp.ddqn.learning_rate, amdp.ddqn.hidden), (c.learning_rate, vec![c.width; 2]));
+        assert_eq!(amdp.amdp_actions, AmdpActions::OneHot);
+    }
+
+    #[test]
+    fn each_task_also_tries_its_declared_setting_with_index_actions_under_its_own_ids() {
+        let params = ScaleParams::of(super::super::Scale::Tiny);
+        let runs = runs(&params, &["cartpole".into()]).unwrap();
+        let per_seed = params.seeds.min(3) as usize;
+        assert_eq!(runs.len(), (CANDIDATES.len() + 1) * per_seed);
+        let index: Vec<&Run> = runs.iter().filter(|r| r.config.amdp_actions == AmdpActions::Index).collect();
+        assert_eq!(index.len(), per_seed);
+        let own = declared("cartpole").unwrap();
+        for run in &index {
+            assert_eq!(Candidate::of(&run.config), Some(Candidate { actions: AmdpActions::Index, ..own }));
+            assert!(run.id.contains(",actions=index,"), "{}", run.id);
+            // The network reads one input a slot: fewer inputs than the one-hot runs'.
+            let task = run.config.task().unwrap();
+            let spec = run.config.agent_spec();
+            assert_eq!(spec.q_dim(task.as_ref()), 4 + run.config.slots());
+        }
+        // The one-hot runs keep the ids and labels they had before the code was a candidate's.
+        let one_hot = runs.iter().find(|r| r.config.amdp_actions == AmdpActions::OneHot).unwrap();
+        assert!(!one_hot.id.contains("actions"), "{}", one_hot.id);
+        assert_eq!(CANDIDATES[0].label(), "lr 2.5e-4, 2×64");
+        assert!(Candidate { actions: AmdpActions::Index, ..own }.label().ends_with(", index actions"));
     }
 }

@@ -19,7 +19,7 @@ use crate::env::Task;
 use crate::error::{Error, Result, config_err};
 use crate::eval::EvalResult;
 use crate::policy::Method;
-use crate::policy::{PolicySpec, SmbsConfig};
+use crate::policy::{AmdpActions, PolicySpec, SmbsConfig};
 use crate::train::RunDir;
 use crate::train::atari::{AtariTrainConfig, evaluate, load_run, train};
 
@@ -499,6 +499,7 @@ fn evaluate_item(
         smbs: SmbsConfig { m: sc.m, alpha: 0.0 },
         max_amdp_states: 0,
         delays: crate::env::DelayConfig::constant(d),
+        amdp_actions: AmdpActions::OneHot,
     };
     let g = sc.games.iter().copied().find(|x| *x == g).ok_or_else(missing)?;
     if method == Method::Amdp {

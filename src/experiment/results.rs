@@ -292,6 +292,7 @@ fn from_checkpoint(dir: &Path, smbs: &ReproRow) -> Result<Vec<ReproRow>> {
         smbs: cfg.smbs.clone(),
         max_amdp_states: cfg.max_amdp_states,
         delays: cfg.delay_config(),
+        amdp_actions: cfg.amdp_actions,
     };
     let cells: [(&[Method], &dyn crate::model::Model, &str); 2] =
         [(&GAP_TRUE, &true_model, TRUE_VARIANT), (&ABLATION_METHODS, &learned_model, ABLATION_VARIANTS[1])];

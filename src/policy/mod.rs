@@ -33,7 +33,7 @@ use crate::nn::cnn::PIXELS;
 use crate::nn::{Mlp, NatureCnn, Network, Workspace};
 use crate::rng::{Rng, RngExt};
 
-pub use amdp::{Amdp, amdp_features};
+pub use amdp::{Amdp, AmdpActions, amdp_features};
 pub use delayed_q::{DelayedQ, Oblivious, delayed_q_action, oblivious_action};
 pub use exact::{AmdpSolution, Belief, BeliefPolicy, ExactBelief, TableQ, solve_amdp, value_iteration};
 pub use hidden_belief::{HiddenBelief, HiddenBeliefPolicy};
@@ -233,6 +233,8 @@ pub struct PolicySpec {
     pub max_amdp_states: usize,
     /// The delay the optimal AMDP is solved for: a constant `delay`, or a random one.
     pub delays: crate::env::DelayConfig,
+    /// How the learned AMDP's network reads the pending actions.
+    pub amdp_actions: AmdpActions,
 }
 
 /// The policy of `method` on `task`: the one place methods are dispatched. The optimal
@@ -243,7 +245,7 @@ pub fn build(method: Method, spec: &PolicySpec, task: &dyn Task) -> Result<Box<d
     Ok(match method {
         Method::Smbs => Box::new(Smbs::new(spec.smbs.clone())?.with_action_delay(&spec.delays.action)),
         Method::DelayedQ => Box::new(DelayedQ::with_action_delay(&spec.delays.action)),
-        Method::Amdp => Box::new(Amdp::new(task.observation_space().feature_dim())),
+        Method::Amdp => Box::new(Amdp::new(task.observation_space().feature_dim(), spec.amdp_actions)),
         Method::Oblivious => Box::new(Oblivious::default()),
         Method::Random => Box::new(RandomPolicy { n_actions: task.num_actions() }),
         Method::ExactBelief => {

@@ -30,7 +30,7 @@ use crate::model::Model;
 use crate::nn::cnn::PIXELS;
 use crate::nn::{NatureCnn, Network, Trainable, Weights};
 use crate::par::Workers;
-use crate::policy::{self, CnnQ, DelayedPolicy, Learned, Method, PolicySpec, SmbsConfig};
+use crate::policy::{self, AmdpActions, CnnQ, DelayedPolicy, Learned, Method, PolicySpec, SmbsConfig};
 use crate::q::{Batch, Ddqn, DdqnConfig, FrameReplay, FrameSample};
 use crate::rng::{Rng, RngExt, Stream, seeded};
 
@@ -107,6 +107,7 @@ impl AtariLearner {
             smbs: SmbsConfig::default(),
             max_amdp_states: 0,
             delays: crate::env::DelayConfig::constant(d),
+            amdp_actions: AmdpActions::OneHot,
         };
         Ok(Self {
             dqn: Ddqn::from_networks(online, target, game.gamma(), cfg.ddqn.clone())?,
@@ -202,6 +203,7 @@ pub fn train(
         smbs: SmbsConfig::default(),
         max_amdp_states: 0,
         delays: crate::env::DelayConfig::constant(cfg.delay),
+        amdp_actions: AmdpActions::OneHot,
     };
     let mut evaluate =
         |l: &mut AtariLearner, _: usize| evaluate(game, method, l.q(), None, &spec, cfg.eval_steps, eval_seed.random());

@@ -29,7 +29,7 @@ use crate::error::{Result, config_err};
 use crate::eval::EvalResult;
 use crate::limits;
 use crate::model::GaussianConfig;
-use crate::policy::{Method, SmbsConfig};
+use crate::policy::{AmdpActions, Method, SmbsConfig};
 use crate::q::DdqnConfig;
 use crate::rng::{Rng, Stream, seeded};
 
@@ -58,6 +58,11 @@ pub struct TrainConfig {
     /// evaluate the network under longer delays.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub amdp_slots: Option<usize>,
+    /// How AMDP's network reads each pending action: `one-hot` (default) or `index`
+    /// ([`AmdpActions`]). Left out of a written config at its default, so that the runs
+    /// made before the key existed keep their hashes.
+    #[serde(skip_serializing_if = "is_one_hot")]
+    pub amdp_actions: AmdpActions,
     /// How the pending actions are filled at reset.
     pub fill: QueueFill,
     /// The method.
@@ -101,6 +106,7 @@ impl Default for TrainConfig {
             action_delay: DelayProcess::Constant(0),
             timestamps: Timestamps::Revealed,
             amdp_slots: None,
+            amdp_actions: AmdpActions::OneHot,
             fill: QueueFill::Random,
             method: Method::Smbs,
             seed: 0,
@@ -124,7 +130,15 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Parses a TOML config; unknown keys are errors naming the key.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        toml::from_str(text).map_err(|e| config_err(origin, e.message().replace('\n', " ")))
+        toml::from_str(text).map_err(|e| {
+            let message = e.message().replace('\n', " ");
+            match e.span().and_then(|span| key_at(text, span.start)) {
+                // A bad value (an unknown name, a wrong type) names its key; toml's message
+                // alone does not.
+                Some(key) if !message.contains(&key) => config_err(origin, format!("{key}: {message}")),
+                _ => config_err(origin, message),
+            }
+        })
     }
 
     /// The task, with `r` resolved.
@@ -167,6 +181,7 @@ impl TrainConfig {
             method: self.method,
             delay: self.max_delay(),
             amdp_slots: self.slots(),
+            amdp_actions: self.amdp_actions,
             delays: self.delay_config(),
             model: self.model,
             smbs: self.smbs.clone(),
@@ -202,6 +217,9 @@ impl TrainConfig {
                     ),
                 ));
             }
+        }
+        if self.amdp_actions != AmdpActions::OneHot && self.method != Method::Amdp {
+            return Err(config_err("amdp_actions", format!("applies to method amdp only, not {}", self.method)));
         }
         for (key, v) in [
             ("steps", self.steps),
@@ -241,7 +259,7 @@ impl TrainConfig {
     pub fn memory_estimate(&self, task: &dyn Task) -> (f64, &'static str) {
         let space = task.observation_space();
         let (dim, n) = (space.feature_dim() as f64, task.num_actions() as f64);
-        let q_dim = if self.method == Method::Amdp { dim + self.slots() as f64 * n } else { dim };
+        let q_dim = self.agent_spec().q_dim(task) as f64;
         // The stored transitions are raw; the first layer is as wide as the input code.
         let code = self.agent_spec().q_code(task).ok().flatten();
         let net_dim = code.map_or(q_dim, |c| c.feature_dim() as f64);
@@ -613,6 +631,26 @@ impl Learner for Agent {
 
 fn is_zero_delay(d: &DelayProcess) -> bool {
     *d == DelayProcess::Constant(0)
+}
+
+/// The dotted key of the `key = value` line holding byte `at` of a TOML text (a
+/// `[table]` header above it gives the prefix); `None` off such a line.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let start = text.get(..at)?.rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next()?;
+    let key = line.split_once('=')?.0.trim().trim_matches('"');
+    if key.is_empty() || key.starts_with('[') {
+        return None;
+    }
+    let table = text[..start].lines().rev().find_map(|l| {
+        let l = l.trim();
+        l.strip_prefix('[').and_then(|h| h.strip_suffix(']')).map(|h| h.trim().to_string())
+    });
+    Some(table.map_or_else(|| key.to_string(), |t| format!("{t}.{key}")))
+}
+
+fn is_one_hot(code: &AmdpActions) -> bool {
+    *code == AmdpActions::OneHot
 }
 
 fn is_revealed(t: &Timestamps) -> bool {

@@ -181,6 +181,7 @@ pub fn train_q_on(
         method: Method::Oblivious,
         delay: 0,
         amdp_slots: 0,
+        amdp_actions: crate::policy::AmdpActions::OneHot,
         delays: DelayConfig::constant(0),
         model: ModelKind::Auto,
         smbs: SmbsConfig::default(),
