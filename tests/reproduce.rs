@@ -29,10 +29,13 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
-    // 4 tasks × 7 candidates × 2 seeds, each row named by its candidate, and the results'
-    // AMDP runs trained with the declared setting, not the DDQN default.
+    // 4 tasks × (7 one-hot candidates + the declared one with index actions) × 2 seeds,
+    // each row named by its candidate, and the results' AMDP runs trained with the declared
+    // setting, not the DDQN default.
     let tuning: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::AmdpTuning).collect();
-    assert_eq!(tuning.len(), 56);
+    let per_task = delayrl::experiment::amdp_tuning::CANDIDATES.len() + 1;
+    assert_eq!(tuning.len(), 4 * per_task * 2);
+    assert_eq!(tuning.iter().filter(|r| r.variant.ends_with(", index actions")).count(), 4 * 2);
     assert!(tuning.iter().all(|r| r.method == Method::Amdp && r.variant.starts_with("lr ")));
     // Every AMDP run the reproduction trains outside the sweep takes its task's declared
     // setting; the sweep's own runs use seeds apart from the results'.
@@ -50,8 +53,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
                 continue;
             }
             let c = delayrl::experiment::amdp_tuning::declared(&cfg.env).unwrap();
-            let got = (cfg.ddqn.learning_rate, cfg.ddqn.hidden.clone());
-            assert_eq!(got, (c.learning_rate, vec![c.width; 2]), "{}", dir.display());
+            let got = (cfg.ddqn.learning_rate, cfg.ddqn.hidden.clone(), cfg.amdp_actions);
+            assert_eq!(got, (c.learning_rate, vec![c.width; 2], c.actions), "{}", dir.display());
             amdp_runs += 1;
         }
     }

@@ -96,10 +96,21 @@ pub const CANDIDATES: [Candidate; 7] = [
 ];
 
 /// `env`'s candidates: [`CANDIDATES`], then its declared setting with the pending actions
-/// as indices (none for a task without a declaration).
+/// in the other code (none for a task without a declaration). The index row counts in the
+/// declaration's check like any candidate: if it is significantly better, the one-hot
+/// declaration is reported stale.
 pub fn candidates(env: &str) -> Vec<Candidate> {
     let mut all = CANDIDATES.to_vec();
-    all.extend(declared(env).map(|c| Candidate { actions: AmdpActions::Index, ..c }));
+    if let Some(c) = declared(env) {
+        let other = match c.actions {
+            AmdpActions::OneHot => AmdpActions::Index,
+            AmdpActions::Index => AmdpActions::OneHot,
+        };
+        let c = Candidate { actions: other, ..c };
+        if !all.contains(&c) {
+            all.push(c);
+        }
+    }
     all
 }
 

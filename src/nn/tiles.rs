@@ -10,7 +10,8 @@
 //!
 //! The code is the network's first, fixed, layer ([`super::Mlp::coded`]): the network
 //! still takes the raw state, so replays, models and planners are unchanged. Inputs after
-//! the coded ones (AMDP's one-hot pending actions) pass through unchanged, after the tiles.
+//! the coded ones (AMDP's pending actions, one-hot or as indices) pass through unchanged,
+//! after the tiles.
 //! Only the active features are visited ([`TileCode::active`]): a 4 × 10 × 10 code has 484
 //! features, 4 of them non-zero.
 

@@ -50,7 +50,8 @@ pub enum Method {
     Smbs,
     /// Most-likely propagation through the learned model, then `argmax q*`.
     DelayedQ,
-    /// Double DQN on the augmented state `[s_{t-d}, onehot(a_{t-d}), …]`.
+    /// Double DQN on the augmented state `[s_{t-d}, onehot(a_{t-d}), …]` (or the actions as
+    /// indices, [`AmdpActions`]).
     Amdp,
     /// SMBS's `M → ∞` limit: the exact belief over the learned (or true) table.
     ExactBelief,

@@ -135,7 +135,7 @@ impl TrainConfig {
             match e.span().and_then(|span| key_at(text, span.start)) {
                 // A bad value (an unknown name, a wrong type) names its key; toml's message
                 // alone does not.
-                Some(key) if !message.contains(&key) => config_err(origin, format!("{key}: {message}")),
+                Some(key) if !message.contains(&format!("`{key}`")) => config_err(origin, format!("{key}: {message}")),
                 _ => config_err(origin, message),
             }
         })
@@ -642,9 +642,12 @@ fn key_at(text: &str, at: usize) -> Option<String> {
     if key.is_empty() || key.starts_with('[') {
         return None;
     }
+    // The nearest header above: `[table]` or `[[array]]`, a comment after it dropped.
     let table = text[..start].lines().rev().find_map(|l| {
-        let l = l.trim();
-        l.strip_prefix('[').and_then(|h| h.strip_suffix(']')).map(|h| h.trim().to_string())
+        let l = l.split('#').next().unwrap_or("").trim();
+        let h = l.strip_prefix('[').and_then(|h| h.strip_suffix(']'))?;
+        let h = h.strip_prefix('[').and_then(|h| h.strip_suffix(']')).unwrap_or(h);
+        (!h.contains(',')).then(|| h.trim().to_string())
     });
     Some(table.map_or_else(|| key.to_string(), |t| format!("{t}.{key}")))
 }
@@ -655,4 +658,46 @@ fn is_one_hot(code: &AmdpActions) -> bool {
 
 fn is_revealed(t: &Timestamps) -> bool {
     *t == Timestamps::Revealed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_value_is_named_by_its_dotted_key() {
+        let text = "env = \"cartpole\"\nseed = 3\n\n[smbs]  # the planner\nm = 4\nalpha = \"x\"\n";
+        let at = text.find("\"x\"").unwrap();
+        assert_eq!(key_at(text, at).as_deref(), Some("smbs.alpha"));
+        assert_eq!(key_at(text, text.find('3').unwrap()).as_deref(), Some("seed"));
+        assert_eq!(key_at("[[runs]]\nsteps = -1\n", 17).as_deref(), Some("runs.steps"));
+        // Off a `key = value` line, past the end, or inside a character: no key.
+        assert_eq!(key_at(text, text.find("[smbs]").unwrap()), None);
+        assert_eq!(key_at(text, text.len() + 5), None);
+        assert_eq!(key_at("é = 1", 1), None);
+        let e = TrainConfig::from_toml("r = \"abc\"", "config").unwrap_err().to_string();
+        assert!(e.contains("config: r: invalid type"), "{e}");
+        // An unknown key is named by toml itself, once.
+        let e = TrainConfig::from_toml("stepz = 3", "config").unwrap_err().to_string();
+        assert!(e.contains("unknown field `stepz`") && !e.contains("stepz: "), "{e}");
+    }
+
+    #[test]
+    fn index_actions_pass_through_a_tile_code_one_input_a_slot() {
+        let cfg = TrainConfig {
+            env: "puddle-world".into(),
+            method: Method::Amdp,
+            amdp_actions: AmdpActions::Index,
+            ..TrainConfig::default()
+        };
+        let task = cfg.task().unwrap();
+        let spec = cfg.resolved().unwrap().agent_spec();
+        let code = spec.q_code(task.as_ref()).unwrap().expect("Puddle World's Q-networks read a tile code");
+        assert_eq!(code.input_dim(), spec.q_dim(task.as_ref()));
+        assert_eq!(spec.q_dim(task.as_ref()), task.observation_space().feature_dim() + cfg.slots());
+        let one_hot = TrainConfig { amdp_actions: AmdpActions::OneHot, ..cfg.clone() }.resolved().unwrap().agent_spec();
+        let wide = one_hot.q_code(task.as_ref()).unwrap().unwrap();
+        assert_eq!(wide.feature_dim() - code.feature_dim(), cfg.slots() * (task.num_actions() - 1));
+        cfg.validate().unwrap();
+    }
 }
