@@ -174,16 +174,23 @@ fn two_sided(diff: f64, se: f64, df: f64) -> f64 {
 /// constant (no variance estimate, so no test: a t statistic over a zero standard error says
 /// nothing about the noise it is meant to measure).
 pub fn welch(a: &[f64], b: &[f64]) -> Option<TTest> {
-    if a.len() < 2 || b.len() < 2 {
+    let (ma, sa) = mean_std(a.iter().copied());
+    let (mb, sb) = mean_std(b.iter().copied());
+    welch_summary((ma, sa, a.len()), (mb, sb, b.len()))
+}
+
+/// [`welch`] from each group's `(mean, sample standard deviation, n)` alone, as a row that
+/// summarises its episodes records them (the same `None` cases).
+pub fn welch_summary((ma, sa, na): (f64, f64, usize), (mb, sb, nb): (f64, f64, usize)) -> Option<TTest> {
+    if na < 2 || nb < 2 {
         return None;
     }
-    let ((ma, sa), (mb, sb)) = (mean_std(a.iter().copied()), mean_std(b.iter().copied()));
-    let (va, vb) = (sa * sa / a.len() as f64, sb * sb / b.len() as f64);
+    let (va, vb) = (sa * sa / na as f64, sb * sb / nb as f64);
     let se = (va + vb).sqrt();
-    if se == 0.0 {
+    if se == 0.0 || !se.is_finite() {
         return None;
     }
-    let df = (va + vb).powi(2) / (va * va / (a.len() - 1) as f64 + vb * vb / (b.len() - 1) as f64);
+    let df = (va + vb).powi(2) / (va * va / (na - 1) as f64 + vb * vb / (nb - 1) as f64);
     let diff = ma - mb;
     Some(TTest { diff, se, df, p: two_sided(diff, se, df) })
 }

@@ -417,6 +417,13 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("## Atari (sticky actions 0.2)") && report.contains("| freeway | 25 |"), "{report}");
     assert!(found.iter().any(|c| c.id == "atari-smbs-ge-dq" && c.evidence.contains("of 2")));
+    // One seed per (game, d): no test, so never a verdict either way.
+    assert!(
+        found
+            .iter()
+            .filter(|c| c.id.starts_with("atari-"))
+            .all(|c| c.verdict == delayrl::experiment::Verdict::Inconclusive)
+    );
     // A second run finds every network and evaluation cached (none is rewritten) and writes
     // the same rows.
     let before = std::fs::read(out.join("runs.csv")).unwrap();

@@ -260,6 +260,27 @@ fn verdicts_follow_the_numbers() {
         .collect();
     assert_eq!(verdict(&falling, "cliff-high-slip-farther"), Verdict::DoesNotHold);
     assert_eq!(verdict(&falling, "cliff-high-slip-less-variable"), Verdict::DoesNotHold);
+
+    // Cliff, slip 0.05: TOST over the two α rows' episodes, with the df of their counts. The
+    // paper run's numbers (1,000 episodes each, 1.96 apart, margin ±5) show equivalence; a
+    // test on two points a row would have had df ≈ 2 and left it open (p = 0.09).
+    let low_slip = |alpha: f64, mean: f64, std: f64, episodes: usize| ReproRow {
+        experiment: Experiment::CliffRisk,
+        r: 0.05,
+        mean_return: mean,
+        episodes,
+        ..cliff(alpha, 2.5, std)
+    };
+    let risk = |a: (f64, f64, usize), b: (f64, f64, usize)| {
+        verdict(&[low_slip(0.0, a.0, a.1, a.2), low_slip(1.0, b.0, b.1, b.2)], "cliff-low-slip-alpha-irrelevant")
+    };
+    assert_eq!(risk((-27.589, 36.47, 1000), (-29.544, 29.69, 1000)), Verdict::Holds);
+    // The same means over 20 episodes: too noisy to show either.
+    assert_eq!(risk((-27.589, 36.47, 20), (-29.544, 29.69, 20)), Verdict::Inconclusive);
+    // 15 apart over 1,000 episodes: α matters.
+    assert_eq!(risk((-15.0, 36.47, 1000), (-30.0, 29.69, 1000)), Verdict::DoesNotHold);
+    // One episode a row: no test.
+    assert_eq!(risk((-27.0, 0.0, 1), (-29.0, 0.0, 1)), Verdict::Inconclusive);
 }
 
 #[test]

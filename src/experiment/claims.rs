@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::{Experiment, ReproRow};
 use crate::policy::Method;
-use crate::stats::{TTest, holm, mean_std, one_sample, tost_p, welch};
+use crate::stats::{TTest, holm, mean_std, one_sample, tost_p, welch, welch_summary};
 
 /// A verdict on a claim.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -128,7 +128,12 @@ fn similar(a: &[f64], b: &[f64], margin: f64) -> Part {
     if a.is_empty() || b.is_empty() {
         return Part::untested("not run");
     }
-    match welch(a, b) {
+    similar_by(welch(a, b), margin)
+}
+
+/// [`similar`] on a test already made.
+fn similar_by(test: Option<TTest>, margin: f64) -> Part {
+    match test {
         None => Part::untested("n < 2 in a group, or no variance: no test"),
         Some(t) => Part {
             support: tost_p(&t, margin),
@@ -529,19 +534,20 @@ fn cliff(rows: &[ReproRow]) -> Vec<Claim> {
     vec![cliff_alpha_irrelevant(rows), cliff_farther(rows), cliff_less_variable(rows)]
 }
 
+/// Welch's test over two Cliff rows' episodes, from the mean, std and count each row
+/// records (its episodes are the samples; Welch–Satterthwaite df from their counts).
+fn cliff_welch(a: &ReproRow, b: &ReproRow) -> Option<TTest> {
+    welch_summary((a.mean_return, a.std_return, a.episodes), (b.mean_return, b.std_return, b.episodes))
+}
+
 fn cliff_alpha_irrelevant(rows: &[ReproRow]) -> Claim {
-    let sample = |x: &ReproRow| -> Vec<f64> {
-        // The two points m ± se have mean m and standard error se, as the row's episodes do.
-        let se = x.std_return / (x.episodes.max(1) as f64).sqrt();
-        vec![x.mean_return - se, x.mean_return + se]
-    };
     claim(
         Experiment::CliffRisk,
         "cliff-low-slip-alpha-irrelevant",
         "paper",
         "Cliff, slip 0.05: α has little effect on the return (α = 0 vs α = 1)",
         match (cliff_row(rows, Experiment::CliffRisk, 0.05, 0.0), cliff_row(rows, Experiment::CliffRisk, 0.05, 1.0)) {
-            (Some(a), Some(b)) => similar(&sample(a), &sample(b), cliff_margin()).verdict(),
+            (Some(a), Some(b)) => similar_by(cliff_welch(a, b), cliff_margin()).verdict(),
             _ => (Verdict::Inconclusive, "not run".into()),
         },
     )
@@ -639,7 +645,9 @@ fn optimum_gap(rows: &[ReproRow]) -> Claim {
     )
 }
 
-/// Atari: one seed per setting, so these are counts over (game, d), not SE tests.
+/// Atari: one seed per setting. One seed gives no variance to test with, so, as every n = 1
+/// comparison, these claims are always inconclusive (issue 10 §2); the evidence is the
+/// count over (game, d) of settings that agree, for a reader to weigh.
 fn atari(rows: &[ReproRow]) -> Vec<Claim> {
     let atari: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::Atari).collect();
     let mut settings: Vec<(String, usize)> = vec![];
@@ -665,8 +673,8 @@ fn atari(rows: &[ReproRow]) -> Vec<Claim> {
         if n == 0 {
             (Verdict::Inconclusive, "not run".into())
         } else {
-            let v = if 2 * k > n { Verdict::Holds } else { Verdict::DoesNotHold };
-            (v, format!("{k} of {n} (game, d) settings, one seed each"))
+            let evidence = format!("{k} of {n} (game, d) settings agree, one seed each: n = 1 is always inconclusive");
+            (Verdict::Inconclusive, evidence)
         }
     };
     let (verdict, evidence) = majority(smbs_ge);
