@@ -225,15 +225,7 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
             RunState::Missing => pending.push(run),
         }
     }
-    // The redone clause only when some run's config changed: on a fresh directory "0 redone:
-    // config changed" read as if something had been wrong.
-    let redone = if changed > 0 { format!(", {changed} redone: config changed") } else { String::new() };
-    eprintln!(
-        "{}: {} runs cached{redone}, {} new to run",
-        out.display(),
-        runs.len() - pending.len(),
-        pending.len() - changed
-    );
+    eprintln!("{}", cache_line(out, "runs", runs.len(), pending.len(), changed));
     progress.set_length(runs.len() as u64);
     progress.set_position((runs.len() - pending.len()) as u64);
     let outcomes = crate::par::map(&pending, jobs, |run| train_run(run, out), || progress.inc(1));
@@ -244,6 +236,16 @@ pub fn run_sweep(runs: &[Run], out: &Path, jobs: usize, progress: &indicatif::Pr
         return Err(Error::RunsFailed { failures });
     }
     Ok(rows)
+}
+
+/// The one line an experiment prints about its cache on every invocation: `DIR: N UNIT
+/// cached[, K redone: config changed], M new to run`, of `total` items of which `pending`
+/// run now, `changed` of those because their cache was made under another config.
+pub fn cache_line(dir: &Path, unit: &str, total: usize, pending: usize, changed: usize) -> String {
+    // The redone clause only when some item's config changed: on a fresh directory "0
+    // redone: config changed" read as if something had been wrong.
+    let redone = if changed > 0 { format!(", {changed} redone: config changed") } else { String::new() };
+    format!("{}: {} {unit} cached{redone}, {} new to run", dir.display(), total - pending, pending - changed)
 }
 
 /// Where a run of a sweep stands in `out/runs/<id>/`.

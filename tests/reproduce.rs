@@ -435,3 +435,53 @@ fn delay_robustness_verdicts_follow_the_drops_both_ways() {
     let no_cost = robustness_rows(|_| -5.0);
     assert_eq!(verdict(&no_cost, "dr-variance-costs-every-method"), Verdict::DoesNotHold, "a gain is a reversal");
 }
+
+/// The q-robustness and Cliff caches say on every invocation what they reuse and what they
+/// redo: a repeat reuses every cached file untouched, a changed `m` redoes q-robustness's
+/// seeds (their configs changed) and writes Cliff a cache of its own, and a Cliff cache in
+/// an older layout is redone, not read.
+#[test]
+fn the_q_robustness_and_cliff_caches_are_reused_by_config_and_say_so() {
+    let out = std::env::temp_dir().join(format!("delayrl-repro-caches-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let run = |set: &[&str]| -> String {
+        let mut args = vec!["reproduce", "--scale", "tiny", "--only", "q-robustness,cliff-paths", "--out"];
+        args.push(out.to_str().unwrap());
+        for s in set {
+            args.extend(["--set", s]);
+        }
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl")).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        err
+    };
+    let (q, cliff) = (out.join("q-robustness"), out.join("cliff"));
+    let line = |err: &str, dir: &std::path::Path| -> String {
+        let head = format!("{}: ", dir.display());
+        err.lines().find(|l| l.starts_with(&head)).unwrap_or_else(|| panic!("no line for {head} in {err}")).to_string()
+    };
+    let first = run(&[]);
+    assert!(line(&first, &q).ends_with(": 0 seeds cached, 2 new to run"), "{first}");
+    assert!(line(&first, &cliff).ends_with(": 0 settings cached, 10 new to run"), "{first}");
+    let before = common::cache_mtimes(&out);
+    let again = run(&[]);
+    assert!(line(&again, &q).ends_with(": 2 seeds cached, 0 new to run"), "{again}");
+    assert!(line(&again, &cliff).ends_with(": 10 settings cached, 0 new to run"), "{again}");
+    assert_eq!(common::cache_mtimes(&out), before, "a repeat rewrote a cache");
+    let changed = run(&["m=6"]);
+    assert!(line(&changed, &q).ends_with(": 0 seeds cached, 2 redone: config changed, 0 new to run"), "{changed}");
+    assert!(line(&changed, &cliff).ends_with(": 0 settings cached, 10 new to run"), "{changed}");
+    assert!(cliff.join("settings-4-m6-fill-up.json").is_file());
+    // The earlier layout (a bare list of settings) is redone.
+    let old = cliff.join("settings-4-m6-fill-up.json");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&old).unwrap()).unwrap();
+    std::fs::write(&old, serde_json::to_string(&v["settings"]).unwrap()).unwrap();
+    let redone = run(&["m=6"]);
+    assert!(
+        line(&redone, &cliff).ends_with(": 0 settings cached, 10 redone: config changed, 0 new to run"),
+        "{redone}"
+    );
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&old).unwrap()).unwrap();
+    assert!(v["key"].as_str().unwrap().contains("m=6"), "rewritten in the current layout");
+    std::fs::remove_dir_all(&out).unwrap();
+}

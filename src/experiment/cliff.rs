@@ -121,11 +121,39 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     to_rows(&settings, params)
 }
 
+/// The Cliff cache: the settings' results, with the layout version and everything that
+/// made them, so that a cache made under other settings is redone, never reused.
+#[derive(Serialize, Deserialize)]
+struct Cache {
+    format: u32,
+    key: String,
+    settings: Vec<Setting>,
+}
+
+/// What the settings' results depend on, in words (the cache's key).
+fn cache_key(params: &ScaleParams) -> String {
+    format!(
+        "cliff episodes={} m={} fill=fixed:0 delay={DELAY} slips={SLIPS:?} alphas={ALPHAS:?}",
+        params.cliff_episodes, params.m
+    )
+}
+
 /// Every (slip, α) setting, from the cache in `dir` or run and cached there.
 fn run_settings(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<Setting>> {
     let cache = dir.join(format!("settings-{}-m{}-fill-up.json", params.cliff_episodes, params.m));
+    let key = cache_key(params);
+    let total = SLIPS.len() * ALPHAS.len();
     if cache.is_file() {
-        return io::read_json(&cache);
+        match io::read_json::<Cache>(&cache) {
+            Ok(c) if c.format == crate::train::FORMAT && c.key == key => {
+                eprintln!("{}", crate::sweep::cache_line(dir, "settings", total, 0, 0));
+                return Ok(c.settings);
+            }
+            // An older layout, or another key: redone.
+            _ => eprintln!("{}", crate::sweep::cache_line(dir, "settings", total, total, total)),
+        }
+    } else {
+        eprintln!("{}", crate::sweep::cache_line(dir, "settings", total, total, 0));
     }
     let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
     let bar = progress(todo.len() as u64, "cliff");
@@ -136,9 +164,10 @@ fn run_settings(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<Set
         || bar.inc(1),
     );
     bar.finish_and_clear();
-    let s = s.into_iter().collect::<Result<Vec<_>>>()?;
-    io::write_json(&cache, &s)?;
-    Ok(s)
+    let settings = s.into_iter().collect::<Result<Vec<_>>>()?;
+    let c = Cache { format: crate::train::FORMAT, key, settings };
+    io::write_json(&cache, &c)?;
+    Ok(c.settings)
 }
 
 /// `dir/episodes.csv`: every episode's return, undiscounted and discounted.
@@ -174,6 +203,7 @@ fn experiment_of(slip: f64) -> Result<Experiment> {
 
 /// One row per (slip, α) setting, each in the experiment of its slip.
 fn to_rows(settings: &[Setting], params: &ScaleParams) -> Result<Vec<ReproRow>> {
+    // The rows' hash keeps its old text, so the committed rows keep their `config` column.
     let config =
         io::short_hash(&format!("cliff episodes={} m={} fill=fixed:0 delay={DELAY}", params.cliff_episodes, params.m));
     settings

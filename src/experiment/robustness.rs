@@ -132,21 +132,27 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
 fn run_seeds(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<SeedResult>> {
     let seeds: Vec<u64> = (0..params.seeds).collect();
     let bar = progress(seeds.len() as u64, "q-robustness");
+    // A cached seed is reused only for the config that made it (an unreadable or older
+    // cache is redone too, and counted as changed).
+    let path = |seed: u64| dir.join(format!("seed{seed}.json"));
+    let mut cached: Vec<Option<SeedResult>> = vec![];
+    let mut changed = 0;
+    for &seed in &seeds {
+        let want = seed_config(params, seed)?;
+        let found = path(seed).is_file().then(|| io::read_json::<SeedResult>(&path(seed)).ok()).flatten();
+        let fresh = found.filter(|c| c.config == want && c.format == crate::train::FORMAT);
+        changed += (path(seed).is_file() && fresh.is_none()) as usize;
+        cached.push(fresh);
+    }
+    let pending = cached.iter().filter(|c| c.is_none()).count();
+    eprintln!("{}", crate::sweep::cache_line(dir, "seeds", seeds.len(), pending, changed));
+    let todo: Vec<(u64, Option<SeedResult>)> = seeds.iter().copied().zip(cached).collect();
     let results = crate::par::map(
-        &seeds,
+        &todo,
         jobs,
-        |&seed| {
-            let path = dir.join(format!("seed{seed}.json"));
-            // A cached seed is reused only for the config that made it (an unreadable or
-            // older cache is redone too).
-            let want = seed_config(params, seed)?;
-            if let Ok(cached) = io::read_json::<SeedResult>(&path)
-                && cached.config == want
-                && cached.format == crate::train::FORMAT
-            {
-                return Ok(cached);
-            }
-            run_seed(params, seed).and_then(|r| io::write_json(&path, &r).map(|_| r))
+        |(seed, cached)| match cached {
+            Some(c) => Ok(c.clone()),
+            None => run_seed(params, *seed).and_then(|r| io::write_json(&path(*seed), &r).map(|_| r)),
         },
         || bar.inc(1),
     );
