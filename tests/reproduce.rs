@@ -485,3 +485,18 @@ fn the_q_robustness_and_cliff_caches_are_reused_by_config_and_say_so() {
     assert!(v["key"].as_str().unwrap().contains("m=6"), "rewritten in the current layout");
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// Every claim names the statistic it compares, as the report's column shows: Frozen
+/// Lake's the discounted return, Cliff's one run's episodes, the optimum gap's a
+/// normalised score.
+#[test]
+fn each_claim_names_the_statistic_it_compares() {
+    let all = claims(&[]);
+    let of = |id: &str| all.iter().find(|c| c.id == id).unwrap_or_else(|| panic!("no claim {id}")).statistic();
+    assert_eq!(of("frozen-lake-smbs-like-dq"), "discounted return, mean over seeds");
+    assert_eq!(of("sr-both-beat-dq"), "return, mean over seeds");
+    assert!(of("cliff-low-slip-alpha-irrelevant").contains("episodes"));
+    assert!(of("gap-smbs-near-exact").starts_with("normalised score"));
+    assert!(of("dr-smbs-degrades-less-than-dq").starts_with("per seed: drop"));
+    assert!(of("atari-smbs-ge-dq").contains("one seed"));
+}

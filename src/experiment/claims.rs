@@ -58,6 +58,26 @@ impl Claim {
     pub fn experiment(&self) -> Experiment {
         self.experiment
     }
+    /// The statistic the claim compares, in words (the report's `statistic` column).
+    pub fn statistic(&self) -> &'static str {
+        let id = self.id.as_str();
+        match id {
+            _ if id.starts_with("frozen-lake-") => "discounted return, mean over seeds",
+            "degrades-with-delay" | "degrades-with-randomness" => "return (discounted on Frozen Lake), mean over seeds",
+            "cp-smbs-best" | "cp-smbs-degrades-least" => "return, mean over seeds; differences averaged over settings",
+            "q-robust" => "per seed: |return at Q1 − return at Q2|, Delayed-Q's minus SMBS's",
+            "cliff-low-slip-alpha-irrelevant" => "return over each α's episodes (mean, std, count)",
+            "cliff-high-slip-farther" => "mean distance from the cliff row over each α's steps",
+            "cliff-high-slip-less-variable" => "std of the return over each α's episodes",
+            "gap-smbs-near-exact" => "normalised score (oblivious 0, optimal AMDP 1), mean over seeds",
+            _ if id.starts_with("dr-") => {
+                "per seed: drop of the return (discounted on Frozen Lake) from d = 5 to the varying delay"
+            }
+            _ if id.starts_with("atari-") => "return of one seed's evaluation, per (game, d)",
+            _ => "return, mean over seeds",
+        }
+    }
+
     /// Whether `rows` hold any row of the claim's experiment.
     pub fn was_run(&self, rows: &[ReproRow]) -> bool {
         rows.iter().any(|r| r.experiment == self.experiment())

@@ -164,7 +164,7 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
         cl = super::claims::cliff_margin(),
     );
     scale_table(w, rows);
-    let _ = writeln!(w, "| claim | from | verdict | evidence |\n|---|---|---|---|");
+    let _ = writeln!(w, "| claim | from | verdict | statistic | evidence |\n|---|---|---|---|---|");
     let not_run = claims.iter().filter(|c| !c.was_run(rows)).count();
     let claims: Vec<&Claim> = claims.iter().filter(|c| c.was_run(rows)).collect();
     // A long evidence cell is cut in the table, to keep it readable, and given whole below.
@@ -177,7 +177,15 @@ fn claims_section(w: &mut String, rows: &[ReproRow], claims: &[Claim]) {
             }
             None => c.evidence.clone(),
         };
-        let _ = writeln!(w, "| {} | {} | **{}** | {} |", c.text, c.source, c.verdict, evidence.replace('|', "/"));
+        let _ = writeln!(
+            w,
+            "| {} | {} | **{}** | {} | {} |",
+            c.text,
+            c.source,
+            c.verdict,
+            c.statistic(),
+            evidence.replace('|', "/")
+        );
     }
     let held = claims.iter().filter(|c| c.verdict == super::Verdict::Holds).count();
     let failed = claims.iter().filter(|c| c.verdict == super::Verdict::DoesNotHold).count();
