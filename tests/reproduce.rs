@@ -500,3 +500,67 @@ fn each_claim_names_the_statistic_it_compares() {
     assert!(of("dr-smbs-degrades-less-than-dq").starts_with("per seed: drop"));
     assert!(of("atari-smbs-ge-dq").contains("one seed"));
 }
+
+/// CartPole's two claims and q-robustness are one-sample tests of per-setting (or per-seed)
+/// differences: each goes through holds, does not hold and inconclusive (differences of
+/// both signs, centred near 0).
+#[test]
+fn the_one_sample_claims_hold_fail_and_stay_open() {
+    let settings: Vec<(f64, usize)> = [0.1, 0.2, 0.3].iter().flat_map(|&r| [(r, 5), (r, 20)]).collect();
+    // CartPole rows: `ret(method, k, d)` for the k-th setting, three equal seeds.
+    let cartpole = |ret: &dyn Fn(Method, usize, usize) -> f64| -> Vec<ReproRow> {
+        let mut rows = vec![];
+        for (k, &(r, d)) in settings.iter().enumerate() {
+            for m in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
+                rows.extend((0..3).map(|seed| row("cartpole", r, d, m, seed, ret(m, k, d))));
+            }
+        }
+        rows
+    };
+    let base = |k: usize| 100.0 + 37.0 * k as f64;
+    let lead = [50.0, 57.0, 64.0, 52.0, 59.0, 61.0];
+    let mixed = [40.0, -40.0, 35.0, -45.0, 30.0, -20.0];
+    let best = |shift: &dyn Fn(usize) -> f64| {
+        cartpole(&|m, k, _| match m {
+            Method::Smbs => base(k) + shift(k),
+            _ => base(k),
+        })
+    };
+    assert_eq!(verdict(&best(&|k| lead[k]), "cp-smbs-best"), Verdict::Holds);
+    assert_eq!(verdict(&best(&|k| -lead[k]), "cp-smbs-best"), Verdict::DoesNotHold);
+    assert_eq!(verdict(&best(&|k| mixed[k]), "cp-smbs-best"), Verdict::Inconclusive);
+    // Degradation from d = 5 to 20, per r: the others drop by 100 + extra, SMBS by 100.
+    let degrade = |extra: [f64; 3]| {
+        cartpole(&|m, k, d| {
+            let fall = if d == 20 { 100.0 + if m == Method::Smbs { 0.0 } else { extra[k / 2] } } else { 0.0 };
+            400.0 - fall
+        })
+    };
+    assert_eq!(verdict(&degrade([60.0, 71.0, 66.0]), "cp-smbs-degrades-least"), Verdict::Holds);
+    assert_eq!(verdict(&degrade([-60.0, -71.0, -66.0]), "cp-smbs-degrades-least"), Verdict::DoesNotHold);
+    assert_eq!(verdict(&degrade([50.0, -60.0, 5.0]), "cp-smbs-degrades-least"), Verdict::Inconclusive);
+    // Q-robustness: per seed, |Q1 − Q2| of Delayed-Q minus SMBS's.
+    let robust = |smbs_change: &[f64], dq_change: &[f64]| -> Vec<ReproRow> {
+        let mut rows = vec![];
+        for (seed, (&s, &q)) in smbs_change.iter().zip(dq_change).enumerate() {
+            for (m, c) in [(Method::Smbs, s), (Method::DelayedQ, q)] {
+                for (variant, v) in [("Q1", 10.0), ("Q2", 10.0 + c)] {
+                    rows.push(ReproRow {
+                        experiment: Experiment::QRobustness,
+                        variant: variant.into(),
+                        ..row("stormy-road", 0.15, 5, m, seed as u64, v)
+                    });
+                }
+            }
+        }
+        rows
+    };
+    let small = [1.0, 2.0, 1.5, 3.0, 2.5];
+    let large = [40.0, 55.0, 48.0, 61.0, 44.0];
+    assert_eq!(verdict(&robust(&small, &large), "q-robust"), Verdict::Holds);
+    assert_eq!(verdict(&robust(&large, &small), "q-robust"), Verdict::DoesNotHold);
+    assert_eq!(
+        verdict(&robust(&[30.0, 1.0, 25.0, 2.0, 20.0], &[1.0, 28.0, 3.0, 26.0, 19.0]), "q-robust"),
+        Verdict::Inconclusive
+    );
+}
