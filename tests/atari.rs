@@ -432,6 +432,29 @@ fn tiny_atari_reproduction_writes_rows_figures_and_report_and_resumes() {
     reproduce(&opts).unwrap();
     assert_eq!(std::fs::read(out.join("runs.csv")).unwrap(), before);
     assert_eq!(common::cache_mtimes(&out), cached, "a resumed Atari reproduction retrained or re-evaluated");
+    // A network whose recorded config is not the current one is retrained, and the cache
+    // lines say so (through the CLI, whose stderr carries them). Retrained by the same
+    // config, it has the same weights, so its evaluations stay cached.
+    let config = out.join("atari/freeway/amdp-d25/config.toml");
+    let text = std::fs::read_to_string(&config).unwrap();
+    let tampered: String = text
+        .lines()
+        .map(|l| if l.starts_with("seed = ") { "seed = 99".to_string() } else { l.to_string() })
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert_ne!(tampered.trim(), text.trim(), "no seed line in {text}");
+    std::fs::write(&config, tampered).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_delayrl"))
+        .args(["reproduce", "--scale", "tiny", "--only", "atari", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let atari = out.join("atari").display().to_string();
+    assert!(err.contains(&format!("{atari}: 2 networks cached, 1 redone: config changed, 0 new to run")), "{err}");
+    assert!(err.contains(&format!("{atari}: 6 evaluations cached, 0 new to run")), "{err}");
+    assert_eq!(std::fs::read(out.join("runs.csv")).unwrap(), before);
+    assert_eq!(std::fs::read_to_string(&config).unwrap(), text, "the retrained network records the current config");
     std::fs::remove_dir_all(&out).unwrap();
 }
 

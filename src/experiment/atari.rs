@@ -284,6 +284,11 @@ fn train_one(
 /// Stage one: every `q*` and AMDP network, `jobs` at a time; finished runs are kept.
 fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
     let items = train_items(sc);
+    // The cache's line, as every experiment prints: a finished network of another config
+    // is redone.
+    let pending: Vec<&TrainItem> = items.iter().filter(|i| !trained(sc, out, i)).collect();
+    let changed = pending.iter().filter(|i| i.dir(out).is_finished()).count();
+    eprintln!("{}", crate::sweep::cache_line(&out.join("atari"), "networks", items.len(), pending.len(), changed));
     let bar = progress((items.len() * sc.steps) as u64, "atari train");
     // Each run's CNN passes take the cores the parallel runs leave, on a pool of its own
     // (one shared pool would queue every run's products on the same threads), and at most
@@ -333,6 +338,14 @@ fn cached_eval(sc: &AtariScale, out: &Path, g: &str, d: usize, method: Method) -
 /// Stage two: each (game, d, method) evaluated by the protocol, cached as JSON.
 fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let evals = eval_items(sc);
+    let (mut pending, mut changed) = (0, 0);
+    for &(g, d, m) in &evals {
+        if cached_eval(sc, out, g, d, m)?.is_none() {
+            pending += 1;
+            changed += eval_path(out, g, d, m).is_file() as usize;
+        }
+    }
+    eprintln!("{}", crate::sweep::cache_line(&out.join("atari"), "evaluations", evals.len(), pending, changed));
     // SMBS's rollouts take the cores the parallel evaluations leave.
     let workers = (crate::par::cores() / jobs).max(1);
     let bar = progress(evals.len() as u64, "atari eval");
