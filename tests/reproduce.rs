@@ -564,3 +564,34 @@ fn the_one_sample_claims_hold_fail_and_stay_open() {
         Verdict::Inconclusive
     );
 }
+
+/// The degradation claims (lowest r, d = 5 against 20; shortest d, lowest r against the
+/// highest), over every task and method by Holm: holds, does not hold and inconclusive.
+#[test]
+fn the_degradation_claims_hold_fail_and_stay_open() {
+    // `fall_d` from d = 5 to 20 and `fall_r` from r lo to hi, with seed noise `noise`.
+    let grid = |fall_d: f64, fall_r: f64, noise: f64| -> Vec<ReproRow> {
+        let mut rows = vec![];
+        for env in ["stormy-road", "cartpole", "frozen-lake", "puddle-world"] {
+            for (ri, r) in [0.1, 0.3].into_iter().enumerate() {
+                for d in [5, 20] {
+                    for m in [Method::Smbs, Method::DelayedQ, Method::Amdp] {
+                        for seed in 0..5 {
+                            let wiggle = noise * (seed as f64 - 2.0) * if seed % 2 == 0 { 1.0 } else { -1.3 };
+                            let v = 500.0 - fall_d * (d == 20) as u8 as f64 - fall_r * ri as f64 + wiggle;
+                            rows.push(row(env, r, d, m, seed, v));
+                        }
+                    }
+                }
+            }
+        }
+        rows
+    };
+    let (d, r) = ("degrades-with-delay", "degrades-with-randomness");
+    let clear = grid(100.0, 80.0, 2.0);
+    assert_eq!((verdict(&clear, d), verdict(&clear, r)), (Verdict::Holds, Verdict::Holds));
+    let reversed = grid(-100.0, -80.0, 2.0);
+    assert_eq!((verdict(&reversed, d), verdict(&reversed, r)), (Verdict::DoesNotHold, Verdict::DoesNotHold));
+    let noisy = grid(1.0, 1.0, 60.0);
+    assert_eq!((verdict(&noisy, d), verdict(&noisy, r)), (Verdict::Inconclusive, Verdict::Inconclusive));
+}
