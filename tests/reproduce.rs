@@ -260,6 +260,14 @@ fn verdicts_follow_the_numbers() {
         .collect();
     assert_eq!(verdict(&falling, "cliff-high-slip-farther"), Verdict::DoesNotHold);
     assert_eq!(verdict(&falling, "cliff-high-slip-less-variable"), Verdict::DoesNotHold);
+    // Inside the thresholds (distance within ±0.05, std within ±10%): neither.
+    let flat: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
+        .iter()
+        .enumerate()
+        .map(|(k, &a)| cliff(a, 2.0 + 0.01 * k as f64, 30.0 - 0.5 * k as f64))
+        .collect();
+    assert_eq!(verdict(&flat, "cliff-high-slip-farther"), Verdict::Inconclusive);
+    assert_eq!(verdict(&flat, "cliff-high-slip-less-variable"), Verdict::Inconclusive);
 
     // Cliff, slip 0.05: TOST over the two α rows' episodes, with the df of their counts. The
     // paper run's numbers (1,000 episodes each, 1.96 apart, margin ±5) show equivalence; a
