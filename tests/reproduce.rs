@@ -603,3 +603,39 @@ fn the_degradation_claims_hold_fail_and_stay_open() {
     let noisy = grid(1.0, 1.0, 60.0);
     assert_eq!((verdict(&noisy, d), verdict(&noisy, r)), (Verdict::Inconclusive, Verdict::Inconclusive));
 }
+
+/// The optimum gap: SMBS against the exact belief in normalised score (oblivious 0, the
+/// optimal AMDP 1), equivalent within ±0.1 by TOST over settings (Holm): holds, does not
+/// hold and inconclusive.
+#[test]
+fn the_optimum_gap_claim_holds_fails_and_stays_open() {
+    // Discounted returns per seed; the oblivious policy scores 0 and the optimal AMDP 10.
+    let gap = |smbs: &dyn Fn(u64) -> f64, exact: &dyn Fn(u64) -> f64| -> Vec<ReproRow> {
+        let mut rows = vec![];
+        for env in ["stormy-road", "frozen-lake"] {
+            for d in [1, 3, 5] {
+                for seed in 0..5 {
+                    for (m, v) in [
+                        (Method::Oblivious, 0.0),
+                        (Method::OptimalAmdp, 10.0),
+                        (Method::Smbs, smbs(seed)),
+                        (Method::ExactBelief, exact(seed)),
+                    ] {
+                        let r = row(env, 0.1, d, m, seed, 0.0);
+                        rows.push(ReproRow { experiment: Experiment::OptimumGap, mean_discounted: v, ..r });
+                    }
+                }
+            }
+        }
+        rows
+    };
+    let wiggle = |seed: u64| 0.05 * (seed as f64 - 2.0);
+    let id = "gap-smbs-near-exact";
+    // 0.01 normalised apart, with little noise: equivalent.
+    assert_eq!(verdict(&gap(&|s| 8.0 + wiggle(s), &|s| 8.1 - wiggle(s)), id), Verdict::Holds);
+    // 0.4 normalised apart: SMBS is far from its limit.
+    assert_eq!(verdict(&gap(&|s| 4.0 + wiggle(s), &|s| 8.0 - wiggle(s)), id), Verdict::DoesNotHold);
+    // Equal means, large noise: neither shown.
+    let loud = |s: u64| 4.0 * (s as f64 - 2.0) * if s % 2 == 0 { 1.0 } else { -1.0 };
+    assert_eq!(verdict(&gap(&|s| 6.0 + loud(s), &|s| 6.0 - loud(s)), id), Verdict::Inconclusive);
+}
