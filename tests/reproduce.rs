@@ -63,6 +63,13 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     // 3 tasks × 3 methods × 2 seeds × 4 evaluation delays, and the optimal AMDP once per
     // tabular task.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::DelayRobustness).count(), 74);
+    // A tabular run's q* error rides on its own final evaluation, the constant d = 5 row,
+    // and on no row evaluated under another delay (a different visited distribution).
+    for r in rows.iter().filter(|r| r.experiment == Experiment::DelayRobustness && r.method != Method::OptimalAmdp) {
+        let tabular = r.env != "cartpole" && r.method != Method::Amdp; // AMDP learns no undelayed q*
+        let own = r.variant == "5";
+        assert_eq!(r.q_err_visited.is_finite(), tabular && own, "{} {}", r.id, r.q_err_visited);
+    }
     // The optimum gap trains SMBS, AMDP, the optimal AMDP and random only; the exact belief,
     // Delayed-Q and the oblivious policy are each SMBS run's checkpoint, evaluated again (the
     // same config, so the same q*, model and episodes), and the exact block repeats the

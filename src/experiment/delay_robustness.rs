@@ -145,8 +145,21 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
                 .map(|(k, &(_, spec))| {
                     cfg.delay = parse(spec)?;
                     let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
-                    let wall_s = if k == 0 { row.wall_s } else { 0.0 };
-                    Ok(ReproRow { wall_s, ..as_row(spec, e) })
+                    if k > 0 {
+                        return Ok(ReproRow { wall_s: 0.0, ..as_row(spec, e) });
+                    }
+                    // The constant d = 5 evaluation is the run's own final one (same delay,
+                    // steps and seed), on which its q* error was measured: it carries it.
+                    let run = super::results::to_row(Experiment::DelayRobustness, row.clone());
+                    Ok(ReproRow {
+                        wall_s: row.wall_s,
+                        q_err_max: run.q_err_max,
+                        q_err_visited: run.q_err_visited,
+                        q_err_belief: run.q_err_belief,
+                        q_agree_visited: run.q_agree_visited,
+                        q_agree_belief: run.q_agree_belief,
+                        ..as_row(spec, e)
+                    })
                 })
                 .collect()
         },
