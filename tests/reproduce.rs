@@ -253,28 +253,20 @@ fn verdicts_follow_the_numbers() {
         episodes: 100,
         ..row("cliff", 0.2, 5, Method::Smbs, 0, -30.0)
     };
-    let rising: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
-        .iter()
-        .enumerate()
-        .map(|(k, &a)| cliff(a, 1.0 + 0.2 * k as f64, 40.0 - 5.0 * k as f64))
-        .collect();
-    assert_eq!(verdict(&rising, "cliff-high-slip-farther"), Verdict::Holds);
-    assert_eq!(verdict(&rising, "cliff-high-slip-less-variable"), Verdict::Holds);
-    let falling: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
-        .iter()
-        .enumerate()
-        .map(|(k, &a)| cliff(a, 2.0 - 0.2 * k as f64, 20.0 + 5.0 * k as f64))
-        .collect();
-    assert_eq!(verdict(&falling, "cliff-high-slip-farther"), Verdict::DoesNotHold);
-    assert_eq!(verdict(&falling, "cliff-high-slip-less-variable"), Verdict::DoesNotHold);
+    // The five α settings, the k-th with distance `d0 + dd·k` and std `s0 + ds·k`; both
+    // high-slip claims' verdicts.
+    let sweep = |(d0, dd): (f64, f64), (s0, ds): (f64, f64)| -> (Verdict, Verdict) {
+        let rows: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
+            .iter()
+            .enumerate()
+            .map(|(k, &a)| cliff(a, d0 + dd * k as f64, s0 + ds * k as f64))
+            .collect();
+        (verdict(&rows, "cliff-high-slip-farther"), verdict(&rows, "cliff-high-slip-less-variable"))
+    };
+    assert_eq!(sweep((1.0, 0.2), (40.0, -5.0)), (Verdict::Holds, Verdict::Holds));
+    assert_eq!(sweep((2.0, -0.2), (20.0, 5.0)), (Verdict::DoesNotHold, Verdict::DoesNotHold));
     // Inside the thresholds (distance within ±0.05, std within ±10%): neither.
-    let flat: Vec<ReproRow> = [0.0, 0.25, 0.5, 0.75, 1.0]
-        .iter()
-        .enumerate()
-        .map(|(k, &a)| cliff(a, 2.0 + 0.01 * k as f64, 30.0 - 0.5 * k as f64))
-        .collect();
-    assert_eq!(verdict(&flat, "cliff-high-slip-farther"), Verdict::Inconclusive);
-    assert_eq!(verdict(&flat, "cliff-high-slip-less-variable"), Verdict::Inconclusive);
+    assert_eq!(sweep((2.0, 0.01), (30.0, -0.5)), (Verdict::Inconclusive, Verdict::Inconclusive));
 
     // Cliff, slip 0.05: TOST over the two α rows' episodes, with the df of their counts. The
     // paper run's numbers (1,000 episodes each, 1.96 apart, margin ±5) show equivalence; a
