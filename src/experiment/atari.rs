@@ -254,6 +254,27 @@ fn train_items(sc: &AtariScale) -> Vec<TrainItem> {
     items
 }
 
+/// The indices of `items` whose networks are not trained by their current config, and how
+/// many of those hold a finished network of another config (redone).
+fn train_pending(sc: &AtariScale, out: &Path, items: &[TrainItem]) -> (Vec<usize>, usize) {
+    let pending: Vec<usize> = (0..items.len()).filter(|&i| !trained(sc, out, &items[i])).collect();
+    let changed = pending.iter().filter(|&&i| items[i].dir(out).is_finished()).count();
+    (pending, changed)
+}
+
+/// The indices of `evals` not evaluated by their current settings and networks, and how
+/// many of those hold an evaluation made otherwise (redone).
+fn eval_pending(sc: &AtariScale, out: &Path, evals: &[(&str, usize, Method)]) -> Result<(Vec<usize>, usize)> {
+    let (mut pending, mut changed) = (vec![], 0);
+    for (i, &(g, d, m)) in evals.iter().enumerate() {
+        if cached_eval(sc, out, g, d, m)?.is_none() {
+            pending.push(i);
+            changed += eval_path(out, g, d, m).is_file() as usize;
+        }
+    }
+    Ok((pending, changed))
+}
+
 /// Whether `item`'s network is trained by its current config.
 fn trained(sc: &AtariScale, out: &Path, item: &TrainItem) -> bool {
     let dir = item.dir(out);
@@ -284,10 +305,7 @@ fn train_one(
 /// Stage one: every `q*` and AMDP network, `jobs` at a time; finished runs are kept.
 fn train_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<()> {
     let items = train_items(sc);
-    // The cache's line, as every experiment prints: a finished network of another config
-    // is redone.
-    let pending: Vec<&TrainItem> = items.iter().filter(|i| !trained(sc, out, i)).collect();
-    let changed = pending.iter().filter(|i| i.dir(out).is_finished()).count();
+    let (pending, changed) = train_pending(sc, out, &items);
     eprintln!("{}", crate::sweep::cache_line(&out.join("atari"), "networks", items.len(), pending.len(), changed));
     let bar = progress((items.len() * sc.steps) as u64, "atari train");
     // Each run's CNN passes take the cores the parallel runs leave, on a pool of its own
@@ -338,14 +356,8 @@ fn cached_eval(sc: &AtariScale, out: &Path, g: &str, d: usize, method: Method) -
 /// Stage two: each (game, d, method) evaluated by the protocol, cached as JSON.
 fn eval_stage(sc: &AtariScale, games: &[Arc<AtariGame>], out: &Path, jobs: usize) -> Result<Vec<ReproRow>> {
     let evals = eval_items(sc);
-    let (mut pending, mut changed) = (0, 0);
-    for &(g, d, m) in &evals {
-        if cached_eval(sc, out, g, d, m)?.is_none() {
-            pending += 1;
-            changed += eval_path(out, g, d, m).is_file() as usize;
-        }
-    }
-    eprintln!("{}", crate::sweep::cache_line(&out.join("atari"), "evaluations", evals.len(), pending, changed));
+    let (pending, changed) = eval_pending(sc, out, &evals)?;
+    eprintln!("{}", crate::sweep::cache_line(&out.join("atari"), "evaluations", evals.len(), pending.len(), changed));
     // SMBS's rollouts take the cores the parallel evaluations leave.
     let workers = (crate::par::cores() / jobs).max(1);
     let bar = progress(evals.len() as u64, "atari eval");
@@ -427,19 +439,8 @@ impl std::str::FromStr for Stage {
 pub fn pending_items(scale: Scale, out: &Path, stage: Stage) -> Result<Vec<usize>> {
     let sc = AtariScale::of(scale);
     Ok(match stage {
-        Stage::Train => {
-            let items = train_items(&sc);
-            (0..items.len()).filter(|&i| !trained(&sc, out, &items[i])).collect()
-        }
-        Stage::Eval => {
-            let mut pending = vec![];
-            for (i, &(g, d, m)) in eval_items(&sc).iter().enumerate() {
-                if cached_eval(&sc, out, g, d, m)?.is_none() {
-                    pending.push(i);
-                }
-            }
-            pending
-        }
+        Stage::Train => train_pending(&sc, out, &train_items(&sc)).0,
+        Stage::Eval => eval_pending(&sc, out, &eval_items(&sc))?.0,
     })
 }
 

@@ -130,12 +130,14 @@ struct Cache {
     settings: Vec<Setting>,
 }
 
+/// The scale's settings of the experiment, in words: the rows' `config` hash is of this.
+fn settings_text(params: &ScaleParams) -> String {
+    format!("cliff episodes={} m={} fill=fixed:0 delay={DELAY}", params.cliff_episodes, params.m)
+}
+
 /// What the settings' results depend on, in words (the cache's key).
 fn cache_key(params: &ScaleParams) -> String {
-    format!(
-        "cliff episodes={} m={} fill=fixed:0 delay={DELAY} slips={SLIPS:?} alphas={ALPHAS:?}",
-        params.cliff_episodes, params.m
-    )
+    format!("{} slips={SLIPS:?} alphas={ALPHAS:?}", settings_text(params))
 }
 
 /// Every (slip, α) setting, from the cache in `dir` or run and cached there.
@@ -143,17 +145,18 @@ fn run_settings(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<Set
     let cache = dir.join(format!("settings-{}-m{}-fill-up.json", params.cliff_episodes, params.m));
     let key = cache_key(params);
     let total = SLIPS.len() * ALPHAS.len();
-    if cache.is_file() {
-        match io::read_json::<Cache>(&cache) {
-            Ok(c) if c.format == crate::train::FORMAT && c.key == key => {
-                eprintln!("{}", crate::sweep::cache_line(dir, "settings", total, 0, 0));
-                return Ok(c.settings);
-            }
-            // An older layout, or another key: redone.
-            _ => eprintln!("{}", crate::sweep::cache_line(dir, "settings", total, total, total)),
-        }
-    } else {
-        eprintln!("{}", crate::sweep::cache_line(dir, "settings", total, total, 0));
+    let found = cache.is_file();
+    // An older layout, or another key, is redone.
+    let fresh = found.then(|| io::read_json::<Cache>(&cache).ok()).flatten();
+    let fresh = fresh.filter(|c| c.format == crate::train::FORMAT && c.key == key);
+    let (pending, changed) = match (&fresh, found) {
+        (Some(_), _) => (0, 0),
+        (None, true) => (total, total),
+        (None, false) => (total, 0),
+    };
+    eprintln!("{}", crate::sweep::cache_line(dir, "settings", total, pending, changed));
+    if let Some(c) = fresh {
+        return Ok(c.settings);
     }
     let todo: Vec<(f64, f64)> = SLIPS.iter().flat_map(|&s| ALPHAS.iter().map(move |&a| (s, a))).collect();
     let bar = progress(todo.len() as u64, "cliff");
@@ -203,9 +206,9 @@ fn experiment_of(slip: f64) -> Result<Experiment> {
 
 /// One row per (slip, α) setting, each in the experiment of its slip.
 fn to_rows(settings: &[Setting], params: &ScaleParams) -> Result<Vec<ReproRow>> {
-    // The rows' hash keeps its old text, so the committed rows keep their `config` column.
-    let config =
-        io::short_hash(&format!("cliff episodes={} m={} fill=fixed:0 delay={DELAY}", params.cliff_episodes, params.m));
+    // The rows' hash keeps its text from before the cache had a key, so the committed rows
+    // keep their `config` column.
+    let config = io::short_hash(&settings_text(params));
     settings
         .iter()
         .map(|s| {

@@ -108,60 +108,39 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize) -> Result<Vec<ReproRow
     let bar = progress(runs.len() as u64, "delay-robust");
     let trained = run_sweep(&runs, &dir, jobs, &bar)?;
     bar.finish_and_clear();
-    // Each learner, loaded once and evaluated under each setting; the optimal policy under
-    // the delay it is solved for, whose own final evaluation is that one (same delay, steps
-    // and seed): loading it would solve its table again.
+    // A run's own final evaluation is its row under the delay it was trained at (the same
+    // delay, steps and seed): its returns, and on a tabular task the q* error measured on
+    // it, come from its summary. Each learner is then loaded once and evaluated under the
+    // other settings; the optimal policy has only its own row (loading it would solve its
+    // table again).
     let bar = progress(runs.len() as u64, "evaluations");
     let evaluated = crate::par::map(
         &trained,
         jobs,
         |row| -> Result<Vec<ReproRow>> {
-            let as_row = |spec: &str, e: EvalResult| ReproRow {
+            let own_row = |spec: &str| ReproRow {
                 experiment: Experiment::DelayRobustness,
                 id: format!("{},eval={spec}", row.id),
                 delay: TRAIN_DELAY,
                 variant: spec.into(),
-                ..super::results::to_row(Experiment::DelayRobustness, row.clone()).with_eval(&e)
+                ..super::results::to_row(Experiment::DelayRobustness, row.clone())
             };
+            // The run's own time goes on its own row, so that a sum over rows counts it once.
+            let as_row = |spec: &str, e: EvalResult| ReproRow { wall_s: 0.0, ..own_row(spec).with_eval(&e) };
             if row.method == Method::OptimalAmdp {
                 let own = runs.iter().find(|r| r.id == row.id).map(|r| r.config.delay.to_string());
                 let own = own.ok_or_else(|| config_err("delay-robustness", format!("no run {}", row.id)))?;
-                let e = EvalResult {
-                    mean_return: row.mean_return,
-                    mean_discounted: row.mean_discounted,
-                    reward_per_step: row.reward_per_step,
-                    episodes: row.episodes,
-                    steps: row.final_eval_steps,
-                    fill_decided: row.fill_decided,
-                };
-                return Ok(vec![ReproRow { wall_s: row.wall_s, ..as_row(&own, e) }]);
+                return Ok(vec![own_row(&own)]);
             }
             let (mut cfg, mut agent) = load_run(&dir.join("runs").join(&row.id))?;
             let task = cfg.task()?;
-            // The run's own time goes on its first row, so that a sum over rows counts it once.
-            SETTINGS
-                .iter()
-                .enumerate()
-                .map(|(k, &(_, spec))| {
-                    cfg.delay = parse(spec)?;
-                    let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
-                    if k > 0 {
-                        return Ok(ReproRow { wall_s: 0.0, ..as_row(spec, e) });
-                    }
-                    // The constant d = 5 evaluation is the run's own final one (same delay,
-                    // steps and seed), on which its q* error was measured: it carries it.
-                    let run = super::results::to_row(Experiment::DelayRobustness, row.clone());
-                    Ok(ReproRow {
-                        wall_s: row.wall_s,
-                        q_err_max: run.q_err_max,
-                        q_err_visited: run.q_err_visited,
-                        q_err_belief: run.q_err_belief,
-                        q_agree_visited: run.q_agree_visited,
-                        q_agree_belief: run.q_agree_belief,
-                        ..as_row(spec, e)
-                    })
-                })
-                .collect()
+            let mut rows = vec![own_row(SETTINGS[0].1)];
+            for &(_, spec) in &SETTINGS[1..] {
+                cfg.delay = parse(spec)?;
+                let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, cfg.final_eval_seed())?;
+                rows.push(as_row(spec, e));
+            }
+            Ok(rows)
         },
         || bar.inc(1),
     );

@@ -139,9 +139,10 @@ fn run_seeds(params: &ScaleParams, dir: &Path, jobs: usize) -> Result<Vec<SeedRe
     let mut changed = 0;
     for &seed in &seeds {
         let want = seed_config(params, seed)?;
-        let found = path(seed).is_file().then(|| io::read_json::<SeedResult>(&path(seed)).ok()).flatten();
-        let fresh = found.filter(|c| c.config == want && c.format == crate::train::FORMAT);
-        changed += (path(seed).is_file() && fresh.is_none()) as usize;
+        let found = path(seed).is_file();
+        let fresh = found.then(|| io::read_json::<SeedResult>(&path(seed)).ok()).flatten();
+        let fresh = fresh.filter(|c| c.config == want && c.format == crate::train::FORMAT);
+        changed += (found && fresh.is_none()) as usize;
         cached.push(fresh);
     }
     let pending = cached.iter().filter(|c| c.is_none()).count();
