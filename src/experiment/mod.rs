@@ -17,6 +17,7 @@ pub mod atari;
 pub mod claims;
 mod cliff;
 pub mod delay_robustness;
+pub mod ledger;
 pub mod plot;
 mod report;
 mod results;
@@ -521,6 +522,19 @@ impl ReproOptions {
         }
         cmd
     }
+
+    /// [`Self::command`] with the experiments and tasks it was limited to, as the ledger
+    /// records it.
+    pub fn full_command(&self) -> String {
+        let mut cmd = self.command();
+        for e in &self.only {
+            cmd.push_str(&format!(" --only {e}"));
+        }
+        for t in &self.tasks {
+            cmd.push_str(&format!(" --tasks {t}"));
+        }
+        cmd
+    }
 }
 
 /// Reads a reproduction's `runs.csv`.
@@ -615,7 +629,9 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     let wanted = wanted_by(opts)?;
     let params = opts.params()?;
     let start = Instant::now();
+    let fresh = ledger::is_fresh(&opts.out);
     let _lock = io::lock_dir(&opts.out)?;
+    let mut ledger = ledger::Ledger::start(&opts.out, opts.full_command(), fresh)?;
     io::create_dir(&opts.out.join("figures"))?;
     let mut rows: Vec<ReproRow> = vec![];
     let mut timings: Vec<(String, f64)> = vec![];
@@ -653,6 +669,14 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     }
     io::write_csv(&opts.out.join("runs.csv"), &rows)?;
     let found = claims(&rows);
-    report::write(&opts.out, &opts.command(), &params, &rows, &found, &timings, start.elapsed().as_secs_f64())?;
+    let wall_s = start.elapsed().as_secs_f64();
+    let this = report::Invocation {
+        command: &opts.command(),
+        timings: &timings,
+        wall_s,
+        ledger: &ledger::summary(ledger.entries(), wall_s),
+    };
+    report::write(&opts.out, &this, &params, &rows, &found)?;
+    ledger.finish(start.elapsed().as_secs_f64())?;
     Ok(found.into_iter().filter(|c| c.was_run(&rows)).collect())
 }
