@@ -29,13 +29,16 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
-    // 4 tasks × (7 one-hot candidates + the declared one with index actions) × 2 seeds,
-    // each row named by its candidate, and the results' AMDP runs trained with the declared
-    // setting, not the DDQN default.
+    // 4 tasks × (7 one-hot candidates + the declared one with index actions and with each
+    // of 3 other update schedules) × 2 seeds, each row named by its candidate, and the
+    // results' AMDP runs trained with the declared setting, not the DDQN default.
     let tuning: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::AmdpTuning).collect();
-    let per_task = delayrl::experiment::amdp_tuning::CANDIDATES.len() + 1;
+    use delayrl::experiment::amdp_tuning::{CANDIDATES, SCHEDULES};
+    let per_task = CANDIDATES.len() + 1 + SCHEDULES.len();
     assert_eq!(tuning.len(), 4 * per_task * 2);
     assert_eq!(tuning.iter().filter(|r| r.variant.ends_with(", index actions")).count(), 4 * 2);
+    assert_eq!(tuning.iter().filter(|r| r.variant.ends_with(", an update every step")).count(), 4 * 2);
+    assert_eq!(tuning.iter().filter(|r| r.variant.contains(", target ")).count(), 4 * 2 * 2);
     assert!(tuning.iter().all(|r| r.method == Method::Amdp && r.variant.starts_with("lr ")));
     // Every AMDP run the reproduction trains outside the sweep takes its task's declared
     // setting; the sweep's own runs use seeds apart from the results'.
@@ -55,6 +58,10 @@ fn tiny_reproduce_writes_every_file_well_formed() {
             let c = delayrl::experiment::amdp_tuning::declared(&cfg.env).unwrap();
             let got = (cfg.ddqn.learning_rate, cfg.ddqn.hidden.clone(), cfg.amdp_actions);
             assert_eq!(got, (c.learning_rate, vec![c.width; 2], c.actions), "{}", dir.display());
+            // The protocol's schedule unless the declaration names another.
+            let protocol = delayrl::q::DdqnConfig::default().target_update;
+            assert_eq!(cfg.ddqn.target_update, c.target.unwrap_or(protocol), "{}", dir.display());
+            assert_eq!(cfg.ddqn.train_freq, c.train_freq.unwrap_or(4), "{}", dir.display());
             amdp_runs += 1;
         }
     }
@@ -137,8 +144,23 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     // are identical.
     let cached = common::cache_mtimes(&out);
     assert!(cached.len() > 40, "summaries, checkpoints and caches: {}", cached.len());
+    // The first invocation is recorded as fresh and finished; the report says so.
+    let ledger = |out: &std::path::Path| -> Vec<serde_json::Value> {
+        let text = std::fs::read_to_string(out.join("invocations.jsonl")).unwrap();
+        text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    let first = ledger(&out);
+    assert_eq!(first.len(), 1);
+    assert_eq!(first[0]["fresh"], true);
+    assert!(first[0]["wall_s"].as_f64().unwrap() > 0.0);
+    assert!(report.contains("1 invocation, ") && report.contains("started in an empty directory"), "{report}");
     let again = reproduce(&ReproOptions::new(Scale::Tiny, &out)).unwrap();
     assert_eq!(again.len(), found.len());
+    let second = ledger(&out);
+    assert_eq!(second.len(), 2);
+    assert_eq!((second[0].clone(), &second[1]["fresh"]), (first[0].clone(), &serde_json::Value::Bool(false)));
+    let report_again = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report_again.contains("2 invocations, "), "{report_again}");
     assert_eq!(common::cache_mtimes(&out), cached, "a resumed reproduce rewrote a finished result");
     let rows_again = read_rows(&out.join("runs.csv")).unwrap();
     assert_eq!(rows.len(), rows_again.len());

@@ -7,10 +7,11 @@
 //! budget and `min(seeds, 3)` seeds of their own (from [`SEED_BASE`]): the results' seeds
 //! would make the check test the very runs the choice is then judged on.
 //! The candidates are the learning rate × the hidden width, with the pending actions
-//! one-hot, and then each task's declared setting with its pending actions as indices
-//! ([`AmdpActions::Index`]), so the code of the actions is compared at the task's own
-//! rate and width; the update schedule (every `train_freq` steps, Polyak τ = 0.005) is the
-//! protocol's and is shared by every method. The results use the per-task setting declared in [`DECLARED`], chosen from
+//! one-hot and the protocol's update schedule (an update every `train_freq` = 4 steps,
+//! Polyak τ = 0.005); then each task's declared setting with one thing changed, so each
+//! is compared at the task's own rate and width: the pending actions as indices
+//! ([`AmdpActions::Index`]), an update every step, and two other target networks (Polyak
+//! τ = 0.05, and a hard copy every 1,000 updates). The results use the per-task setting declared in [`DECLARED`], chosen from
 //! a paper-scale run of this sweep; the report checks the declaration against the sweep
 //! that ran with it (the declared setting is the best, or not significantly below it by
 //! Welch's t-test at the claims' level), so a stale choice shows.
@@ -23,6 +24,7 @@ use super::{Experiment, ReproRow, ScaleParams, progress};
 use crate::env::DelayProcess;
 use crate::error::{Result, config_err};
 use crate::policy::{AmdpActions, Method};
+use crate::q::TargetUpdate;
 use crate::stats::{mean_std, welch};
 use crate::sweep::{Run, RunRow, run_sweep};
 use crate::train::TrainConfig;
@@ -30,8 +32,8 @@ use crate::train::TrainConfig;
 /// The tuning runs' first seed, far from the results' `0..seeds`.
 pub const SEED_BASE: u64 = 1_000;
 
-/// A candidate setting: the Adam learning rate, the width of both hidden layers and the
-/// code of the pending actions.
+/// A candidate setting: the Adam learning rate, the width of both hidden layers, the code
+/// of the pending actions, and optionally an update schedule other than the protocol's.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Candidate {
     /// Adam learning rate.
@@ -40,43 +42,77 @@ pub struct Candidate {
     pub width: usize,
     /// How the network reads the pending actions.
     pub actions: AmdpActions,
+    /// Environment steps between updates; `None` keeps the scale's (`train_freq`).
+    pub train_freq: Option<usize>,
+    /// The target network's schedule; `None` keeps the protocol's (Polyak τ = 0.005).
+    pub target: Option<TargetUpdate>,
 }
 
 impl Candidate {
-    /// A candidate with the pending actions one-hot.
+    /// A candidate with the pending actions one-hot and the protocol's schedule.
     const fn one_hot(learning_rate: f64, width: usize) -> Self {
-        Self { learning_rate, width, actions: AmdpActions::OneHot }
+        Self { learning_rate, width, actions: AmdpActions::OneHot, train_freq: None, target: None }
     }
 
-    /// The label of its rows (`variant`) and of the report's table; a one-hot candidate's
-    /// is the label it had before the code was a candidate's.
+    /// The label of its rows (`variant`) and of the report's table; a candidate with the
+    /// one-hot code and the protocol's schedule keeps the label it had before either was a
+    /// candidate's.
     pub fn label(&self) -> String {
-        let code = match self.actions {
-            AmdpActions::OneHot => String::new(),
-            code => format!(", {} actions", code.name()),
-        };
-        format!("lr {:e}, 2×{}{code}", self.learning_rate, self.width)
+        let mut label = format!("lr {:e}, 2×{}", self.learning_rate, self.width);
+        if self.actions != AmdpActions::OneHot {
+            let _ = write!(label, ", {} actions", self.actions.name());
+        }
+        match self.train_freq {
+            None => {}
+            Some(1) => label.push_str(", an update every step"),
+            Some(f) => {
+                let _ = write!(label, ", an update every {f} steps");
+            }
+        }
+        match self.target {
+            None => {}
+            Some(TargetUpdate::Polyak { tau }) => {
+                let _ = write!(label, ", target τ {tau}");
+            }
+            Some(TargetUpdate::Hard { every }) => {
+                let _ = write!(label, ", target copied every {every} updates");
+            }
+        }
+        label
     }
 
-    /// The run id's part after the task's, as the ids of the one-hot runs were before
-    /// (so that their cached runs keep their directories).
+    /// The run id's part after the task's; the runs of a candidate with the one-hot code and
+    /// the protocol's schedule keep the ids (and cached directories) they had before.
     fn id_part(&self) -> String {
-        let code = match self.actions {
-            AmdpActions::OneHot => String::new(),
-            code => format!(",actions={}", code.name()),
-        };
-        format!("lr={},width={}{code}", toml::Value::Float(self.learning_rate), self.width)
+        let mut id = format!("lr={},width={}", toml::Value::Float(self.learning_rate), self.width);
+        if self.actions != AmdpActions::OneHot {
+            let _ = write!(id, ",actions={}", self.actions.name());
+        }
+        if let Some(f) = self.train_freq {
+            let _ = write!(id, ",train_freq={f}");
+        }
+        match self.target {
+            None => {}
+            Some(TargetUpdate::Polyak { tau }) => {
+                let _ = write!(id, ",target=polyak:{}", toml::Value::Float(tau));
+            }
+            Some(TargetUpdate::Hard { every }) => {
+                let _ = write!(id, ",target=hard:{every}");
+            }
+        }
+        id
     }
 
     fn apply(&self, config: &mut TrainConfig) {
         config.ddqn.learning_rate = self.learning_rate;
         config.ddqn.hidden = vec![self.width; 2];
         config.amdp_actions = self.actions;
-    }
-
-    fn of(config: &TrainConfig) -> Option<Self> {
-        let [width, w2] = config.ddqn.hidden[..] else { return None };
-        (width == w2).then_some(Self { learning_rate: config.ddqn.learning_rate, width, actions: config.amdp_actions })
+        if let Some(f) = self.train_freq {
+            config.ddqn.train_freq = f;
+        }
+        if let Some(t) = self.target {
+            config.ddqn.target_update = t;
+        }
     }
 }
 
@@ -95,10 +131,20 @@ pub const CANDIDATES: [Candidate; 7] = [
     Candidate::one_hot(2e-3, 64),
 ];
 
-/// `env`'s candidates: [`CANDIDATES`], then its declared setting with the pending actions
-/// in the other code (none for a task without a declaration). The index row counts in the
-/// declaration's check like any candidate: if it is significantly better, the one-hot
-/// declaration is reported stale.
+/// The update schedules tried at each declared setting besides the protocol's: an update
+/// every step (4 times the updates of `train_freq` 4), a target that follows 10 times
+/// faster (Polyak τ = 0.05), and a hard copy every 1,000 updates (Derman et al.'s Atari
+/// schedule; about 4,000 steps at `train_freq` 4).
+pub const SCHEDULES: [(Option<usize>, Option<TargetUpdate>); 3] = [
+    (Some(1), None),
+    (None, Some(TargetUpdate::Polyak { tau: 0.05 })),
+    (None, Some(TargetUpdate::Hard { every: 1_000 })),
+];
+
+/// `env`'s candidates: [`CANDIDATES`], then its declared setting with one thing changed:
+/// the pending actions in the other code, then each of [`SCHEDULES`] (none for a task
+/// without a declaration). Each counts in the declaration's check like any candidate: if
+/// one is significantly better, the declaration is reported stale.
 pub fn candidates(env: &str) -> Vec<Candidate> {
     let mut all = CANDIDATES.to_vec();
     if let Some(c) = declared(env) {
@@ -106,9 +152,14 @@ pub fn candidates(env: &str) -> Vec<Candidate> {
             AmdpActions::OneHot => AmdpActions::Index,
             AmdpActions::Index => AmdpActions::OneHot,
         };
-        let c = Candidate { actions: other, ..c };
-        if !all.contains(&c) {
-            all.push(c);
+        let variants =
+            std::iter::once(Candidate { actions: other, ..c }).chain(SCHEDULES.iter().map(|&(train_freq, target)| {
+                Candidate { train_freq: train_freq.or(c.train_freq), target: target.or(c.target), ..c }
+            }));
+        for v in variants {
+            if !all.contains(&v) {
+                all.push(v);
+            }
         }
     }
     all
@@ -151,9 +202,11 @@ fn setting(params: &ScaleParams, env: &str) -> Result<(f64, usize)> {
     Ok((r, d))
 }
 
-/// The sweep's runs (into `OUT/amdp-tuning/`), candidate by candidate, the seed fastest.
-pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
-    let mut runs = vec![];
+/// The sweep's runs (into `OUT/amdp-tuning/`), candidate by candidate, the seed fastest,
+/// each with its candidate. A candidate whose config equals an earlier one's under
+/// `params` (an update every step when the scale's `train_freq` is 1) is not run twice.
+fn candidate_runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<(Candidate, Run)>> {
+    let mut runs: Vec<(Candidate, Run)> = vec![];
     for env in super::results::result_tasks(only_tasks) {
         let (r, d) = setting(params, env)?;
         for c in candidates(env) {
@@ -169,17 +222,25 @@ pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
                     ..params.base_for(env)
                 };
                 c.apply(&mut config);
+                if runs.iter().any(|(_, run)| run.config == config) {
+                    continue;
+                }
                 config.validate().map_err(|e| config_err(&format!("run {id}"), e))?;
-                runs.push(Run { id, config });
+                runs.push((c, Run { id, config }));
             }
         }
     }
     Ok(runs)
 }
 
+/// The sweep's runs (into `OUT/amdp-tuning/`), candidate by candidate, the seed fastest.
+pub fn runs(params: &ScaleParams, only_tasks: &[String]) -> Result<Vec<Run>> {
+    Ok(candidate_runs(params, only_tasks)?.into_iter().map(|(_, run)| run).collect())
+}
+
 /// Runs the sweep; each row's `variant` is its candidate's label.
 pub fn run(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String]) -> Result<Vec<ReproRow>> {
-    let runs = runs(params, only_tasks)?;
+    let (candidates, runs): (Vec<Candidate>, Vec<Run>) = candidate_runs(params, only_tasks)?.into_iter().unzip();
     let bar = progress(runs.len() as u64, "amdp-tuning");
     let rows: Vec<RunRow> = run_sweep(&runs, &out.join("amdp-tuning"), jobs, &bar)?;
     bar.finish_and_clear();
@@ -187,8 +248,7 @@ pub fn run(params: &ScaleParams, out: &Path, jobs: usize, only_tasks: &[String])
     Ok(rows
         .into_iter()
         .map(|row| {
-            let config = runs.iter().find(|run| run.id == row.id).map(|run| &run.config);
-            let candidate = config.and_then(|c| Candidate::of(c).filter(|k| candidates(&c.env).contains(k)));
+            let candidate = runs.iter().position(|run| run.id == row.id).map(|i| candidates[i]);
             let mut r = super::results::to_row(Experiment::AmdpTuning, row);
             r.variant = candidate.as_ref().map_or_else(String::new, Candidate::label);
             r
@@ -281,7 +341,7 @@ pub fn section(w: &mut String, rows: &[ReproRow]) {
     let _ = writeln!(w, "## AMDP tuning (ours)\n");
     let _ = writeln!(
         w,
-        "AMDP's Double DQN at each candidate learning rate × hidden width with the pending actions one-hot, and at the declared setting with them as indices ((a + 1) / |A| in one input a slot), per results task at its middle `r` and the first delay, with this scale's budget; the statistic is the one the task's claims compare (the discounted return on Frozen Lake, the return elsewhere), mean ± std over seeds. The results train AMDP with the setting marked **declared**, chosen from a paper-scale run of this sweep; the check says whether this run agrees (the declared setting is the best, or not significantly below it by Welch's t-test at {LEVEL}).\n"
+        "AMDP's Double DQN at each candidate learning rate × hidden width with the pending actions one-hot and the protocol's update schedule (an update every `train_freq` steps, Polyak τ = 0.005), and at the declared setting with one thing changed: the actions as indices ((a + 1) / |A| in one input a slot), an update every step, or another target network (τ = 0.05, or a hard copy every 1,000 updates); per results task at its middle `r` and the first delay, with this scale's budget; the statistic is the one the task's claims compare (the discounted return on Frozen Lake, the return elsewhere), mean ± std over seeds. The results train AMDP with the setting marked **declared**, chosen from a paper-scale run of this sweep; the check says whether this run agrees (the declared setting is the best, or not significantly below it by Welch's t-test at {LEVEL}).\n"
     );
     let _ = writeln!(w, "| task | r | d | candidate | statistic | seeds |");
     let _ = writeln!(w, "|---|---|---|---|---|---|");
@@ -383,14 +443,15 @@ mod tests {
     #[test]
     fn each_task_also_tries_its_declared_setting_with_index_actions_under_its_own_ids() {
         let params = ScaleParams::of(super::super::Scale::Tiny);
-        let runs = runs(&params, &["cartpole".into()]).unwrap();
+        let runs = candidate_runs(&params, &["cartpole".into()]).unwrap();
         let per_seed = params.seeds.min(3) as usize;
-        assert_eq!(runs.len(), (CANDIDATES.len() + 1) * per_seed);
-        let index: Vec<&Run> = runs.iter().filter(|r| r.config.amdp_actions == AmdpActions::Index).collect();
+        assert_eq!(runs.len(), (CANDIDATES.len() + 1 + SCHEDULES.len()) * per_seed);
+        let index: Vec<&(Candidate, Run)> =
+            runs.iter().filter(|(_, r)| r.config.amdp_actions == AmdpActions::Index).collect();
         assert_eq!(index.len(), per_seed);
         let own = declared("cartpole").unwrap();
-        for run in &index {
-            assert_eq!(Candidate::of(&run.config), Some(Candidate { actions: AmdpActions::Index, ..own }));
+        for (c, run) in index {
+            assert_eq!(*c, Candidate { actions: AmdpActions::Index, ..own });
             assert!(run.id.contains(",actions=index,"), "{}", run.id);
             // The network reads one input a slot: fewer inputs than the one-hot runs'.
             let task = run.config.task().unwrap();
@@ -398,9 +459,41 @@ mod tests {
             assert_eq!(spec.q_dim(task.as_ref()), 4 + run.config.slots());
         }
         // The one-hot runs keep the ids and labels they had before the code was a candidate's.
-        let one_hot = runs.iter().find(|r| r.config.amdp_actions == AmdpActions::OneHot).unwrap();
+        let (_, one_hot) = runs.iter().find(|(_, r)| r.config.amdp_actions == AmdpActions::OneHot).unwrap();
         assert!(!one_hot.id.contains("actions"), "{}", one_hot.id);
         assert_eq!(CANDIDATES[0].label(), "lr 2.5e-4, 2×64");
         assert!(Candidate { actions: AmdpActions::Index, ..own }.label().ends_with(", index actions"));
+    }
+
+    #[test]
+    fn the_declared_setting_is_also_tried_with_each_other_schedule_and_only_that_changed() {
+        let params = ScaleParams::of(super::super::Scale::Tiny);
+        let runs = candidate_runs(&params, &["stormy-road".into()]).unwrap();
+        let own = declared("stormy-road").unwrap();
+        let base = runs.iter().find(|(c, _)| *c == own).map(|(_, r)| r.config.clone()).unwrap();
+        let protocol = base.ddqn.clone();
+        assert_eq!((protocol.train_freq, protocol.target_update), (4, TargetUpdate::Polyak { tau: 0.005 }));
+        for (train_freq, target) in SCHEDULES {
+            let c = Candidate { train_freq, target, ..own };
+            let mine: Vec<&Run> = runs.iter().filter(|(k, _)| *k == c).map(|(_, r)| r).collect();
+            assert_eq!(mine.len(), params.seeds.min(3) as usize, "{}", c.label());
+            for run in mine {
+                // Only the schedule differs from the declared run of the same seed.
+                let mut expect =
+                    runs.iter().find(|(k, r)| *k == own && r.config.seed == run.config.seed).unwrap().1.config.clone();
+                expect.ddqn.train_freq = train_freq.unwrap_or(protocol.train_freq);
+                expect.ddqn.target_update = target.unwrap_or(protocol.target_update);
+                assert_eq!(run.config, expect, "{}", run.id);
+                assert!(run.id.contains(&c.id_part()) && run.id != own.id_part(), "{}", run.id);
+            }
+        }
+        // Distinct ids, and a schedule equal to the scale's is not run twice.
+        let mut ids: Vec<&str> = runs.iter().map(|(_, r)| r.id.as_str()).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), runs.len());
+        let every_step = ScaleParams { train_freq: 1, ..params };
+        let fewer = candidate_runs(&every_step, &["stormy-road".into()]).unwrap();
+        assert_eq!(fewer.len(), runs.len() - params.seeds.min(3) as usize);
     }
 }
