@@ -27,6 +27,16 @@ fn tiny_reproduce_writes_every_file_well_formed() {
     // Each Cliff setting's row is in one experiment, by its slip (see src/experiment/cliff.rs).
     let cliff_of = |slip: f64| if slip == 0.05 { Experiment::CliffRisk } else { Experiment::CliffPaths };
     assert!(rows.iter().filter(|r| r.env == "cliff").all(|r| r.experiment == cliff_of(r.r)));
+    // Every q-robustness row carries its snapshot's q* error (only its presence and range
+    // are checked: Q1 is the nearer in squared error over all states, which says nothing
+    // of these weighted means).
+    let rob: Vec<&ReproRow> = rows.iter().filter(|r| r.experiment == Experiment::QRobustness).collect();
+    assert!(!rob.is_empty());
+    for r in &rob {
+        assert!(r.q_err_max >= r.q_err_visited && r.q_err_visited >= 0.0, "{}", r.id);
+        assert!((0.0..=1.0).contains(&r.q_agree_visited) && (0.0..=1.0).contains(&r.q_agree_belief), "{}", r.id);
+        assert!(r.q_err_belief.is_finite(), "{}", r.id);
+    }
     // 4 tasks × 1 r × 1 d × 3 methods × 2 seeds.
     assert_eq!(rows.iter().filter(|r| r.experiment == Experiment::Results).count(), 24);
     // 4 tasks × (7 one-hot candidates + the declared one with index actions and with each

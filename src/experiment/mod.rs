@@ -476,6 +476,19 @@ impl ReproRow {
             ..self
         }
     }
+
+    /// The same row with the q* error `error` in its five `q_*` columns (NaN without one).
+    pub fn with_q_error(self, error: Option<&crate::train::q_error::QError>) -> Self {
+        let Some(e) = error else { return self };
+        Self {
+            q_err_max: e.max_abs,
+            q_err_visited: e.mean_abs_visited,
+            q_err_belief: e.mean_abs_belief,
+            q_agree_visited: e.agree_visited,
+            q_agree_belief: e.agree_belief,
+            ..self
+        }
+    }
 }
 
 /// What `reproduce` is asked to do.

@@ -337,16 +337,21 @@ fn q_error_section(w: &mut String, rows: &[ReproRow]) {
         w,
         "### The learned q* against the exact q*\n\nOn the tabular tasks, each run's learned undelayed q* against value iteration's, over its final evaluation's decisions: the states the agent observed (visited) and the true belief over the current state (belief; where SMBS reads q*). Means over seeds; \"agree\" is the share where the greedy actions agree.\n\n| experiment | task | r | d | method | max abs err | mean abs err (visited) | mean abs err (belief) | agree (visited) | agree (belief) |\n|---|---|---|---|---|---|---|---|---|---|"
     );
-    let settings = distinct(measured.iter().map(|r| (r.experiment, r.env.as_str(), r.r, r.delay, r.method)));
-    for (e, env, r, d, m) in settings {
+    // By variant too: q-robustness evaluates two snapshots of one run, Q1 and Q2.
+    let settings =
+        distinct(measured.iter().map(|r| (r.experiment, r.variant.as_str(), r.env.as_str(), r.r, r.delay, r.method)));
+    for (e, variant, env, r, d, m) in settings {
         let of: Vec<&&ReproRow> = measured
             .iter()
-            .filter(|x| x.experiment == e && x.env == env && x.r == r && x.delay == d && x.method == m)
+            .filter(|x| {
+                x.experiment == e && x.variant == variant && x.env == env && x.r == r && x.delay == d && x.method == m
+            })
             .collect();
         let mean = |f: fn(&ReproRow) -> f64| mean_std(of.iter().map(|x| f(x))).0;
+        let label = if e == Experiment::QRobustness { format!("{e} ({variant})") } else { e.to_string() };
         let _ = writeln!(
             w,
-            "| {e} | {env} | {r} | {d} | {m} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |",
+            "| {label} | {env} | {r} | {d} | {m} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |",
             mean(|x| x.q_err_max),
             mean(|x| x.q_err_visited),
             mean(|x| x.q_err_belief),

@@ -22,6 +22,7 @@ use crate::policy::value_iteration;
 use crate::rng::{Stream, seeded};
 use crate::stats::mean_std;
 use crate::train::TrainConfig;
+use crate::train::q_error::{QError, evaluate_measuring};
 
 /// Storm strength of the experiment (ours).
 pub const R: f64 = 0.15;
@@ -42,8 +43,9 @@ struct SeedResult {
     q1: Vec<Vec<f32>>,
     q2: Vec<Vec<f32>>,
     disagreements: usize,
-    /// `(method, "Q1"|"Q2", result)`.
-    evals: Vec<(Method, String, EvalResult)>,
+    /// `(method, "Q1"|"Q2", result, the snapshot's error against the exact q* over the
+    /// evaluation's decisions)`.
+    evals: Vec<(Method, String, EvalResult, Option<QError>)>,
 }
 
 fn greedy(q: &[f32]) -> usize {
@@ -98,8 +100,16 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         for (label, idx) in [("Q1", i1), ("Q2", i2)] {
             agent.restore(last)?;
             agent.restore_q(&snaps[idx].1)?;
-            let e = agent.evaluate(&task, &cfg.delay_config(), cfg.final_eval_steps, seed.wrapping_add(77))?;
-            evals.push((method, label.to_string(), e));
+            // The same evaluation as `Agent::evaluate`, recording its decisions, so each
+            // row carries its snapshot's q* error as a results row does (issue 10 §3).
+            let (e, _, error) = evaluate_measuring(
+                &mut agent,
+                &task,
+                &cfg.delay_config(),
+                cfg.final_eval_steps,
+                seed.wrapping_add(77),
+            )?;
+            evals.push((method, label.to_string(), e, error));
         }
     }
     Ok(SeedResult {
@@ -166,7 +176,7 @@ fn to_rows(results: &[SeedResult]) -> Result<Vec<ReproRow>> {
     let mut rows = vec![];
     for r in results {
         let config = r.config.hash()?;
-        rows.extend(r.evals.iter().map(|(m, q, e)| ReproRow {
+        rows.extend(r.evals.iter().map(|(m, q, e, error)| ReproRow {
             experiment: Experiment::QRobustness,
             id: format!("seed={},method={m},q={q}", r.seed),
             env: "stormy-road".into(),
@@ -182,7 +192,7 @@ fn to_rows(results: &[SeedResult]) -> Result<Vec<ReproRow>> {
             fill: r.config.fill.to_string(),
             config: config.clone(),
             variant: q.clone(),
-            ..ReproRow::default().with_eval(e)
+            ..ReproRow::default().with_eval(e).with_q_error(error.as_ref())
         }));
     }
     Ok(rows)
