@@ -444,12 +444,17 @@ fn a_changed_scale_parameter_redoes_the_runs_and_a_repeat_skips_them() {
 /// Delay-robustness rows: per seed, each method's statistic at d = 5 is `base`, and under
 /// every wider setting `base − drop(method) + noise`.
 fn robustness_rows(drop: impl Fn(Method) -> f64) -> Vec<ReproRow> {
+    robustness_rows_noisy(drop, |_, seed| [0.3, -0.2, 0.1, -0.4, 0.2][seed as usize])
+}
+
+/// [`robustness_rows`] with the noise of each (method, seed) given.
+fn robustness_rows_noisy(drop: impl Fn(Method) -> f64, noise: impl Fn(Method, u64) -> f64) -> Vec<ReproRow> {
     use delayrl::experiment::delay_robustness::{METHODS, SETTINGS, TASKS};
     let mut rows = vec![];
     for (env, r) in TASKS {
         for m in METHODS {
             for seed in 0..5u64 {
-                let noise = [0.3, -0.2, 0.1, -0.4, 0.2][seed as usize];
+                let noise = noise(m, seed);
                 for (k, (_, spec)) in SETTINGS.iter().enumerate() {
                     let v = if k == 0 { 100.0 + noise } else { 100.0 - drop(m) + noise * (k as f64) };
                     let mut x = row(env, r, 5, m, seed, v);
@@ -473,6 +478,22 @@ fn delay_robustness_verdicts_follow_the_drops_both_ways() {
     assert_eq!(verdict(&smbs_fragile, "dr-smbs-degrades-less-than-amdp"), Verdict::DoesNotHold);
     let no_cost = robustness_rows(|_| -5.0);
     assert_eq!(verdict(&no_cost, "dr-variance-costs-every-method"), Verdict::DoesNotHold, "a gain is a reversal");
+    // Equal mean drops under noise as large as the drops: neither direction is shown.
+    let pattern = |m: Method, seed: u64| {
+        let k = seed as usize
+            + if m == Method::Smbs {
+                0
+            } else if m == Method::DelayedQ {
+                2
+            } else {
+                4
+            };
+        [6.0, -4.0, 2.0, -8.0, 4.0][k % 5]
+    };
+    let unclear = robustness_rows_noisy(|_| 5.0, pattern);
+    for id in ["dr-smbs-degrades-less-than-dq", "dr-smbs-degrades-less-than-amdp"] {
+        assert_eq!(verdict(&unclear, id), Verdict::Inconclusive, "{id}");
+    }
 }
 
 /// The q-robustness and Cliff caches say on every invocation what they reuse and what they

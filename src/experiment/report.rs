@@ -516,7 +516,7 @@ fn atari_section(w: &mut String, scale: super::Scale, rows: &[&ReproRow]) {
     let _ = writeln!(w, "Protocol at this scale: {}.\n", sc.describe());
     let _ = writeln!(
         w,
-        "`q*` is trained once per game without delay and shared by SMBS (the emulator as the model, M = {}, α = 0) and Delayed-Q (the sticky-free emulator rollout); AMDP is trained at each delay for the same number of steps. Scores are raw game scores: the mean episode return over the evaluation's episodes, where an episode still running when the evaluation ends counts with its partial score.\n",
+        "`q*` is trained once per game without delay and shared by SMBS (the emulator as the model, M = {}, α = 0) and Delayed-Q (the sticky-free emulator rollout); AMDP is trained at each delay for the same number of steps. Scores are raw game scores: the mean episode return over the evaluation's episodes, every episode begun within its step budget run to its end (the classic tasks' rule, docs/design.md §4.2).\n",
         sc.m
     );
     let _ = writeln!(

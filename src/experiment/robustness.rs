@@ -86,12 +86,8 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
             .sum()
     };
     let disagree = |a: &[Vec<f32>], b: &[Vec<f32>]| a.iter().zip(b).filter(|(x, y)| greedy(x) != greedy(y)).count();
-    // The last two snapshots, declared before looking at any return.
-    let k = snaps.len() - 2;
-    let (mut i1, mut i2) = (k, k + 1);
-    if error(&snaps[i2].2) < error(&snaps[i1].2) {
-        std::mem::swap(&mut i1, &mut i2);
-    }
+    let errors: Vec<f64> = snaps.iter().map(|(_, _, q)| error(q)).collect();
+    let (i1, i2) = chosen_pair(&errors).expect("two snapshots at least");
     let last = &snaps[snaps.len() - 1].1;
     let mut evals = vec![];
     for method in [Method::Smbs, Method::DelayedQ] {
@@ -123,6 +119,15 @@ fn run_seed(params: &ScaleParams, seed: u64) -> Result<SeedResult> {
         disagreements: disagree(&snaps[i1].2, &snaps[i2].2),
         evals,
     })
+}
+
+/// The snapshots compared, `(Q1, Q2)`, from each snapshot's squared error against the
+/// exact `q*`: the last two, a rule declared before any return is seen (the pair whose
+/// greedy actions disagree most would favour SMBS by construction), Q1 the one with the
+/// smaller error (the earlier one on a tie). `None` with fewer than two.
+fn chosen_pair(errors: &[f64]) -> Option<(usize, usize)> {
+    let k = errors.len().checked_sub(2)?;
+    Some(if errors[k + 1] < errors[k] { (k + 1, k) } else { (k, k + 1) })
 }
 
 /// Runs (or reloads) every seed and draws the figures.
@@ -270,4 +275,19 @@ fn plot_returns(rows: &[ReproRow], seeds: usize, figures: &Path) -> Result<()> {
         },
         &figures.join("q_robustness_returns"),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chosen_pair;
+
+    #[test]
+    fn the_pair_is_the_last_two_snapshots_whatever_the_others_are() {
+        // The first snapshots are the farthest apart and the nearest to q*: neither counts.
+        assert_eq!(chosen_pair(&[0.1, 90.0, 5.0, 7.0]), Some((2, 3)));
+        // Q1 is the nearer to q* of the two.
+        assert_eq!(chosen_pair(&[0.1, 90.0, 7.0, 5.0]), Some((3, 2)));
+        assert_eq!(chosen_pair(&[4.0, 4.0]), Some((0, 1)));
+        assert_eq!(chosen_pair(&[1.0]), None);
+    }
 }
