@@ -300,7 +300,7 @@ fn fill_section(w: &mut String, rows: &[ReproRow]) {
         w,
         "### Episodes decided by the fill
 
-The share of final-evaluation episodes, over all seeds, that ended before any action the method chose had acted: the fill's `d` pending actions alone decided them.
+The final-evaluation episodes, over all seeds, that ended before any action the method chose had acted (the fill's `d` pending actions alone decided them), of all its episodes.
 
 | task | r | d | fill | {} |\n|---|---|---|---|{}",
         METHODS.map(|m| m.to_string()).join(" | "),
@@ -317,7 +317,8 @@ The share of final-evaluation episodes, over all seeds, that ended before any ac
                 if episodes == 0 {
                     "–".into()
                 } else {
-                    format!("{:.0}% of {episodes}", 100.0 * decided as f64 / episodes as f64)
+                    // The count itself: a rounded share hides a few decided episodes as 0%.
+                    format!("{decided} of {episodes} ({:.1}%)", 100.0 * decided as f64 / episodes as f64)
                 }
             })
             .collect();
