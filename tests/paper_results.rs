@@ -27,3 +27,17 @@ fn the_committed_paper_report_states_the_verdicts_its_runs_give() {
     );
     assert!(report.contains(&tally), "the report's tally is not: {tally}");
 }
+
+/// The end-to-end wall time the committed report states is the one its ledger recorded
+/// for an invocation that started in an empty directory and finished.
+#[test]
+fn the_committed_paper_report_states_the_wall_time_its_ledger_recorded() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/paper");
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    let ledger = std::fs::read_to_string(dir.join("invocations.jsonl")).unwrap();
+    let first: serde_json::Value = serde_json::from_str(ledger.lines().next().unwrap()).unwrap();
+    assert_eq!(first["fresh"], true, "the first invocation did not start in an empty directory");
+    assert!(first["command"].as_str().unwrap().starts_with("delayrl reproduce --scale paper"));
+    let took = format!("started in an empty directory and took {:.0} s", first["wall_s"].as_f64().unwrap());
+    assert!(report.contains(&took), "the report does not state: {took}");
+}
