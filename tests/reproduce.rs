@@ -71,7 +71,8 @@ fn tiny_reproduce_writes_every_file_well_formed() {
             // The protocol's schedule unless the declaration names another.
             let protocol = delayrl::q::DdqnConfig::default().target_update;
             assert_eq!(cfg.ddqn.target_update, c.target.unwrap_or(protocol), "{}", dir.display());
-            assert_eq!(cfg.ddqn.train_freq, c.train_freq.unwrap_or(4), "{}", dir.display());
+            let scale_freq = delayrl::experiment::ScaleParams::of(Scale::Tiny).train_freq;
+            assert_eq!(cfg.ddqn.train_freq, c.train_freq.unwrap_or(scale_freq), "{}", dir.display());
             amdp_runs += 1;
         }
     }

@@ -484,7 +484,9 @@ mod tests {
                 expect.ddqn.train_freq = train_freq.unwrap_or(protocol.train_freq);
                 expect.ddqn.target_update = target.unwrap_or(protocol.target_update);
                 assert_eq!(run.config, expect, "{}", run.id);
-                assert!(run.id.contains(&c.id_part()) && run.id != own.id_part(), "{}", run.id);
+                let declared_id =
+                    &runs.iter().find(|(k, r)| *k == own && r.config.seed == run.config.seed).unwrap().1.id;
+                assert!(run.id.contains(&c.id_part()) && run.id != *declared_id, "{}", run.id);
             }
         }
         // Distinct ids, and a schedule equal to the scale's is not run twice.

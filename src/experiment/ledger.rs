@@ -31,8 +31,14 @@ pub struct Invocation {
     pub fresh: bool,
     /// CPUs available to it.
     pub cpus: usize,
+    /// Runs it ran at once (`--jobs`); `None` in a ledger written before it was recorded.
+    #[serde(default)]
+    pub jobs: Option<usize>,
     /// Its wall time; `None` while it runs, or if it was killed or failed.
     pub wall_s: Option<f64>,
+    /// Each experiment's wall time in it, once finished.
+    #[serde(default)]
+    pub timings: Vec<(String, f64)>,
 }
 
 /// The ledger of one output directory, held by the invocation that writes it.
@@ -45,20 +51,30 @@ pub struct Ledger {
 impl Ledger {
     /// Reads `out`'s ledger (empty if it has none) and records a new invocation as started.
     /// `fresh` says whether `out` held nothing before this invocation made it.
-    pub fn start(out: &Path, command: String, fresh: bool) -> Result<Self> {
+    pub fn start(out: &Path, command: String, fresh: bool, jobs: usize) -> Result<Self> {
         let path = out.join(FILE);
         let mut entries = read(&path)?;
         let started_unix_s = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
-        entries.push(Invocation { command, started_unix_s, fresh, cpus: crate::par::cores(), wall_s: None });
+        entries.push(Invocation {
+            command,
+            started_unix_s,
+            fresh,
+            cpus: crate::par::cores(),
+            jobs: Some(jobs),
+            wall_s: None,
+            timings: vec![],
+        });
         let ledger = Self { path, entries };
         ledger.save()?;
         Ok(ledger)
     }
 
-    /// Records this invocation as finished after `wall_s` seconds.
-    pub fn finish(&mut self, wall_s: f64) -> Result<()> {
+    /// Records this invocation as finished after `wall_s` seconds, with each experiment's
+    /// share.
+    pub fn finish(&mut self, wall_s: f64, timings: &[(String, f64)]) -> Result<()> {
         if let Some(last) = self.entries.last_mut() {
             last.wall_s = Some(wall_s);
+            last.timings = timings.to_vec();
         }
         self.save()
     }
@@ -77,9 +93,13 @@ impl Ledger {
     }
 }
 
-/// Whether `out` is missing or empty: an invocation into it starts from nothing.
+/// Whether `out` is missing or empty: an invocation into it starts from nothing. A
+/// directory that cannot be listed is not taken for empty.
 pub fn is_fresh(out: &Path) -> bool {
-    std::fs::read_dir(out).map_or(true, |mut d| d.next().is_none())
+    match std::fs::read_dir(out) {
+        Ok(mut d) => d.next().is_none(),
+        Err(e) => e.kind() == std::io::ErrorKind::NotFound,
+    }
 }
 
 fn read(path: &Path) -> Result<Vec<Invocation>> {
@@ -117,9 +137,10 @@ pub fn summary(entries: &[Invocation], now_s: f64) -> String {
         Some(first) if first.fresh => {
             let t = finished(0, first)
                 .map_or_else(|| "an unknown time (it did not finish)".into(), |t| format!("{t:.0} s"));
+            let jobs = first.jobs.map_or_else(String::new, |j| format!(" with {j} jobs"));
             let _ = write!(
                 line,
-                ". The first, `{}`, started in an empty directory and took {t} on {} CPUs",
+                ". The first, `{}`, started in an empty directory and took {t}{jobs} on {} CPUs",
                 first.command, first.cpus
             );
         }
@@ -137,7 +158,15 @@ mod tests {
     use super::*;
 
     fn entry(fresh: bool, wall_s: Option<f64>) -> Invocation {
-        Invocation { command: "delayrl reproduce --scale tiny".into(), started_unix_s: 1, fresh, cpus: 2, wall_s }
+        Invocation {
+            command: "delayrl reproduce --scale tiny".into(),
+            started_unix_s: 1,
+            fresh,
+            cpus: 2,
+            jobs: Some(2),
+            wall_s,
+            timings: vec![],
+        }
     }
 
     #[test]
@@ -148,17 +177,25 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         assert!(is_fresh(&dir));
         // Started and never finished: what a kill leaves.
-        drop(Ledger::start(&dir, "first".into(), true).unwrap());
+        drop(Ledger::start(&dir, "first".into(), true, 2).unwrap());
         assert!(!is_fresh(&dir));
-        let mut second = Ledger::start(&dir, "second".into(), false).unwrap();
-        second.finish(12.5).unwrap();
+        let mut second = Ledger::start(&dir, "second".into(), false, 1).unwrap();
+        second.finish(12.5, &[("results".into(), 10.0)]).unwrap();
         let back = read(&dir.join(FILE)).unwrap();
         assert_eq!(back.len(), 2);
         assert_eq!((back[0].command.as_str(), back[0].fresh, back[0].wall_s), ("first", true, None));
         assert_eq!((back[1].command.as_str(), back[1].fresh, back[1].wall_s), ("second", false, Some(12.5)));
+        assert_eq!((back[1].jobs, back[1].timings.clone()), (Some(1), vec![("results".to_string(), 10.0)]));
+        // A ledger written before `jobs` and `timings` were recorded still reads.
+        std::fs::write(
+            dir.join(FILE),
+            "{\"command\":\"old\",\"started_unix_s\":1,\"fresh\":true,\"cpus\":2,\"wall_s\":3.0}\n",
+        )
+        .unwrap();
+        assert_eq!(read(&dir.join(FILE)).unwrap()[0].jobs, None);
         // A corrupt record is an error naming the file, the line and the fix.
         std::fs::write(dir.join(FILE), "{\"command\": 3}\n").unwrap();
-        let err = Ledger::start(&dir, "third".into(), false).unwrap_err().to_string();
+        let err = Ledger::start(&dir, "third".into(), false, 2).unwrap_err().to_string();
         assert!(err.contains(FILE) && err.contains("line 1") && err.contains("delete"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -172,7 +209,7 @@ mod tests {
         );
         let three = summary(&[entry(true, Some(100.0)), entry(false, None), entry(false, None)], 5.0);
         assert!(three.contains("3 invocations, 105 s in all, besides 1 that did not finish"), "{three}");
-        assert!(three.contains("took 100 s on 2 CPUs"), "{three}");
+        assert!(three.contains("took 100 s with 2 jobs on 2 CPUs"), "{three}");
         let killed_first = summary(&[entry(true, None), entry(false, None)], 5.0);
         assert!(killed_first.contains("an unknown time"), "{killed_first}");
         let cached = summary(&[entry(false, None)], 5.0);

@@ -477,7 +477,8 @@ impl ReproRow {
         }
     }
 
-    /// The same row with the q* error `error` in its five `q_*` columns (NaN without one).
+    /// The same row with the q* error `error` in its five `q_*` columns (unchanged without
+    /// one).
     pub fn with_q_error(self, error: Option<&crate::train::q_error::QError>) -> Self {
         let Some(e) = error else { return self };
         Self {
@@ -644,7 +645,7 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     let start = Instant::now();
     let fresh = ledger::is_fresh(&opts.out);
     let _lock = io::lock_dir(&opts.out)?;
-    let mut ledger = ledger::Ledger::start(&opts.out, opts.full_command(), fresh)?;
+    let mut ledger = ledger::Ledger::start(&opts.out, opts.full_command(), fresh, opts.jobs)?;
     io::create_dir(&opts.out.join("figures"))?;
     let mut rows: Vec<ReproRow> = vec![];
     let mut timings: Vec<(String, f64)> = vec![];
@@ -690,6 +691,7 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
         ledger: &ledger::summary(ledger.entries(), wall_s),
     };
     report::write(&opts.out, &this, &params, &rows, &found)?;
-    ledger.finish(start.elapsed().as_secs_f64())?;
+    // The time the report states, so the two never round apart.
+    ledger.finish(wall_s, &timings)?;
     Ok(found.into_iter().filter(|c| c.was_run(&rows)).collect())
 }
