@@ -59,24 +59,8 @@ impl Candidate {
     /// candidate's.
     pub fn label(&self) -> String {
         let mut label = format!("lr {:e}, 2×{}", self.learning_rate, self.width);
-        if self.actions != AmdpActions::OneHot {
-            let _ = write!(label, ", {} actions", self.actions.name());
-        }
-        match self.train_freq {
-            None => {}
-            Some(1) => label.push_str(", an update every step"),
-            Some(f) => {
-                let _ = write!(label, ", an update every {f} steps");
-            }
-        }
-        match self.target {
-            None => {}
-            Some(TargetUpdate::Polyak { tau }) => {
-                let _ = write!(label, ", target τ {tau}");
-            }
-            Some(TargetUpdate::Hard { every }) => {
-                let _ = write!(label, ", target copied every {every} updates");
-            }
+        for (words, _) in self.departures() {
+            let _ = write!(label, ", {words}");
         }
         label
     }
@@ -85,22 +69,34 @@ impl Candidate {
     /// the protocol's schedule keep the ids (and cached directories) they had before.
     fn id_part(&self) -> String {
         let mut id = format!("lr={},width={}", toml::Value::Float(self.learning_rate), self.width);
+        for (_, key) in self.departures() {
+            let _ = write!(id, ",{key}");
+        }
+        id
+    }
+
+    /// What the candidate changes beyond its rate and width, each as `(the label's words,
+    /// the id's key=value)`: the one place both are spelt, so the two cannot drift apart.
+    fn departures(&self) -> Vec<(String, String)> {
+        let mut out = vec![];
         if self.actions != AmdpActions::OneHot {
-            let _ = write!(id, ",actions={}", self.actions.name());
+            let name = self.actions.name();
+            out.push((format!("{name} actions"), format!("actions={name}")));
         }
         if let Some(f) = self.train_freq {
-            let _ = write!(id, ",train_freq={f}");
+            let words = if f == 1 { "an update every step".to_string() } else { format!("an update every {f} steps") };
+            out.push((words, format!("train_freq={f}")));
         }
         match self.target {
             None => {}
             Some(TargetUpdate::Polyak { tau }) => {
-                let _ = write!(id, ",target=polyak:{}", toml::Value::Float(tau));
+                out.push((format!("target τ {tau}"), format!("target=polyak:{}", toml::Value::Float(tau))));
             }
             Some(TargetUpdate::Hard { every }) => {
-                let _ = write!(id, ",target=hard:{every}");
+                out.push((format!("target copied every {every} updates"), format!("target=hard:{every}")));
             }
         }
-        id
+        out
     }
 
     fn apply(&self, config: &mut TrainConfig) {
@@ -479,14 +475,12 @@ mod tests {
             assert_eq!(mine.len(), params.seeds.min(3) as usize, "{}", c.label());
             for run in mine {
                 // Only the schedule differs from the declared run of the same seed.
-                let mut expect =
-                    runs.iter().find(|(k, r)| *k == own && r.config.seed == run.config.seed).unwrap().1.config.clone();
+                let declared_run = &runs.iter().find(|(k, r)| *k == own && r.config.seed == run.config.seed).unwrap().1;
+                let mut expect = declared_run.config.clone();
                 expect.ddqn.train_freq = train_freq.unwrap_or(protocol.train_freq);
                 expect.ddqn.target_update = target.unwrap_or(protocol.target_update);
                 assert_eq!(run.config, expect, "{}", run.id);
-                let declared_id =
-                    &runs.iter().find(|(k, r)| *k == own && r.config.seed == run.config.seed).unwrap().1.id;
-                assert!(run.id.contains(&c.id_part()) && run.id != *declared_id, "{}", run.id);
+                assert!(run.id.contains(&c.id_part()) && run.id != declared_run.id, "{}", run.id);
             }
         }
         // Distinct ids, and a schedule equal to the scale's is not run twice.

@@ -684,7 +684,7 @@ fn reproduce_checked(opts: &ReproOptions) -> Result<Vec<Claim>> {
     io::write_csv(&opts.out.join("runs.csv"), &rows)?;
     let found = claims(&rows);
     let wall_s = start.elapsed().as_secs_f64();
-    let this = report::Invocation {
+    let this = report::Header {
         command: &opts.command(),
         timings: &timings,
         wall_s,

@@ -33,8 +33,9 @@ fn distinct<T: PartialEq>(keys: impl Iterator<Item = T>) -> Vec<T> {
     out
 }
 
-/// What the report says of the invocation that writes it.
-pub struct Invocation<'a> {
+/// What the report's header says of the invocation that writes it (the ledger's own record
+/// of an invocation is [`super::ledger::Invocation`]).
+pub struct Header<'a> {
     /// The command, as the report's first line names it.
     pub command: &'a str,
     /// Each experiment's wall time in this invocation.
@@ -46,13 +47,7 @@ pub struct Invocation<'a> {
 }
 
 /// Writes `out/report.md`: a header, the claims, then one section per experiment that ran.
-pub fn write(
-    out: &Path,
-    this: &Invocation<'_>,
-    params: &ScaleParams,
-    rows: &[ReproRow],
-    claims: &[Claim],
-) -> Result<()> {
+pub fn write(out: &Path, this: &Header<'_>, params: &ScaleParams, rows: &[ReproRow], claims: &[Claim]) -> Result<()> {
     let mut md = String::new();
     let w = &mut md;
     header(w, this.command, params, this.timings, this.wall_s);
