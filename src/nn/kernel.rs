@@ -37,6 +37,12 @@ fn matmul_generic<const FMA: bool>(x: &[f32], rows: usize, k: usize, m: &[f32], 
         y[..rows * n].fill(0.0);
         return;
     }
+    // The last `n % LANES` columns go through one more narrow block, over a copy of them
+    // padded to a whole vector: one at a time, each column was two chains of scalar
+    // multiply-adds, latency-bound, and the first layer's weight gradient of a network with
+    // 4 or 14 inputs is mostly such columns.
+    let c_tail = n - n % LANES;
+    let tail = if c_tail < n { pad_columns(m, k, ms, c_tail, n) } else { Vec::new() };
     let mut r = 0;
     while r < rows {
         // An odd last row rides as both rows of the pair; only one output is kept.
@@ -59,15 +65,8 @@ fn matmul_generic<const FMA: bool>(x: &[f32], rows: usize, k: usize, m: &[f32], 
                 block::<LANES, FMA>(&at, masks, m, ms, c, y);
                 c += LANES;
             }
-            for col in c..n {
-                let mut a = if at.first { [0.0; 1] } else { [y[r * n + col]] };
-                let mut b = if at.first { [0.0; 1] } else { [y[r1 * n + col]] };
-                for_each_set(masks, base, |i| {
-                    a[0] = madd::<FMA>(x0[i], m[i * ms + col], a[0]);
-                    b[0] = madd::<FMA>(x1[i], m[i * ms + col], b[0]);
-                });
-                y[r * n + col] = a[0];
-                y[r1 * n + col] = b[0];
+            if c < n {
+                tail_block::<FMA>(&at, masks, &tail, c, y);
             }
         }
         r += 2;
@@ -93,9 +92,56 @@ struct Pair<'a> {
 /// Columns `c..c + W` of the pair's rows, over the span's nonzero terms.
 #[inline(always)]
 fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], ms: usize, c: usize, y: &mut [f32]) {
-    let Pair { x0, x1, r, r1, n, base, end, first } = *at;
+    let Pair { r, r1, n, first, .. } = *at;
     let load = |row: usize| -> [f32; W] { y[row * n + c..row * n + c + W].try_into().expect("W wide") };
     let (mut a0, mut a1) = if first { ([0.0f32; W], [0.0f32; W]) } else { (load(r), load(r1)) };
+    accumulate::<W, FMA>(at, masks, m, ms, c, &mut a0, &mut a1);
+    y[r * n + c..r * n + c + W].copy_from_slice(&a0);
+    y[r1 * n + c..r1 * n + c + W].copy_from_slice(&a1);
+}
+
+/// Columns `c..n` (fewer than [`LANES`]) of the pair's rows, over `tail`, those columns of
+/// `m` padded to `LANES` ([`pad_columns`]); the padding's outputs are dropped.
+#[inline(always)]
+fn tail_block<const FMA: bool>(at: &Pair, masks: &[u64], tail: &[f32], c: usize, y: &mut [f32]) {
+    let Pair { r, r1, n, first, .. } = *at;
+    let valid = n - c;
+    let load = |row: usize| {
+        let mut a = [0.0f32; LANES];
+        if !first {
+            a[..valid].copy_from_slice(&y[row * n + c..row * n + n]);
+        }
+        a
+    };
+    let (mut a0, mut a1) = (load(r), load(r1));
+    accumulate::<LANES, FMA>(at, masks, tail, LANES, 0, &mut a0, &mut a1);
+    y[r * n + c..r * n + n].copy_from_slice(&a0[..valid]);
+    y[r1 * n + c..r1 * n + n].copy_from_slice(&a1[..valid]);
+}
+
+/// Columns `c..n` of `m`'s `k` rows (`ms` apart), each row zero-padded to [`LANES`].
+fn pad_columns(m: &[f32], k: usize, ms: usize, c: usize, n: usize) -> Vec<f32> {
+    let mut tail = vec![0.0; k * LANES];
+    for (i, dst) in tail.chunks_exact_mut(LANES).enumerate() {
+        dst[..n - c].copy_from_slice(&m[i * ms + c..i * ms + n]);
+    }
+    tail
+}
+
+/// `a0[j] += Σ x0[i]·m[i][c + j]` (and `a1` for `x1`) over the span's terms set in
+/// `masks`, in ascending order.
+#[inline(always)]
+fn accumulate<const W: usize, const FMA: bool>(
+    at: &Pair,
+    masks: &[u64],
+    m: &[f32],
+    ms: usize,
+    c: usize,
+    a0: &mut [f32; W],
+    a1: &mut [f32; W],
+) {
+    let Pair { x0, x1, base, end, .. } = *at;
+    let (mut b0, mut b1) = (*a0, *a1);
     // Every index is checked once here instead of at each read in the loop below (as in
     // `mlp::accumulate2`): the masks are copied with any bit at or past the span's end
     // cleared, and the slices hold every index below it.
@@ -108,12 +154,11 @@ fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], m
         let (u, v, w) =
             unsafe { (*x0.get_unchecked(i), *x1.get_unchecked(i), &*(m.as_ptr().add(i * ms + c) as *const [f32; W])) };
         for j in 0..W {
-            a0[j] = madd::<FMA>(u, w[j], a0[j]);
-            a1[j] = madd::<FMA>(v, w[j], a1[j]);
+            b0[j] = madd::<FMA>(u, w[j], b0[j]);
+            b1[j] = madd::<FMA>(v, w[j], b1[j]);
         }
     });
-    y[r * n + c..r * n + c + W].copy_from_slice(&a0);
-    y[r1 * n + c..r1 * n + c + W].copy_from_slice(&a1);
+    (*a0, *a1) = (b0, b1);
 }
 
 /// The bit masks of the terms nonzero in `x0` or `x1` (one `u64` per 64, at most
@@ -223,8 +268,12 @@ mod tests {
             && std::is_x86_feature_detected!("avx2")
             && std::is_x86_feature_detected!("fma");
         // Inner dimensions within one span and across two (the second carries on from `y`,
-        // in the wide block too), every column class, odd rows, and a row of zeros only.
-        for (rows, k, n) in [(5, 64, 41), (3, 600, 9), (3, 600, 40), (1, 70, 33), (4, 513, 8)] {
+        // in the wide block and the padded tail too), every column class, tails alone
+        // (n < 8, as a 4- or 6-input first layer's weight gradient), odd rows, and a row of
+        // zeros only.
+        for (rows, k, n) in
+            [(5, 64, 41), (3, 600, 9), (3, 600, 40), (1, 70, 33), (4, 513, 8), (2, 64, 4), (3, 600, 6), (5, 70, 14)]
+        {
             // A first row of zeros only (where there are more), and every third term zero.
             let x: Vec<f32> = (0..rows * k)
                 .map(|v| if (v < k && rows > 1) || v % 3 == 0 { 0.0 } else { ((v * 7 % 13) as f32 - 6.0) / 4.0 })
