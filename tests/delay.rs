@@ -238,6 +238,57 @@ mod atari {
 /// buffer gives the stream that `step` (`step_into` on a fresh buffer each time) gives,
 /// bare and delayed. What the stream is, the tests above check against the bare tasks, and
 /// the golden and Gymnasium parity tests against recorded outputs.
+/// `step_view` is `step` without the copy: on the action-side fast path (a constant delay,
+/// random or fixed fill, and d = 0) and on the fallback paths (an observation-side part, a
+/// random delay of either side, hidden timestamps), every view equals the step a second
+/// wrapper returns, also when the calls are mixed with `step_into`, and a bad action or a
+/// step after the end is refused without changing the stream.
+#[test]
+fn step_view_borrows_the_stream_of_step_on_every_delay() {
+    use delayrl::env::{DelayedStep, EnvError, Timestamps};
+    let configs = [
+        DelayConfig::constant(0),
+        DelayConfig::constant(4),
+        DelayConfig::constant(4).with_fill(QueueFill::Fixed(1)),
+        DelayConfig::new(DelayProcess::Constant(2), DelayProcess::Constant(2)),
+        DelayConfig::new(DelayProcess::Uniform { lo: 1, hi: 4 }, DelayProcess::Constant(0)),
+        DelayConfig::new(DelayProcess::Constant(0), DelayProcess::Uniform { lo: 1, hi: 3 }),
+        DelayConfig::new(DelayProcess::Uniform { lo: 0, hi: 3 }, DelayProcess::Constant(1))
+            .with_timestamps(Timestamps::Hidden),
+    ];
+    for t in TASKS {
+        for cfg in &configs {
+            let mut rng = delayrl::rng::seeded(12, delayrl::rng::Stream::Policy);
+            let mut a = Delayed::new(envs::make(t.name, None).unwrap(), cfg.clone()).unwrap();
+            let mut b = Delayed::new(envs::make(t.name, None).unwrap(), cfg.clone()).unwrap();
+            assert_eq!(a.reset(Some(5)), b.reset(Some(5)));
+            let mut out = DelayedStep::default();
+            let n = a.num_actions();
+            let mut episodes = 0;
+            for i in 0..2_000 {
+                if i % 97 == 0 {
+                    assert!(b.step_view(n).is_err(), "{} {cfg:?}: an action out of range", t.name);
+                }
+                let act = delayrl::rng::RngExt::random_range(&mut rng, 0..n);
+                let want = a.step(act).unwrap();
+                let got = if i % 5 == 0 {
+                    b.step_into(act, &mut out).unwrap();
+                    out.clone()
+                } else {
+                    b.step_view(act).unwrap().to_step()
+                };
+                assert_eq!(got, want, "{} {cfg:?}: step {i}", t.name);
+                if want.terminated || want.truncated {
+                    assert!(matches!(b.step_view(0), Err(EnvError::NeedsReset)), "{}: a step after the end", t.name);
+                    assert_eq!(a.reset(None), b.reset(None));
+                    episodes += 1;
+                }
+            }
+            assert!(episodes > 0 || t.name == "puddle-world", "{} {cfg:?}: no episode ended", t.name);
+        }
+    }
+}
+
 #[test]
 fn step_into_with_reused_buffers_gives_the_stream_of_fresh_ones() {
     use delayrl::env::{DelayedStep, Step};

@@ -39,12 +39,15 @@ pub struct EnvRates {
     /// [`crate::env::TimeLimit`] over it: what `envs::make` returns, and what
     /// `gymnasium.make` gives (the figure to compare with Gymnasium).
     pub time_limit: f64,
-    /// [`Delayed`] over that, at the requested delay.
+    /// [`Delayed`] over that, at the requested delay, through [`Delayed::step_into`] (the
+    /// step copied into the caller's buffer).
     pub delayed: f64,
+    /// The same through [`Delayed::step_view`] (the step borrowed from the wrapper).
+    pub delayed_view: f64,
 }
 
 /// Raw throughput of task `name` over `steps` random actions, resetting at episode ends,
-/// through every layer ([`EnvRates`]), each on the allocation-free `step_into` path.
+/// through every layer ([`EnvRates`]), each on an allocation-free path (`step_into`; the delayed layer also `step_view`).
 pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<EnvRates, EnvError> {
     use crate::env::{DelayedStep, Obs, Step, TaskEnv};
     let mut rng = seeded(0, Stream::Policy);
@@ -89,7 +92,15 @@ pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<
         }
         Ok(())
     })?;
-    Ok(EnvRates { task: task_rate, task_env, time_limit, delayed })
+    env.reset(Some(0));
+    let delayed_view = steps_per_sec(&actions, |a| {
+        let view = env.step_view(a)?;
+        if view.terminated() || view.truncated() {
+            env.reset(None);
+        }
+        Ok(())
+    })?;
+    Ok(EnvRates { task: task_rate, task_env, time_limit, delayed, delayed_view })
 }
 
 /// A replay buffer of `n` random-action CartPole (r = 0.1) transitions.

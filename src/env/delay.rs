@@ -303,6 +303,97 @@ pub struct Delayed<E> {
     action_side_only: bool,
     /// Agent steps since reset: [`AugmentedState::episode_step`].
     agent_steps: usize,
+    /// [`Delayed::step_view`]'s buffers: the action-side path's revealed transition, and
+    /// every other path's whole step, with which of the two the last view reads.
+    last: Transition,
+    view_step: DelayedStep,
+    view_buffered: bool,
+}
+
+/// One agent step of a [`Delayed`] environment borrowed from it ([`Delayed::step_view`]):
+/// what a [`DelayedStep`] holds, read in place, valid until the wrapper next changes.
+pub struct DelayedView<'a, E> {
+    env: &'a Delayed<E>,
+}
+
+impl<E> Clone for DelayedView<'_, E> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<E> Copy for DelayedView<'_, E> {}
+
+impl<E> std::fmt::Debug for DelayedView<'_, E> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DelayedView")
+            .field("state", self.state())
+            .field("pending_actions", &self.pending_actions())
+            .field("reward", &self.reward())
+            .field("terminated", &self.terminated())
+            .field("truncated", &self.truncated())
+            .field("transitions", &self.transitions())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a, E> DelayedView<'a, E> {
+    /// The wrapper's whole-step buffer, where the step went through it (every path but the
+    /// action-side fast one).
+    fn buffered(&self) -> Option<&'a DelayedStep> {
+        self.env.view_buffered.then_some(&self.env.view_step)
+    }
+    /// `s_{t-d+1}`, the latest observed state of `I_{t+1}` ([`AugmentedState::state`]).
+    pub fn state(&self) -> &'a Obs {
+        self.buffered().map_or(&self.env.observed, |s| &s.state.state)
+    }
+    /// `I_{t+1}`'s pending actions, oldest first ([`AugmentedState::pending_actions`]).
+    pub fn pending_actions(&self) -> &'a [usize] {
+        self.buffered().map_or(self.env.pending.as_slice(), |s| &s.state.pending_actions)
+    }
+    /// [`AugmentedState::age`].
+    pub fn age(&self) -> Option<usize> {
+        self.buffered().map_or(Some(self.env.pending.as_slice().len()), |s| s.state.age)
+    }
+    /// [`AugmentedState::episode_step`]: the agent steps since the reset.
+    pub fn episode_step(&self) -> usize {
+        self.env.agent_steps
+    }
+    /// [`AugmentedState::landing`], under a random action delay with revealed timestamps.
+    pub fn landing(&self) -> Option<&'a ActionLanding> {
+        self.buffered().and_then(|s| s.state.landing.as_deref())
+    }
+    /// `r_{t-d}` (under a random delay, the sum of the revealed transitions' rewards).
+    pub fn reward(&self) -> f64 {
+        self.buffered().map_or(self.env.last.reward, |s| s.reward)
+    }
+    /// The underlying episode terminated (seen `d` steps late).
+    pub fn terminated(&self) -> bool {
+        self.buffered().map_or(self.env.last.terminated, |s| s.terminated)
+    }
+    /// The underlying episode was truncated (seen `d` steps late).
+    pub fn truncated(&self) -> bool {
+        self.buffered().map_or(self.env.last.truncated, |s| s.truncated)
+    }
+    /// The undelayed transitions this step revealed ([`DelayedStep::transitions`]).
+    pub fn transitions(&self) -> &'a [Transition] {
+        self.buffered().map_or(std::slice::from_ref(&self.env.last), |s| &s.transitions)
+    }
+    /// An owned copy: what [`Delayed::step`] returns for the same step.
+    pub fn to_step(&self) -> DelayedStep {
+        DelayedStep {
+            state: AugmentedState {
+                state: self.state().clone(),
+                pending_actions: self.pending_actions().to_vec(),
+                age: self.age(),
+                episode_step: Some(self.episode_step()),
+                landing: self.landing().map(|l| Box::new(l.clone())),
+            },
+            reward: self.reward(),
+            terminated: self.terminated(),
+            truncated: self.truncated(),
+            transitions: self.transitions().to_vec(),
+        }
+    }
 }
 
 impl<E: Env> Delayed<E> {
@@ -339,6 +430,9 @@ impl<E: Env> Delayed<E> {
             action_side_only,
             varying,
             agent_steps: 0,
+            last: Transition::default(),
+            view_step: DelayedStep::default(),
+            view_buffered: false,
         })
     }
 
@@ -518,18 +612,64 @@ impl<E: Env> Delayed<E> {
         Ok(())
     }
 
+    /// [`Delayed::step`] without copying `I_{t+1}` out: the result borrows the wrapper.
+    ///
+    /// Under a constant delay on the action side (what [`DelayConfig::constant`] builds,
+    /// with a random or fixed fill) a step is then the environment's step, a rotation of the
+    /// pending actions and the revealed transition written in place: no state or action
+    /// copy for the caller. Every other delay steps as [`Delayed::step_into`] does, into a
+    /// buffer of the wrapper's, and lends that. The stream is [`Delayed::step`]'s, bit for
+    /// bit, and the two may be mixed.
+    pub fn step_view(&mut self, action: usize) -> Result<DelayedView<'_, E>, EnvError> {
+        if !self.action_side_only || self.varying.is_some() {
+            let mut out = std::mem::take(&mut self.view_step);
+            let stepped = self.step_into(action, &mut out);
+            (self.view_step, self.view_buffered) = (out, true);
+            stepped?;
+            return Ok(DelayedView { env: self });
+        }
+        if !self.live {
+            return Err(EnvError::NeedsReset);
+        }
+        if action >= self.n_actions {
+            self.env.task().check_action(action)?;
+        }
+        self.agent_steps += 1;
+        self.view_buffered = false;
+        self.advance_action_side(action, None)?;
+        Ok(DelayedView { env: self })
+    }
+
     /// A constant delay entirely on the action side (what [`DelayConfig::constant`] builds):
     /// the action reaching the environment is the oldest pending one, and its transition is
     /// seen at once, so there is no arrival queue. It writes the transition straight into
     /// `out`'s buffer; the stream is the general path's, bit for bit (the split-equivalence
     /// property test compares them).
     fn step_action_side(&mut self, action: usize, out: &mut DelayedStep) -> Result<(), EnvError> {
-        let reaching_env = self.pending.rotate(action);
         out.transitions.truncate(1);
         if out.transitions.is_empty() {
             out.transitions.push(Transition::default());
         }
-        let t = &mut out.transitions[0];
+        (out.reward, out.terminated, out.truncated) =
+            self.advance_action_side(action, Some(&mut out.transitions[0]))?;
+        self.write_augmented_state(&mut out.state);
+        Ok(())
+    }
+
+    /// The action-side step itself, its revealed transition written into `out` (or, for
+    /// [`Delayed::step_view`], into the wrapper's own): the oldest pending action reaches
+    /// the environment, and `observed` becomes its result. Returns the reward and the flags.
+    #[inline(always)]
+    fn advance_action_side(
+        &mut self,
+        action: usize,
+        out: Option<&mut Transition>,
+    ) -> Result<(f64, bool, bool), EnvError> {
+        let t = match out {
+            Some(t) => t,
+            None => &mut self.last,
+        };
+        let reaching_env = self.pending.rotate(action);
         // Without an observation delay the environment is where the agent last saw it, so
         // `s` is the observed state; `observed` takes the next one below.
         std::mem::swap(&mut t.state, &mut self.observed);
@@ -547,9 +687,7 @@ impl<E: Env> Delayed<E> {
         (t.reward, t.terminated, t.truncated) = ends;
         self.live = !(ends.1 || ends.2);
         self.observed.clone_from(&t.next_state);
-        (out.reward, out.terminated, out.truncated) = ends;
-        self.write_augmented_state(&mut out.state);
-        Ok(())
+        Ok(ends)
     }
 
     /// Whether the fill alone decided the episode: the environment's episode ended before

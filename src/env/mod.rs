@@ -20,7 +20,8 @@ mod window;
 use std::sync::Arc;
 
 pub use delay::{
-    ActionLanding, AugmentedState, DelayConfig, Delayed, DelayedStep, PendingLanding, QueueFill, Transition,
+    ActionLanding, AugmentedState, DelayConfig, Delayed, DelayedStep, DelayedView, PendingLanding, QueueFill,
+    Transition,
 };
 pub use delay_process::{DelayProcess, DelaySampler, Timestamps};
 pub use space::{Dtype, Frames, Obs, Space, scale_pixels};

@@ -496,9 +496,10 @@ fn bench_envs(a: BenchEnvsArgs) -> Result<()> {
     if !json {
         println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
         println!("'make' is TimeLimit(TaskEnv(task)), what envs::make and gymnasium.make return");
+        println!("'delayed' copies each step out (step_into); 'view' borrows it from the wrapper (step_view)");
         println!(
-            "{:<13} {:>14} {:>12} {:>12} {:>12} {:>14}",
-            "env", "make steps/s", "task", "TaskEnv", "delayed", "delayed/make"
+            "{:<13} {:>14} {:>12} {:>12} {:>12} {:>14} {:>12} {:>11}",
+            "env", "make steps/s", "task", "TaskEnv", "delayed", "delayed/make", "view", "view/make"
         );
     }
     for t in TASKS {
@@ -507,13 +508,15 @@ fn bench_envs(a: BenchEnvsArgs) -> Result<()> {
             rows.push(serde_json::json!({ "env": t.name, "delay": delay, "steps": steps, "steps_per_sec": r }));
         } else {
             println!(
-                "{:<13} {:>14.0} {:>12.0} {:>12.0} {:>12.0} {:>14.2}",
+                "{:<13} {:>14.0} {:>12.0} {:>12.0} {:>12.0} {:>14.2} {:>12.0} {:>11.2}",
                 t.name,
                 r.time_limit,
                 r.task,
                 r.task_env,
                 r.delayed,
-                r.delayed / r.time_limit
+                r.delayed / r.time_limit,
+                r.delayed_view,
+                r.delayed_view / r.time_limit
             );
         }
     }
