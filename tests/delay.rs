@@ -234,10 +234,6 @@ mod atari {
     }
 }
 
-/// Reused buffers change nothing: on every task, across episode ends, `step_into` into one
-/// buffer gives the stream that `step` (`step_into` on a fresh buffer each time) gives,
-/// bare and delayed. What the stream is, the tests above check against the bare tasks, and
-/// the golden and Gymnasium parity tests against recorded outputs.
 /// `step_view` is `step` without the copy: on the action-side fast path (a constant delay,
 /// random or fixed fill, and d = 0) and on the fallback paths (an observation-side part, a
 /// random delay of either side, hidden timestamps), every view equals the step a second
@@ -289,6 +285,10 @@ fn step_view_borrows_the_stream_of_step_on_every_delay() {
     }
 }
 
+/// Reused buffers change nothing: on every task, across episode ends, `step_into` into one
+/// buffer gives the stream that `step` (`step_into` on a fresh buffer each time) gives,
+/// bare and delayed. What the stream is, the tests above check against the bare tasks, and
+/// the golden and Gymnasium parity tests against recorded outputs.
 #[test]
 fn step_into_with_reused_buffers_gives_the_stream_of_fresh_ones() {
     use delayrl::env::{DelayedStep, Step};

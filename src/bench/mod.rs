@@ -47,7 +47,8 @@ pub struct EnvRates {
 }
 
 /// Raw throughput of task `name` over `steps` random actions, resetting at episode ends,
-/// through every layer ([`EnvRates`]), each on an allocation-free path (`step_into`; the delayed layer also `step_view`).
+/// through every layer ([`EnvRates`]), each on an allocation-free path (`step_into`; the
+/// delayed layer also `step_view`).
 pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<EnvRates, EnvError> {
     use crate::env::{DelayedStep, Obs, Step, TaskEnv};
     let mut rng = seeded(0, Stream::Policy);

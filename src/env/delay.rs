@@ -29,11 +29,11 @@ use rand::RngExt;
 use super::delay_process::{DelayProcess, Timestamps};
 use super::varying::Varying;
 use super::window::ActionWindow;
-pub use view::DelayedView;
-
-mod view;
 use super::{Env, EnvError, Obs};
 use crate::rng::{Rng, Stream, seeded};
+
+mod view;
+pub use view::DelayedView;
 
 /// How the action queue is filled at reset, before the agent has chosen anything; also a
 /// blind policy (`delayrl rollout --policy`), which chooses the same way at every step.
@@ -307,10 +307,9 @@ pub struct Delayed<E> {
     /// Agent steps since reset: [`AugmentedState::episode_step`].
     agent_steps: usize,
     /// [`Delayed::step_view`]'s buffers: the action-side path's revealed transition, and
-    /// every other path's whole step, with which of the two the last view reads.
+    /// every other path's whole step.
     last: Transition,
     view_step: DelayedStep,
-    view_buffered: bool,
 }
 
 impl<E: Env> Delayed<E> {
@@ -349,7 +348,6 @@ impl<E: Env> Delayed<E> {
             agent_steps: 0,
             last: Transition::default(),
             view_step: DelayedStep::default(),
-            view_buffered: false,
         })
     }
 
@@ -484,14 +482,7 @@ impl<E: Env> Delayed<E> {
     /// [`Delayed::step`] into a caller's `out`: the same result, reusing `out`'s buffers
     /// and recycling the queue's, so that a step allocates nothing once warm.
     pub fn step_into(&mut self, action: usize, out: &mut DelayedStep) -> Result<(), EnvError> {
-        if !self.varying.as_ref().map_or(self.live, |v| v.live()) {
-            return Err(EnvError::NeedsReset);
-        }
-        if action >= self.n_actions {
-            // The task names itself in the error; only this cold path asks it.
-            self.env.task().check_action(action)?;
-        }
-        self.agent_steps += 1;
+        self.begin_step(action)?;
         out.state.episode_step = Some(self.agent_steps);
         if let Some(v) = &mut self.varying {
             return v.step_into(&mut self.env, action, out);
@@ -526,6 +517,20 @@ impl<E: Env> Delayed<E> {
         if self.spare.len() <= self.cfg.total() {
             self.spare.push(transition);
         }
+        Ok(())
+    }
+
+    /// What every step path checks and counts first: a live episode and an action in
+    /// range, then one more agent step.
+    fn begin_step(&mut self, action: usize) -> Result<(), EnvError> {
+        if !self.varying.as_ref().map_or(self.live, |v| v.live()) {
+            return Err(EnvError::NeedsReset);
+        }
+        if action >= self.n_actions {
+            // The task names itself in the error; only this cold path asks it.
+            self.env.task().check_action(action)?;
+        }
+        self.agent_steps += 1;
         Ok(())
     }
 

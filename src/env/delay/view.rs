@@ -14,22 +14,15 @@ impl<E: Env> Delayed<E> {
     /// buffer of the wrapper's, and lends that. The stream is [`Delayed::step`]'s, bit for
     /// bit, and the two may be mixed.
     pub fn step_view(&mut self, action: usize) -> Result<DelayedView<'_, E>, EnvError> {
-        if !self.action_side_only || self.varying.is_some() {
+        if self.action_side_only {
+            self.begin_step(action)?;
+            self.advance_action_side(action, None)?;
+        } else {
             let mut out = std::mem::take(&mut self.view_step);
             let stepped = self.step_into(action, &mut out);
-            (self.view_step, self.view_buffered) = (out, true);
+            self.view_step = out;
             stepped?;
-            return Ok(DelayedView { env: self });
         }
-        if !self.live {
-            return Err(EnvError::NeedsReset);
-        }
-        if action >= self.n_actions {
-            self.env.task().check_action(action)?;
-        }
-        self.agent_steps += 1;
-        self.view_buffered = false;
-        self.advance_action_side(action, None)?;
         Ok(DelayedView { env: self })
     }
 }
@@ -61,10 +54,11 @@ impl<E> std::fmt::Debug for DelayedView<'_, E> {
 }
 
 impl<'a, E> DelayedView<'a, E> {
-    /// The wrapper's whole-step buffer, where the step went through it (every path but the
-    /// action-side fast one).
+    /// The wrapper's whole-step buffer, where the step went through it: every path but the
+    /// action-side fast one, which a wrapper takes or not for its whole life (a constant
+    /// action-side delay never has the varying engine).
     fn buffered(&self) -> Option<&'a DelayedStep> {
-        self.env.view_buffered.then_some(&self.env.view_step)
+        (!self.env.action_side_only).then_some(&self.env.view_step)
     }
     /// `s_{t-d+1}`, the latest observed state of `I_{t+1}` ([`AugmentedState::state`]).
     pub fn state(&self) -> &'a Obs {
