@@ -17,6 +17,13 @@ use crate::rng::{Stream, seeded};
 #[cfg(feature = "atari")]
 pub mod atari;
 
+/// The middle of `rates` (the upper middle of an even count): a round's figure that one
+/// noisy round cannot move.
+fn median(mut rates: Vec<f64>) -> f64 {
+    rates.sort_by(f64::total_cmp);
+    rates.get(rates.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
 /// Calls `step` on every action and returns the rate.
 fn steps_per_sec(
     actions: &[usize],
@@ -49,30 +56,36 @@ pub struct EnvRates {
 /// Raw throughput of task `name` over `steps` random actions, resetting at episode ends,
 /// through every layer ([`EnvRates`]), each on an allocation-free path (`step_into`; the
 /// delayed layer also `step_view`).
-pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<EnvRates, EnvError> {
+///
+/// The layers take turns for `rounds` rounds, each round stepping every layer through the
+/// same actions from the same seed, and each figure is the layer's median round: one pass
+/// of a few tens of milliseconds per layer swung by up to 1.5x on the shared VM, and a
+/// layer measured only before or only after another took whatever the machine did then.
+pub fn bench_env(name: &str, steps: usize, delay: usize, rounds: usize) -> std::result::Result<EnvRates, EnvError> {
     use crate::env::{DelayedStep, Obs, Step, TaskEnv};
     let mut rng = seeded(0, Stream::Policy);
     let task = envs::make_task(name, None)?;
     let n = task.num_actions();
     let actions: Vec<usize> = (0..steps).map(|_| rng.random_range(0..n)).collect();
 
-    let mut env_rng = seeded(0, Stream::Env);
-    let (start, mut state, mut next) = (task.initial_state(&mut env_rng), Obs::Discrete(0), Obs::Discrete(0));
-    state.clone_from(&start);
-    let task_rate = steps_per_sec(&actions, |a| {
-        let (_, terminated) = task.transition_into(&state, a, &mut env_rng, &mut next)?;
-        if terminated {
-            state.clone_from(&start);
-        } else {
-            std::mem::swap(&mut state, &mut next);
-        }
-        Ok(())
-    })?;
-
+    let bare_task = |actions: &[usize]| {
+        let mut env_rng = seeded(0, Stream::Env);
+        let start = task.initial_state(&mut env_rng);
+        let (mut state, mut next) = (start.clone(), Obs::Discrete(0));
+        steps_per_sec(actions, |a| {
+            let (_, terminated) = task.transition_into(&state, a, &mut env_rng, &mut next)?;
+            if terminated {
+                state.clone_from(&start);
+            } else {
+                std::mem::swap(&mut state, &mut next);
+            }
+            Ok(())
+        })
+    };
     let mut out = Step::default();
-    let mut layer = |env: &mut dyn Env| {
+    let mut layer = |env: &mut dyn Env, actions: &[usize]| {
         env.reset(Some(0));
-        steps_per_sec(&actions, |a| {
+        steps_per_sec(actions, |a| {
             env.step_into(a, &mut out)?;
             if out.terminated || out.truncated {
                 env.reset(None);
@@ -80,28 +93,35 @@ pub fn bench_env(name: &str, steps: usize, delay: usize) -> std::result::Result<
             Ok(())
         })
     };
-    let task_env = layer(&mut TaskEnv::new(task.clone()))?;
-    let time_limit = layer(&mut envs::make(name, None)?)?;
-
+    let mut task_env = TaskEnv::new(task.clone());
+    let mut time_limit = envs::make(name, None)?;
     let mut env = Delayed::new(envs::make(name, None)?, DelayConfig::constant(delay))?;
-    let mut out = DelayedStep::default();
-    env.reset(Some(0));
-    let delayed = steps_per_sec(&actions, |a| {
-        env.step_into(a, &mut out)?;
-        if out.terminated || out.truncated {
-            env.reset(None);
-        }
-        Ok(())
-    })?;
-    env.reset(Some(0));
-    let delayed_view = steps_per_sec(&actions, |a| {
-        let view = env.step_view(a)?;
-        if view.terminated() || view.truncated() {
-            env.reset(None);
-        }
-        Ok(())
-    })?;
-    Ok(EnvRates { task: task_rate, task_env, time_limit, delayed, delayed_view })
+    let mut delayed_out = DelayedStep::default();
+
+    let mut rates: [Vec<f64>; 5] = Default::default();
+    for _ in 0..rounds.max(1) {
+        rates[0].push(bare_task(&actions)?);
+        rates[1].push(layer(&mut task_env, &actions)?);
+        rates[2].push(layer(&mut time_limit, &actions)?);
+        env.reset(Some(0));
+        rates[3].push(steps_per_sec(&actions, |a| {
+            env.step_into(a, &mut delayed_out)?;
+            if delayed_out.terminated || delayed_out.truncated {
+                env.reset(None);
+            }
+            Ok(())
+        })?);
+        env.reset(Some(0));
+        rates[4].push(steps_per_sec(&actions, |a| {
+            let view = env.step_view(a)?;
+            if view.terminated() || view.truncated() {
+                env.reset(None);
+            }
+            Ok(())
+        })?);
+    }
+    let [task, task_env, time_limit, delayed, delayed_view] = rates.map(median);
+    Ok(EnvRates { task, task_env, time_limit, delayed, delayed_view })
 }
 
 /// A replay buffer of `n` random-action CartPole (r = 0.1) transitions.
@@ -216,8 +236,7 @@ pub fn bench_smbs(m: usize, alpha: f64, delays: &[usize], decisions: usize) -> R
             }
             rates.push(decisions as f64 / t.elapsed().as_secs_f64());
         }
-        rates.sort_by(f64::total_cmp);
-        out.push((d, rates[2]));
+        out.push((d, median(rates)));
     }
     Ok(out)
 }

@@ -565,10 +565,24 @@ impl<E: Env> Delayed<E> {
         };
         let reaching_env = self.pending.rotate(action);
         // Without an observation delay the environment is where the agent last saw it, so
-        // `s` is the observed state; `observed` takes the next one below.
-        std::mem::swap(&mut t.state, &mut self.observed);
+        // `s` is the observed state; `observed` takes the next one below. A tabular state is
+        // copied: swapped, its enum was read whole right after the last step stored only its
+        // index, a load the store could not forward (perf put a third of the step there). A
+        // vector's buffer is traded instead.
+        let swapped = match (&mut t.state, &self.observed) {
+            (Obs::Discrete(s), Obs::Discrete(o)) => {
+                *s = *o;
+                false
+            }
+            _ => {
+                std::mem::swap(&mut t.state, &mut self.observed);
+                true
+            }
+        };
         if let Err(e) = self.env.step_into(reaching_env, &mut self.scratch) {
-            std::mem::swap(&mut t.state, &mut self.observed);
+            if swapped {
+                std::mem::swap(&mut t.state, &mut self.observed);
+            }
             return Err(e);
         }
         t.action = reaching_env;

@@ -403,6 +403,9 @@ pub struct BenchEnvsArgs {
     /// Delay of the wrapped run.
     #[arg(long, default_value_t = 5)]
     pub delay: usize,
+    /// Rounds in which the layers take turns; each figure is the layer's median round.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub rounds: u64,
     /// Print one JSON object instead of the table, to compare figures across commits.
     #[arg(long)]
     pub json: bool,

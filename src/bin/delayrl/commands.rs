@@ -491,10 +491,11 @@ fn bench_smbs(a: BenchSmbsArgs) -> Result<()> {
 }
 
 fn bench_envs(a: BenchEnvsArgs) -> Result<()> {
-    let BenchEnvsArgs { steps, delay, json } = a;
+    let BenchEnvsArgs { steps, delay, rounds, json } = a;
     let mut rows = vec![];
     if !json {
-        println!("steps={steps} per task, random actions, one thread; delayed run uses d={delay}");
+        println!("steps={steps} per task and round, random actions, one thread; delayed run uses d={delay}");
+        println!("the layers take turns for {rounds} rounds; each figure is the layer's median round");
         println!("'make' is TimeLimit(TaskEnv(task)), what envs::make and gymnasium.make return");
         println!("'delayed' copies each step out (step_into); 'view' borrows it from the wrapper (step_view)");
         println!(
@@ -503,9 +504,9 @@ fn bench_envs(a: BenchEnvsArgs) -> Result<()> {
         );
     }
     for t in TASKS {
-        let r = delayrl::bench::bench_env(t.name, steps as usize, delay)?;
+        let r = delayrl::bench::bench_env(t.name, steps as usize, delay, rounds as usize)?;
         if json {
-            rows.push(serde_json::json!({ "env": t.name, "delay": delay, "steps": steps, "steps_per_sec": r }));
+            rows.push(serde_json::json!({ "env": t.name, "delay": delay, "steps": steps, "rounds": rounds, "steps_per_sec": r }));
         } else {
             println!(
                 "{:<13} {:>14.0} {:>12.0} {:>12.0} {:>12.0} {:>14.2} {:>12.0} {:>11.2}",
