@@ -587,8 +587,12 @@ impl<E: Env> Delayed<E> {
         }
         t.action = reaching_env;
         self.env_steps += 1;
-        // The environment rewrites its step buffer every step, so the buffers can trade.
-        std::mem::swap(&mut t.next_state, &mut self.scratch.obs);
+        // The environment rewrites its step buffer every step, so a vector's buffers can
+        // trade; a tabular index is copied, for the reason above.
+        match (&mut t.next_state, &self.scratch.obs) {
+            (Obs::Discrete(n), Obs::Discrete(o)) => *n = *o,
+            _ => std::mem::swap(&mut t.next_state, &mut self.scratch.obs),
+        }
         // Kept in locals for `out` too: read back from `t` after the state copy, the load
         // waited on the stores before it (measured: 40% of this function's time).
         let ends = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);
