@@ -648,9 +648,22 @@ fn block2<const W: usize, const FMA: bool>(
         }
     }
     let valid = W.min(layer.out.saturating_sub(o0));
-    y0[o0..o0 + valid].copy_from_slice(&a0[..valid]);
+    store(y0, o0, valid, &a0);
     if let Some(y1) = y1 {
-        y1[o0..o0 + valid].copy_from_slice(&a1[..valid]);
+        store(y1, o0, valid, &a1);
+    }
+}
+
+/// `y[o0..o0 + valid] = a[..valid]`. A whole block is a copy of constant length, inlined
+/// as vector moves; with `valid` unknown at compile time it was a `memcpy` call, 2.8% of an
+/// SMBS decision (perf).
+#[inline(always)]
+fn store<const W: usize>(y: &mut [f32], o0: usize, valid: usize, a: &[f32; W]) {
+    if valid == W {
+        let dst: &mut [f32; W] = (&mut y[o0..o0 + W]).try_into().expect("W wide");
+        *dst = *a;
+    } else {
+        y[o0..o0 + valid].copy_from_slice(&a[..valid]);
     }
 }
 
@@ -680,10 +693,10 @@ fn block4<const W: usize, const FMA: bool>(layer: &Dense, o0: usize, x: [&[f32];
     }
     let valid = W.min(layer.out.saturating_sub(o0));
     let [y0, y1, y2, y3] = y;
-    y0[o0..o0 + valid].copy_from_slice(&a0[..valid]);
-    y1[o0..o0 + valid].copy_from_slice(&a1[..valid]);
-    y2[o0..o0 + valid].copy_from_slice(&a2[..valid]);
-    y3[o0..o0 + valid].copy_from_slice(&a3[..valid]);
+    store(y0, o0, valid, &a0);
+    store(y1, o0, valid, &a1);
+    store(y2, o0, valid, &a2);
+    store(y3, o0, valid, &a3);
 }
 
 #[cfg(test)]
