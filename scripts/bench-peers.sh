@@ -45,23 +45,36 @@ fi
 
 if [ "$what" = smbs ] || [ "$what" = all ]; then
   # This machine's speed drifts by up to 1.6x over minutes, so delayrl is measured right
-  # before and right after each peer, and the ratio uses the mean of the two.
+  # before and right after each peer, and a ratio uses the mean of the two. One such
+  # ratio still swung from 4.4x to 5.9x between runs minutes apart, so the peers take
+  # SMBS_ROUNDS turns (default 3) and the verdict is the median round's ratio.
+  rounds=${SMBS_ROUNDS:-3}
   smbs_ours() { $bin bench-smbs --m 50 --alpha 1.0 --delays 5,25; }
   rate_at() { echo "$1" | sed -n "s/.*d= *$2 M=50: *\([0-9]*\) decisions.*/\1/p"; }
+  declare -A ratios
   before=$(smbs_ours)
   echo "$before"
-  for backend in numpy torch; do
-    peer=$("$venv/bin/python" "$peers/bench_smbs.py" "$backend" 1)
-    echo "$peer"
-    after=$(smbs_ours)
-    echo "$after"
-    for d in 5 25; do
-      theirs=$(echo "$peer" | sed -n "s/.*d= *$d M=50: wall decisions\/s median= *\([0-9]*\).*/\1/p")
-      b=$(rate_at "$before" "$d") a=$(rate_at "$after" "$d")
-      mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
-      echo "SMBS d=$d decisions/s: delayrl $(ratio "$mine" "$theirs") ($backend; delayrl $b before, $a after)"
+  for round in $(seq 1 "$rounds"); do
+    for backend in numpy torch; do
+      peer=$("$venv/bin/python" "$peers/bench_smbs.py" "$backend" 1)
+      echo "$peer"
+      after=$(smbs_ours)
+      echo "$after"
+      for d in 5 25; do
+        theirs=$(echo "$peer" | sed -n "s/.*d= *$d M=50: wall decisions\/s median= *\([0-9]*\).*/\1/p")
+        b=$(rate_at "$before" "$d") a=$(rate_at "$after" "$d")
+        mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
+        echo "SMBS d=$d decisions/s, round $round: delayrl $(ratio "$mine" "$theirs") ($backend; delayrl $b before, $a after)"
+        ratios[$backend,$d]+="$(python3 -c "import sys; print(float(sys.argv[1]) / float(sys.argv[2]))" "$mine" "$theirs") "
+      done
+      before=$after
     done
-    before=$after
+  done
+  for backend in numpy torch; do
+    for d in 5 25; do
+      # shellcheck disable=SC2086
+      python3 -c "import statistics, sys; r = [float(x) for x in sys.argv[3:]]; print(f'SMBS d={sys.argv[2]} decisions/s against {sys.argv[1]}: median ratio {statistics.median(r):.2f}x over {len(r)} rounds (' + ', '.join(f'{x:.2f}x' for x in r) + ')')" "$backend" "$d" ${ratios[$backend,$d]}
+    done
   done
 fi
 
