@@ -79,19 +79,27 @@ if [ "$what" = smbs ] || [ "$what" = all ]; then
 fi
 
 if [ "$what" = ale ] || [ "$what" = all ]; then
-  # delayrl right before and right after the peer, as for SMBS: the machine drifts.
+  # delayrl right before and right after the peer, as for SMBS: the machine drifts. The
+  # peer takes ALE_ROUNDS turns (default 3) and the verdict is the median round's ratio.
+  rounds=${ALE_ROUNDS:-3}
   ale_ours() { bash scripts/atari.sh bench-atari --game freeway --frames 80000 --frames-only; }
   ale_rate() { echo "$1" | sed -n 's/.*; \([0-9]*\) agent steps\/s).*/\1/p'; }
+  ale_ratios=()
   before=$(ale_ours)
   echo "$before"
-  peer=$("$venv/bin/python" "$peers/bench_ale.py" 20000)
-  echo "$peer"
-  after=$(ale_ours)
-  echo "$after"
-  theirs=$(echo "$peer" | sed -n 's/.*obs_type=grayscale.*median=\([0-9]*\) agent-steps.*/\1/p')
-  b=$(ale_rate "$before") a=$(ale_rate "$after")
-  mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
-  echo "Freeway agent steps/s (frameskip 4, sticky; ours also max-pools, resizes to 84x84, stacks 4 and delays by 5): delayrl $(ratio "$mine" "$theirs") (ale-py grayscale; delayrl $b before, $a after)"
+  for round in $(seq 1 "$rounds"); do
+    peer=$("$venv/bin/python" "$peers/bench_ale.py" 20000)
+    echo "$peer"
+    after=$(ale_ours)
+    echo "$after"
+    theirs=$(echo "$peer" | sed -n 's/.*obs_type=grayscale.*median=\([0-9]*\) agent-steps.*/\1/p')
+    b=$(ale_rate "$before") a=$(ale_rate "$after")
+    mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
+    echo "Freeway agent steps/s, round $round (frameskip 4, sticky; ours also max-pools, resizes to 84x84, stacks 4 and delays by 5): delayrl $(ratio "$mine" "$theirs") (ale-py grayscale; delayrl $b before, $a after)"
+    ale_ratios+=("$(python3 -c "import sys; print(float(sys.argv[1]) / float(sys.argv[2]))" "$mine" "$theirs")")
+    before=$after
+  done
+  python3 -c "import statistics, sys; r = [float(x) for x in sys.argv[1:]]; print(f'Freeway agent steps/s against ale-py: median ratio {statistics.median(r):.2f}x over {len(r)} rounds (' + ', '.join(f'{x:.2f}x' for x in r) + ')')" "${ale_ratios[@]}"
 fi
 
 if [ "$what" = python ] || [ "$what" = all ]; then
