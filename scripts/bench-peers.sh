@@ -3,6 +3,8 @@
 # machine, one thread each. The peers install into a virtualenv of their own (never a test
 # dependency); their scripts come from ../shared/peers (or $PEERS_DIR).
 #   scripts/bench-peers.sh [env|dqn|smbs|ale|python|all] [STEPS]
+# SMBS_ROUNDS and ALE_ROUNDS (default 3) set how many turns the SMBS and Freeway peers
+# take; their verdicts are the median round's ratios.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-env}
