@@ -69,11 +69,14 @@ if [[ "$pgo" == 1 ]]; then
     prof="$work/profile"
     echo "setup-ale: building ALE instrumented for its profile (1 of 2); a few minutes on 2 cores" >&2
     build "-fprofile-generate -fprofile-update=single -fprofile-dir=$prof" "$work/instrumented"
+    fail="DELAYRL_ALE_PGO=0 bash scripts/setup-ale.sh builds ALE once, without a profile"
     g++ -O2 -std=c++17 -fprofile-generate -fprofile-dir="$prof" -I "$work/instrumented/include" \
-        "$here/../csrc/ale_profile.cpp" "$work/instrumented/lib/libale.a" -lz -o "$work/ale_profile"
+        "$here/../csrc/ale_profile.cpp" "$work/instrumented/lib/libale.a" -lz -o "$work/ale_profile" \
+      || { echo "setup-ale: building the profile run (csrc/ale_profile.cpp) failed; $fail" >&2; exit 1; }
     echo "setup-ale: profiling the emulator on the paper's seven games (about a minute)" >&2
     games=(freeway ms_pacman name_this_game qbert road_runner star_gunner time_pilot)
-    "$work/ale_profile" 15000 $(printf "$roms/%s.bin " "${games[@]}")
+    "$work/ale_profile" 15000 $(printf "$roms/%s.bin " "${games[@]}") \
+      || { echo "setup-ale: the profile run failed; $fail" >&2; exit 1; }
     echo "setup-ale: building ALE from the profile (2 of 2)" >&2
     build "-fprofile-use -fprofile-partial-training -fprofile-dir=$prof -Wno-missing-profile" "$dir"
 else
