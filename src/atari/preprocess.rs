@@ -100,10 +100,15 @@ impl Resizer {
         // Columns first, into `height × 84`; then rows, a weighted sum of whole rows.
         tmp.clear();
         tmp.resize(self.height * FRAME, 0.0);
-        for (line, dst) in src.chunks_exact(self.width).zip(tmp.chunks_exact_mut(FRAME)) {
-            for (d, taps) in dst.iter_mut().zip(&self.cols.taps) {
-                *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
-            }
+        let block = BLOCK * self.width;
+        let mut lines = src.chunks_exact(block);
+        let mut dsts = tmp.chunks_exact_mut(BLOCK * FRAME);
+        for (rows, dst) in (&mut lines).zip(&mut dsts) {
+            self.columns_block(rows, dst);
+        }
+        for (line, dst) in lines.remainder().chunks_exact(self.width).zip(dsts.into_remainder().chunks_exact_mut(FRAME))
+        {
+            self.columns_line(line, dst);
         }
         let mut acc = [0f32; FRAME];
         for (taps, dst) in self.rows.taps.iter().zip(out.chunks_exact_mut(FRAME)) {
@@ -116,6 +121,53 @@ impl Resizer {
             // Each value is a convex mix of bytes plus 0.5, so the cast truncates in range.
             for (o, &a) in dst.iter_mut().zip(&acc) {
                 *o = a as u8;
+            }
+        }
+    }
+}
+
+/// Rows the column pass takes at once ([`Resizer::columns_block`]): one AVX2 vector.
+const BLOCK: usize = 8;
+
+impl Resizer {
+    /// The column pass of one screen line: `dst[j] = Σ_t line[i_t]·w_t` over output column
+    /// `j`'s taps, in tap order.
+    fn columns_line(&self, line: &[u8], dst: &mut [f32]) {
+        for (d, taps) in dst.iter_mut().zip(&self.cols.taps) {
+            *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
+        }
+    }
+
+    /// [`Resizer::columns_line`] on [`BLOCK`] lines at once, vectorised across the lines:
+    /// the block is transposed first, so a tap's source pixel in all of them is one
+    /// contiguous load. One line at a time, each tap was a gathered scalar multiply-add,
+    /// and the pass about 7% of an Atari step. Each output is the same products added in
+    /// the same order from zero (the terms are never negative, so the sum's start, −0 or
+    /// +0, cannot show), so the bits are `columns_line`'s (a test compares them).
+    fn columns_block(&self, rows: &[u8], dst: &mut [f32]) {
+        let width = self.width;
+        // On the stack: a side is under 3 × 84 pixels (`Axis::new` checks the scale).
+        let mut t = [[0f32; BLOCK]; 3 * FRAME];
+        let t = &mut t[..width];
+        for (r, line) in rows.chunks_exact(width).enumerate() {
+            for (ti, &v) in t.iter_mut().zip(line) {
+                ti[r] = v as f32;
+            }
+        }
+        let mut out = [[0f32; BLOCK]; FRAME];
+        for (o, taps) in out.iter_mut().zip(&self.cols.taps) {
+            let mut acc = [-0.0f32; BLOCK];
+            for &(i, w) in taps {
+                let x = &t[i];
+                for r in 0..BLOCK {
+                    acc[r] += x[r] * w;
+                }
+            }
+            *o = acc;
+        }
+        for (r, d) in dst.chunks_exact_mut(FRAME).enumerate() {
+            for (dj, o) in d.iter_mut().zip(&out) {
+                *dj = o[r];
             }
         }
     }
@@ -184,6 +236,29 @@ mod tests {
         assert_eq!(out, fresh(&small, &c));
         r.resize_with(&a, &mut out, &mut tmp);
         assert_eq!(out, fresh(&r, &a));
+    }
+
+    #[test]
+    fn the_blocked_column_pass_is_the_line_pass_bit_for_bit() {
+        // Whole blocks and a remainder (210 = 26 x 8 + 2), random bytes, several sizes.
+        let mut x = 12345u32;
+        for (h, w) in [(210, 160), (250, 160), (100, 90), (8, 84), (7, 200)] {
+            let r = Resizer::new(h, w);
+            let src: Vec<u8> = (0..h * w)
+                .map(|_| {
+                    x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                    (x >> 16) as u8
+                })
+                .collect();
+            let mut blocked = vec![];
+            r.resize_with(&src, &mut vec![0u8; FRAME_LEN], &mut blocked);
+            let mut lined = vec![0f32; h * FRAME];
+            for (line, dst) in src.chunks_exact(w).zip(lined.chunks_exact_mut(FRAME)) {
+                r.columns_line(line, dst);
+            }
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&blocked), bits(&lined), "{h} x {w}");
+        }
     }
 
     #[test]
