@@ -565,20 +565,8 @@ impl<E: Env> Delayed<E> {
         };
         let reaching_env = self.pending.rotate(action);
         // Without an observation delay the environment is where the agent last saw it, so
-        // `s` is the observed state; `observed` takes the next one below. A tabular state is
-        // copied: swapped, its enum was read whole right after the last step stored only its
-        // index, a load the store could not forward (perf put a third of the step there). A
-        // vector's buffer is traded instead.
-        let swapped = match (&mut t.state, &self.observed) {
-            (Obs::Discrete(s), Obs::Discrete(o)) => {
-                *s = *o;
-                false
-            }
-            _ => {
-                std::mem::swap(&mut t.state, &mut self.observed);
-                true
-            }
-        };
+        // `s` is the observed state; `observed` takes the next one below.
+        let swapped = t.state.take_from(&mut self.observed);
         if let Err(e) = self.env.step_into(reaching_env, &mut self.scratch) {
             if swapped {
                 std::mem::swap(&mut t.state, &mut self.observed);
@@ -587,12 +575,8 @@ impl<E: Env> Delayed<E> {
         }
         t.action = reaching_env;
         self.env_steps += 1;
-        // The environment rewrites its step buffer every step, so a vector's buffers can
-        // trade; a tabular index is copied, for the reason above.
-        match (&mut t.next_state, &self.scratch.obs) {
-            (Obs::Discrete(n), Obs::Discrete(o)) => *n = *o,
-            _ => std::mem::swap(&mut t.next_state, &mut self.scratch.obs),
-        }
+        // The environment rewrites its step buffer every step, so the buffers can trade.
+        t.next_state.take_from(&mut self.scratch.obs);
         // Kept in locals for `out` too: read back from `t` after the state copy, the load
         // waited on the stores before it (measured: 40% of this function's time).
         let ends = (self.scratch.reward, self.scratch.terminated, self.scratch.truncated);

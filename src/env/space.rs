@@ -122,6 +122,29 @@ impl Clone for Obs {
     }
 }
 
+impl Obs {
+    /// Moves `source`'s value into `self` the cheap way, leaving `source` unspecified:
+    /// another tabular index is copied (`source` keeps its own), any other value trades
+    /// buffers with `self`. Returns whether they traded, so that a caller can trade back.
+    ///
+    /// Not a plain swap for indices: a swap reads the whole enum, and on a hot path that
+    /// read often comes right after a step stored only the index, a load the store buffer
+    /// cannot forward (perf put a third of a delayed tabular step there, design §5.52).
+    #[inline(always)]
+    pub(crate) fn take_from(&mut self, source: &mut Self) -> bool {
+        match (&mut *self, &*source) {
+            (Self::Discrete(mine), Self::Discrete(theirs)) => {
+                *mine = *theirs;
+                false
+            }
+            _ => {
+                std::mem::swap(self, source);
+                true
+            }
+        }
+    }
+}
+
 /// An image observation and the simulator state behind it.
 ///
 /// The agent sees only `pixels`; `snapshot` is opaque to everything but the task that wrote
