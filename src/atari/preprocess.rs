@@ -100,11 +100,13 @@ impl Resizer {
         // Columns first, into `height × 84`; then rows, a weighted sum of whole rows.
         tmp.clear();
         tmp.resize(self.height * FRAME, 0.0);
-        let block = BLOCK * self.width;
-        let mut lines = src.chunks_exact(block);
+        // The block's lines transposed, once a screen; on the stack, since a side is under
+        // 3 × 84 pixels (`Axis::new` checks the scale).
+        let mut lanes = [[0f32; BLOCK]; 3 * FRAME];
+        let mut lines = src.chunks_exact(BLOCK * self.width);
         let mut dsts = tmp.chunks_exact_mut(BLOCK * FRAME);
         for (rows, dst) in (&mut lines).zip(&mut dsts) {
-            self.columns_block(rows, dst);
+            self.columns_block(rows, &mut lanes[..self.width], dst);
         }
         for (line, dst) in lines.remainder().chunks_exact(self.width).zip(dsts.into_remainder().chunks_exact_mut(FRAME))
         {
@@ -124,12 +126,7 @@ impl Resizer {
             }
         }
     }
-}
 
-/// Rows the column pass takes at once ([`Resizer::columns_block`]): one AVX2 vector.
-const BLOCK: usize = 8;
-
-impl Resizer {
     /// The column pass of one screen line: `dst[j] = Σ_t line[i_t]·w_t` over output column
     /// `j`'s taps, in tap order.
     fn columns_line(&self, line: &[u8], dst: &mut [f32]) {
@@ -139,39 +136,35 @@ impl Resizer {
     }
 
     /// [`Resizer::columns_line`] on [`BLOCK`] lines at once, vectorised across the lines:
-    /// the block is transposed first, so a tap's source pixel in all of them is one
-    /// contiguous load. One line at a time, each tap was a gathered scalar multiply-add,
-    /// and the pass about 7% of an Atari step. Each output is the same products added in
-    /// the same order from zero (the terms are never negative, so the sum's start, −0 or
-    /// +0, cannot show), so the bits are `columns_line`'s (a test compares them).
-    fn columns_block(&self, rows: &[u8], dst: &mut [f32]) {
-        let width = self.width;
-        // On the stack: a side is under 3 × 84 pixels (`Axis::new` checks the scale).
-        let mut t = [[0f32; BLOCK]; 3 * FRAME];
-        let t = &mut t[..width];
-        for (r, line) in rows.chunks_exact(width).enumerate() {
-            for (ti, &v) in t.iter_mut().zip(line) {
-                ti[r] = v as f32;
+    /// the block is transposed into `lanes` first (one entry a source column), so a tap's
+    /// source pixel in all of them is one contiguous load. One line at a time, each tap was
+    /// a gathered scalar multiply-add, and the pass about 7% of an Atari step. Each output
+    /// is the same products added in the same order from zero (the terms are never
+    /// negative, so the sum's start, −0 or +0, cannot show), so the bits are
+    /// `columns_line`'s (a test compares them).
+    fn columns_block(&self, rows: &[u8], lanes: &mut [[f32; BLOCK]], dst: &mut [f32]) {
+        for (r, line) in rows.chunks_exact(self.width).enumerate() {
+            for (lane, &v) in lanes.iter_mut().zip(line) {
+                lane[r] = v as f32;
             }
         }
-        let mut out = [[0f32; BLOCK]; FRAME];
-        for (o, taps) in out.iter_mut().zip(&self.cols.taps) {
+        for (j, taps) in self.cols.taps.iter().enumerate() {
             let mut acc = [-0.0f32; BLOCK];
             for &(i, w) in taps {
-                let x = &t[i];
+                let x = &lanes[i];
                 for r in 0..BLOCK {
                     acc[r] += x[r] * w;
                 }
             }
-            *o = acc;
-        }
-        for (r, d) in dst.chunks_exact_mut(FRAME).enumerate() {
-            for (dj, o) in d.iter_mut().zip(&out) {
-                *dj = o[r];
+            for (r, &a) in acc.iter().enumerate() {
+                dst[r * FRAME + j] = a;
             }
         }
     }
 }
+
+/// Rows the column pass takes at once ([`Resizer::columns_block`]): one AVX2 vector.
+const BLOCK: usize = 8;
 
 /// The stack after `old` with a newest frame that `write` fills in place
 /// ([`FRAME_LEN`] bytes): drops the oldest frame, and the new one is never built apart and
