@@ -20,6 +20,13 @@ cargo build --release -q
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1
 bin=./target/release/delayrl
 ratio() { python3 -c "import sys; a, b = float(sys.argv[1]), float(sys.argv[2]); print(f'{a:,.0f} vs {b:,.0f} -> {a / b:.2f}x')" "$1" "$2"; }
+# The mean of two rates (delayrl right before and right after its peer), and a's over b.
+mean2() { python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$1" "$2"; }
+quotient() { python3 -c "import sys; print(float(sys.argv[1]) / float(sys.argv[2]))" "$1" "$2"; }
+# "LABEL: median ratio Mx over N rounds (r1x, ...)" from the rounds' ratios.
+median_line() {
+  python3 -c "import statistics, sys; r = [float(x) for x in sys.argv[2:]]; print(f'{sys.argv[1]}: median ratio {statistics.median(r):.2f}x over {len(r)} rounds (' + ', '.join(f'{x:.2f}x' for x in r) + ')')" "$@"
+}
 
 if [ "$what" = env ] || [ "$what" = all ]; then
   gym_out=$("$venv/bin/python" "$peers/bench_env.py" "$steps")
@@ -65,9 +72,9 @@ if [ "$what" = smbs ] || [ "$what" = all ]; then
       for d in 5 25; do
         theirs=$(echo "$peer" | sed -n "s/.*d= *$d M=50: wall decisions\/s median= *\([0-9]*\).*/\1/p")
         b=$(rate_at "$before" "$d") a=$(rate_at "$after" "$d")
-        mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
+        mine=$(mean2 "$b" "$a")
         echo "SMBS d=$d decisions/s, round $round: delayrl $(ratio "$mine" "$theirs") ($backend; delayrl $b before, $a after)"
-        ratios[$backend,$d]+="$(python3 -c "import sys; print(float(sys.argv[1]) / float(sys.argv[2]))" "$mine" "$theirs") "
+        ratios[$backend,$d]+="$(quotient "$mine" "$theirs") "
       done
       before=$after
     done
@@ -75,7 +82,7 @@ if [ "$what" = smbs ] || [ "$what" = all ]; then
   for backend in numpy torch; do
     for d in 5 25; do
       # shellcheck disable=SC2086
-      python3 -c "import statistics, sys; r = [float(x) for x in sys.argv[3:]]; print(f'SMBS d={sys.argv[2]} decisions/s against {sys.argv[1]}: median ratio {statistics.median(r):.2f}x over {len(r)} rounds (' + ', '.join(f'{x:.2f}x' for x in r) + ')')" "$backend" "$d" ${ratios[$backend,$d]}
+      median_line "SMBS d=$d decisions/s against $backend" ${ratios[$backend,$d]}
     done
   done
 fi
@@ -96,12 +103,12 @@ if [ "$what" = ale ] || [ "$what" = all ]; then
     echo "$after"
     theirs=$(echo "$peer" | sed -n 's/.*obs_type=grayscale.*median=\([0-9]*\) agent-steps.*/\1/p')
     b=$(ale_rate "$before") a=$(ale_rate "$after")
-    mine=$(python3 -c "import sys; print((float(sys.argv[1]) + float(sys.argv[2])) / 2)" "$b" "$a")
+    mine=$(mean2 "$b" "$a")
     echo "Freeway agent steps/s, round $round (frameskip 4, sticky; ours also max-pools, resizes to 84x84, stacks 4 and delays by 5): delayrl $(ratio "$mine" "$theirs") (ale-py grayscale; delayrl $b before, $a after)"
-    ale_ratios+=("$(python3 -c "import sys; print(float(sys.argv[1]) / float(sys.argv[2]))" "$mine" "$theirs")")
+    ale_ratios+=("$(quotient "$mine" "$theirs")")
     before=$after
   done
-  python3 -c "import statistics, sys; r = [float(x) for x in sys.argv[1:]]; print(f'Freeway agent steps/s against ale-py: median ratio {statistics.median(r):.2f}x over {len(r)} rounds (' + ', '.join(f'{x:.2f}x' for x in r) + ')')" "${ale_ratios[@]}"
+  median_line "Freeway agent steps/s against ale-py" "${ale_ratios[@]}"
 fi
 
 if [ "$what" = python ] || [ "$what" = all ]; then
