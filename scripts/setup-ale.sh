@@ -23,8 +23,11 @@ stamp="$dir/.complete"
 pgo="${DELAYRL_ALE_PGO:-1}"
 [[ "$pgo" == 0 || "$pgo" == 1 ]] || { echo "setup-ale: DELAYRL_ALE_PGO must be 0 or 1, not '$pgo'" >&2; exit 2; }
 # The stamp names the recipe that made the cache, so a cache from another recipe (an older
-# script, or the other DELAYRL_ALE_PGO) is rebuilt instead of reused.
+# script, the other DELAYRL_ALE_PGO, or another profile run) is rebuilt instead of reused.
 recipe="ale-$version o3 pgo=$pgo recipe=2"
+if [[ "$pgo" == 1 ]]; then
+    recipe+=" profile=$(sha256sum "$here/../csrc/ale_profile.cpp" | cut -c1-16)"
+fi
 if [[ -f "$stamp" && "$(cat "$stamp")" == "$recipe" ]]; then
     exit 0
 fi
