@@ -28,6 +28,59 @@ pub struct Tape {
     rows: usize,
     /// A coded network's active input features, row by row (`acts[0]` stays empty).
     active: ActiveRows,
+    /// The first layer's weight gradient of a coded network, transposed; see
+    /// [`coded_weight_grad`].
+    coded: CodedGrad,
+}
+
+/// `∂W` of a coded first layer as `[in][out]` rows, zero between passes, and which rows
+/// the pass touched.
+#[derive(Clone, Debug, Default)]
+struct CodedGrad {
+    rows_t: Vec<f32>,
+    touched: Vec<bool>,
+    order: Vec<u32>,
+}
+
+/// `∂W[o][i] = Σ_rows ∂z[r][o]·x[r][i]` over each row's few active features `i`, into
+/// `gw` (`[out][in]`, zero on entry).
+///
+/// Accumulated straight into `gw`, each term was a load and a store `in` floats from the
+/// last: about four fifths of the backward pass of a tile-coded network (perf). So the
+/// sums go into the transposed rows, contiguous over `o` and vectorised, and each touched
+/// row is then written out once. Every `(o, i)` still adds its terms in the same order,
+/// the rows in turn, from zero, so the bits are those of the direct loop.
+fn coded_weight_grad(grad: &[f32], out: usize, inp: usize, active: &ActiveRows, acc: &mut CodedGrad, gw: &mut [f32]) {
+    let CodedGrad { rows_t, touched, order } = acc;
+    if rows_t.len() != inp * out || touched.len() != inp {
+        rows_t.clear();
+        rows_t.resize(inp * out, 0.0);
+        touched.clear();
+        touched.resize(inp, false);
+    }
+    order.clear();
+    for (r, dz) in grad.chunks_exact(out).enumerate() {
+        let (idx, val) = active.row(r);
+        for (&i, &v) in idx.iter().zip(val) {
+            let i = i as usize;
+            if !touched[i] {
+                touched[i] = true;
+                order.push(i as u32);
+            }
+            for (a, &g) in rows_t[i * out..(i + 1) * out].iter_mut().zip(dz) {
+                *a += g * v;
+            }
+        }
+    }
+    for &i in order.iter() {
+        let i = i as usize;
+        let row = &mut rows_t[i * out..(i + 1) * out];
+        for (o, a) in row.iter_mut().enumerate() {
+            gw[o * inp + i] = *a;
+            *a = 0.0;
+        }
+        touched[i] = false;
+    }
 }
 
 impl Tape {
@@ -78,7 +131,7 @@ impl Mlp {
         assert_eq!(dout.len(), rows * self.dims()[layers], "backward: dout must be rows × output_dim");
         grads.clear();
         grads.resize(self.theta().len(), 0.0);
-        let Tape { acts, grad, grad_below, grad_t, active, .. } = tape;
+        let Tape { acts, grad, grad_below, grad_t, active, coded, .. } = tape;
         grad.clear();
         grad.extend_from_slice(dout);
         let theta = self.theta();
@@ -101,15 +154,7 @@ impl Mlp {
             }
             let (gw, gb) = grads[ow..ob + out].split_at_mut(ob - ow);
             if k == 0 && self.code().is_some() {
-                // ∂W[o][i] = Σ_rows ∂z[r][o]·x[r][i] over the few active features i.
-                for (r, dz) in grad.chunks_exact(out).enumerate() {
-                    let (idx, val) = active.row(r);
-                    for (&i, &v) in idx.iter().zip(val) {
-                        for (o, &g) in dz.iter().enumerate() {
-                            gw[o * inp + i as usize] += g * v;
-                        }
-                    }
-                }
+                coded_weight_grad(grad, out, inp, active, coded, gw);
             } else {
                 matmul(grad_t, out, rows, &acts[k], inp, inp, gw);
             }
@@ -128,11 +173,88 @@ impl Mlp {
 
 /// Scales `grads` so that their global L2 norm is at most `max_norm`, as
 /// `q::ddqn::clip_grad_norm` does for candle's gradients: by `max_norm / (norm + 1e-6)`.
+///
+/// The norm is the sum of squares in index order, whose bits the runs keep. That sum is
+/// one chain of dependent additions, about a seventh of an AMDP run on tile features
+/// (perf), so a sum in eight independent lanes decides first ([`screen`]), and the
+/// ordered sum runs only when the lanes cannot tell what it would give.
 pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) {
-    let norm = grads.iter().map(|&g| g as f64 * g as f64).sum::<f64>().sqrt();
-    if norm > max_norm {
-        let scale = (max_norm / (norm + 1e-6)) as f32;
-        grads.iter_mut().for_each(|g| *g *= scale);
+    let scale = match screen(grads, max_norm) {
+        Screen::Within => return,
+        Screen::Scale(scale) => scale,
+        Screen::Ordered => {
+            let norm = grads.iter().map(|&g| g as f64 * g as f64).sum::<f64>().sqrt();
+            // Not `norm <= max_norm`: a NaN on either side scales nothing.
+            if norm.partial_cmp(&max_norm) != Some(std::cmp::Ordering::Greater) {
+                return;
+            }
+            clip_scale(max_norm, norm)
+        }
+    };
+    grads.iter_mut().for_each(|g| *g *= scale);
+}
+
+/// The factor a clip scales by at norm `norm`. One function for the ordered path and for
+/// both ends of [`screen`]'s bounds, whose proof needs the very same operations.
+#[inline(always)]
+fn clip_scale(max_norm: f64, norm: f64) -> f32 {
+    (max_norm / (norm + 1e-6)) as f32
+}
+
+/// What the ordered clip of some gradients does, as far as [`screen`] can tell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Screen {
+    /// The norm is at most `max_norm`: nothing is scaled.
+    Within,
+    /// Everything is scaled by this factor, the ordered computation's to the bit.
+    Scale(f32),
+    /// Too close to call: the ordered sum decides.
+    Ordered,
+}
+
+/// The clip of `grads` decided from a sum of their squares in eight lanes.
+///
+/// Each square of an `f32` is exact in `f64` (24-bit significands, 48-bit product), so
+/// both orders sum the same nonnegative terms, and each lies within a relative
+/// `γ = (n − 1)·u / (1 − (n − 1)·u)` of the exact sum (`u = 2⁻⁵³`; Higham, *Accuracy and
+/// Stability of Numerical Algorithms*, §4.2). So the ordered sum lies in
+/// `[lanes·(1 − γ)/(1 + γ), lanes·(1 + γ)/(1 − γ)]`, widened here to `8(n + 1)·u` (at least
+/// four times what that needs) for the rounding of the
+/// bounds themselves. Every later step (the square root, `+ 1e-6`, `max_norm / ·`, the
+/// cast to `f32`) is a correctly rounded, monotone operation, so the ordered result lies
+/// between the results at the two ends: where they agree, it is theirs. They disagree
+/// only when the norm sits within about `10⁻¹¹` of `max_norm` or of a rounding boundary of
+/// the `f32` scale, one update in thousands. A NaN or an infinity takes the ordered path.
+fn screen(grads: &[f32], max_norm: f64) -> Screen {
+    const LANES: usize = 8;
+    let n = grads.len();
+    if n >= 1 << 40 || !(max_norm.is_finite() && max_norm > 0.0) {
+        return Screen::Ordered;
+    }
+    let mut acc = [0.0f64; LANES];
+    let chunks = grads.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &g) in acc.iter_mut().zip(c) {
+            *a += g as f64 * g as f64;
+        }
+    }
+    for (a, &g) in acc.iter_mut().zip(rest) {
+        *a += g as f64 * g as f64;
+    }
+    let lanes: f64 = acc.iter().sum();
+    if !lanes.is_finite() {
+        return Screen::Ordered;
+    }
+    let slack = 8.0 * (n as f64 + 1.0) * f64::EPSILON / 2.0;
+    let (lo, hi) = ((lanes * (1.0 - slack)).sqrt(), (lanes * (1.0 + slack)).sqrt());
+    match (lo > max_norm, hi > max_norm) {
+        (false, false) => Screen::Within,
+        (true, true) => {
+            let (small, big) = (clip_scale(max_norm, hi), clip_scale(max_norm, lo));
+            if small == big { Screen::Scale(small) } else { Screen::Ordered }
+        }
+        _ => Screen::Ordered,
     }
 }
 
@@ -245,6 +367,52 @@ impl AdamStep {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The clip without its screen: the ordered sum, always.
+    fn clip_ordered(grads: &mut [f32], max_norm: f64) {
+        let norm = grads.iter().map(|&g| g as f64 * g as f64).sum::<f64>().sqrt();
+        if norm > max_norm {
+            let scale = (max_norm / (norm + 1e-6)) as f32;
+            grads.iter_mut().for_each(|g| *g *= scale);
+        }
+    }
+
+    #[test]
+    fn the_screened_clip_scales_exactly_as_the_ordered_sum_does() {
+        use crate::rng::{RngExt, Stream, seeded};
+        let mut rng = seeded(9, Stream::Init);
+        let mut decided = [0usize; 3];
+        for n in [1, 7, 8, 9, 1_000, 73_000] {
+            for _ in 0..20 {
+                let base: Vec<f32> =
+                    (0..n).map(|i| if i % 3 == 0 { 0.0 } else { rng.random_range(-1.0f32..1.0).powi(3) }).collect();
+                let norm = base.iter().map(|&g| g as f64 * g as f64).sum::<f64>().sqrt();
+                // Thresholds far above and below the norm, and at it to the last bits on both
+                // sides, where only the ordered sum can decide.
+                let near = [1.0, 1.0 + 1e-15, 1.0 - 1e-15, 1.0 + 1e-7, 1.0 - 1e-7, 1.0 + 1e-5, 0.5, 0.1, 2.0];
+                let odd = [0.0, -1.0, f64::INFINITY, f64::NAN];
+                for max_norm in near.into_iter().map(|f| norm * f).chain(odd) {
+                    let (mut a, mut b) = (base.clone(), base.clone());
+                    clip_global_norm(&mut a, max_norm);
+                    clip_ordered(&mut b, max_norm);
+                    assert!(
+                        a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "n {n}, max_norm {max_norm}: the screened clip moved other bits"
+                    );
+                    decided[match screen(&base, max_norm) {
+                        Screen::Within => 0,
+                        Screen::Scale(_) => 1,
+                        Screen::Ordered => 2,
+                    }] += 1;
+                }
+            }
+        }
+        // Each way was taken, or this test checked nothing of it.
+        assert!(decided.iter().all(|&k| k >= 20), "ways taken (within, scale, ordered): {decided:?}");
+        // A NaN or an infinite gradient always reaches the ordered comparison.
+        assert_eq!(screen(&[1.0, f32::NAN], 10.0), Screen::Ordered);
+        assert_eq!(screen(&[f32::INFINITY], 10.0), Screen::Ordered);
+    }
 
     #[test]
     fn adam_split_over_two_threads_takes_the_one_thread_steps() {

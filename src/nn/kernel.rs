@@ -2,9 +2,9 @@
 //! `y = x · m` with `x` row-major `rows × k` and `m` row-major `k × n` (row stride `ms`).
 //!
 //! Why not a gemm crate: at these sizes (64 × 64 × 64) packing and dispatch cost more than
-//! the product. Here two rows of `y` at a time accumulate in registers across the whole
-//! `k` loop, each slice of `m` loaded once for both, as the inference kernel does, and
-//! the terms zero in both rows are skipped ([`pair_masks`]).
+//! the product. Here three (or two) rows of `y` at a time accumulate in registers across
+//! the whole `k` loop, each slice of `m` loaded once for all of them, as the inference
+//! kernel does, and the terms zero in all of them are skipped ([`union_masks`]).
 
 /// Output columns per wide register block (four AVX registers).
 const WIDE: usize = 32;
@@ -43,80 +43,113 @@ fn matmul_generic<const FMA: bool>(x: &[f32], rows: usize, k: usize, m: &[f32], 
     // 4 or 14 inputs is mostly such columns.
     let c_tail = n - n % LANES;
     let tail = if c_tail < n { pad_columns(m, k, ms, c_tail, n) } else { Vec::new() };
+    // Three rows at a time: three rows of four registers keep twelve chains of
+    // multiply-adds in flight, where two rows kept eight, exactly the FMA units' latency
+    // times their throughput, so that any late operand stalled them all. The last one or
+    // two rows go as a pair (an odd row as both of it, its outputs written twice, alike).
     let mut r = 0;
+    while r + 3 <= rows {
+        product_rows::<3, FMA>([r, r + 1, r + 2], x, k, m, ms, n, &tail, y);
+        r += 3;
+    }
     while r < rows {
-        // An odd last row rides as both rows of the pair; only one output is kept.
-        let r1 = if r + 1 < rows { r + 1 } else { r };
-        let (x0, x1) = (&x[r * k..(r + 1) * k], &x[r1 * k..(r1 + 1) * k]);
-        // Spans of the inner dimension, each skipping the terms zero in both rows; the
-        // next span carries on from the partial sums in `y`, so every output is one chain
-        // of multiply-adds in ascending order.
-        for base in (0..k).step_by(SPAN) {
-            let end = (base + SPAN).min(k);
-            let mut masks = [0u64; SPAN / 64];
-            let masks = pair_masks::<FMA>(&x0[base..end], &x1[base..end], &mut masks);
-            let at = Pair { x0, x1, r, r1, n, base, end, first: base == 0 };
-            let mut c = 0;
-            while c + WIDE <= n {
-                block::<WIDE, FMA>(&at, masks, m, ms, c, y);
-                c += WIDE;
-            }
-            while c + LANES <= n {
-                block::<LANES, FMA>(&at, masks, m, ms, c, y);
-                c += LANES;
-            }
-            if c < n {
-                tail_block::<FMA>(&at, masks, &tail, c, y);
-            }
-        }
+        product_rows::<2, FMA>([r, (r + 1).min(rows - 1)], x, k, m, ms, n, &tail, y);
         r += 2;
+    }
+}
+
+/// Rows `at` of `y = x · m`, `R` at a time; `tail` is `m`'s last `n % LANES` columns
+/// padded ([`pad_columns`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn product_rows<const R: usize, const FMA: bool>(
+    at: [usize; R],
+    x: &[f32],
+    k: usize,
+    m: &[f32],
+    ms: usize,
+    n: usize,
+    tail: &[f32],
+    y: &mut [f32],
+) {
+    let xs = at.map(|r| &x[r * k..(r + 1) * k]);
+    // Spans of the inner dimension, each skipping the terms zero in every row; the next
+    // span carries on from the partial sums in `y`, so every output is one chain of
+    // multiply-adds in ascending order.
+    for base in (0..k).step_by(SPAN) {
+        let end = (base + SPAN).min(k);
+        let mut masks = [0u64; SPAN / 64];
+        let masks = union_masks::<R, FMA>(xs.map(|x| &x[base..end]), &mut masks);
+        let rows = Rows { x: xs, at, n, base, end, first: base == 0 };
+        let mut c = 0;
+        while c + WIDE <= n {
+            block::<R, WIDE, FMA>(&rows, masks, m, ms, c, y);
+            c += WIDE;
+        }
+        while c + LANES <= n {
+            block::<R, LANES, FMA>(&rows, masks, m, ms, c, y);
+            c += LANES;
+        }
+        if c < n {
+            tail_block::<R, FMA>(&rows, masks, tail, c, y);
+        }
     }
 }
 
 /// The inner dimension's longest span whose nonzero masks live on the stack.
 pub(super) const SPAN: usize = 512;
 
-/// Where one span of a pair of rows goes: rows `r` and `r1` of `x` and `y`, inner indices
-/// `base..end`; `first` when no earlier span has written `y`.
-struct Pair<'a> {
-    x0: &'a [f32],
-    x1: &'a [f32],
-    r: usize,
-    r1: usize,
+/// Where one span of `R` rows goes: rows `at` of `x` and `y` (a row may repeat; its
+/// outputs are then written twice, alike), inner indices `base..end`; `first` when no
+/// earlier span has written `y`.
+struct Rows<'a, const R: usize> {
+    x: [&'a [f32]; R],
+    at: [usize; R],
     n: usize,
     base: usize,
     end: usize,
     first: bool,
 }
 
-/// Columns `c..c + W` of the pair's rows, over the span's nonzero terms.
+/// Columns `c..c + W` of the rows, over the span's nonzero terms.
 #[inline(always)]
-fn block<const W: usize, const FMA: bool>(at: &Pair, masks: &[u64], m: &[f32], ms: usize, c: usize, y: &mut [f32]) {
-    let Pair { r, r1, n, first, .. } = *at;
-    let load = |row: usize| -> [f32; W] { y[row * n + c..row * n + c + W].try_into().expect("W wide") };
-    let (mut a0, mut a1) = if first { ([0.0f32; W], [0.0f32; W]) } else { (load(r), load(r1)) };
-    accumulate::<W, FMA>(at, masks, m, ms, c, &mut a0, &mut a1);
-    y[r * n + c..r * n + c + W].copy_from_slice(&a0);
-    y[r1 * n + c..r1 * n + c + W].copy_from_slice(&a1);
+fn block<const R: usize, const W: usize, const FMA: bool>(
+    rows: &Rows<R>,
+    masks: &[u64],
+    m: &[f32],
+    ms: usize,
+    c: usize,
+    y: &mut [f32],
+) {
+    let Rows { at, n, first, .. } = *rows;
+    let mut a = [[0.0f32; W]; R];
+    if !first {
+        for (a, &r) in a.iter_mut().zip(&at) {
+            *a = y[r * n + c..r * n + c + W].try_into().expect("W wide");
+        }
+    }
+    accumulate::<R, W, FMA>(rows, masks, m, ms, c, &mut a);
+    for (a, &r) in a.iter().zip(&at) {
+        y[r * n + c..r * n + c + W].copy_from_slice(a);
+    }
 }
 
-/// Columns `c..n` (fewer than [`LANES`]) of the pair's rows, over `tail`, those columns of
-/// `m` padded to `LANES` ([`pad_columns`]); the padding's outputs are dropped.
+/// Columns `c..n` (fewer than [`LANES`]) of the rows, over `tail`, those columns of `m`
+/// padded to `LANES` ([`pad_columns`]); the padding's outputs are dropped.
 #[inline(always)]
-fn tail_block<const FMA: bool>(at: &Pair, masks: &[u64], tail: &[f32], c: usize, y: &mut [f32]) {
-    let Pair { r, r1, n, first, .. } = *at;
+fn tail_block<const R: usize, const FMA: bool>(rows: &Rows<R>, masks: &[u64], tail: &[f32], c: usize, y: &mut [f32]) {
+    let Rows { at, n, first, .. } = *rows;
     let valid = n - c;
-    let load = |row: usize| {
-        let mut a = [0.0f32; LANES];
-        if !first {
-            a[..valid].copy_from_slice(&y[row * n + c..row * n + n]);
+    let mut a = [[0.0f32; LANES]; R];
+    if !first {
+        for (a, &r) in a.iter_mut().zip(&at) {
+            a[..valid].copy_from_slice(&y[r * n + c..r * n + n]);
         }
-        a
-    };
-    let (mut a0, mut a1) = (load(r), load(r1));
-    accumulate::<LANES, FMA>(at, masks, tail, LANES, 0, &mut a0, &mut a1);
-    y[r * n + c..r * n + n].copy_from_slice(&a0[..valid]);
-    y[r1 * n + c..r1 * n + n].copy_from_slice(&a1[..valid]);
+    }
+    accumulate::<R, LANES, FMA>(rows, masks, tail, LANES, 0, &mut a);
+    for (a, &r) in a.iter().zip(&at) {
+        y[r * n + c..r * n + n].copy_from_slice(&a[..valid]);
+    }
 }
 
 /// Columns `c..n` of `m`'s `k` rows (`ms` apart), each row zero-padded to [`LANES`].
@@ -128,55 +161,72 @@ fn pad_columns(m: &[f32], k: usize, ms: usize, c: usize, n: usize) -> Vec<f32> {
     tail
 }
 
-/// `a0[j] += Σ x0[i]·m[i][c + j]` (and `a1` for `x1`) over the span's terms set in
-/// `masks`, in ascending order.
+/// `a[r][j] += Σ x_r[i]·m[i][c + j]` for each row over the span's terms set in `masks`,
+/// in ascending order.
 #[inline(always)]
-fn accumulate<const W: usize, const FMA: bool>(
-    at: &Pair,
+fn accumulate<const R: usize, const W: usize, const FMA: bool>(
+    rows: &Rows<R>,
     masks: &[u64],
     m: &[f32],
     ms: usize,
     c: usize,
-    a0: &mut [f32; W],
-    a1: &mut [f32; W],
+    a: &mut [[f32; W]; R],
 ) {
-    let Pair { x0, x1, base, end, .. } = *at;
-    let (mut b0, mut b1) = (*a0, *a1);
+    let Rows { x, base, end, .. } = *rows;
+    let mut b = *a;
     // Every index is checked once here instead of at each read in the loop below (as in
-    // `mlp::accumulate2`): the masks are copied with any bit at or past the span's end
+    // `mlp::accumulate_rows`): the masks are copied with any bit at or past the span's end
     // cleared, and the slices hold every index below it.
-    assert!(base <= end && end - base <= SPAN && x0.len() >= end && x1.len() >= end);
+    assert!(base <= end && end - base <= SPAN && x.iter().all(|x| x.len() >= end));
     assert!(end == 0 || (end - 1).checked_mul(ms).and_then(|v| v.checked_add(c + W)).is_some_and(|v| v <= m.len()));
     let below = masks_below(masks, end - base);
     for_each_set(&below[..masks.len().min(SPAN / 64)], base, |i| {
-        // SAFETY: every set bit of `below` gives base ≤ i < end, so i < x0.len(),
-        // i < x1.len() and i·ms + c + W ≤ (end − 1)·ms + c + W ≤ m.len(), by the asserts.
-        let (u, v, w) =
-            unsafe { (*x0.get_unchecked(i), *x1.get_unchecked(i), &*(m.as_ptr().add(i * ms + c) as *const [f32; W])) };
+        // SAFETY: every set bit of `below` gives base ≤ i < end, so i < x_r.len() for each
+        // row, and i·ms + c + W ≤ (end − 1)·ms + c + W ≤ m.len(), by the asserts.
+        let w = unsafe { &*(m.as_ptr().add(i * ms + c) as *const [f32; W]) };
+        // SAFETY: as above.
+        let u: [f32; R] = std::array::from_fn(|r| unsafe { *x[r].get_unchecked(i) });
+        // Columns outer, rows inner, so that both loops unroll and the accumulators live
+        // in registers (as in `mlp::accumulate_rows`).
         for j in 0..W {
-            b0[j] = madd::<FMA>(u, w[j], b0[j]);
-            b1[j] = madd::<FMA>(v, w[j], b1[j]);
+            for r in 0..R {
+                b[r][j] = madd::<FMA>(u[r], w[j], b[r][j]);
+            }
         }
     });
-    (*a0, *a1) = (b0, b1);
+    *a = b;
 }
 
-/// The bit masks of the terms nonzero in `x0` or `x1` (one `u64` per 64, at most
+/// The bit masks of the terms nonzero in any of the rows `xs` (one `u64` per 64, at most
 /// [`SPAN`] long), into `masks`; returns the used part.
 ///
 /// Why skip zeros: behind a ReLU about half of a layer's inputs, and of the gradients
 /// through it, are exactly zero, and `fma(0, w, a) = a` for a finite `w`, so skipping them
-/// leaves every
-/// output's chain of multiply-adds, in order, as it was (a zero term could only flip the
-/// sign of an exactly zero sum) for less work. A non-finite value opposite a skipped zero
-/// (a network already diverging) no longer turns the output into NaN; each update's loss
-/// check and each evaluation's weight check still catch the divergence, a little later.
+/// leaves every output's chain of multiply-adds, in order, as it was, for less work. Which
+/// zeros a row skips depends on the rows it is grouped with (a zero is kept where another
+/// row of the group is nonzero), and so on the grouping, in two cases only, where a kept
+/// zero is not a no-op:
+/// - a non-finite value opposite a zero (a network already diverging): kept, it turns the
+///   output into NaN, skipped it does not; each update's loss check and each evaluation's
+///   weight check still catch the divergence, at most a little later;
+/// - the sign of an exactly zero sum (`−0 + 0·w = +0`), which no later comparison, sum or
+///   Adam step of ours can tell apart.
+///
 /// Masks, not a branch per term: the zeros fall unpredictably.
 #[inline(always)]
-pub(super) fn pair_masks<'m, const FMA: bool>(x0: &[f32], x1: &[f32], masks: &'m mut [u64; SPAN / 64]) -> &'m [u64] {
-    let len = x0.len().min(SPAN);
-    for (j, (c0, c1)) in x0[..len].chunks(64).zip(x1[..len].chunks(64)).enumerate() {
-        masks[j] = nonzero_mask::<FMA>(c0) | nonzero_mask::<FMA>(c1);
+pub(super) fn union_masks<'m, const R: usize, const FMA: bool>(
+    xs: [&[f32]; R],
+    masks: &'m mut [u64; SPAN / 64],
+) -> &'m [u64] {
+    let len = xs[0].len().min(SPAN);
+    for (j, mask) in masks[..len.div_ceil(64)].iter_mut().enumerate() {
+        let chunk = j * 64..(j * 64 + 64).min(len);
+        // A loop, not a fold: the fold's closure was compiled on its own, without the
+        // feature, and the vector compare became a library call.
+        *mask = 0;
+        for x in &xs {
+            *mask |= nonzero_mask::<FMA>(&x[chunk.clone()]);
+        }
     }
     &masks[..len.div_ceil(64)]
 }
@@ -322,9 +372,9 @@ mod tests {
                 .map(|v| if v < end * ms { ((v * 5 % 11) as f32 - 5.0) / 8.0 } else { f32::NAN })
                 .collect();
             let masks = [u64::MAX; SPAN / 64];
-            let at = Pair { x0: &x0, x1: &x1, r: 0, r1: 1, n, base, end, first: true };
+            let at = Rows { x: [&x0, &x1], at: [0, 1], n, base, end, first: true };
             let mut y = vec![0.0; 2 * n];
-            block::<LANES, FMA>(&at, &masks[..(end - base).div_ceil(64).max(1)], &m, ms, 0, &mut y);
+            block::<2, LANES, FMA>(&at, &masks[..(end - base).div_ceil(64).max(1)], &m, ms, 0, &mut y);
             let want = (0..2 * n)
                 .map(|o| {
                     let x = if o < n { &x0 } else { &x1 };

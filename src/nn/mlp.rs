@@ -188,10 +188,9 @@ impl Mlp {
     }
 
     /// Rebuilds the inference copy from `theta`, reusing its buffers. It runs after every
-    /// optimiser step, so the transposition goes in 8 × 8 tiles (each read and each write a
-    /// short contiguous run), and a buffer of the right size keeps its zero padding.
+    /// optimiser step, so the transposition goes in 8 × 8 tiles ([`transpose`]), and a
+    /// buffer of the right size keeps its zero padding.
     fn refresh_fast(&mut self) {
-        const TILE: usize = 8;
         let layers = self.dims.len() - 1;
         self.fast.resize_with(layers, || Dense { wt: vec![], b: vec![], inp: 0, out: 0, pad: 0 });
         for k in 0..layers {
@@ -203,17 +202,7 @@ impl Mlp {
                 d.wt.clear();
                 d.wt.resize(inp * pad, 0.0);
             }
-            let w = &self.theta[ow..ob];
-            for o0 in (0..out).step_by(TILE) {
-                for i0 in (0..inp).step_by(TILE) {
-                    for o in o0..(o0 + TILE).min(out) {
-                        let src = &w[o * inp + i0..o * inp + (i0 + TILE).min(inp)];
-                        for (i, &v) in (i0..).zip(src) {
-                            d.wt[i * pad + o] = v;
-                        }
-                    }
-                }
-            }
+            transpose(&self.theta[ow..ob], out, inp, &mut d.wt, pad);
             d.b.clear();
             d.b.extend_from_slice(&self.theta[ob..ob + out]);
             d.b.resize(pad, 0.0);
@@ -409,6 +398,91 @@ fn coded_layer(
     starts.push(idx.len());
 }
 
+/// `wt[i * pad + o] = w[o * inp + i]`: an `out × inp` row-major matrix into the rows of
+/// `wt`, `pad` apart. In 8 × 8 tiles, each read and each write a short contiguous run;
+/// with AVX, a whole tile goes through registers (eight loads, three rounds of shuffles,
+/// eight stores) instead of 64 scalar moves, since after each optimiser step this was an
+/// eighth of an AMDP run on tile features (perf). Moves only, so the bits are the same.
+fn transpose(w: &[f32], out: usize, inp: usize, wt: &mut [f32], pad: usize) {
+    assert!(
+        w.len() >= out * inp && pad >= out && wt.len() >= inp * pad,
+        "transpose: buffers smaller than their shapes"
+    );
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX, and the sizes were checked above.
+            return unsafe { transpose_avx(w, out, inp, wt, pad) };
+        }
+    }
+    transpose_tiles(w, out, inp, wt, pad, 0, 0)
+}
+
+/// The scalar tiles of [`transpose`] from output `o_from` and input `i_from` on, and
+/// the outputs below `o_from` for inputs from `i_from` on.
+fn transpose_tiles(w: &[f32], out: usize, inp: usize, wt: &mut [f32], pad: usize, o_from: usize, i_from: usize) {
+    const TILE: usize = 8;
+    let mut scalar = |os: std::ops::Range<usize>, is: std::ops::Range<usize>| {
+        for o0 in os.clone().step_by(TILE) {
+            for i0 in is.clone().step_by(TILE) {
+                for o in o0..(o0 + TILE).min(os.end) {
+                    let src = &w[o * inp + i0..o * inp + (i0 + TILE).min(is.end)];
+                    for (i, &v) in (i0..).zip(src) {
+                        wt[i * pad + o] = v;
+                    }
+                }
+            }
+        }
+    };
+    scalar(o_from..out, 0..inp);
+    scalar(0..o_from, i_from..inp);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn transpose_avx(w: &[f32], out: usize, inp: usize, wt: &mut [f32], pad: usize) {
+    use std::arch::x86_64::*;
+    let (o_full, i_full) = (out - out % 8, inp - inp % 8);
+    for o0 in (0..o_full).step_by(8) {
+        for i0 in (0..i_full).step_by(8) {
+            // SAFETY: rows o0..o0 + 8 of `w` hold inputs i0..i0 + 8 (i0 + 8 ≤ inp), and rows
+            // i0..i0 + 8 of `wt` hold outputs o0..o0 + 8 (o0 + 8 ≤ out ≤ pad): the caller
+            // checked w.len() ≥ out·inp and wt.len() ≥ inp·pad.
+            unsafe {
+                let (src, dst) = (w.as_ptr().add(o0 * inp + i0), wt.as_mut_ptr().add(i0 * pad + o0));
+                macro_rules! ld {
+                    ($o:expr) => {
+                        _mm256_loadu_ps(src.add($o * inp))
+                    };
+                }
+                let (r0, r1, r2, r3, r4, r5, r6, r7) = (ld!(0), ld!(1), ld!(2), ld!(3), ld!(4), ld!(5), ld!(6), ld!(7));
+                let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpackhi_ps(r0, r1));
+                let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
+                let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
+                let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
+                let (s0, s1) = (_mm256_shuffle_ps::<0x44>(t0, t2), _mm256_shuffle_ps::<0xEE>(t0, t2));
+                let (s2, s3) = (_mm256_shuffle_ps::<0x44>(t1, t3), _mm256_shuffle_ps::<0xEE>(t1, t3));
+                let (s4, s5) = (_mm256_shuffle_ps::<0x44>(t4, t6), _mm256_shuffle_ps::<0xEE>(t4, t6));
+                let (s6, s7) = (_mm256_shuffle_ps::<0x44>(t5, t7), _mm256_shuffle_ps::<0xEE>(t5, t7));
+                macro_rules! st {
+                    ($i:expr, $v:expr) => {
+                        _mm256_storeu_ps(dst.add($i * pad), $v)
+                    };
+                }
+                st!(0, _mm256_permute2f128_ps::<0x20>(s0, s4));
+                st!(1, _mm256_permute2f128_ps::<0x20>(s1, s5));
+                st!(2, _mm256_permute2f128_ps::<0x20>(s2, s6));
+                st!(3, _mm256_permute2f128_ps::<0x20>(s3, s7));
+                st!(4, _mm256_permute2f128_ps::<0x31>(s0, s4));
+                st!(5, _mm256_permute2f128_ps::<0x31>(s1, s5));
+                st!(6, _mm256_permute2f128_ps::<0x31>(s2, s6));
+                st!(7, _mm256_permute2f128_ps::<0x31>(s3, s7));
+            }
+        }
+    }
+    transpose_tiles(w, out, inp, wt, pad, o_full, i_full)
+}
+
 fn sparse_row(layer: &Dense, idx: &[u32], val: &[f32], y: &mut [f32], relu: bool) {
     let out = layer.out;
     y[..out].copy_from_slice(&layer.b[..out]);
@@ -453,26 +527,22 @@ const LANES: usize = 8;
 /// A narrow layer (at most 16 outputs: an output layer) goes four rows at a time through
 /// [`block4`]: with two rows, its one or two registers per row were too few accumulator
 /// chains to hide the FMA latency. Every output accumulates its bias and then its inputs in
-/// order, whatever the blocking, so the choice changes no bit.
+/// order, whatever the blocking; the blocking decides only which zero terms a row skips,
+/// which changes no bit but in the two cases [`kernel::union_masks`] names. (Narrow layers
+/// through the sparse loop, six rows at a time, were 14% slower in `bench-smbs`.)
 fn dense_generic<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32], rows: usize, relu: bool) {
     let (inp, out) = (layer.inp, layer.out);
     let mut r = 0;
     if layer.pad > 2 * LANES && (MIN_SPARSE..=kernel::SPAN).contains(&inp) {
-        while r + 2 <= rows {
-            let (y0, y1) = y[r * out..(r + 2) * out].split_at_mut(out);
-            sparse_rows2::<FMA>(
-                layer,
-                &x[r * inp..(r + 1) * inp],
-                &x[(r + 1) * inp..(r + 2) * inp],
-                y0,
-                Some(y1),
-                relu,
-            );
-            r += 2;
+        let xr = |r: usize| &x[r * inp..(r + 1) * inp];
+        while r + 3 <= rows {
+            sparse_rows::<3, FMA>(layer, [xr(r), xr(r + 1), xr(r + 2)], &mut y[r * out..(r + 3) * out], relu);
+            r += 3;
         }
+        // The last one or two rows as a pair; an odd row rides as both, one output kept.
         if r < rows {
-            let xr = &x[r * inp..(r + 1) * inp];
-            sparse_rows2::<FMA>(layer, xr, xr, &mut y[r * out..(r + 1) * out], None, relu);
+            let pair = [xr(r), xr((r + 1).min(rows - 1))];
+            sparse_rows::<2, FMA>(layer, pair, &mut y[r * out..rows * out], relu);
         }
         return;
     }
@@ -525,84 +595,78 @@ fn dense_generic<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32], rows:
 /// [`kernel::SPAN`] take the dense loop.
 const MIN_SPARSE: usize = 16;
 
-/// Two rows of a wide layer, skipping the inputs zero in both ([`kernel::pair_masks`]
-/// says why that changes no bit): about half of them behind a ReLU, and rows from one
-/// start share most of theirs.
+/// `R` rows of a wide layer into `y` (its first `y.len() / out` of them; the rest are
+/// dropped), skipping the inputs zero in all of them ([`kernel::union_masks`] says why that
+/// changes no bit): about half of them behind a ReLU, and rows from one start share most of
+/// theirs. Blocks of `COLS` outputs, then of `LANES`. Three rows of four registers keep
+/// twelve chains of multiply-adds in flight, where two rows kept eight, exactly the FMA
+/// units' latency times their throughput, so that any late operand stalled them all.
 #[inline(always)]
-fn sparse_rows2<const FMA: bool>(
-    layer: &Dense,
-    x0: &[f32],
-    x1: &[f32],
-    y0: &mut [f32],
-    mut y1: Option<&mut [f32]>,
-    relu: bool,
-) {
-    let inp = layer.inp;
-    let (x0, x1) = (&x0[..inp], &x1[..inp]);
+fn sparse_rows<const R: usize, const FMA: bool>(layer: &Dense, x: [&[f32]; R], y: &mut [f32], relu: bool) {
+    let (inp, out) = (layer.inp, layer.out);
+    let x = x.map(|x| &x[..inp]);
     let mut masks = [0u64; kernel::SPAN / 64];
-    let masks = kernel::pair_masks::<FMA>(x0, x1, &mut masks);
+    let masks = kernel::union_masks::<R, FMA>(x, &mut masks);
     let mut o0 = 0;
     while o0 < layer.pad {
         let w = if o0 + COLS <= layer.pad { COLS } else { LANES };
-        let (mut a0, mut a1) = ([0.0f32; COLS], [0.0f32; COLS]);
+        let mut a = [[0.0f32; COLS]; R];
         if w == COLS {
-            accumulate2::<COLS, FMA>(layer, o0, masks, x0, x1, &mut a0, &mut a1);
+            accumulate_rows::<R, COLS, FMA>(layer, o0, masks, x, &mut a);
         } else {
-            let (mut l0, mut l1) = ([0.0f32; LANES], [0.0f32; LANES]);
-            accumulate2::<LANES, FMA>(layer, o0, masks, x0, x1, &mut l0, &mut l1);
-            a0[..LANES].copy_from_slice(&l0);
-            a1[..LANES].copy_from_slice(&l1);
+            let mut l = [[0.0f32; LANES]; R];
+            accumulate_rows::<R, LANES, FMA>(layer, o0, masks, x, &mut l);
+            for (a, l) in a.iter_mut().zip(&l) {
+                a[..LANES].copy_from_slice(l);
+            }
         }
-        let valid = w.min(layer.out.saturating_sub(o0));
-        let put = |y: &mut [f32], a: &[f32]| {
+        let valid = w.min(out.saturating_sub(o0));
+        for (y, a) in y.chunks_exact_mut(out).zip(&a) {
             for (dst, &v) in y[o0..o0 + valid].iter_mut().zip(a) {
                 *dst = if relu { v.max(0.0) } else { v };
             }
-        };
-        put(y0, &a0);
-        if let Some(y1) = y1.as_deref_mut() {
-            put(y1, &a1);
         }
         o0 += w;
     }
 }
 
-/// `a0[j] = b[o0 + j] + Σ x0[i]·W[i][o0 + j]` and the same for row 1, over the inputs `i`
-/// set in `masks`, in ascending order.
+/// `a[r][j] = b[o0 + j] + Σ x_r[i]·W[i][o0 + j]` for each row, over the inputs `i` set in
+/// `masks`, in ascending order.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn accumulate2<const W: usize, const FMA: bool>(
+fn accumulate_rows<const R: usize, const W: usize, const FMA: bool>(
     layer: &Dense,
     o0: usize,
     masks: &[u64],
-    x0: &[f32],
-    x1: &[f32],
-    a0: &mut [f32; W],
-    a1: &mut [f32; W],
+    x: [&[f32]; R],
+    a: &mut [[f32; W]; R],
 ) {
     let pad = layer.pad;
     let bias: [f32; W] = layer.b[o0..o0 + W].try_into().expect("W wide");
-    let (mut b0, mut b1) = (bias, bias);
+    let mut acc = [bias; R];
     // Every index is checked once here instead of at each read in the loop below, where
     // the bounds checks were a fifth of its instructions: the masks are copied with any bit
     // at or past `inp` cleared, and the slices are long enough for every index below it.
     let inp = layer.inp;
-    assert!(inp <= kernel::SPAN && x0.len() >= inp && x1.len() >= inp);
+    assert!(inp <= kernel::SPAN && x.iter().all(|x| x.len() >= inp));
     assert!(inp.checked_mul(pad).is_some_and(|n| layer.wt.len() >= n));
     assert!(o0 + W <= pad);
     let below = kernel::masks_below(masks, inp);
     kernel::for_each_set(&below[..inp.div_ceil(64)], 0, |i| {
-        // SAFETY: every set bit of `below` is below `inp`, so i < x0.len(), i < x1.len()
+        // SAFETY: every set bit of `below` is below `inp`, so i < x_r.len() for each row,
         // and i·pad + o0 + W ≤ inp·pad ≤ wt.len(), by the asserts above.
-        let (u, v, w) = unsafe {
-            (*x0.get_unchecked(i), *x1.get_unchecked(i), &*(layer.wt.as_ptr().add(i * pad + o0) as *const [f32; W]))
-        };
+        let w = unsafe { &*(layer.wt.as_ptr().add(i * pad + o0) as *const [f32; W]) };
+        // SAFETY: as above.
+        let u: [f32; R] = std::array::from_fn(|r| unsafe { *x[r].get_unchecked(i) });
+        // Outputs outer, rows inner: the three-iteration loop unrolls first, and then the
+        // whole block does, so every accumulator lives in a register (rows outer, the loop
+        // over rows stayed a loop and the accumulators lived on the stack).
         for k in 0..W {
-            b0[k] = kernel::madd::<FMA>(u, w[k], b0[k]);
-            b1[k] = kernel::madd::<FMA>(v, w[k], b1[k]);
+            for r in 0..R {
+                acc[r][k] = kernel::madd::<FMA>(u[r], w[k], acc[r][k]);
+            }
         }
     });
-    (*a0, *a1) = (b0, b1);
+    *a = acc;
 }
 
 /// Two rows at once: wide blocks of `COLS` outputs, then narrow blocks of `LANES`.
@@ -704,6 +768,26 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_tiled_transpose_moves_every_weight_to_its_place() {
+        // Whole tiles, ragged edges on either side or both, and fewer than a tile.
+        for (out, inp) in [(16usize, 24usize), (13, 8), (8, 21), (37, 45), (3, 5), (1, 1), (128, 440)] {
+            let w: Vec<f32> = (0..out * inp).map(|k| k as f32).collect();
+            let pad = out.div_ceil(LANES) * LANES;
+            let mut wt = vec![-1.0; inp * pad];
+            transpose(&w, out, inp, &mut wt, pad);
+            for i in 0..inp {
+                for o in 0..pad {
+                    let want = if o < out { w[o * inp + i] } else { -1.0 };
+                    assert_eq!(wt[i * pad + o], want, "{out}×{inp}: input {i}, output {o}");
+                }
+            }
+            let mut scalar = vec![-1.0; inp * pad];
+            transpose_tiles(&w, out, inp, &mut scalar, pad, 0, 0);
+            assert_eq!(wt, scalar, "{out}×{inp}: the scalar tiles differ");
+        }
+    }
+
+    #[test]
     fn polyak_refuses_another_shape_with_as_many_weights() {
         // 8-16-8 and 16-8-16 both hold 280 weights; mixing their inference copies would
         // scramble them.
@@ -760,7 +844,10 @@ mod tests {
         // Inputs inside the sparse range; below and above it (6, 600: the dense loop, so
         // the dispatch is checked); widths with and without a narrow tail block; odd and
         // even row counts; rows sharing some zeros.
-        for (inp, out, rows) in [(64, 64, 50), (64, 72, 7), (20, 33, 3), (6, 64, 5), (600, 40, 4), (128, 128, 1)] {
+        let shapes = [(64, 64, 50), (64, 72, 7), (20, 33, 3), (6, 64, 5), (600, 40, 4), (128, 128, 1)];
+        // Narrow layers (one or two registers a row): four rows at a time and the rest.
+        let narrow = [(64, 9, 50), (64, 2, 13), (20, 16, 7), (128, 4, 6), (16, 1, 5), (6, 9, 9)];
+        for (inp, out, rows) in shapes.into_iter().chain(narrow) {
             let mlp = Mlp::new(inp, &[], out, &mut rng).unwrap();
             let layer = &mlp.fast[0];
             let x: Vec<f32> = (0..rows * inp)
@@ -799,8 +886,9 @@ mod tests {
                 (0..span).map(|i| if i < inp { s * i as f32 - 1.0 } else { f32::NAN }).collect()
             };
             let (x0, x1) = (row(0.03), row(-0.02));
-            let (mut a0, mut a1) = ([0.0; COLS], [0.0; COLS]);
-            accumulate2::<COLS, false>(&layer, 0, &[u64::MAX; kernel::SPAN / 64], &x0, &x1, &mut a0, &mut a1);
+            let mut a = [[0.0; COLS]; 2];
+            accumulate_rows::<2, COLS, false>(&layer, 0, &[u64::MAX; kernel::SPAN / 64], [&x0, &x1], &mut a);
+            let [a0, a1] = a;
             let want = |x: &[f32]| -> Vec<f32> {
                 (0..COLS).map(|o| (0..inp).fold(layer.b[o], |acc, i| acc + x[i] * layer.wt[i * pad + o])).collect()
             };
