@@ -40,6 +40,7 @@ pub mod progress;
 pub mod q;
 pub mod rng;
 pub mod rollout;
+mod simd;
 pub mod slurm;
 pub mod stats;
 pub mod sweep;

@@ -94,24 +94,45 @@ impl Resizer {
         self.resize_with(src, out, &mut Vec::new());
     }
     /// [`Resizer::resize`] with `tmp` as its working buffer, reused across calls.
+    ///
+    /// Columns first, into `height × 84`; then rows, each output row a weighted sum of
+    /// whole rows of that. Every output is the same products added in the same order
+    /// whichever path runs, so the AVX2 path gives the scalar path's bits (tests compare
+    /// each pass).
     pub fn resize_with(&self, src: &[u8], out: &mut [u8], tmp: &mut Vec<f32>) {
         assert_eq!(out.len(), FRAME_LEN, "resize: output must be 84 x 84");
         assert_eq!(src.len(), self.height * self.width, "resize: input size");
-        // Columns first, into `height × 84`; then rows, a weighted sum of whole rows.
         tmp.clear();
         tmp.resize(self.height * FRAME, 0.0);
-        // The block's lines transposed, once a screen; on the stack, since a side is under
-        // 3 × 84 pixels (`Axis::new` checks the scale).
-        let mut lanes = [[0f32; BLOCK]; 3 * FRAME];
-        let mut lines = src.chunks_exact(BLOCK * self.width);
-        let mut dsts = tmp.chunks_exact_mut(BLOCK * FRAME);
-        for (rows, dst) in (&mut lines).zip(&mut dsts) {
-            self.columns_block(rows, &mut lanes[..self.width], dst);
-        }
-        for (line, dst) in lines.remainder().chunks_exact(self.width).zip(dsts.into_remainder().chunks_exact_mut(FRAME))
+        #[cfg(target_arch = "x86_64")]
         {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2; the sizes were checked above, and every tap
+                // lies inside its axis (`Axis::new`).
+                unsafe {
+                    self.columns_avx2(src, tmp);
+                    self.rows_avx2(tmp, out);
+                }
+                return;
+            }
+        }
+        for (line, dst) in src.chunks_exact(self.width).zip(tmp.chunks_exact_mut(FRAME)) {
             self.columns_line(line, dst);
         }
+        self.rows_scalar(tmp, out);
+    }
+
+    /// The column pass of one screen line: `dst[j] = Σ_t line[i_t]·w_t` over output column
+    /// `j`'s taps, in tap order.
+    fn columns_line(&self, line: &[u8], dst: &mut [f32]) {
+        for (d, taps) in dst.iter_mut().zip(&self.cols.taps) {
+            *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
+        }
+    }
+
+    /// The row pass: `out[o][j] = ⌊0.5 + Σ_t tmp[i_t][j]·w_t⌋` over output row `o`'s taps,
+    /// in tap order.
+    fn rows_scalar(&self, tmp: &[f32], out: &mut [u8]) {
         let mut acc = [0f32; FRAME];
         for (taps, dst) in self.rows.taps.iter().zip(out.chunks_exact_mut(FRAME)) {
             acc.fill(0.5); // rounds half up below
@@ -127,43 +148,116 @@ impl Resizer {
         }
     }
 
-    /// The column pass of one screen line: `dst[j] = Σ_t line[i_t]·w_t` over output column
-    /// `j`'s taps, in tap order.
-    fn columns_line(&self, line: &[u8], dst: &mut [f32]) {
-        for (d, taps) in dst.iter_mut().zip(&self.cols.taps) {
-            *d = taps.iter().map(|&(i, w)| line[i] as f32 * w).sum();
+    /// [`Resizer::columns_line`] on [`BLOCK`] lines at once, vectorised across the lines.
+    /// A block's bytes are transposed into `lanes` first (entry `c` holds source column
+    /// `c` of all eight lines), so that a tap is one load, one multiply and one add for
+    /// eight lines; the eight sums of eight output columns are then transposed back into
+    /// `tmp`'s rows. Written as scalar code, the compiler left all of it scalar, and the
+    /// resize was 6% of an Atari step (perf). Each output is `columns_line`'s products
+    /// added in the same order from zero (the terms are never negative, so the sum's
+    /// start, −0 or +0, cannot show): the same bits.
+    ///
+    /// # Safety
+    /// The CPU has AVX2, `src` is `height × width` and `tmp` is `height × FRAME`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn columns_avx2(&self, src: &[u8], tmp: &mut [f32]) {
+        use std::arch::x86_64::*;
+        let width = self.width;
+        let full = width - width % 8;
+        // On the stack: a side is under 3 × 84 pixels (`Axis::new` checks the scale).
+        let mut lanes = [[0f32; BLOCK]; 3 * FRAME];
+        let lanes = &mut lanes[..width];
+        let mut blocks = src.chunks_exact(BLOCK * width);
+        let mut dsts = tmp.chunks_exact_mut(BLOCK * FRAME);
+        for (rows, dst) in (&mut blocks).zip(&mut dsts) {
+            for c0 in (0..full).step_by(8) {
+                // SAFETY: the eight lines of `rows` each hold columns c0..c0 + 8 ≤ width.
+                let cols = unsafe { crate::simd::transpose8_u8_to_ps(rows.as_ptr().add(c0), width) };
+                for (lane, v) in lanes[c0..c0 + 8].iter_mut().zip(cols) {
+                    // SAFETY: a lane is eight floats.
+                    unsafe { _mm256_storeu_ps(lane.as_mut_ptr(), v) };
+                }
+            }
+            for (r, line) in rows.chunks_exact(width).enumerate() {
+                for (lane, &v) in lanes[full..].iter_mut().zip(&line[full..]) {
+                    lane[r] = v as f32;
+                }
+            }
+            for j0 in (0..FRAME).step_by(8) {
+                let n = (FRAME - j0).min(8);
+                let sums = std::array::from_fn(|k| {
+                    let mut acc = _mm256_set1_ps(-0.0);
+                    if k < n {
+                        for &(i, w) in &self.cols.taps[j0 + k] {
+                            // SAFETY: a lane is eight floats.
+                            let x = unsafe { _mm256_loadu_ps(lanes[i].as_ptr()) };
+                            acc = _mm256_add_ps(acc, _mm256_mul_ps(x, _mm256_set1_ps(w)));
+                        }
+                    }
+                    acc
+                });
+                // Line r's outputs j0..j0 + 8, in lane order.
+                for (r, v) in crate::simd::transpose8_ps(sums).into_iter().enumerate() {
+                    let at = r * FRAME + j0;
+                    if n == 8 {
+                        // SAFETY: columns j0..j0 + 8 ≤ FRAME of line r lie in `dst`.
+                        unsafe { _mm256_storeu_ps(dst.as_mut_ptr().add(at), v) };
+                    } else {
+                        let mut part = [0f32; 8];
+                        // SAFETY: `part` is eight floats.
+                        unsafe { _mm256_storeu_ps(part.as_mut_ptr(), v) };
+                        dst[at..at + n].copy_from_slice(&part[..n]);
+                    }
+                }
+            }
+        }
+        for (line, dst) in blocks.remainder().chunks_exact(width).zip(dsts.into_remainder().chunks_exact_mut(FRAME)) {
+            self.columns_line(line, dst);
         }
     }
 
-    /// [`Resizer::columns_line`] on [`BLOCK`] lines at once, vectorised across the lines:
-    /// the block is transposed into `lanes` first (one entry a source column), so a tap's
-    /// source pixel in all of them is one contiguous load. One line at a time, each tap was
-    /// a gathered scalar multiply-add, and the pass about 7% of an Atari step. Each output
-    /// is the same products added in the same order from zero (the terms are never
-    /// negative, so the sum's start, −0 or +0, cannot show), so the bits are
-    /// `columns_line`'s (a test compares them).
-    fn columns_block(&self, rows: &[u8], lanes: &mut [[f32; BLOCK]], dst: &mut [f32]) {
-        for (r, line) in rows.chunks_exact(self.width).enumerate() {
-            for (lane, &v) in lanes.iter_mut().zip(line) {
-                lane[r] = v as f32;
-            }
-        }
-        for (j, taps) in self.cols.taps.iter().enumerate() {
-            let mut acc = [-0.0f32; BLOCK];
+    /// [`Resizer::rows_scalar`] eight output columns a vector: the same products added in
+    /// the same order, and the same truncation (a value is at most 255.5 plus rounding,
+    /// so the clamp to 255 changes nothing the scalar cast would not).
+    ///
+    /// # Safety
+    /// The CPU has AVX2, `tmp` is `height × FRAME` and `out` is `FRAME × FRAME`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn rows_avx2(&self, tmp: &[f32], out: &mut [u8]) {
+        use std::arch::x86_64::*;
+        const FULL: usize = FRAME - FRAME % 8;
+        let mut acc = [_mm256_setzero_ps(); FULL / 8];
+        for (taps, dst) in self.rows.taps.iter().zip(out.chunks_exact_mut(FRAME)) {
+            acc.fill(_mm256_set1_ps(0.5));
+            let mut rest = [0.5f32; FRAME - FULL];
             for &(i, w) in taps {
-                let x = &lanes[i];
-                for r in 0..BLOCK {
-                    acc[r] += x[r] * w;
+                let row = &tmp[i * FRAME..(i + 1) * FRAME];
+                let wv = _mm256_set1_ps(w);
+                for (k, a) in acc.iter_mut().enumerate() {
+                    // SAFETY: floats 8k..8k + 8 ≤ FULL of the row.
+                    let x = unsafe { _mm256_loadu_ps(row.as_ptr().add(8 * k)) };
+                    *a = _mm256_add_ps(*a, _mm256_mul_ps(x, wv));
+                }
+                for (a, &t) in rest.iter_mut().zip(&row[FULL..]) {
+                    *a += t * w;
                 }
             }
-            for (r, &a) in acc.iter().enumerate() {
-                dst[r * FRAME + j] = a;
+            for (k, &a) in acc.iter().enumerate() {
+                let v = _mm256_cvttps_epi32(_mm256_min_ps(a, _mm256_set1_ps(255.0)));
+                let words = _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+                // SAFETY: bytes 8k..8k + 8 ≤ FULL of the output row.
+                unsafe { _mm_storel_epi64(dst.as_mut_ptr().add(8 * k).cast(), _mm_packus_epi16(words, words)) };
+            }
+            for (o, &a) in dst[FULL..].iter_mut().zip(&rest) {
+                *o = a as u8;
             }
         }
     }
 }
 
-/// Rows the column pass takes at once ([`Resizer::columns_block`]): one AVX2 vector.
+/// Rows the column pass takes at once ([`Resizer::columns_avx2`]): one AVX2 vector.
 const BLOCK: usize = 8;
 
 /// The stack after `old` with a newest frame that `write` fills in place
@@ -251,6 +345,40 @@ mod tests {
             }
             let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&blocked), bits(&lined), "{h} x {w}");
+        }
+    }
+
+    #[test]
+    fn the_vector_row_pass_is_the_scalar_row_pass_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::is_x86_feature_detected!("avx2") {
+                eprintln!("no AVX2 here: only the scalar row pass runs, so there is nothing to compare");
+                return;
+            }
+            // Column sums as the column pass makes them (convex mixes of bytes, so any
+            // fraction in [0, 255]), including the ends, where the rounding and the clamp act.
+            let mut x = 777u32;
+            for (h, w) in [(210, 160), (250, 160), (100, 90)] {
+                let r = Resizer::new(h, w);
+                let tmp: Vec<f32> = (0..h * FRAME)
+                    .map(|k| {
+                        x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                        match k % 7 {
+                            0 => 255.0,
+                            1 => 0.0,
+                            2 => 254.5,
+                            _ => (x >> 8) as f32 / (1u32 << 24) as f32 * 255.0,
+                        }
+                    })
+                    .collect();
+                let (mut scalar, mut vector) = (vec![0u8; FRAME_LEN], vec![0u8; FRAME_LEN]);
+                r.rows_scalar(&tmp, &mut scalar);
+                // SAFETY: AVX2 was detected; the buffers have the pass's sizes.
+                unsafe { r.rows_avx2(&tmp, &mut vector) };
+                assert_eq!(scalar, vector, "{h} x {w}");
+                assert!(scalar.contains(&255) && scalar.contains(&0), "the ends were not reached");
+            }
         }
     }
 

@@ -455,28 +455,10 @@ unsafe fn transpose_avx(w: &[f32], out: usize, inp: usize, wt: &mut [f32], pad: 
                         _mm256_loadu_ps(src.add($o * inp))
                     };
                 }
-                let (r0, r1, r2, r3, r4, r5, r6, r7) = (ld!(0), ld!(1), ld!(2), ld!(3), ld!(4), ld!(5), ld!(6), ld!(7));
-                let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpackhi_ps(r0, r1));
-                let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
-                let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
-                let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
-                let (s0, s1) = (_mm256_shuffle_ps::<0x44>(t0, t2), _mm256_shuffle_ps::<0xEE>(t0, t2));
-                let (s2, s3) = (_mm256_shuffle_ps::<0x44>(t1, t3), _mm256_shuffle_ps::<0xEE>(t1, t3));
-                let (s4, s5) = (_mm256_shuffle_ps::<0x44>(t4, t6), _mm256_shuffle_ps::<0xEE>(t4, t6));
-                let (s6, s7) = (_mm256_shuffle_ps::<0x44>(t5, t7), _mm256_shuffle_ps::<0xEE>(t5, t7));
-                macro_rules! st {
-                    ($i:expr, $v:expr) => {
-                        _mm256_storeu_ps(dst.add($i * pad), $v)
-                    };
+                let rows = crate::simd::transpose8_ps([ld!(0), ld!(1), ld!(2), ld!(3), ld!(4), ld!(5), ld!(6), ld!(7)]);
+                for (i, v) in rows.into_iter().enumerate() {
+                    _mm256_storeu_ps(dst.add(i * pad), v);
                 }
-                st!(0, _mm256_permute2f128_ps::<0x20>(s0, s4));
-                st!(1, _mm256_permute2f128_ps::<0x20>(s1, s5));
-                st!(2, _mm256_permute2f128_ps::<0x20>(s2, s6));
-                st!(3, _mm256_permute2f128_ps::<0x20>(s3, s7));
-                st!(4, _mm256_permute2f128_ps::<0x31>(s0, s4));
-                st!(5, _mm256_permute2f128_ps::<0x31>(s1, s5));
-                st!(6, _mm256_permute2f128_ps::<0x31>(s2, s6));
-                st!(7, _mm256_permute2f128_ps::<0x31>(s3, s7));
             }
         }
     }
