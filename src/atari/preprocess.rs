@@ -25,9 +25,30 @@ pub fn max_pool(a: &[u8], b: &[u8], out: &mut [u8]) {
 /// [`max_pool`] of the two converted screens, without converting them first.
 pub fn max_pool_gray(gray: &[u8; 256], newest: &[u8], older: Option<&[u8]>, out: &mut [u8]) {
     assert_eq!(newest.len(), out.len(), "max_pool_gray: buffers differ in length");
+    if let Some(older) = older {
+        assert_eq!(older.len(), out.len(), "max_pool_gray: buffers differ in length");
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && paired(gray) {
+            // SAFETY: the CPU has AVX2, the lengths were checked above, and the table's
+            // pairs are equal.
+            return unsafe { max_pool_gray_avx2(gray, newest, older, out) };
+        }
+    }
+    max_pool_gray_scalar(gray, newest, older, out)
+}
+
+/// Whether each even index's gray is its odd neighbour's too, as in ALE's palettes (a
+/// colour at an even index, its gray at the odd one after it; see `csrc/ale_shim.cpp`):
+/// then an index's gray is a 128-entry table's at the index halved.
+fn paired(gray: &[u8; 256]) -> bool {
+    gray.chunks_exact(2).all(|p| p[0] == p[1])
+}
+
+fn max_pool_gray_scalar(gray: &[u8; 256], newest: &[u8], older: Option<&[u8]>, out: &mut [u8]) {
     match older {
         Some(older) => {
-            assert_eq!(older.len(), out.len(), "max_pool_gray: buffers differ in length");
             for ((o, &x), &y) in out.iter_mut().zip(newest).zip(older) {
                 *o = gray[x as usize].max(gray[y as usize]);
             }
@@ -38,6 +59,50 @@ pub fn max_pool_gray(gray: &[u8; 256], newest: &[u8], older: Option<&[u8]>, out:
             }
         }
     }
+}
+
+/// [`max_pool_gray`] 32 pixels a step. A table lookup per pixel was most of the
+/// max-pool, which was 3.6% of an Atari step (perf); here the 128 distinct entries are
+/// eight 16-byte tables, each looked up at once with a byte shuffle on the index's bits
+/// 1–4, and a tree of blends on bits 5, 6 and 7 picks the right one. Lookups and a
+/// maximum, nothing rounded: the scalar pass's bytes (a test compares them).
+///
+/// # Safety
+/// The CPU has AVX2, the buffers have `out`'s length, and `paired(gray)`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn max_pool_gray_avx2(gray: &[u8; 256], newest: &[u8], older: Option<&[u8]>, out: &mut [u8]) {
+    use std::arch::x86_64::*;
+    let tables: [__m256i; 8] = std::array::from_fn(|h| {
+        let part: [u8; 16] = std::array::from_fn(|k| gray[2 * (16 * h + k)]);
+        // SAFETY: `part` is 16 bytes.
+        _mm256_broadcastsi128_si256(unsafe { _mm_loadu_si128(part.as_ptr().cast()) })
+    });
+    let low4 = _mm256_set1_epi8(0x0F);
+    // The grays of 32 indices. A shift of 16-bit lanes by k puts each byte's bit 7 − k in
+    // that byte's top bit, which is the bit a blend reads.
+    let look = |p: __m256i| {
+        let at = _mm256_and_si256(_mm256_srli_epi16::<1>(p), low4);
+        let r = tables.map(|t| _mm256_shuffle_epi8(t, at));
+        let bit5 = _mm256_slli_epi16::<2>(p);
+        let a = [0, 2, 4, 6].map(|h| _mm256_blendv_epi8(r[h], r[h + 1], bit5));
+        let bit6 = _mm256_slli_epi16::<1>(p);
+        let (b0, b1) = (_mm256_blendv_epi8(a[0], a[1], bit6), _mm256_blendv_epi8(a[2], a[3], bit6));
+        _mm256_blendv_epi8(b0, b1, p)
+    };
+    let n = out.len();
+    let full = n - n % 32;
+    for i in (0..full).step_by(32) {
+        // SAFETY: bytes i..i + 32 ≤ n of each buffer.
+        unsafe {
+            let mut v = look(_mm256_loadu_si256(newest.as_ptr().add(i).cast()));
+            if let Some(older) = older {
+                v = _mm256_max_epu8(v, look(_mm256_loadu_si256(older.as_ptr().add(i).cast())));
+            }
+            _mm256_storeu_si256(out.as_mut_ptr().add(i).cast(), v);
+        }
+    }
+    max_pool_gray_scalar(gray, &newest[full..], older.map(|o| &o[full..]), &mut out[full..]);
 }
 
 /// Most source pixels one output pixel covers on an axis: a scale below 3 covers at most 4.
@@ -378,6 +443,43 @@ mod tests {
                 unsafe { r.rows_avx2(&tmp, &mut vector) };
                 assert_eq!(scalar, vector, "{h} x {w}");
                 assert!(scalar.contains(&255) && scalar.contains(&0), "the ends were not reached");
+            }
+        }
+    }
+
+    #[test]
+    fn the_vector_max_pool_is_the_scalar_one_byte_for_byte() {
+        // A paired table like ALE's (distinct grays, so a wrong pick shows), every index
+        // value including odd ones, lengths with and without a tail; then a table whose
+        // pairs differ, which must still pool by its own entries.
+        let mut paired_table = [0u8; 256];
+        for (k, pair) in paired_table.chunks_exact_mut(2).enumerate() {
+            pair.fill((k * 73 % 128 * 2 + 1) as u8);
+        }
+        assert!(paired(&paired_table));
+        let unpaired: [u8; 256] = std::array::from_fn(|i| (i * 151 % 256) as u8);
+        let mut x = 4242u32;
+        let mut bytes = |n: usize| -> Vec<u8> {
+            (0..n)
+                .map(|_| {
+                    x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                    (x >> 16) as u8
+                })
+                .collect()
+        };
+        for table in [&paired_table, &unpaired] {
+            for n in [210 * 160, 33, 31, 64, 0] {
+                let (a, b) = (bytes(n), bytes(n));
+                for older in [Some(&b[..]), None] {
+                    let (mut fast, mut slow) = (vec![0u8; n], vec![0u8; n]);
+                    max_pool_gray(table, &a, older, &mut fast);
+                    max_pool_gray_scalar(table, &a, older, &mut slow);
+                    assert_eq!(fast, slow, "n {n}, older {}", older.is_some());
+                    let want: Vec<u8> = (0..n)
+                        .map(|i| older.map_or(table[a[i] as usize], |o| table[a[i] as usize].max(table[o[i] as usize])))
+                        .collect();
+                    assert_eq!(fast, want, "n {n}: not the pool of the table's grays");
+                }
             }
         }
     }
