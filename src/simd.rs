@@ -40,7 +40,7 @@ pub(crate) fn transpose8_ps(r: [__m256; 8]) -> [__m256; 8] {
 /// # Safety
 /// The CPU has AVX2, and `src + r·stride .. src + r·stride + 8` is readable for every
 /// `r < 8`.
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "atari"))]
 #[inline]
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn transpose8_u8_to_ps(src: *const u8, stride: usize) -> [__m256; 8] {

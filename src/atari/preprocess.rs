@@ -42,6 +42,7 @@ pub fn max_pool_gray(gray: &[u8; 256], newest: &[u8], older: Option<&[u8]>, out:
 /// Whether each even index's gray is its odd neighbour's too, as in ALE's palettes (a
 /// colour at an even index, its gray at the odd one after it; see `csrc/ale_shim.cpp`):
 /// then an index's gray is a 128-entry table's at the index halved.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 fn paired(gray: &[u8; 256]) -> bool {
     gray.chunks_exact(2).all(|p| p[0] == p[1])
 }
@@ -283,8 +284,10 @@ impl Resizer {
     }
 
     /// [`Resizer::rows_scalar`] eight output columns a vector: the same products added in
-    /// the same order, and the same truncation (a value is at most 255.5 plus rounding,
-    /// so the clamp to 255 changes nothing the scalar cast would not).
+    /// the same order, and the same truncation as `as u8` for every `f32`: the clamp to
+    /// 255 takes infinities and values of 2³¹ and up (which the truncation cannot hold),
+    /// lets a NaN through (`min` returns its second operand then), and the truncation's
+    /// out-of-range value and negatives pack to 0.
     ///
     /// # Safety
     /// The CPU has AVX2, `tmp` is `height × FRAME` and `out` is `FRAME × FRAME`.
@@ -310,7 +313,7 @@ impl Resizer {
                 }
             }
             for (k, &a) in acc.iter().enumerate() {
-                let v = _mm256_cvttps_epi32(_mm256_min_ps(a, _mm256_set1_ps(255.0)));
+                let v = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_set1_ps(255.0), a));
                 let words = _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
                 // SAFETY: bytes 8k..8k + 8 ≤ FULL of the output row.
                 unsafe { _mm_storel_epi64(dst.as_mut_ptr().add(8 * k).cast(), _mm_packus_epi16(words, words)) };
@@ -323,6 +326,7 @@ impl Resizer {
 }
 
 /// Rows the column pass takes at once ([`Resizer::columns_avx2`]): one AVX2 vector.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 const BLOCK: usize = 8;
 
 /// The stack after `old` with a newest frame that `write` fills in place
@@ -390,11 +394,28 @@ mod tests {
         assert_eq!(out, fresh(&r, &a));
     }
 
+    /// Says so when the CPU lacks AVX2: a comparison of the dispatching pass with the
+    /// scalar one then compares the scalar pass with itself.
+    fn note_without_avx2() {
+        #[cfg(target_arch = "x86_64")]
+        let vector = std::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let vector = false;
+        if !vector {
+            eprintln!("no AVX2 here: only the scalar passes run, so this compares them with themselves");
+        }
+    }
+
     #[test]
     fn the_blocked_column_pass_is_the_line_pass_bit_for_bit() {
-        // Whole blocks and a remainder (210 = 26 x 8 + 2), random bytes, several sizes.
+        // Whole blocks and remainder lines (210 = 26 x 8 + 2), widths with and without
+        // remainder columns, under 8 and up to the widest a resize takes, random bytes;
+        // the whole resize against the scalar passes too.
+        note_without_avx2();
         let mut x = 12345u32;
-        for (h, w) in [(210, 160), (250, 160), (100, 90), (8, 84), (7, 200)] {
+        let widths = [1, 2, 3, 5, 7, 8, 9, 15, 16, 17, 31, 83, 84, 85, 90, 160, 161, 200, 249, 250, 251];
+        let heights = [1, 2, 7, 8, 9, 15, 16, 17, 84, 100, 210, 250, 251];
+        for (h, w) in heights.into_iter().flat_map(|h| widths.map(|w| (h, w))) {
             let r = Resizer::new(h, w);
             let src: Vec<u8> = (0..h * w)
                 .map(|_| {
@@ -402,14 +423,17 @@ mod tests {
                     (x >> 16) as u8
                 })
                 .collect();
-            let mut blocked = vec![];
-            r.resize_with(&src, &mut vec![0u8; FRAME_LEN], &mut blocked);
+            let (mut blocked, mut out) = (vec![], vec![0u8; FRAME_LEN]);
+            r.resize_with(&src, &mut out, &mut blocked);
             let mut lined = vec![0f32; h * FRAME];
             for (line, dst) in src.chunks_exact(w).zip(lined.chunks_exact_mut(FRAME)) {
                 r.columns_line(line, dst);
             }
             let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&blocked), bits(&lined), "{h} x {w}");
+            let mut scalar = vec![0u8; FRAME_LEN];
+            r.rows_scalar(&lined, &mut scalar);
+            assert_eq!(out, scalar, "{h} x {w}: the whole resize");
         }
     }
 
@@ -422,17 +446,22 @@ mod tests {
                 return;
             }
             // Column sums as the column pass makes them (convex mixes of bytes, so any
-            // fraction in [0, 255]), including the ends, where the rounding and the clamp act.
+            // fraction in [0, 255]), including the ends, where the rounding acts, and values
+            // out of range, where the clamp and the packs' saturation act.
             let mut x = 777u32;
             for (h, w) in [(210, 160), (250, 160), (100, 90)] {
                 let r = Resizer::new(h, w);
                 let tmp: Vec<f32> = (0..h * FRAME)
                     .map(|k| {
                         x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
-                        match k % 7 {
-                            0 => 255.0,
-                            1 => 0.0,
-                            2 => 254.5,
+                        // Whole lines at the ends, so that output rows reach 0 and 255.
+                        match (k / FRAME, k % 55) {
+                            (0..10, _) => 255.0,
+                            (10..20, _) => 0.0,
+                            (20..30, _) => 254.5,
+                            // No column pass makes these; the vector cast must still be
+                            // `as u8`'s, which saturates and sends NaN to 0.
+                            (_, 3) => [1e10, f32::INFINITY, -3.0, f32::NAN, 300.0][k / 55 % 5],
                             _ => (x >> 8) as f32 / (1u32 << 24) as f32 * 255.0,
                         }
                     })
@@ -443,12 +472,14 @@ mod tests {
                 unsafe { r.rows_avx2(&tmp, &mut vector) };
                 assert_eq!(scalar, vector, "{h} x {w}");
                 assert!(scalar.contains(&255) && scalar.contains(&0), "the ends were not reached");
+                assert!(tmp.iter().any(|t| t.is_nan()) && tmp.contains(&f32::INFINITY), "no value out of range");
             }
         }
     }
 
     #[test]
     fn the_vector_max_pool_is_the_scalar_one_byte_for_byte() {
+        note_without_avx2();
         // A paired table like ALE's (distinct grays, so a wrong pick shows), every index
         // value including odd ones, lengths with and without a tail; then a table whose
         // pairs differ, which must still pool by its own entries.
@@ -468,7 +499,7 @@ mod tests {
                 .collect()
         };
         for table in [&paired_table, &unpaired] {
-            for n in [210 * 160, 33, 31, 64, 0] {
+            for n in (0..200).chain([210 * 160]) {
                 let (a, b) = (bytes(n), bytes(n));
                 for older in [Some(&b[..]), None] {
                     let (mut fast, mut slow) = (vec![0u8; n], vec![0u8; n]);
