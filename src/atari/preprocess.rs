@@ -168,7 +168,8 @@ impl Resizer {
     pub fn resize_with(&self, src: &[u8], out: &mut [u8], tmp: &mut Vec<f32>) {
         assert_eq!(out.len(), FRAME_LEN, "resize: output must be 84 x 84");
         assert_eq!(src.len(), self.height * self.width, "resize: input size");
-        tmp.clear();
+        // Not zeroed first: both column passes write every entry (each line's 84 outputs),
+        // and zeroing 70 KB a Freeway screen was a memset on every step.
         tmp.resize(self.height * FRAME, 0.0);
         #[cfg(target_arch = "x86_64")]
         {
